@@ -1,0 +1,23 @@
+"""Skylane's bus: the one place that owns Zenoh. See :mod:`skylane.bus.session`."""
+
+from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
+from .session import Bus, Publisher, Querier, decode, encode
+from .settings import DEFAULT_ROUTER_ENDPOINT, BusMode, BusSettings
+from .stats import BusStats
+
+__all__ = [
+    "DEFAULT_ROUTER_ENDPOINT",
+    "Bus",
+    "BusError",
+    "BusMode",
+    "BusSettings",
+    "BusStats",
+    "InvalidReply",
+    "NoResponder",
+    "Publisher",
+    "Querier",
+    "RemoteError",
+    "RequestTimeout",
+    "decode",
+    "encode",
+]

@@ -1,0 +1,349 @@
+"""Typed pub/sub, request/reply and liveliness over Zenoh.
+
+This is the only module in Skylane that imports ``zenoh``. Messages are pydantic models encoded as
+JSON, with the model's name as the schema of the Zenoh encoding (``application/json;UavObservation``),
+so any client that has the JSON Schema files in ``schemas/json`` can speak to Skylane.
+
+Rules this module enforces, so services cannot get them wrong:
+
+* every publisher and every query uses congestion control BLOCK and reliable transport (the default,
+  DROP, silently loses messages under load);
+* a payload that does not validate is dropped, logged with its key expression and the validation error,
+  and counted in :class:`BusStats` — the callback never sees it and the service keeps running;
+* a handler that raises is logged and counted; a queryable then answers with an error reply;
+* the session is closed on ``close()`` / context exit, which also undeclares every callback, so the
+  process (and pytest) can exit.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import TypeVar
+
+import zenoh
+from pydantic import BaseModel, ValidationError
+
+from skylane.schemas.network import ErrorReply
+
+from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
+from .settings import BusSettings
+from .stats import BusStats
+
+M = TypeVar("M", bound=BaseModel)
+R = TypeVar("R", bound=BaseModel)
+
+log = logging.getLogger("skylane.bus")
+
+_JSON = zenoh.Encoding.APPLICATION_JSON
+
+
+def encoding_for(model: type[BaseModel] | BaseModel) -> zenoh.Encoding:
+    name = model.__name__ if isinstance(model, type) else type(model).__name__
+    return _JSON.with_schema(name)
+
+
+def encode(msg: BaseModel) -> bytes:
+    return msg.__pydantic_serializer__.to_json(msg)
+
+
+def _schema_of(encoding: zenoh.Encoding) -> str | None:
+    text = str(encoding)
+    return text.split(";", 1)[1] if ";" in text else None
+
+
+def _short(err: ValidationError) -> str:
+    parts = []
+    for e in err.errors()[:5]:
+        loc = ".".join(str(x) for x in e["loc"]) or "<root>"
+        parts.append(f"{loc}: {e['msg']}")
+    more = err.error_count() - len(parts)
+    return "; ".join(parts) + (f"; … {more} more" if more > 0 else "")
+
+
+def decode(model: type[M], payload: bytes, encoding: zenoh.Encoding | None = None) -> M:
+    """Validate a payload as ``model``; raise ``ValueError`` saying what is wrong."""
+    if encoding is not None:
+        schema = _schema_of(encoding)
+        if schema is not None and schema != model.__name__:
+            raise ValueError(f"expected schema {model.__name__}, got {schema}")
+    try:
+        return model.model_validate_json(payload)
+    except ValidationError as err:
+        raise ValueError(f"invalid {model.__name__}: {_short(err)}") from None
+
+
+class Publisher:
+    """A declared publisher on one key expression (cheaper than ``Bus.publish`` for repeated puts)."""
+
+    def __init__(self, bus: Bus, key: str, pub: zenoh.Publisher) -> None:
+        self._bus, self.key, self._pub = bus, key, pub
+
+    def put(self, msg: BaseModel) -> None:
+        self._pub.put(encode(msg), encoding=encoding_for(msg))
+        self._bus.stats.inc_out()
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Querier:
+    """A declared querier for repeated requests to one key expression (the lockstep hot path)."""
+
+    def __init__(self, bus: Bus, key: str, querier: zenoh.Querier, timeout_s: float) -> None:
+        self._bus, self.key, self._q, self.timeout_s = bus, key, querier, timeout_s
+
+    def request(self, msg: BaseModel, reply_model: type[R]) -> R:
+        replies = self._q.get(payload=encode(msg), encoding=encoding_for(msg))
+        self._bus.stats.inc_out()
+        return self._bus._first_reply(self.key, replies, reply_model, self.timeout_s)
+
+    def undeclare(self) -> None:
+        self._q.undeclare()
+
+
+class Bus:
+    """One Zenoh session with typed operations. Use as a context manager or call :meth:`close`."""
+
+    def __init__(self, settings: BusSettings | None = None, *, name: str = "skylane") -> None:
+        self.settings = settings or BusSettings()
+        self.name = name
+        self.stats = BusStats()
+        self._closed = False
+        self._lock = threading.Lock()
+        self._entities: list = []
+        cfg = zenoh.Config.from_json5(self.settings.zenoh_json5())
+        try:
+            self._session = zenoh.open(cfg)
+        except Exception as exc:  # zenoh raises ZError, e.g. for a port already taken
+            raise BusError(f"cannot open Zenoh session ({self.settings.mode.value}): {exc}") from exc
+
+    # --- lifecycle -----------------------------------------------------------------------------
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:  # already gone with a dying session: nothing left to release
+                pass
+        self._entities.clear()
+        self._session.close()
+
+    def zid(self) -> str:
+        return str(self._session.zid())
+
+    def _keep(self, ent):
+        self._entities.append(ent)
+        return ent
+
+    # --- publish / subscribe -------------------------------------------------------------------
+    def publisher(self, key: str) -> Publisher:
+        pub = self._session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        return self._keep(Publisher(self, key, pub))
+
+    def publish(self, key: str, msg: BaseModel) -> None:
+        self._session.put(
+            key, encode(msg), encoding=encoding_for(msg), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        self.stats.inc_out()
+
+    def publish_raw(self, key: str, payload: bytes, schema: str | None = None) -> None:
+        """Put raw bytes (for tests and foreign clients; services publish models)."""
+        enc = _JSON.with_schema(schema) if schema else _JSON
+        self._session.put(key, payload, encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def subscribe(self, key: str, model: type[M], callback: Callable[[M, str], None]) -> zenoh.Subscriber:
+        """Call ``callback(msg, key)`` for every valid message on ``key`` (which may contain wildcards).
+
+        The callback runs on a Zenoh thread: keep it short, hand heavy work to another thread.
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            try:
+                msg = decode(model, sample.payload.to_bytes(), sample.encoding)
+            except ValueError as exc:
+                self.stats.reject(k, str(exc))
+                log.warning("rejected message", extra={"key": k, "error": str(exc)})
+                return
+            self.stats.inc_in()
+            try:
+                callback(msg, k)
+            except Exception as exc:
+                self.stats.error(f"subscriber {key}", repr(exc))
+                log.exception("subscriber callback failed", extra={"key": k})
+
+        return self._keep(self._session.declare_subscriber(key, on_sample))
+
+    # --- request / reply -----------------------------------------------------------------------
+    def queryable(
+        self, key: str, request_model: type[M], handler: Callable[[M, str], BaseModel | None]
+    ) -> zenoh.Queryable:
+        """Serve requests on ``key``: ``handler(request, key)`` returns the reply model.
+
+        An invalid request gets an error reply (``ErrorReply`` with code ``invalid_request``) and is
+        counted as rejected; a handler that raises ``ValueError`` gets ``bad_request`` with its message;
+        any other exception gets ``internal`` and is counted as an error. The service keeps running.
+        """
+
+        def on_query(query: zenoh.Query) -> None:
+            k = str(query.key_expr)
+            raw = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                req = decode(request_model, raw, query.encoding if query.payload is not None else None)
+            except ValueError as exc:
+                self.stats.reject(k, str(exc))
+                log.warning("rejected request", extra={"key": k, "error": str(exc)})
+                self._reply_error(query, "invalid_request", str(exc))
+                return
+            self.stats.inc_in()
+            try:
+                reply = handler(req, k)
+            except ValueError as exc:
+                self._reply_error(query, "bad_request", str(exc))
+                return
+            except Exception as exc:
+                self.stats.error(f"queryable {key}", repr(exc))
+                log.exception("query handler failed", extra={"key": k})
+                self._reply_error(query, "internal", repr(exc))
+                return
+            if reply is not None:
+                query.reply(
+                    query.key_expr,
+                    encode(reply),
+                    encoding=encoding_for(reply),
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
+                self.stats.inc_out()
+
+        return self._keep(self._session.declare_queryable(key, on_query))
+
+    def _reply_error(self, query: zenoh.Query, code: str, detail: str) -> None:
+        err = ErrorReply(error=code, detail=detail[:2000])
+        try:
+            query.reply_err(encode(err), encoding=encoding_for(err))
+        except Exception:  # the requester may have gone; nothing to tell it
+            log.debug("could not send error reply", exc_info=True)
+
+    def querier(self, key: str, timeout_s: float | None = None) -> Querier:
+        t = timeout_s or self.settings.query_timeout_s
+        q = self._session.declare_querier(
+            key,
+            timeout=t,
+            target=zenoh.QueryTarget.BEST_MATCHING,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+        return self._keep(Querier(self, key, q, t))
+
+    def request(self, key: str, msg: BaseModel | None, reply_model: type[R], timeout_s: float | None = None) -> R:
+        """Send one request and return the first reply, validated as ``reply_model``.
+
+        Raises :class:`NoResponder`, :class:`RequestTimeout`, :class:`RemoteError` (the responder
+        refused, with its reason) or :class:`InvalidReply`.
+        """
+        t = timeout_s or self.settings.query_timeout_s
+        kwargs = {"payload": encode(msg), "encoding": encoding_for(msg)} if msg is not None else {}
+        replies = self._session.get(
+            key, timeout=t, congestion_control=zenoh.CongestionControl.BLOCK, **kwargs
+        )
+        self.stats.inc_out()
+        return self._first_reply(key, replies, reply_model, t)
+
+    def request_all(
+        self, key: str, msg: BaseModel | None, reply_model: type[R], timeout_s: float | None = None
+    ) -> list[tuple[str, R | BusError]]:
+        """Send one request to every matching queryable; each reply is a model or the error it was."""
+        t = timeout_s or self.settings.query_timeout_s
+        kwargs = {"payload": encode(msg), "encoding": encoding_for(msg)} if msg is not None else {}
+        replies = self._session.get(
+            key,
+            timeout=t,
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            **kwargs,
+        )
+        out: list[tuple[str, R | BusError]] = []
+        for reply in replies:
+            if reply.ok is not None:
+                k = str(reply.ok.key_expr)
+                try:
+                    out.append((k, decode(reply_model, reply.ok.payload.to_bytes(), reply.ok.encoding)))
+                except ValueError as exc:
+                    out.append((k, InvalidReply(str(exc))))
+            else:
+                out.append(("", self._error_from(key, reply.err)))
+        return out
+
+    def _first_reply(self, key: str, replies, reply_model: type[R], timeout_s: float) -> R:
+        for reply in replies:
+            if reply.ok is not None:
+                try:
+                    msg = decode(reply_model, reply.ok.payload.to_bytes(), reply.ok.encoding)
+                except ValueError as exc:
+                    raise InvalidReply(f"{key}: {exc}") from None
+                self.stats.inc_in()
+                return msg
+            raise self._error_from(key, reply.err, timeout_s)
+        raise NoResponder(f"no queryable answers on {key}")
+
+    @staticmethod
+    def _error_from(key: str, err: zenoh.ReplyError, timeout_s: float | None = None) -> BusError:
+        raw = err.payload.to_bytes()
+        try:
+            e = ErrorReply.model_validate_json(raw)
+            return RemoteError(key, e.error, e.detail)
+        except ValidationError:
+            text = raw.decode(errors="replace")
+            if "timeout" in text.lower():
+                return RequestTimeout(f"no reply on {key} within {timeout_s} s")
+            return BusError(f"{key}: {text}")
+
+    # --- liveliness ----------------------------------------------------------------------------
+    def declare_token(self, key: str) -> zenoh.LivelinessToken:
+        return self._keep(self._session.liveliness().declare_token(key))
+
+    def alive(self, key_expr: str, timeout_s: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens currently declared under ``key_expr``."""
+        replies = self._session.liveliness().get(key_expr, timeout=timeout_s)
+        return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+    def watch_liveliness(
+        self,
+        key_expr: str,
+        on_join: Callable[[str], None] | None = None,
+        on_leave: Callable[[str], None] | None = None,
+        history: bool = True,
+    ) -> zenoh.Subscriber:
+        """Call ``on_join(key)`` / ``on_leave(key)`` as tokens under ``key_expr`` appear and vanish."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            k = str(sample.key_expr)
+            try:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    if on_join:
+                        on_join(k)
+                elif on_leave:
+                    on_leave(k)
+            except Exception as exc:
+                self.stats.error(f"liveliness {key_expr}", repr(exc))
+                log.exception("liveliness callback failed", extra={"key": k})
+
+        return self._keep(self._session.liveliness().declare_subscriber(key_expr, on_sample, history=history))

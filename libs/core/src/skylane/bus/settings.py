@@ -1,0 +1,57 @@
+"""Bus settings: how a service joins the Zenoh network."""
+
+from __future__ import annotations
+
+import json
+from enum import Enum
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+#: The launcher's router listens here; local services connect to it.
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class BusMode(str, Enum):
+    peer = "peer"
+    client = "client"
+    router = "router"
+
+
+class BusSettings(BaseSettings):
+    """Zenoh session settings. Environment: ``SKYLANE_BUS_MODE``, ``SKYLANE_BUS_CONNECT`` (JSON list or
+    comma-separated), ``SKYLANE_BUS_LISTEN``, ``SKYLANE_BUS_CONFIG_FILE`` (a Zenoh JSON5 file, which then
+    wins over everything else; ``ZENOH_CONFIG`` is honoured too)."""
+
+    model_config = SettingsConfigDict(env_prefix="SKYLANE_BUS_", extra="forbid")
+
+    mode: BusMode = Field(default=BusMode.peer, description="peer (local default), client (to zenohd), router.")
+    connect: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER_ENDPOINT], description="Endpoints to dial.")
+    listen: list[str] | None = Field(
+        default=None,
+        description="Endpoints to listen on. None: peers listen on a random loopback port, clients on none.",
+    )
+    config_file: Path | None = Field(default=None, description="Zenoh JSON5 config file; overrides the fields above.")
+    lease_ms: int = Field(default=2000, ge=500, description="Link lease: how fast a frozen peer is declared dead.")
+    query_timeout_s: float = Field(default=5.0, gt=0, description="Default timeout of a request.")
+
+    def zenoh_json5(self) -> str:
+        """The session config as JSON5 text (JSON is valid JSON5)."""
+        if self.config_file is not None:
+            return Path(self.config_file).read_text()
+        listen = self.listen
+        if listen is None:
+            listen = ["tcp/127.0.0.1:0"] if self.mode is BusMode.peer else []
+        cfg: dict = {
+            "mode": self.mode.value,
+            "connect": {"endpoints": list(self.connect)},
+            "listen": {"endpoints": list(listen)},
+            "scouting": {"multicast": {"enabled": False}},
+            "transport": {"link": {"tx": {"lease": self.lease_ms}}},
+        }
+        if self.mode is BusMode.client:
+            # A client that cannot reach its router should keep trying rather than fail the service at start.
+            cfg["connect"]["timeout_ms"] = -1
+            cfg["connect"]["exit_on_failure"] = False
+        return json.dumps(cfg)

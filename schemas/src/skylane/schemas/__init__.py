@@ -1,0 +1,47 @@
+"""Skylane's message contract: pydantic v2 models (the source of truth) and Zenoh key expressions."""
+
+from . import keys
+from .agent import (
+    ActionBatch,
+    AgentAssignment,
+    LlmExchange,
+    Maneuver,
+    ObservationBatch,
+    Reflection,
+    RewardBatch,
+    RewardVector,
+    SemanticDirective,
+    UavAction,
+)
+from .agent_config import AgentConfig, BackendKind, HapsConfig, LlmConfig, RewardConfig, TeleSelector
+from .base import HAPS_NODE_ID, SCHEMA_VERSION, EpisodeMessage, Message, Model, TickMessage
+from .channel_config import AerialScenario, ChannelConfig, FullNodePolicy, LosMode
+from .episode import EpisodeAck, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop
+from .haps import HapsActionKind, HapsDecision, HapsDirective, HapsMetaObservation, HapsUserState
+from .health import HealthQuery, HealthReport, HealthStatus
+from .memory import (
+    MemoryHit,
+    MemoryInsert,
+    MemoryInsertReply,
+    MemoryPoolReply,
+    MemoryPoolRequest,
+    MemoryQuery,
+    MemoryRecord,
+    MemoryResult,
+)
+from .network import (
+    ChannelInfo,
+    ChannelReset,
+    ChannelStepRequest,
+    Denial,
+    DenialReason,
+    ErrorReply,
+    NetworkState,
+    TeleAction,
+    TeleKind,
+)
+from .scenario import EpisodeMode, ScenarioConfig
+from .sim_config import NoFlyZone, PhysicsBackend, SimConfig
+from .world import DroneModel, Neighbour, UavKinematics, UavObservation, WorldState
+
+__all__ = [name for name in dir() if not name.startswith("_")]

@@ -1,0 +1,48 @@
+"""Base classes shared by every message on the bus.
+
+Every message carries ``schema_version``; messages that belong to an episode also carry
+``episode_id`` and, where they refer to a moment of simulated time, ``tick``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+SCHEMA_VERSION = "1.0"
+
+#: Episode ids appear inside Zenoh key expressions, so they must not contain ``/``, ``*``, ``$`` or ``#``.
+EpisodeId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="Episode id, safe inside a key expression.")]
+Tick = Annotated[int, Field(ge=0, description="Base slot index k; one tick = T_fast seconds of simulated time.")]
+UavId = Annotated[int, Field(ge=0, description="UAV index 0..M-1 within an episode.")]
+Vec3 = tuple[float, float, float]
+Vec4 = tuple[float, float, float, float]
+
+#: Node ids: terrestrial base stations are 0..B-1, the HAPS is -1 (independent of B).
+HAPS_NODE_ID = -1
+NodeId = Annotated[int, Field(ge=-1, description="Serving node: 0..B-1 = terrestrial BS, -1 = HAPS.")]
+
+
+class Model(BaseModel):
+    """Strict pydantic base: unknown fields and non-finite floats are refused."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, populate_by_name=True)
+
+
+class Message(Model):
+    """Anything that crosses the bus."""
+
+    schema_version: Literal["1.0"] = SCHEMA_VERSION
+
+
+class EpisodeMessage(Message):
+    """A message that belongs to one episode."""
+
+    episode_id: EpisodeId
+
+
+class TickMessage(EpisodeMessage):
+    """A message that belongs to one tick of one episode."""
+
+    tick: Tick

@@ -1,0 +1,43 @@
+"""Episode control and status."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from pydantic import Field
+
+from .base import EpisodeMessage, Message
+from .scenario import ScenarioConfig
+
+
+class EpisodeState(str, Enum):
+    queued = "queued"
+    running = "running"
+    completed = "completed"
+    failed = "failed"
+    stopped = "stopped"
+    interrupted = "interrupted"
+
+
+class EpisodeStart(EpisodeMessage):
+    scenario: ScenarioConfig
+    runs_dir: str = Field(default="runs", description="Artifacts go to <runs_dir>/<episode_id>/.")
+
+
+class EpisodeStop(EpisodeMessage):
+    reason: str = "stopped by request"
+
+
+class EpisodeStatus(EpisodeMessage):
+    state: EpisodeState
+    tick: int = Field(default=0, ge=0)
+    total_ticks: int = Field(default=0, ge=0)
+    reason: str = ""
+    metrics: dict = Field(default_factory=dict, description="Live metrics so far (final ones when finished).")
+    events: list[str] = Field(default_factory=list, description="Notable events (host lost, reassignment, ...).")
+
+
+class EpisodeAck(Message):
+    episode_id: str
+    accepted: bool
+    detail: str = ""

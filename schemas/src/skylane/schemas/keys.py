@@ -1,0 +1,127 @@
+"""The one catalogue of Zenoh key expressions. Every service builds its keys here.
+
+Layout::
+
+    skylane/alive/<service>/<instance>            liveliness token of a running service
+    skylane/health/<service>/<instance>           queryable: HealthReport
+    skylane/ctl/episode/start|stop                queryables on the sim (the episode clock)
+    skylane/ep/<episode>/status                   pub: EpisodeStatus (progress)
+    skylane/ep/<episode>/world                    pub: WorldState per tick
+    skylane/ep/<episode>/net                      pub: NetworkState per tick
+    skylane/ep/<episode>/channel/<op>             queryables on the channel (reset, step, apply, info)
+    skylane/ep/<episode>/haps/<op>                queryables on haps-meta (reset, decide)
+    skylane/ep/<episode>/host/<host>/<op>         queryables on a uav-agent host (assign, act, reward)
+    skylane/ep/<episode>/uav/<id>/obs|action      real-time mode, per UAV
+    skylane/ep/<episode>/events/<kind>            pub: reflections, LLM exchanges, handovers
+    skylane/memory/<op>                           queryables on memory-store (insert, query, count, clear, export)
+
+Per-episode keys sit under ``skylane/ep/<episode>`` so episodes are isolated by prefix and a
+recorder can subscribe to ``skylane/ep/<episode>/**``.
+"""
+
+from __future__ import annotations
+
+ROOT = "skylane"
+
+
+def _seg(value: str | int, what: str) -> str:
+    s = str(value)
+    if not s or any(c in s for c in "/*$#?"):
+        raise ValueError(f"{what} {s!r} cannot be used in a key expression")
+    return s
+
+
+def alive(service: str, instance: str) -> str:
+    return f"{ROOT}/alive/{_seg(service, 'service')}/{_seg(instance, 'instance')}"
+
+
+def alive_all(service: str | None = None) -> str:
+    return f"{ROOT}/alive/{_seg(service, 'service')}/*" if service else f"{ROOT}/alive/**"
+
+
+def health(service: str, instance: str) -> str:
+    return f"{ROOT}/health/{_seg(service, 'service')}/{_seg(instance, 'instance')}"
+
+
+def health_all(service: str | None = None) -> str:
+    return f"{ROOT}/health/{_seg(service, 'service')}/*" if service else f"{ROOT}/health/**"
+
+
+def parse_alive(key: str) -> tuple[str, str]:
+    """(service, instance) of a liveliness key."""
+    parts = key.split("/")
+    if len(parts) != 4 or parts[0] != ROOT or parts[1] != "alive":
+        raise ValueError(f"not a liveliness key: {key!r}")
+    return parts[2], parts[3]
+
+
+def ctl(op: str) -> str:
+    return f"{ROOT}/ctl/episode/{_seg(op, 'op')}"
+
+
+def episode(ep: str) -> str:
+    return f"{ROOT}/ep/{_seg(ep, 'episode')}"
+
+
+def episode_all(ep: str) -> str:
+    return f"{episode(ep)}/**"
+
+
+def status(ep: str) -> str:
+    return f"{episode(ep)}/status"
+
+
+def status_all() -> str:
+    return f"{ROOT}/ep/*/status"
+
+
+def world(ep: str) -> str:
+    return f"{episode(ep)}/world"
+
+
+def net(ep: str) -> str:
+    return f"{episode(ep)}/net"
+
+
+def channel(ep: str, op: str) -> str:
+    return f"{episode(ep)}/channel/{_seg(op, 'op')}"
+
+
+def channel_any(op: str) -> str:
+    return f"{ROOT}/ep/*/channel/{_seg(op, 'op')}"
+
+
+def haps(ep: str, op: str) -> str:
+    return f"{episode(ep)}/haps/{_seg(op, 'op')}"
+
+
+def haps_any(op: str) -> str:
+    return f"{ROOT}/ep/*/haps/{_seg(op, 'op')}"
+
+
+def host(ep: str, host_id: str, op: str) -> str:
+    return f"{episode(ep)}/host/{_seg(host_id, 'host')}/{_seg(op, 'op')}"
+
+
+def host_any(host_id: str, op: str) -> str:
+    return f"{ROOT}/ep/*/host/{_seg(host_id, 'host')}/{_seg(op, 'op')}"
+
+
+def uav(ep: str, uav_id: int, kind: str) -> str:
+    return f"{episode(ep)}/uav/{_seg(uav_id, 'uav id')}/{_seg(kind, 'kind')}"
+
+
+def events(ep: str, kind: str) -> str:
+    return f"{episode(ep)}/events/{_seg(kind, 'kind')}"
+
+
+def memory(op: str) -> str:
+    return f"{ROOT}/memory/{_seg(op, 'op')}"
+
+
+def episode_of(key: str) -> str | None:
+    """The episode id inside a per-episode key, else None."""
+    parts = key.split("/")
+    if len(parts) >= 3 and parts[0] == ROOT and parts[1] == "ep":
+        return parts[2]
+    return None

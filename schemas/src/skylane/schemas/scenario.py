@@ -1,0 +1,50 @@
+"""A scenario: everything needed to reproduce an episode from (config, seed)."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+
+import yaml
+from pydantic import Field, model_validator
+
+from .agent_config import AgentConfig, HapsConfig, RewardConfig
+from .base import Model
+from .channel_config import ChannelConfig
+from .sim_config import SimConfig
+
+
+class EpisodeMode(str, Enum):
+    lockstep = "lockstep"
+    realtime = "realtime"
+
+
+class ScenarioConfig(Model):
+    name: str = Field(default="default", pattern=r"^[A-Za-z0-9_.-]{1,64}$")
+    description: str = ""
+    n_uavs: int = Field(default=10, ge=1, le=1000, description="M.")
+    seed: int = 0
+    duration_s: float = Field(default=60.0, gt=0, description="Simulated flight time.")
+    mode: EpisodeMode = EpisodeMode.lockstep
+    speed_factor: float = Field(default=1.0, gt=0, description="Real-time mode: simulated seconds per wall second.")
+    sim: SimConfig = Field(default_factory=SimConfig)
+    channel: ChannelConfig = Field(default_factory=ChannelConfig)
+    agents: AgentConfig = Field(default_factory=AgentConfig)
+    haps: HapsConfig = Field(default_factory=HapsConfig)
+    rewards: RewardConfig = Field(default_factory=RewardConfig)
+
+    @model_validator(mode="after")
+    def _duration_whole_ticks(self) -> ScenarioConfig:
+        ticks = self.duration_s * self.sim.decision_hz
+        if abs(ticks - round(ticks)) > 1e-6:
+            raise ValueError(f"duration_s ({self.duration_s}) must be a whole number of ticks of {self.sim.tick_s} s")
+        return self
+
+    @property
+    def n_ticks(self) -> int:
+        return round(self.duration_s * self.sim.decision_hz)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> ScenarioConfig:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+        return cls.model_validate(data)

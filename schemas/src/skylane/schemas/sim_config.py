@@ -1,0 +1,57 @@
+"""Physical world and sim settings (part of the scenario). Owner: the sim service."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from pydantic import Field, model_validator
+
+from .base import Model
+
+
+class PhysicsBackend(str, Enum):
+    pybullet = "pybullet"
+    vectorized = "vectorized"
+
+
+class NoFlyZone(Model):
+    """A static vertical cylinder from the ground up to ``height_m``."""
+
+    center_xy_m: tuple[float, float]
+    radius_m: float = Field(gt=0)
+    height_m: float = Field(default=300.0, gt=0)
+
+
+class SimConfig(Model):
+    backend: PhysicsBackend = Field(default=PhysicsBackend.pybullet, description="Physics backend.")
+    physics_hz: int = Field(default=240, gt=0, description="Physics integration rate.")
+    decision_hz: int = Field(default=20, gt=0, description="Decision rate = 1/T_fast.")
+    airspace_m: tuple[float, float, float] = Field(default=(1000.0, 1000.0, 300.0), description="x, y, z extent.")
+    no_fly_zones: list[NoFlyZone] = Field(
+        default_factory=lambda: [NoFlyZone(center_xy_m=(500.0, 500.0), radius_m=60.0, height_m=300.0)]
+    )
+    d_safe_m: float = Field(default=5.0, gt=0, description="Minimum separation; closer pairs count as collisions.")
+    perception_radius_m: float = Field(default=60.0, gt=0, description="Neighbours within this range are observed.")
+    altitude_band_m: tuple[float, float] = Field(default=(100.0, 300.0), description="Corridor altitudes.")
+    target_radius_m: float = Field(default=10.0, gt=0, description="A mission completes within this distance.")
+    position_noise_std_m: float = Field(default=0.5, ge=0)
+    velocity_noise_std_mps: float = Field(default=0.1, ge=0)
+    attitude_noise_std_rad: float = Field(default=0.005, ge=0)
+    rate_noise_std_radps: float = Field(default=0.01, ge=0)
+    rpm_noise_std: float = Field(default=5.0, ge=0)
+
+    @model_validator(mode="after")
+    def _substeps_integral(self) -> SimConfig:
+        if self.physics_hz % self.decision_hz:
+            raise ValueError(
+                f"physics_hz ({self.physics_hz}) must be a multiple of decision_hz ({self.decision_hz})"
+            )
+        return self
+
+    @property
+    def tick_s(self) -> float:
+        return 1.0 / self.decision_hz
+
+    @property
+    def substeps(self) -> int:
+        return self.physics_hz // self.decision_hz
