@@ -8,7 +8,8 @@ from pydantic import Field
 
 from .base import Model, TickMessage, UavId, Vec3, Vec4
 from .network import TeleAction
-from .world import UavObservation
+from .scenario import ScenarioConfig
+from .world import DroneModel, UavObservation
 
 
 class Maneuver(str, Enum):
@@ -85,15 +86,14 @@ class LlmExchange(TickMessage):
 
 
 class AgentAssignment(TickMessage):
-    """Sim → agent host at episode start (or on reassignment): which UAVs it flies, and how."""
+    """Sim → agent host at episode start (or on reassignment mid-episode): which UAVs it flies, and how."""
 
     host_id: str
     uav_ids: list[UavId]
-    drone: dict = Field(description="DroneModel fields.")
+    drone: DroneModel
     targets_m: list[Vec3] = Field(description="Mission targets of the assigned UAVs, same order as uav_ids.")
     n_bs: int = Field(ge=0)
-    agent_config: dict = Field(default_factory=dict, description="AgentConfig fields.")
-    seed: int
+    scenario: ScenarioConfig
 
 
 class ObservationBatch(TickMessage):
@@ -106,12 +106,3 @@ class ActionBatch(TickMessage):
     actions: list[UavAction]
     reflections: list[Reflection] = Field(default_factory=list)
     exchanges: list[LlmExchange] = Field(default_factory=list)
-
-
-class RewardBatch(TickMessage):
-    """Sim → agent host after tick k: the rewards its UAVs earned (for learning and reflection)."""
-
-    uav_ids: list[UavId]
-    rewards: list[RewardVector]
-    terminated: list[bool]
-

@@ -13,7 +13,9 @@ from pydantic import BaseModel, ConfigDict, Field
 SCHEMA_VERSION = "1.0"
 
 #: Episode ids appear inside Zenoh key expressions, so they must not contain ``/``, ``*``, ``$`` or ``#``.
-EpisodeId = Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="Episode id, safe inside a key expression.")]
+EpisodeId = Annotated[
+    str, Field(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="Episode id, safe inside a key expression.")
+]
 Tick = Annotated[int, Field(ge=0, description="Base slot index k; one tick = T_fast seconds of simulated time.")]
 UavId = Annotated[int, Field(ge=0, description="UAV index 0..M-1 within an episode.")]
 Vec3 = tuple[float, float, float]

@@ -6,7 +6,7 @@ from enum import Enum
 
 from pydantic import Field
 
-from .base import EpisodeMessage, Message
+from .base import EpisodeMessage, Message, TickMessage
 from .scenario import ScenarioConfig
 
 
@@ -41,3 +41,7 @@ class EpisodeAck(Message):
     episode_id: str
     accepted: bool
     detail: str = ""
+
+
+class TickRequest(TickMessage):
+    """A request whose only content is (episode, tick), e.g. 'give me the HAPS meta-observation for k'."""

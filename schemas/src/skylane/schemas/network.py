@@ -7,6 +7,7 @@ from enum import Enum
 from pydantic import Field, model_validator
 
 from .base import Model, NodeId, TickMessage, UavId, Vec3
+from .channel_config import ChannelConfig
 
 
 class TeleKind(str, Enum):
@@ -84,8 +85,8 @@ class ChannelReset(TickMessage):
     """Reset the channel's per-episode state (tick = 0)."""
 
     n_uavs: int = Field(ge=1)
-    seed: int
-    channel_config: dict = Field(default_factory=dict, description="ChannelConfig fields overriding the defaults.")
+    seed: int = Field(description="Seeds fading, shadowing and LoS draws for the whole episode.")
+    config: ChannelConfig = Field(default_factory=ChannelConfig)
 
 
 class ChannelInfo(TickMessage):

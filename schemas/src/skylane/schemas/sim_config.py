@@ -43,9 +43,7 @@ class SimConfig(Model):
     @model_validator(mode="after")
     def _substeps_integral(self) -> SimConfig:
         if self.physics_hz % self.decision_hz:
-            raise ValueError(
-                f"physics_hz ({self.physics_hz}) must be a multiple of decision_hz ({self.decision_hz})"
-            )
+            raise ValueError(f"physics_hz ({self.physics_hz}) must be a multiple of decision_hz ({self.decision_hz})")
         return self
 
     @property

@@ -24,7 +24,6 @@ from typing import TypeVar
 
 import zenoh
 from pydantic import BaseModel, ValidationError
-
 from skylane.schemas.network import ErrorReply
 
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
@@ -261,9 +260,7 @@ class Bus:
         """
         t = timeout_s or self.settings.query_timeout_s
         kwargs = {"payload": encode(msg), "encoding": encoding_for(msg)} if msg is not None else {}
-        replies = self._session.get(
-            key, timeout=t, congestion_control=zenoh.CongestionControl.BLOCK, **kwargs
-        )
+        replies = self._session.get(key, timeout=t, congestion_control=zenoh.CongestionControl.BLOCK, **kwargs)
         self.stats.inc_out()
         return self._first_reply(key, replies, reply_model, t)
 

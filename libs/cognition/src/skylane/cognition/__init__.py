@@ -1,0 +1,1 @@
+"""skylane.cognition: policy backends, prompts and the memory interface shared by the UAV and HAPS tiers."""

@@ -1,0 +1,5 @@
+"""The ``skylane`` command line."""
+
+from .app import app
+
+__all__ = ["app"]

@@ -1,0 +1,3 @@
+from skylane.cli.app import app
+
+app()

@@ -1,0 +1,156 @@
+"""The local launcher: every service as its own OS process on loopback, around one router session.
+
+It is the local twin of ``compose.yaml``: both start services the same way (``python -m
+skylane.<service>``), so there is one way to start a service.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from skylane.bus import Bus, BusMode, BusSettings
+from skylane.schemas import HealthQuery, HealthReport, keys
+
+log = logging.getLogger("skylane.launcher")
+
+#: Start order: what others call first. The sim (the episode clock) and the gateway come last.
+SERVICES: tuple[str, ...] = ("memory-store", "channel", "haps-meta", "uav-agent", "sim", "gateway")
+
+
+def module_of(service: str) -> str:
+    return f"skylane.{service.replace('-', '_')}"
+
+
+@dataclass
+class Child:
+    service: str
+    instance: str
+    proc: subprocess.Popen
+    log_path: Path
+
+
+@dataclass
+class Launcher:
+    """Start, watch and stop a local stack. Use as a context manager."""
+
+    services: tuple[str, ...] = SERVICES
+    router_endpoint: str = "tcp/127.0.0.1:7447"
+    log_dir: Path = Path("runs/logs")
+    env: dict[str, str] = field(default_factory=dict)
+    replicas: dict[str, int] = field(default_factory=dict)
+    children: list[Child] = field(default_factory=list)
+    bus: Bus | None = None
+
+    def __enter__(self) -> Launcher:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------------------------------
+    def start(self, ready_timeout_s: float = 60.0) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.bus = Bus(BusSettings(mode=BusMode.router, listen=[self.router_endpoint], connect=[]), name="launcher")
+        try:
+            for svc in self.services:
+                for i in range(self.replicas.get(svc, 1)):
+                    self.spawn(svc, f"{svc}-{i}")
+            self.wait_ready(ready_timeout_s)
+        except BaseException:
+            self.stop()
+            raise
+
+    def spawn(self, service: str, instance: str, extra_env: dict[str, str] | None = None) -> Child:
+        env = {
+            **os.environ,
+            **self.env,
+            **(extra_env or {}),
+            "SKYLANE_INSTANCE": instance,
+            "SKYLANE_BUS_MODE": "peer",
+            "SKYLANE_BUS_CONNECT": json.dumps([self.router_endpoint]),
+            "SKYLANE_PARENT_PID": str(os.getpid()),
+            "PYTHONUNBUFFERED": "1",
+        }
+        log_path = self.log_dir / f"{instance}.log"
+        fh = open(log_path, "ab")  # noqa: SIM115 - the child owns it for its whole life
+        proc = subprocess.Popen(
+            [sys.executable, "-m", module_of(service)],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+        )
+        fh.close()
+        child = Child(service, instance, proc, log_path)
+        self.children.append(child)
+        return child
+
+    def expected_tokens(self) -> set[str]:
+        return {keys.alive(c.service, c.instance) for c in self.children if c.proc.poll() is None}
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Block until every child's liveliness token is visible; fail fast if a child exits."""
+        assert self.bus is not None
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for c in self.children:
+                if c.proc.poll() is not None:
+                    tail = c.log_path.read_text(errors="replace")[-2000:]
+                    raise RuntimeError(f"{c.instance} exited with code {c.proc.returncode} at start:\n{tail}")
+            missing = self.expected_tokens() - set(self.bus.alive(keys.alive_all(), timeout_s=0.5))
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"services not live after {timeout_s} s: {sorted(missing)}")
+            time.sleep(0.1)
+
+    def health(self, timeout_s: float = 2.0) -> list[HealthReport]:
+        assert self.bus is not None
+        out = []
+        for _key, rep in self.bus.request_all(keys.health_all(), HealthQuery(), HealthReport, timeout_s):
+            if isinstance(rep, HealthReport):
+                out.append(rep)
+        return sorted(out, key=lambda r: (r.service, r.instance))
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        for c in self.children:
+            if c.proc.poll() is None:
+                c.proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for c in self.children:
+            try:
+                c.proc.wait(timeout=max(0.05, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("child did not stop in time; killing", extra={"instance": c.instance})
+                c.proc.kill()
+                c.proc.wait()
+        self.children.clear()
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+
+
+def run_until_signal(launcher: Launcher, on_ready=None) -> int:
+    """Start the stack, call ``on_ready``, wait for Ctrl-C / SIGTERM or a dying child, stop everything."""
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    with launcher:
+        if on_ready:
+            on_ready(launcher)
+        while not stop.wait(0.5):
+            dead = [c for c in launcher.children if c.proc.poll() is not None]
+            if dead:
+                log.error("a service exited", extra={"instance": dead[0].instance, "code": dead[0].proc.returncode})
+                return 1
+    return 0

@@ -1,0 +1,1 @@
+"""skylane.channel: Radio links, associations, quotas and HAPS capacity: the network side of the world."""

@@ -1,0 +1,3 @@
+from skylane.channel.service import main
+
+raise SystemExit(main())

@@ -1,0 +1,18 @@
+"""The channel service process: settings and bus wiring around the library."""
+
+from __future__ import annotations
+
+from pydantic_settings import SettingsConfigDict
+from skylane.runtime import Service, ServiceSettings, run_service
+
+
+class ChannelSettings(ServiceSettings):
+    model_config = SettingsConfigDict(env_prefix="SKYLANE_CHANNEL_", extra="forbid", env_nested_delimiter="__")
+
+
+class ChannelService(Service):
+    name = "channel"
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_service(ChannelService, ChannelSettings, argv)

@@ -1,0 +1,1 @@
+"""skylane.gateway: REST API for episodes, the episode registry, and the Rerun recorder."""

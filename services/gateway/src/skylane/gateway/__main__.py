@@ -1,0 +1,3 @@
+from skylane.gateway.service import main
+
+raise SystemExit(main())

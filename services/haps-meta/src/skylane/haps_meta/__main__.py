@@ -1,0 +1,3 @@
+from skylane.haps_meta.service import main
+
+raise SystemExit(main())

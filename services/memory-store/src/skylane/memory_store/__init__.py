@@ -1,0 +1,1 @@
+"""skylane.memory_store: Episodic vector memory for both tiers (SQLite + FAISS)."""

@@ -1,0 +1,3 @@
+from skylane.memory_store.service import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""skylane.sim: Physics (PyBullet or vectorized numpy) and the episode clock."""

@@ -1,0 +1,3 @@
+from skylane.sim.service import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""skylane.uav_agent: UAV edge agents (a pool per process): directive, motion decoder, DDQN handover, reflection."""

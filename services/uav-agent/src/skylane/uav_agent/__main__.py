@@ -1,0 +1,3 @@
+from skylane.uav_agent.service import main
+
+raise SystemExit(main())
