@@ -24,6 +24,7 @@ from typing import TypeVar
 
 import zenoh
 from pydantic import BaseModel, ValidationError
+
 from skylane.schemas.network import ErrorReply
 
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout

@@ -12,6 +12,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 from rich.table import Table
+
 from skylane.bus import DEFAULT_ROUTER_ENDPOINT, Bus, BusSettings
 from skylane.schemas import HealthQuery, HealthReport, keys
 

@@ -25,6 +25,7 @@ from typing import ClassVar, TypeVar
 
 from pydantic import AliasChoices, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
 from skylane.bus import Bus, BusSettings
 from skylane.schemas import HealthQuery, HealthReport, HealthStatus, keys
 

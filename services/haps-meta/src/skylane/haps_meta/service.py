@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pydantic_settings import SettingsConfigDict
+
 from skylane.runtime import Service, ServiceSettings, run_service
 
 

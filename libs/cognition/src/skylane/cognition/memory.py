@@ -1,0 +1,90 @@
+"""The agents' memory interface, and an in-process exact implementation.
+
+Both tiers keep episodic pools of (o, a, R, o', c) records with an embedding φ(o) and retrieve the top-K
+by Euclidean distance. The memory-store service serves the same interface over the bus
+(:class:`skylane.cognition.memory_client.BusMemory`); :class:`InProcessMemory` is the same semantics
+in one process, used when no memory-store runs (fast sweeps, unit tests).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Protocol
+
+import numpy as np
+
+from skylane.schemas import MemoryHit, MemoryRecord
+
+
+class Memory(Protocol):
+    def insert(self, pool: str, records: list[MemoryRecord]) -> int:
+        """Append records; return the pool's size after the insert."""
+        ...
+
+    def query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
+        """The k nearest records by Euclidean distance, nearest first (fewer if the pool is smaller)."""
+        ...
+
+    def count(self, pool: str) -> int: ...
+
+    def clear(self, pool: str) -> None: ...
+
+
+class InProcessMemory:
+    """Exact top-K over a numpy matrix per pool. Thread-safe."""
+
+    def __init__(self) -> None:
+        self._vecs: dict[str, np.ndarray] = {}
+        self._n: dict[str, int] = {}
+        self._recs: dict[str, list[MemoryRecord]] = {}
+        self._lock = threading.Lock()
+
+    def insert(self, pool: str, records: list[MemoryRecord]) -> int:
+        if not records:
+            return self.count(pool)
+        new = np.asarray([r.embedding for r in records], dtype=np.float32)
+        with self._lock:
+            if pool in self._vecs and self._vecs[pool].shape[1] != new.shape[1]:
+                raise ValueError(
+                    f"pool {pool!r} holds embeddings of dimension {self._vecs[pool].shape[1]}, got {new.shape[1]}"
+                )
+            buf = self._vecs.get(pool)
+            n = self._n.get(pool, 0)
+            if buf is None or n + len(new) > len(buf):
+                cap = max(1024, 2 * (n + len(new)))
+                grown = np.empty((cap, new.shape[1]), dtype=np.float32)
+                if buf is not None:
+                    grown[:n] = buf[:n]
+                buf = grown
+            buf[n : n + len(new)] = new
+            self._vecs[pool], self._n[pool] = buf, n + len(new)
+            self._recs.setdefault(pool, []).extend(records)
+            return self._n[pool]
+
+    def query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
+        if k <= 0:
+            raise ValueError(f"k must be ≥ 1, got {k}")
+        q = np.asarray(embedding, dtype=np.float32).reshape(-1)
+        with self._lock:
+            n = self._n.get(pool, 0)
+            if n == 0:
+                return []
+            mat = self._vecs[pool][:n]
+            if mat.shape[1] != q.shape[0]:
+                raise ValueError(f"pool {pool!r} holds embeddings of dimension {mat.shape[1]}, got {q.shape[0]}")
+            d2 = np.einsum("ij,ij->i", mat - q, mat - q)
+            kk = min(k, n)
+            idx = np.argpartition(d2, kk - 1)[:kk] if kk < n else np.arange(n)
+            idx = idx[np.lexsort((idx, d2[idx]))]  # nearest first; ties by insertion order
+            recs = self._recs[pool]
+            return [MemoryHit(distance=float(np.sqrt(max(d2[i], 0.0))), record=recs[i]) for i in idx]
+
+    def count(self, pool: str) -> int:
+        with self._lock:
+            return self._n.get(pool, 0)
+
+    def clear(self, pool: str) -> None:
+        with self._lock:
+            self._vecs.pop(pool, None)
+            self._n.pop(pool, None)
+            self._recs.pop(pool, None)

@@ -1,0 +1,8 @@
+# The paper's density sweep (Section "Scalability under Varying 3D Traffic Density"), M = 15.
+name: paper-m15
+description: "Paper density M = 15, rule-based reasoners, vectorized physics for fast sweeps."
+n_uavs: 15
+seed: 15
+duration_s: 60
+sim:
+  backend: vectorized
