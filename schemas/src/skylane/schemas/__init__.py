@@ -15,7 +15,7 @@ from .agent import (
 from .agent_config import AgentConfig, BackendKind, HapsConfig, LlmConfig, RewardConfig, TeleSelector
 from .base import HAPS_NODE_ID, SCHEMA_VERSION, EpisodeMessage, Message, Model, TickMessage
 from .channel_config import AerialScenario, ChannelConfig, FullNodePolicy, LosMode
-from .episode import EpisodeAck, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop, TickRequest
+from .episode import EpisodeAck, EpisodeQuery, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop, TickRequest
 from .haps import HapsActionKind, HapsDecision, HapsDirective, HapsMetaObservation, HapsUserState
 from .health import HealthQuery, HealthReport, HealthStatus
 from .memory import (

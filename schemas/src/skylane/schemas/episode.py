@@ -45,3 +45,7 @@ class EpisodeAck(Message):
 
 class TickRequest(TickMessage):
     """A request whose only content is (episode, tick), e.g. 'give me the HAPS meta-observation for k'."""
+
+
+class EpisodeQuery(EpisodeMessage):
+    """Ask the sim for the current EpisodeStatus of one episode (keys.ctl('status'))."""
