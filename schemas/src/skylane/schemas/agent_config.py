@@ -51,7 +51,14 @@ class AgentConfig(Model):
     memory_k: int = Field(default=5, ge=1, le=50)
     memory_fresh: bool = Field(default=False, description="Start from empty pools instead of accumulated memory.")
     llm_period_ticks: int = Field(default=20, ge=1, description="T_LLM / T_fast.")
-    decision_deadline_s: float = Field(default=2.0, gt=0, description="Lockstep: per-tick deadline for an action.")
+    decision_deadline_s: float = Field(
+        default=2.0, gt=0, description="Lockstep: deadline for a host's actions on a plain tick, seconds."
+    )
+    llm_decision_deadline_s: float = Field(
+        default=120.0,
+        gt=0,
+        description="Lockstep: deadline on LLM/HAPS ticks, when directives are refreshed (model latency), seconds.",
+    )
 
 
 class HapsConfig(Model):

@@ -265,6 +265,37 @@ class Bus:
         self.stats.inc_out()
         return self._first_reply(key, replies, reply_model, t)
 
+    def request_many(
+        self, requests: list[tuple[str, BaseModel]], reply_model: type[R], timeout_s: float | None = None
+    ) -> list[R | BusError]:
+        """Send several requests at once (to different responders) and collect one reply each.
+
+        All queries are in flight together, so N responders answer in about the time of the slowest one
+        rather than the sum. Each element is the validated reply or the error it was, in request order.
+        """
+        t = timeout_s or self.settings.query_timeout_s
+        pending = [
+            (
+                key,
+                self._session.get(
+                    key,
+                    payload=encode(msg),
+                    encoding=encoding_for(msg),
+                    timeout=t,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                ),
+            )
+            for key, msg in requests
+        ]
+        self.stats.inc_out(len(pending))
+        out: list[R | BusError] = []
+        for key, replies in pending:
+            try:
+                out.append(self._first_reply(key, replies, reply_model, t))
+            except BusError as exc:
+                out.append(exc)
+        return out
+
     def request_all(
         self, key: str, msg: BaseModel | None, reply_model: type[R], timeout_s: float | None = None
     ) -> list[tuple[str, R | BusError]]:
