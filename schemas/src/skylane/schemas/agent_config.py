@@ -67,6 +67,10 @@ class HapsConfig(Model):
     period_ticks: int = Field(default=100, ge=1, description="T_HAPS / T_fast.")
     memory: bool = True
     memory_k: int = Field(default=5, ge=1, le=50)
+    decision_deadline_s: float = Field(default=120.0, gt=0, description="Lockstep: deadline for a directive, s.")
+    reflection_threshold: float = Field(
+        default=-10.0, description="R_HAPS below this triggers a reflection (the HAPS tier's ρ_thresh)."
+    )
 
 
 class RewardConfig(Model):
