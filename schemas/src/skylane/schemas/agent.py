@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from .base import Model, TickMessage, UavId, Vec3, Vec4
 from .network import TeleAction
@@ -96,13 +96,38 @@ class AgentAssignment(TickMessage):
     scenario: ScenarioConfig
 
 
+class TeleHints(Model):
+    """What one UAV's modem measures besides its serving link: the inputs of the tele selector (DDQN/greedy).
+
+    A real UE reports neighbour-cell measurements and decodes broadcast load information, so this is
+    still that UAV's own partial view, not the global state.
+    """
+
+    best_sinr_db_per_bs: list[float] = Field(description="(B,) best-sector SINR this UAV would get from each BS.")
+    haps_sinr_db: float | None = Field(default=None, description="SINR of this UAV's HAPS link if it joined now.")
+    node_loads: list[int] = Field(default_factory=list, description="(B+1,) UAVs per node: BSs 0..B-1, then HAPS.")
+
+
 class ObservationBatch(TickMessage):
     """Lockstep: one request per agent host per tick carrying the observations of its UAVs."""
 
     observations: list[UavObservation]
+    tele_hints: list[TeleHints] | None = Field(
+        default=None, description="One per observation, same order (None: the selector sees only the serving link)."
+    )
+
+    @model_validator(mode="after")
+    def _hints_align(self) -> ObservationBatch:
+        if self.tele_hints is not None and len(self.tele_hints) != len(self.observations):
+            raise ValueError(f"tele_hints has {len(self.tele_hints)} entries for {len(self.observations)} observations")
+        return self
 
 
 class ActionBatch(TickMessage):
     actions: list[UavAction]
     reflections: list[Reflection] = Field(default_factory=list)
     exchanges: list[LlmExchange] = Field(default_factory=list)
+    outcomes: dict[str, int] = Field(
+        default_factory=dict, description="Directives decided in this batch by outcome kind (rule/valid/fallback/...)."
+    )
+    decision_latency_s: float = Field(default=0.0, ge=0, description="Wall time the host spent on this batch.")
