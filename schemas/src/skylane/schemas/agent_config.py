@@ -15,22 +15,48 @@ class BackendKind(str, Enum):
     openai = "openai"
 
 
+class OllamaApi(str, Enum):
+    generate = "generate"  # /api/generate: enforces `format` even with think=False (ollama#14645)
+    chat = "chat"  # /api/chat: with Qwen 3.5 and think=False the schema is silently ignored
+
+
+class OpenAiResponseFormat(str, Enum):
+    json_schema = "json_schema"  # {"type": "json_schema", "json_schema": {...}}: vLLM, SGLang, Ollama /v1
+    json_object = "json_object"  # {"type": "json_object", "schema": {...}}: llama-cpp-python's server
+
+
 class LlmConfig(Model):
-    """One tier's policy backend. ``rule`` needs no model; the others talk to a server."""
+    """One tier's policy backend. ``rule`` needs no model; the others talk to a server.
+
+    The LLM backends validate every answer; an invalid, refused, late or unreachable answer gets one
+    bounded retry, then the tier's rule decision (kind ``fallback``). See docs/llm.md.
+    """
 
     backend: BackendKind = BackendKind.rule
     model: str = Field(default="qwen3.5:9b", description="Model name on the server.")
-    base_url: str | None = Field(default=None, description="Server URL; default per backend (Ollama: :11434).")
+    base_url: str | None = Field(
+        default=None,
+        description="Server URL; default per backend (ollama: $OLLAMA_HOST or http://127.0.0.1:11434, "
+        "openai: http://127.0.0.1:8000/v1).",
+    )
     api_key_env: str = Field(default="SKYLANE_LLM_API_KEY", description="Environment variable holding the API key.")
     temperature: float = Field(default=0.0, ge=0, le=2)
     seed: int | None = None
     num_predict: int = Field(default=160, ge=1, description="Max generated tokens.")
     num_ctx: int = Field(default=4096, ge=256)
     keep_alive: str = "10m"
-    timeout_s: float = Field(default=30.0, gt=0)
-    max_concurrency: int = Field(default=8, ge=1)
-    cache: bool = True
+    timeout_s: float = Field(default=30.0, gt=0, description="Per-request timeout (always set).")
+    max_retries: int = Field(default=1, ge=0, le=3, description="Bounded retries after an invalid answer.")
+    max_concurrency: int = Field(default=8, ge=1, description="UAV decisions of one LLM tick in flight at once.")
+    cache: bool = Field(default=True, description="Serve identical (model, prompt, options) from cache at T=0.")
+    cache_size: int = Field(default=4096, ge=1)
     log_prompts: bool = True
+    prompt_version: str = Field(default="v1", pattern=r"^[A-Za-z0-9_.-]{1,32}$", description="prompts/<version>/.")
+    ollama_api: OllamaApi = OllamaApi.generate
+    openai_response_format: OpenAiResponseFormat = OpenAiResponseFormat.json_schema
+    rationale_max_chars: int = Field(
+        default=120, ge=0, le=200, description="Bound on free text in the LLM's schema (cut answers are invalid)."
+    )
 
 
 class TeleSelector(str, Enum):

@@ -36,6 +36,9 @@ class MemoryQuery(Message):
     pool: PoolName = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")
     embedding: list[float] = Field(min_length=1)
     k: int = Field(default=5, ge=1, le=100)
+    missing_ok: bool = Field(
+        default=False, description="An unknown pool answers no hits instead of an error (agents' first query)."
+    )
 
 
 class MemoryHit(Model):
@@ -49,9 +52,11 @@ class MemoryResult(Message):
 
 
 class MemoryPoolRequest(Message):
-    """count / clear / export of one pool."""
+    """count / clear / export of one pool. Export pages through the pool with offset/limit (insertion order)."""
 
     pool: PoolName = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    offset: int = Field(default=0, ge=0, description="Export: first record (0 = oldest).")
+    limit: int = Field(default=1000, ge=1, le=10000, description="Export: at most this many records per reply.")
 
 
 class MemoryPoolReply(Message):
