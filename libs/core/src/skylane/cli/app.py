@@ -114,3 +114,17 @@ def schemas(check: bool = typer.Option(False, help="Fail if schemas/json is stal
     from skylane.schemas.export import main
 
     raise typer.Exit(main(["--check"] if check else []))
+
+
+def _register_optional() -> None:
+    from . import episodes
+
+    episodes.register(app)
+    try:  # the training commands live with the agent (torch); absent when only the core is installed
+        from skylane.uav_agent.train import app as train_app
+    except ImportError:
+        return
+    app.add_typer(train_app, name="train")
+
+
+_register_optional()

@@ -1,19 +1,130 @@
-"""The sim service process: settings and bus wiring around the library."""
+"""The sim service: the episode clock. Starts, runs, stops and reports episodes over the bus.
+
+Control plane (see skylane.schemas.keys): ``skylane/ctl/episode/start`` (EpisodeStart → EpisodeAck),
+``.../stop`` (EpisodeStop → EpisodeAck), ``.../status`` (EpisodeQuery → EpisodeStatus). Each episode
+runs in its own thread; several can run at once, isolated by their key prefix.
+"""
 
 from __future__ import annotations
 
+import logging
+import threading
+from pathlib import Path
+
+from pydantic import Field
 from pydantic_settings import SettingsConfigDict
 
+from skylane.bus import Bus
 from skylane.runtime import Service, ServiceSettings, run_service
+from skylane.schemas import EpisodeAck, EpisodeQuery, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop, keys
+
+from .episode import EpisodeResult, EpisodeRunner
+
+log = logging.getLogger("skylane.sim.service")
 
 
 class SimSettings(ServiceSettings):
     model_config = SettingsConfigDict(env_prefix="SKYLANE_SIM_", extra="forbid", env_nested_delimiter="__")
 
+    max_concurrent_episodes: int = Field(default=4, ge=1, description="Episodes this process runs at once.")
+    runs_dir: Path | None = Field(
+        default=None, description="Override for EpisodeStart.runs_dir (a container's mounted volume)."
+    )
+    publish_world: bool = Field(default=True, description="Publish WorldState/NetworkState every tick.")
+
 
 class SimService(Service):
     name = "sim"
 
+    def __init__(self, bus: Bus, settings: SimSettings) -> None:
+        super().__init__(bus, settings)
+        self.settings: SimSettings = settings
+        self.runners: dict[str, EpisodeRunner] = {}
+        self.results: dict[str, EpisodeResult] = {}
+        self._threads: dict[str, threading.Thread] = {}
+        self._lock = threading.Lock()
+
+    def on_start(self) -> None:
+        self.bus.queryable(keys.ctl("start"), EpisodeStart, self._start)
+        self.bus.queryable(keys.ctl("stop"), EpisodeStop, self._stop)
+        self.bus.queryable(keys.ctl("status"), EpisodeQuery, self._status)
+
+    def on_stop(self) -> None:
+        for r in list(self.runners.values()):
+            r.stop("sim service stopping")
+        for t in list(self._threads.values()):
+            t.join(timeout=1.0)
+
+    def health_detail(self) -> dict:
+        with self._lock:
+            return {
+                "running": sorted(self.runners),
+                "finished": len(self.results),
+            }
+
+    # ------------------------------------------------------------------------------------------
+    def _start(self, req: EpisodeStart, _key: str) -> EpisodeAck:
+        with self._lock:
+            if req.episode_id in self.runners or req.episode_id in self.results:
+                return EpisodeAck(episode_id=req.episode_id, accepted=False, detail="episode id already used")
+            if len(self.runners) >= self.settings.max_concurrent_episodes:
+                return EpisodeAck(
+                    episode_id=req.episode_id,
+                    accepted=False,
+                    detail=f"max_concurrent_episodes={self.settings.max_concurrent_episodes} reached",
+                )
+            if self.settings.runs_dir is not None:
+                req = req.model_copy(update={"runs_dir": str(self.settings.runs_dir)})
+            runner = EpisodeRunner(self.bus, req, publish_world=self.settings.publish_world)
+            self.runners[req.episode_id] = runner
+            t = threading.Thread(target=self._run, args=(runner,), name=f"episode-{req.episode_id}", daemon=True)
+            self._threads[req.episode_id] = t
+        t.start()
+        return EpisodeAck(episode_id=req.episode_id, accepted=True, detail=f"{req.scenario.n_ticks} ticks")
+
+    def _run(self, runner: EpisodeRunner) -> None:
+        result = runner.run()
+        with self._lock:
+            self.results[runner.ep] = result
+            self.runners.pop(runner.ep, None)
+            self._threads.pop(runner.ep, None)
+
+    def _stop(self, req: EpisodeStop, _key: str) -> EpisodeAck:
+        with self._lock:
+            runner = self.runners.get(req.episode_id)
+            done = req.episode_id in self.results
+        if runner is None:
+            detail = "episode already finished" if done else "unknown episode"
+            return EpisodeAck(episode_id=req.episode_id, accepted=False, detail=detail)
+        runner.stop(req.reason)
+        return EpisodeAck(episode_id=req.episode_id, accepted=True, detail="stopping")
+
+    def _status(self, req: EpisodeQuery, _key: str) -> EpisodeStatus:
+        with self._lock:
+            runner = self.runners.get(req.episode_id)
+            result = self.results.get(req.episode_id)
+        if runner is not None:
+            return runner.status()
+        if result is not None:
+            return EpisodeStatus(
+                episode_id=result.episode_id,
+                state=result.state,
+                tick=result.metrics.get("ticks", 0),
+                total_ticks=result.metrics.get("ticks", 0),
+                reason=result.reason,
+                metrics=result.metrics,
+            )
+        raise ValueError(f"unknown episode {req.episode_id!r}")
+
+    def wait(self, episode_id: str, timeout_s: float | None = None) -> EpisodeResult | None:
+        t = self._threads.get(episode_id)
+        if t is not None:
+            t.join(timeout_s)
+        return self.results.get(episode_id)
+
 
 def main(argv: list[str] | None = None) -> int:
     return run_service(SimService, SimSettings, argv)
+
+
+__all__ = ["EpisodeState", "SimService", "SimSettings", "main"]

@@ -1,0 +1,183 @@
+"""Running episodes from the command line: as separate processes (the default) or in one process."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from skylane.bus import Bus
+from skylane.schemas import EpisodeAck, EpisodeStart, EpisodeState, EpisodeStatus, ScenarioConfig, keys, scenarios
+
+console = Console()
+
+SUMMARY_ROWS = (
+    ("transport_reward", "transportation reward (mean per UAV-tick)", "{:.4f}"),
+    ("telecom_reward", "telecom reward WR (Mb/s, mean per UAV-tick)", "{:.3f}"),
+    ("collision_rate", "collision rate (UAVs with a separation violation)", "{:.1%}"),
+    ("collision_events", "collision events (pairs entering d_safe)", "{}"),
+    ("handover_probability", "handover probability (per UAV-tick)", "{:.4f}"),
+    ("avg_data_rate_mbps", "average data rate (Mb/s)", "{:.3f}"),
+    ("haps_capacity_violation_pct", "HAPS capacity violations (% of ticks ℓ > C_max)", "{:.2f} %"),
+    ("mission_completion", "mission completion", "{:.1%}"),
+    ("no_fly_entries", "no-fly-zone entries (UAV-ticks)", "{}"),
+    ("fallback_actions", "fallback actions (missed deadlines × UAVs)", "{}"),
+    ("deadline_misses", "host deadline misses", "{}"),
+    ("real_time_factor", "speed (× real time)", "{:.1f}"),
+)
+
+
+def load_scenario(name_or_path: str, overrides: dict) -> ScenarioConfig:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        sc = ScenarioConfig.from_yaml(p)
+    else:
+        try:
+            sc = scenarios.load(name_or_path)
+        except KeyError as exc:
+            raise typer.BadParameter(str(exc.args[0])) from None
+    data = sc.model_dump()
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    return ScenarioConfig.model_validate(data)
+
+
+def metrics_table(summary: dict, title: str) -> Table:
+    t = Table(title=title)
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    for key, label, fmt in SUMMARY_ROWS:
+        v = summary.get(key)
+        t.add_row(label, "—" if v is None else fmt.format(v))
+    outcomes = summary.get("decision_outcomes", {})
+    for tier, counts in sorted(outcomes.items()):
+        t.add_row(f"{tier} directives by outcome", ", ".join(f"{k}={v}" for k, v in sorted(counts.items())))
+    for tier, lat in sorted(summary.get("latency_s", {}).items()):
+        if lat.get("p50") is not None:
+            t.add_row(f"{tier} latency p50 / p95 (ms)", f"{lat['p50'] * 1e3:.2f} / {lat['p95'] * 1e3:.2f}")
+    return t
+
+
+def run_over_bus(bus: Bus, start: EpisodeStart, progress: bool = True) -> EpisodeStatus:
+    """Start an episode on the sim service, follow its status messages, return the final status."""
+    done = threading.Event()
+    final: list[EpisodeStatus] = []
+    bar = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total} ticks"),
+        TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(),
+        console=console,
+        disable=not progress,
+    )
+    task = bar.add_task(start.episode_id, total=start.scenario.n_ticks, info="")
+
+    def on_status(st: EpisodeStatus, _key: str) -> None:
+        info = ""
+        if st.metrics:
+            info = (
+                f"rate {st.metrics.get('avg_data_rate_mbps', 0):.1f} Mb/s  "
+                f"HO {st.metrics.get('handovers', 0)}  coll {st.metrics.get('collision_events', 0)}"
+            )
+        bar.update(task, completed=st.tick, info=info)
+        if st.state not in (EpisodeState.queued, EpisodeState.running):
+            final.append(st)
+            done.set()
+
+    bus.subscribe(keys.status(start.episode_id), EpisodeStatus, on_status)
+    with bar:
+        ack = bus.request(keys.ctl("start"), start, EpisodeAck, 30.0)
+        if not ack.accepted:
+            raise typer.BadParameter(f"the sim refused the episode: {ack.detail}")
+        while not done.wait(0.5):
+            pass
+    return final[0]
+
+
+def new_episode_id(prefix: str) -> str:
+    return f"{prefix}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
+
+
+def run_episode(
+    scenario: ScenarioConfig,
+    *,
+    inprocess: bool,
+    runs_dir: Path,
+    episode_id: str | None = None,
+    replicas: int = 1,
+    progress: bool = True,
+) -> EpisodeStatus:
+    from skylane.launcher import Launcher
+    from skylane.launcher.inprocess import EPISODE_SERVICES, InProcessStack
+
+    ep = episode_id or new_episode_id(scenario.name)
+    start = EpisodeStart(episode_id=ep, scenario=scenario, runs_dir=str(runs_dir))
+    if inprocess:
+        with InProcessStack() as stack:
+            return run_over_bus(stack.bus, start, progress)
+    import socket
+
+    with socket.socket() as s:  # a free loopback port, so a demo never collides with a running stack
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    launcher = Launcher(
+        services=EPISODE_SERVICES,
+        router_endpoint=f"tcp/127.0.0.1:{port}",
+        log_dir=runs_dir / "logs" / ep,
+        replicas={"uav-agent": replicas},
+    )
+    with launcher:
+        console.print(f"{len(launcher.children)} service processes live on tcp/127.0.0.1:{port}")
+        return run_over_bus(launcher.bus, start, progress)
+
+
+def register(app: typer.Typer) -> None:
+    episode = typer.Typer(help="Run episodes.", no_args_is_help=True)
+    app.add_typer(episode, name="episode")
+
+    @episode.command("run")
+    def run_cmd(
+        scenario: str = typer.Argument("default", help="A shipped scenario name or a YAML file."),
+        inprocess: bool = typer.Option(False, help="All tiers in this process on one session."),
+        seed: int | None = typer.Option(None, help="Override the scenario's seed."),
+        n_uavs: int | None = typer.Option(None, help="Override M."),
+        duration_s: float | None = typer.Option(None, help="Override the flight time."),
+        runs_dir: Path = typer.Option(Path("runs"), help="Artifacts go to RUNS_DIR/<episode>/."),
+        episode_id: str | None = typer.Option(None, help="Episode id (default: generated)."),
+        replicas: int = typer.Option(1, help="uav-agent host processes."),
+        as_json: bool = typer.Option(False, "--json", help="Print the final metrics as JSON."),
+    ) -> None:
+        """Run one episode and print its metrics."""
+        sc = load_scenario(scenario, {"seed": seed, "n_uavs": n_uavs, "duration_s": duration_s})
+        st = run_episode(sc, inprocess=inprocess, runs_dir=runs_dir, episode_id=episode_id, replicas=replicas)
+        if as_json:
+            typer.echo(json.dumps(st.metrics, indent=2))
+        else:
+            console.print(metrics_table(st.metrics, f"{st.episode_id}: {st.state.value} ({st.reason})"))
+            console.print(f"artifacts: {runs_dir / st.episode_id}/ (metrics.json, ticks.csv)")
+        if st.state is not EpisodeState.completed:
+            raise typer.Exit(1)
+
+    @app.command()
+    def demo(
+        runs_dir: Path = typer.Option(Path("runs"), help="Artifacts go to RUNS_DIR/<episode>/."),
+    ) -> None:
+        """The main job: the default scenario (M = 10, 60 s, lockstep, rule-based reasoners) with every
+        tier in its own process over Zenoh; prints the episode's metrics."""
+        sc = scenarios.load("default")
+        console.print(
+            f"[bold]Skylane demo[/bold]: scenario '{sc.name}' — M = {sc.n_uavs}, {sc.duration_s:g} s, "
+            f"{sc.mode.value}, physics {sc.sim.backend.value}, reasoners: rule-based (no LLM)"
+        )
+        st = run_episode(sc, inprocess=False, runs_dir=runs_dir, episode_id=new_episode_id("demo"))
+        console.print(metrics_table(st.metrics, f"{st.episode_id}: {st.state.value} ({st.reason})"))
+        console.print(f"artifacts: {runs_dir / st.episode_id}/ (metrics.json, ticks.csv)")
+        if st.state is not EpisodeState.completed:
+            raise typer.Exit(1)

@@ -1,0 +1,417 @@
+"""The episode runner: the sim is the clock (../shared/design.md, "The tick").
+
+For tick k (lockstep):
+  1. channel: network state for k from positions x(k) and the tele actions decided at k−1;
+     this also completes the reward of tick k−1 (its WR and handover flags are those of k);
+  2. on HAPS ticks: meta-observation → haps-meta decides Offload/Recall/Idle → channel applies it,
+     before any UAV decides;
+  3. every agent host gets only its own UAVs' partial observations (noisy kinematics, neighbours,
+     serving link, last reward, HAPS directive naming it) and answers with RPMs + tele actions;
+     a host that misses the deadline gets the safe fallback (hover RPMs, keep association), counted;
+  4. physics integrates one slot; safety events for k are recorded.
+
+Real-time mode paces the same loop on the wall clock (× speed factor); a host that has not answered
+by the end of its tick flies its last RPMs.
+
+Every tier is reached through the bus only, so this code is the same whether the tiers are processes,
+containers, or services sharing one session.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from skylane.bus import Bus, BusError
+from skylane.schemas import (
+    ActionBatch,
+    ChannelInfo,
+    ChannelReset,
+    ChannelStepRequest,
+    EpisodeAck,
+    EpisodeMode,
+    EpisodeStart,
+    EpisodeState,
+    EpisodeStatus,
+    EpisodeStop,
+    HapsActionKind,
+    HapsDirective,
+    HapsMetaObservation,
+    NetworkState,
+    ObservationBatch,
+    TeleAction,
+    TickRequest,
+    keys,
+)
+from skylane.schemas.agent import TeleHints
+
+from .hosts import HostPool, live_hosts
+from .metrics import EpisodeMetrics
+from .observations import build_observations
+from .rewards import collided_mask, uav_rewards
+from .world import World
+
+log = logging.getLogger("skylane.sim.episode")
+
+#: Consecutive missed deadlines after which a host is treated as dead and its UAVs reassigned.
+MAX_MISSES = 3
+
+
+class EpisodeStopped(Exception):
+    pass
+
+
+@dataclass
+class EpisodeResult:
+    episode_id: str
+    state: EpisodeState
+    reason: str
+    metrics: dict
+    out_dir: Path | None
+
+
+class EpisodeRunner:
+    """Runs one episode to its end. ``run()`` blocks; ``stop()`` may be called from any thread."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        start: EpisodeStart,
+        *,
+        on_status: Callable[[EpisodeStatus], None] | None = None,
+        publish_world: bool = True,
+    ) -> None:
+        self.bus = bus
+        self.start = start
+        self.sc = start.scenario
+        self.ep = start.episode_id
+        self.on_status = on_status
+        self.publish_world = publish_world
+        self._stop = threading.Event()
+        self._stop_reason = ""
+        self.state = EpisodeState.queued
+        self.tick = 0
+        self.metrics: EpisodeMetrics | None = None
+        self.out_dir = Path(start.runs_dir) / self.ep
+
+    # ------------------------------------------------------------------------------------------
+    def stop(self, reason: str = "stopped by request") -> None:
+        self._stop_reason = reason
+        self._stop.set()
+
+    def status(self) -> EpisodeStatus:
+        return EpisodeStatus(
+            episode_id=self.ep,
+            state=self.state,
+            tick=self.tick,
+            total_ticks=self.sc.n_ticks,
+            metrics=self.metrics.live() if self.metrics else {},
+            events=list(self.metrics.events[-20:]) if self.metrics else [],
+        )
+
+    def _publish_status(self, st: EpisodeStatus) -> None:
+        self.bus.publish(keys.status(self.ep), st)
+        if self.on_status:
+            self.on_status(st)
+
+    # ------------------------------------------------------------------------------------------
+    def run(self) -> EpisodeResult:
+        t0 = time.monotonic()
+        self.state = EpisodeState.running
+        reason = ""
+        try:
+            self._setup()
+            self._publish_status(self.status())
+            self._loop()
+            if self._stop.is_set():
+                self.state, reason = EpisodeState.stopped, self._stop_reason
+            else:
+                self.state, reason = EpisodeState.completed, self._end_reason
+        except EpisodeStopped:
+            self.state, reason = EpisodeState.stopped, self._stop_reason
+        except Exception as exc:
+            log.exception("episode failed", extra={"episode": self.ep, "tick": self.tick})
+            self.state, reason = EpisodeState.failed, f"{type(exc).__name__}: {exc}"
+        finally:
+            self._teardown()
+        summary = {}
+        if self.metrics is not None:
+            summary = self.metrics.summary(wall_time_s=time.monotonic() - t0)
+            summary["state"] = self.state.value
+            summary["reason"] = reason
+            summary["scenario"] = self.sc.name
+            summary["seed"] = self.sc.seed
+            self.metrics.write(self.out_dir, summary)
+            (self.out_dir / "scenario.json").write_text(self.sc.model_dump_json(indent=2))
+        final = EpisodeStatus(
+            episode_id=self.ep,
+            state=self.state,
+            tick=self.tick,
+            total_ticks=self.sc.n_ticks,
+            reason=reason,
+            metrics=summary,
+            events=list(self.metrics.events) if self.metrics else [],
+        )
+        self._publish_status(final)
+        log.info("episode ended", extra={"episode": self.ep, "state": self.state.value, "reason": reason})
+        return EpisodeResult(self.ep, self.state, reason, summary, self.out_dir if self.metrics else None)
+
+    # ------------------------------------------------------------------------------------------
+    def _setup(self) -> None:
+        sc = self.sc
+        self.world = World(sc.sim, sc.n_uavs, sc.seed)
+        self.world.reset(sc.seed)
+        self.obs_rng = np.random.default_rng([sc.seed, 1])
+        ch_timeout = 10.0
+        self.info: ChannelInfo = self.bus.request(
+            keys.channel(self.ep, "reset"),
+            ChannelReset(episode_id=self.ep, tick=0, n_uavs=sc.n_uavs, seed=sc.seed, config=sc.channel),
+            ChannelInfo,
+            ch_timeout,
+        )
+        self.n_bs = len(self.info.bs_positions_m)
+        self.q_step = self.bus.querier(keys.channel(self.ep, "step"), ch_timeout)
+        self.q_meta = self.bus.querier(keys.channel(self.ep, "meta"), ch_timeout)
+        self.q_apply = self.bus.querier(keys.channel(self.ep, "apply"), ch_timeout)
+        if sc.haps.enabled:
+            ack = self.bus.request(keys.haps(self.ep, "reset"), self.start, EpisodeAck, 10.0)
+            if not ack.accepted:
+                raise RuntimeError(f"haps-meta refused the episode: {ack.detail}")
+        targets = [tuple(map(float, t)) for t in self.world.targets_m]
+        self.hosts = HostPool(self.bus, self.ep, sc, self.world.drone, targets, self.n_bs)
+        self.hosts.start(live_hosts(self.bus))
+        self.metrics = EpisodeMetrics(sc.n_uavs, sc.sim.tick_s, self.info.haps_capacity_bps)
+        self.metrics.events = self.hosts.events  # one list: host events land in the metrics
+        self.pub_world = self.bus.publisher(keys.world(self.ep)) if self.publish_world else None
+        self.pub_net = self.bus.publisher(keys.net(self.ep)) if self.publish_world else None
+        self._end_reason = "duration reached"
+
+    def _teardown(self) -> None:
+        hosts = getattr(self, "hosts", None)
+        if hosts is None:
+            return
+        stop = EpisodeStop(episode_id=self.ep, reason=self._stop_reason or "episode over")
+        reqs = [(keys.host(self.ep, h, "end"), stop) for h in hosts.assignment]
+        for r in self.bus.request_many(reqs, EpisodeAck, 10.0):
+            if isinstance(r, BusError):
+                log.warning("host did not acknowledge the end", extra={"episode": self.ep, "error": str(r)})
+        if self.sc.haps.enabled:
+            try:
+                self.bus.request(keys.haps(self.ep, "end"), stop, EpisodeAck, 5.0)
+            except BusError:
+                pass  # older haps-meta without an end op: nothing to flush there
+        try:
+            self.bus.request(keys.channel(self.ep, "end"), stop, EpisodeAck, 5.0)
+        except BusError:
+            pass
+        for q in (getattr(self, n, None) for n in ("q_step", "q_meta", "q_apply", "pub_world", "pub_net")):
+            if q is not None:
+                q.undeclare()
+
+    # ------------------------------------------------------------------------------------------
+    def _loop(self) -> None:
+        sc, world, m = self.sc, self.world, self.metrics
+        assert m is not None
+        n = sc.n_uavs
+        tick_s = sc.sim.tick_s
+        hover = float(world.hover_rpm)
+        last_rpm = np.full((n, 4), hover)
+        tele_prev: list[TeleAction] | None = None
+        prev_reward: np.ndarray | None = None
+        prev_step = None  # StepEvents of tick k−1
+        prev_terms = None
+        prev_fallbacks = prev_misses = 0
+        prev_haps_action = ""
+        misses = dict.fromkeys(self.hosts.assignment, 0)
+        realtime = sc.mode is EpisodeMode.realtime
+        wall0 = time.monotonic()
+        n_ticks = sc.n_ticks
+        for k in range(n_ticks + 1):
+            if self._stop.is_set():
+                raise EpisodeStopped()
+            self.tick = k
+            st = world.state()
+            active = np.asarray(st.active, dtype=bool)
+            # 1. network state for k (associations decided at k−1)
+            t = time.perf_counter()
+            net = self.q_step.request(
+                ChannelStepRequest(
+                    episode_id=self.ep,
+                    tick=k,
+                    positions_m=st.positions_m.tolist(),
+                    tele_actions=tele_prev,
+                    active=active.tolist(),
+                ),
+                NetworkState,
+            )
+            m.add_latency("channel", time.perf_counter() - t)
+            # reward of k−1 completes now
+            if k > 0:
+                prev_reward = self._rewards(prev_terms, prev_step, net)
+                m.record_tick(
+                    tick=k - 1,
+                    rewards=prev_reward,
+                    active=self._active_prev,
+                    rate_bps=np.asarray(net.rate_bps),
+                    wr_bps=np.asarray(net.weighted_rate_bps),
+                    handover=np.asarray(net.handover),
+                    pairs=prev_step.collisions,
+                    haps_users=net.loads[-1] if net.loads else 0,
+                    haps_load_bps=net.haps_load_bps,
+                    outage=len(net.outage),
+                    denials=net.denials,
+                    no_fly=prev_step.no_fly_entries,
+                    out_of_airspace=prev_step.out_of_airspace,
+                    ground=prev_step.ground_contacts,
+                    completed=prev_step.completed,
+                    fallback_actions=prev_fallbacks,
+                    deadline_misses=prev_misses,
+                    haps_action=prev_haps_action,
+                )
+                if k % sc.sim.decision_hz == 0:
+                    self._publish_status(self.status())
+            if k == n_ticks or not active.any():
+                if not active.any():
+                    self._end_reason = "every UAV finished or left the airspace"
+                break
+            # 2. HAPS tick: directive applied before any UAV decides
+            directive: HapsDirective | None = None
+            prev_haps_action = ""
+            if sc.haps.enabled and k % sc.haps.period_ticks == 0:
+                directive, net = self._haps_tick(k, net)
+                prev_haps_action = directive.action.value
+            if self.pub_world is not None:
+                self.pub_world.put(world.world_state(self.ep, k))
+                self.pub_net.put(net)
+            # 3. agents decide on their own partial observations
+            lost = self.hosts.take_lost()
+            if lost or self.hosts.orphans:
+                self.hosts.handle_loss(lost, k)
+                misses = {h: misses.get(h, 0) for h in self.hosts.assignment}
+            llm_tick = k % sc.agents.llm_period_ticks == 0
+            haps_tick = sc.haps.enabled and k % sc.haps.period_ticks == 0
+            obs = build_observations(world, self.obs_rng, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick)
+            hints = self._tele_hints(net)
+            rpm = last_rpm.copy() if realtime else np.full((n, 4), hover)
+            tele: list[TeleAction] = [TeleAction() for _ in range(n)]
+            answered = np.zeros(n, dtype=bool)
+            if realtime:
+                deadline = max(0.001, wall0 + (k + 1) * tick_s / sc.speed_factor - time.monotonic())
+            elif llm_tick or haps_tick:
+                deadline = sc.agents.llm_decision_deadline_s
+            else:
+                deadline = sc.agents.decision_deadline_s
+            hosts = [(h, [i for i in u if active[i]]) for h, u in self.hosts.assignment.items()]
+            hosts = [(h, u) for h, u in hosts if u]
+            reqs = [
+                (
+                    keys.host(self.ep, h, "act"),
+                    ObservationBatch(
+                        episode_id=self.ep,
+                        tick=k,
+                        observations=[obs[i] for i in u],
+                        tele_hints=[hints[i] for i in u] if hints else None,
+                    ),
+                )
+                for h, u in hosts
+            ]
+            t = time.perf_counter()
+            replies = self.bus.request_many(reqs, ActionBatch, deadline)
+            m.add_latency("agents", time.perf_counter() - t)
+            n_miss = 0
+            for (h, u), rep in zip(hosts, replies, strict=True):
+                if isinstance(rep, BusError):
+                    n_miss += 1
+                    misses[h] = misses.get(h, 0) + 1
+                    log.warning("host missed its deadline", extra={"episode": self.ep, "tick": k, "host": h})
+                    if misses[h] >= MAX_MISSES and not realtime:
+                        self.hosts.fail_host(h, k, str(rep))
+                    continue
+                misses[h] = 0
+                self._take_actions(rep, set(u), rpm, tele, answered)
+            fallbacks = int((~answered & active).sum())
+            last_rpm = rpm
+            # 4. physics for one slot
+            self._active_prev = active
+            step = world.step(rpm)
+            prev_step, prev_terms = step, world.transport_terms()
+            prev_fallbacks, prev_misses = fallbacks, n_miss
+            tele_prev = tele
+            if realtime:
+                sleep = wall0 + (k + 1) * tick_s / sc.speed_factor - time.monotonic()
+                if sleep > 0:
+                    self._stop.wait(sleep)
+        m.rpm_clips = int(getattr(world, "clip_count", 0))
+
+    # ------------------------------------------------------------------------------------------
+    def _haps_tick(self, k: int, net: NetworkState) -> tuple[HapsDirective, NetworkState]:
+        m = self.metrics
+        t = time.perf_counter()
+        meta = self.q_meta.request(TickRequest(episode_id=self.ep, tick=k), HapsMetaObservation)
+        try:
+            directive = self.bus.request(
+                keys.haps(self.ep, "decide"), meta, HapsDirective, self.sc.haps.decision_deadline_s
+            )
+        except BusError as exc:
+            m.haps_fallbacks += 1
+            m.events.append(f"tick {k}: HAPS directive missing ({exc}); Idle")
+            directive = HapsDirective(
+                episode_id=self.ep, tick=k, action=HapsActionKind.idle, source="fallback", rationale=str(exc)[:300]
+            )
+        m.add_latency("haps", time.perf_counter() - t)
+        m.haps_actions[directive.action.value] += 1
+        m.add_outcomes("haps", {directive.source: 1})
+        self.bus.publish(keys.events(self.ep, "haps"), directive)
+        if directive.action is not HapsActionKind.idle:
+            net = self.q_apply.request(directive, NetworkState)
+        return directive, net
+
+    def _tele_hints(self, net: NetworkState) -> list[TeleHints] | None:
+        if net.best_sinr_db_per_bs is None:
+            return None
+        haps = getattr(net, "haps_sinr_db", None)
+        return [
+            TeleHints.model_construct(
+                best_sinr_db_per_bs=row,
+                haps_sinr_db=haps[i] if haps is not None else None,
+                node_loads=net.loads,
+            )
+            for i, row in enumerate(net.best_sinr_db_per_bs)
+        ]
+
+    def _take_actions(
+        self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: list, answered: np.ndarray
+    ) -> None:
+        m = self.metrics
+        for a in batch.actions:
+            if a.uav_id not in allowed:
+                m.events.append(f"tick {batch.tick}: host answered for UAV {a.uav_id} it does not fly; ignored")
+                continue
+            rpm[a.uav_id] = a.rpm
+            tele[a.uav_id] = a.tele
+            answered[a.uav_id] = True
+        m.add_outcomes("uav", batch.outcomes)
+        for r in batch.reflections:
+            m.reflections[r.tier] += 1
+            self.bus.publish(keys.events(self.ep, "reflection"), r)
+        for x in batch.exchanges:
+            self.bus.publish(keys.events(self.ep, "llm"), x)
+
+    def _rewards(self, terms, step, net: NetworkState) -> np.ndarray:
+        dist, rpm, euler = terms
+        collided = collided_mask(self.sc.n_uavs, step.collisions)
+        return uav_rewards(
+            dist,
+            rpm,
+            euler,
+            np.asarray(net.weighted_rate_bps),
+            collided,
+            np.asarray(net.handover),
+            self.sc.rewards,
+        )

@@ -1,0 +1,247 @@
+"""Episode metrics: per-tick rows (ticks.csv) and the episode summary (metrics.json).
+
+Every metric is defined in docs/metrics.md; the names here are the names there.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+TICK_COLUMNS = (
+    "tick",
+    "sim_time_s",
+    "n_active",
+    "mean_r_tran",
+    "mean_r_tele",
+    "mean_rate_mbps",
+    "mean_wr_mbps",
+    "separation_violations",
+    "collision_events",
+    "handovers",
+    "haps_users",
+    "haps_load_mbps",
+    "haps_violation",
+    "outage",
+    "denials",
+    "no_fly_entries",
+    "out_of_airspace",
+    "ground_contacts",
+    "completed_total",
+    "fallback_actions",
+    "deadline_misses",
+    "haps_action",
+)
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+@dataclass
+class EpisodeMetrics:
+    """Accumulates what happened, tick by tick, for one episode."""
+
+    n_uavs: int
+    tick_s: float
+    haps_capacity_bps: float
+    rows: list[dict] = field(default_factory=list)
+    uav_ticks: int = 0
+    r_tran_sum: float = 0.0
+    r_tele_sum: float = 0.0
+    rate_sum_bps: float = 0.0
+    wr_sum_bps: float = 0.0
+    handovers: int = 0
+    separation_violations: int = 0
+    collision_events: int = 0
+    no_fly_entries: int = 0
+    out_of_airspace: int = 0
+    ground_contacts: int = 0
+    haps_violation_ticks: int = 0
+    outage_uav_ticks: int = 0
+    denials: Counter = field(default_factory=Counter)
+    fallback_actions: int = 0
+    deadline_misses: int = 0
+    haps_fallbacks: int = 0
+    haps_actions: Counter = field(default_factory=Counter)
+    rpm_clips: int = 0
+    reflections: Counter = field(default_factory=Counter)
+    outcomes: dict[str, Counter] = field(default_factory=lambda: defaultdict(Counter))
+    latency_s: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    events: list[str] = field(default_factory=list)
+    return_per_uav: np.ndarray | None = None
+    collided_ever: np.ndarray | None = None
+    completed_ever: np.ndarray | None = None
+    _pairs_prev: set = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        self.return_per_uav = np.zeros((self.n_uavs, 4))
+        self.collided_ever = np.zeros(self.n_uavs, dtype=bool)
+        self.completed_ever = np.zeros(self.n_uavs, dtype=bool)
+
+    def record_tick(
+        self,
+        *,
+        tick: int,
+        rewards: np.ndarray,
+        active: np.ndarray,
+        rate_bps: np.ndarray,
+        wr_bps: np.ndarray,
+        handover: np.ndarray,
+        pairs: list[tuple[int, int]],
+        haps_users: int,
+        haps_load_bps: float,
+        outage: int,
+        denials: list,
+        no_fly: list[int],
+        out_of_airspace: list[int],
+        ground: list[int],
+        completed: list[int],
+        fallback_actions: int,
+        deadline_misses: int,
+        haps_action: str = "",
+    ) -> None:
+        """Record tick k. Arrays are (M, …); ``active`` marks the UAVs that flew during k."""
+        act = np.asarray(active, dtype=bool)
+        n_act = int(act.sum())
+        self.uav_ticks += n_act
+        self.return_per_uav += np.where(act[:, None], rewards, 0.0)
+        self.r_tran_sum += float(rewards[act, 0].sum())
+        self.r_tele_sum += float(rewards[act, 1].sum())
+        self.rate_sum_bps += float(np.asarray(rate_bps)[act].sum())
+        self.wr_sum_bps += float(np.asarray(wr_bps)[act].sum())
+        n_ho = int(np.asarray(handover, dtype=bool)[act].sum())
+        self.handovers += n_ho
+        pairs_now = {tuple(sorted(p)) for p in pairs}
+        new_pairs = pairs_now - self._pairs_prev
+        self._pairs_prev = pairs_now
+        self.separation_violations += len(pairs_now)
+        self.collision_events += len(new_pairs)
+        for a, b in pairs_now:
+            self.collided_ever[a] = self.collided_ever[b] = True
+        self.no_fly_entries += len(no_fly)
+        self.out_of_airspace += len(out_of_airspace)
+        self.ground_contacts += len(ground)
+        self.completed_ever[list(completed)] = True
+        violation = haps_load_bps > self.haps_capacity_bps
+        self.haps_violation_ticks += int(violation)
+        self.outage_uav_ticks += outage
+        for d in denials:
+            self.denials[str(getattr(d, "reason", d))] += 1
+        self.fallback_actions += fallback_actions
+        self.deadline_misses += deadline_misses
+        self.rows.append(
+            {
+                "tick": tick,
+                "sim_time_s": round(tick * self.tick_s, 6),
+                "n_active": n_act,
+                "mean_r_tran": float(rewards[act, 0].mean()) if n_act else 0.0,
+                "mean_r_tele": float(rewards[act, 1].mean()) if n_act else 0.0,
+                "mean_rate_mbps": float(np.asarray(rate_bps)[act].mean() / 1e6) if n_act else 0.0,
+                "mean_wr_mbps": float(np.asarray(wr_bps)[act].mean() / 1e6) if n_act else 0.0,
+                "separation_violations": len(pairs_now),
+                "collision_events": len(new_pairs),
+                "handovers": n_ho,
+                "haps_users": haps_users,
+                "haps_load_mbps": haps_load_bps / 1e6,
+                "haps_violation": int(violation),
+                "outage": outage,
+                "denials": len(denials),
+                "no_fly_entries": len(no_fly),
+                "out_of_airspace": len(out_of_airspace),
+                "ground_contacts": len(ground),
+                "completed_total": int(self.completed_ever.sum()),
+                "fallback_actions": fallback_actions,
+                "deadline_misses": deadline_misses,
+                "haps_action": haps_action,
+            }
+        )
+
+    def add_latency(self, tier: str, seconds: float) -> None:
+        self.latency_s[tier].append(seconds)
+
+    def add_outcomes(self, tier: str, counts: dict[str, int]) -> None:
+        for k, v in counts.items():
+            self.outcomes[tier][k] += int(v)
+
+    def summary(self, *, wall_time_s: float | None = None) -> dict:
+        ticks = len(self.rows)
+        ut = max(self.uav_ticks, 1)
+        out = {
+            "ticks": ticks,
+            "sim_time_s": round(ticks * self.tick_s, 6),
+            "n_uavs": self.n_uavs,
+            "transport_reward": self.r_tran_sum / ut,
+            "telecom_reward": self.r_tele_sum / ut,
+            "episode_return_mean": [float(x) for x in self.return_per_uav.mean(axis=0)],
+            "collision_rate": float(self.collided_ever.mean()),
+            "collision_events": self.collision_events,
+            "separation_violations": self.separation_violations,
+            "handover_probability": self.handovers / ut,
+            "handovers": self.handovers,
+            "avg_data_rate_mbps": self.rate_sum_bps / ut / 1e6,
+            "avg_weighted_rate_mbps": self.wr_sum_bps / ut / 1e6,
+            "haps_capacity_violation_pct": 100.0 * self.haps_violation_ticks / max(ticks, 1),
+            "mission_completion": float(self.completed_ever.mean()),
+            "no_fly_entries": self.no_fly_entries,
+            "out_of_airspace": self.out_of_airspace,
+            "ground_contacts": self.ground_contacts,
+            "outage_uav_ticks": self.outage_uav_ticks,
+            "denials": dict(self.denials),
+            "fallback_actions": self.fallback_actions,
+            "deadline_misses": self.deadline_misses,
+            "haps_fallbacks": self.haps_fallbacks,
+            "haps_actions": dict(self.haps_actions),
+            "rpm_clips": self.rpm_clips,
+            "reflections": dict(self.reflections),
+            "decision_outcomes": {tier: dict(c) for tier, c in self.outcomes.items()},
+            "latency_s": {
+                tier: {"p50": _pct(v, 50), "p95": _pct(v, 95), "max": max(v) if v else None, "n": len(v)}
+                for tier, v in self.latency_s.items()
+            },
+            "events": list(self.events),
+        }
+        if wall_time_s is not None:
+            out["wall_time_s"] = wall_time_s
+            out["real_time_factor"] = (ticks * self.tick_s) / wall_time_s if wall_time_s > 0 else None
+        return _finite(out)
+
+    def live(self) -> dict:
+        """A small snapshot for progress messages."""
+        ut = max(self.uav_ticks, 1)
+        return {
+            "ticks": len(self.rows),
+            "collision_events": self.collision_events,
+            "handovers": self.handovers,
+            "avg_data_rate_mbps": self.rate_sum_bps / ut / 1e6,
+            "haps_capacity_violation_pct": 100.0 * self.haps_violation_ticks / max(len(self.rows), 1),
+            "mission_completion": float(self.completed_ever.mean()),
+            "fallback_actions": self.fallback_actions,
+        }
+
+    def write(self, out_dir: Path, summary: dict) -> None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "metrics.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+        with open(out_dir / "ticks.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=TICK_COLUMNS)
+            w.writeheader()
+            w.writerows(self.rows)
+
+
+def _finite(obj):
+    """JSON-safe: NaN/inf → None, numpy scalars → Python."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,56 @@
+"""The per-UAV vector reward of the paper, [R_tran, R_tele, −C_safe, −C_HO], for all UAVs at once.
+
+R_tran = α1·exp(−‖x − x_target‖₂) − α2·‖s·a_mot‖₂² − α3·‖θ‖₂²
+R_tele = WR / rate_scale                        (WR in b/s; rate_scale 1e6 → Mb/s)
+C_safe = ρ_crash if the closest other UAV is nearer than d_safe, else 0   (enters as ρ_crash ≤ 0)
+C_HO   = β·I(c_t ≠ c_{t−1})                                               (enters as −β)
+
+``s`` = ``rpm_scale``: the paper squares raw RPMs (~10⁴), which would make the effort term ~10⁸ and
+drown every other term; scaling RPM by 1e-4 keeps it O(1) (see docs/metrics.md).
+
+The reward for tick k is known once the network state of k+1 is computed: a_mot(k) moves the UAV to
+x(k+1), a_tele(k) sets the association c(k+1), so R(k) uses positions after the physics of k and the
+WR / handover flags of k+1. That is the MDP's (s_k, a_k) → (r_k, s_{k+1}).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skylane.schemas import RewardConfig
+
+
+def uav_rewards(
+    distance_m: np.ndarray,
+    rpm: np.ndarray,
+    euler_rad: np.ndarray,
+    weighted_rate_bps: np.ndarray,
+    collided: np.ndarray,
+    handover: np.ndarray,
+    cfg: RewardConfig,
+) -> np.ndarray:
+    """Reward vectors, shape (M, 4).
+
+    distance_m (M,), rpm (M, 4), euler_rad (M, 3), weighted_rate_bps (M,), collided (M,) bool,
+    handover (M,) bool.
+    """
+    a1, a2, a3 = cfg.alpha
+    scaled = np.asarray(rpm, dtype=np.float64) * cfg.rpm_scale
+    r_tran = (
+        a1 * np.exp(-np.asarray(distance_m, dtype=np.float64))
+        - a2 * np.einsum("ij,ij->i", scaled, scaled)
+        - a3 * np.einsum("ij,ij->i", euler_rad, euler_rad)
+    )
+    r_tele = np.asarray(weighted_rate_bps, dtype=np.float64) / cfg.rate_scale_bps
+    neg_safe = np.where(np.asarray(collided, dtype=bool), cfg.rho_crash, 0.0)
+    neg_ho = -cfg.beta_ho * np.asarray(handover, dtype=np.float64)
+    return np.stack([r_tran, r_tele, neg_safe, neg_ho], axis=1)
+
+
+def collided_mask(n_uavs: int, pairs: list[tuple[int, int]]) -> np.ndarray:
+    """(M,) bool: UAVs that are part of at least one pair closer than d_safe."""
+    mask = np.zeros(n_uavs, dtype=bool)
+    if pairs:
+        idx = np.asarray(pairs, dtype=np.int64).reshape(-1)
+        mask[idx] = True
+    return mask
