@@ -1,0 +1,76 @@
+"""The agents' :class:`~skylane.cognition.memory.Memory` over the bus, served by the memory-store service.
+
+Same semantics as :class:`~skylane.cognition.memory.InProcessMemory`: a query on a pool that holds
+nothing yet answers no hits. Failures surface as :mod:`skylane.bus` errors (``NoResponder`` when no
+memory-store runs, ``RequestTimeout``, ``RemoteError`` with the service's reason for bad input).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from skylane.bus import Bus
+from skylane.schemas import (
+    MemoryHit,
+    MemoryInsert,
+    MemoryInsertReply,
+    MemoryPoolReply,
+    MemoryPoolRequest,
+    MemoryQuery,
+    MemoryRecord,
+    MemoryResult,
+    keys,
+)
+
+#: Records per insert request: bounds one message (~1 KiB per record) while keeping round trips few.
+INSERT_CHUNK = 500
+
+
+class BusMemory:
+    """Memory pools held by the memory-store service. Thread-safe (one declared querier per op)."""
+
+    def __init__(self, bus: Bus, timeout_s: float = 5.0) -> None:
+        self.bus = bus
+        self.timeout_s = timeout_s
+        self._q = {
+            op: bus.querier(keys.memory(op), timeout_s) for op in ("insert", "query", "count", "clear", "export")
+        }
+
+    def insert(self, pool: str, records: list[MemoryRecord]) -> int:
+        """Append records (bulk: sent in chunks of ``INSERT_CHUNK``); return the pool's size after the insert."""
+        if not records:
+            return self.count(pool)
+        n = 0
+        for i in range(0, len(records), INSERT_CHUNK):
+            reply = self._q["insert"].request(
+                MemoryInsert(pool=pool, records=records[i : i + INSERT_CHUNK]), MemoryInsertReply
+            )
+            n = reply.count
+        return n
+
+    def query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
+        """The k nearest records by Euclidean distance, nearest first (fewer if the pool is smaller)."""
+        if k <= 0:
+            raise ValueError(f"k must be ≥ 1, got {k}")
+        emb = np.asarray(embedding, dtype=float).reshape(-1).tolist()
+        req = MemoryQuery(pool=pool, embedding=emb, k=k, missing_ok=True)
+        return self._q["query"].request(req, MemoryResult).hits
+
+    def count(self, pool: str) -> int:
+        return self._q["count"].request(MemoryPoolRequest(pool=pool), MemoryPoolReply).count
+
+    def clear(self, pool: str) -> None:
+        self._q["clear"].request(MemoryPoolRequest(pool=pool), MemoryPoolReply)
+
+    def export(self, pool: str, page: int = 1000) -> Iterator[MemoryRecord]:
+        """Every record of a pool in insertion order, fetched ``page`` records per request."""
+        offset = 0
+        while True:
+            reply = self._q["export"].request(MemoryPoolRequest(pool=pool, offset=offset, limit=page), MemoryPoolReply)
+            recs = reply.records or []
+            yield from recs
+            offset += len(recs)
+            if not recs or offset >= reply.count:
+                return
