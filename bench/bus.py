@@ -1,0 +1,191 @@
+"""Bus benchmark: round trips and throughput between two OS processes over Zenoh on loopback.
+
+    .venv/bin/python bench/bus.py [--n 2000]
+
+Both sides validate every message with its pydantic model, as the services do. Prints JSON:
+round-trip latency (median, p99, µs) for one UavObservation and for a 30-UAV ObservationBatch, by
+pub/sub ping-pong and by query/reply; 30 separate observations published and all received (the per-tick
+fan-out of a 30-UAV episode); one-way throughput (messages/s, congestion control BLOCK).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+from skylane.bus import Bus, BusMode, BusSettings
+from skylane.schemas import EpisodeAck, EpisodeStop, ObservationBatch, UavObservation
+
+
+def observation(i: int, tick: int = 0) -> UavObservation:
+    return UavObservation(
+        episode_id="bench",
+        tick=tick,
+        uav_id=i,
+        position_m=(100.0 + i, 200.0, 150.0),
+        velocity_mps=(12.0, 0.3, 0.0),
+        euler_rad=(0.01, -0.02, 0.5),
+        angular_velocity_radps=(0.0, 0.01, 0.0),
+        rpm=(7000.0, 7010.0, 6990.0, 7005.0),
+        neighbours=[],
+        target_m=(900.0, 100.0, 200.0),
+        serving_node=-1,
+        serving_distance_m=20000.0,
+        sinr_db=8.0,
+        rate_bps=1.8e7,
+        weighted_rate_bps=9e6,
+        last_reward=[-0.4, 9.0, 0.0, 0.0],
+    )
+
+
+def child(endpoint: str) -> None:
+    with Bus(BusSettings(mode=BusMode.peer, connect=[endpoint])) as bus:
+        pong = bus.publisher("bench/pong")
+        pong_b = bus.publisher("bench/pong-batch")
+        count = {"n": 0}
+        bus.subscribe("bench/ping", UavObservation, lambda m, _k: pong.put(m))
+        bus.subscribe("bench/ping-batch", ObservationBatch, lambda m, _k: pong_b.put(m))
+        bus.queryable("bench/q", UavObservation, lambda m, _k: m)
+        bus.queryable("bench/q-batch", ObservationBatch, lambda m, _k: m)
+
+        def flood(_m: UavObservation, _k: str) -> None:
+            count["n"] += 1
+
+        bus.subscribe("bench/flood", UavObservation, flood)
+        bus.queryable(
+            "bench/flood-count",
+            EpisodeStop,
+            lambda _m, _k: EpisodeAck(episode_id="bench", accepted=True, detail=str(count["n"])),
+        )
+        bus.declare_token("bench/child-alive")
+        sys.stdin.read()  # the parent closes stdin when done
+
+
+def pct(v: list[float]) -> dict:
+    a = np.asarray(v) * 1e6
+    return {"median_us": round(float(np.median(a)), 1), "p99_us": round(float(np.percentile(a, 99)), 1), "n": len(a)}
+
+
+def pingpong(bus: Bus, key_out: str, key_in: str, model, msg, n: int) -> dict:
+    ev = threading.Event()
+    bus.subscribe(key_in, model, lambda _m, _k: ev.set())
+    pub = bus.publisher(key_out)
+    time.sleep(0.3)
+    samples = []
+    for i in range(n + 50):
+        ev.clear()
+        t = time.perf_counter()
+        pub.put(msg)
+        if not ev.wait(2.0):
+            raise RuntimeError(f"lost a message on {key_out}")
+        if i >= 50:  # warm-up
+            samples.append(time.perf_counter() - t)
+    return pct(samples)
+
+
+def queries(bus: Bus, key: str, model, msg, n: int) -> dict:
+    q = bus.querier(key, 2.0)
+    samples = []
+    for i in range(n + 50):
+        t = time.perf_counter()
+        q.request(msg, model)
+        if i >= 50:
+            samples.append(time.perf_counter() - t)
+    return pct(samples)
+
+
+def fanout30(bus: Bus, n: int) -> dict:
+    """30 separate observations published; time until all 30 echoes are back."""
+    got = {"n": 0}
+    ev = threading.Event()
+
+    def on(_m, _k):
+        got["n"] += 1
+        if got["n"] == 30:
+            ev.set()
+
+    bus.subscribe("bench/pong", UavObservation, on)
+    pub = bus.publisher("bench/ping")
+    obs = [observation(i) for i in range(30)]
+    time.sleep(0.3)
+    samples = []
+    for i in range(n // 10 + 20):
+        got["n"] = 0
+        ev.clear()
+        t = time.perf_counter()
+        for o in obs:
+            pub.put(o)
+        if not ev.wait(5.0):
+            raise RuntimeError("lost messages in the 30-UAV fan-out")
+        if i >= 20:
+            samples.append(time.perf_counter() - t)
+    return pct(samples)
+
+
+def throughput(bus: Bus, n: int) -> dict:
+    pub = bus.publisher("bench/flood")
+    msg = observation(0)
+    t = time.perf_counter()
+    for _ in range(n):
+        pub.put(msg)
+    # wait until the child has counted everything (nothing may be lost with BLOCK)
+    while True:
+        ack = bus.request("bench/flood-count", EpisodeStop(episode_id="bench"), EpisodeAck, 5.0)
+        if int(ack.detail) >= n:
+            break
+        time.sleep(0.01)
+    dt = time.perf_counter() - t
+    return {"messages": n, "seconds": round(dt, 3), "msgs_per_s": round(n / dt), "received": int(ack.detail)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=2000, help="round trips per measurement")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(args.child)
+        return
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    with Bus(BusSettings(mode=BusMode.router, listen=[endpoint], connect=[])) as bus:
+        proc = subprocess.Popen([sys.executable, __file__, "--child", endpoint], stdin=subprocess.PIPE)
+        try:
+            deadline = time.monotonic() + 20
+            while not bus.alive("bench/child-alive"):
+                if time.monotonic() > deadline:
+                    raise RuntimeError("bench child did not come up")
+                time.sleep(0.05)
+            one = observation(3)
+            batch = ObservationBatch(episode_id="bench", tick=0, observations=[observation(i) for i in range(30)])
+            result = {
+                "bench": "bus",
+                "transport": "zenoh peer↔router, TCP loopback, two processes, pydantic validation on both sides",
+                "sizes_bytes": {"observation": len(one.model_dump_json()), "batch30": len(batch.model_dump_json())},
+                "pubsub_rtt_observation": pingpong(bus, "bench/ping", "bench/pong", UavObservation, one, args.n),
+                "pubsub_rtt_batch30": pingpong(
+                    bus, "bench/ping-batch", "bench/pong-batch", ObservationBatch, batch, args.n // 4
+                ),
+                "query_rtt_observation": queries(bus, "bench/q", UavObservation, one, args.n),
+                "query_rtt_batch30": queries(bus, "bench/q-batch", ObservationBatch, batch, args.n // 4),
+                "fanout30_separate_observations": fanout30(bus, args.n),
+                "one_way_throughput_observation": throughput(bus, 20000),
+                "cpus": os.cpu_count(),
+            }
+        finally:
+            proc.stdin.close()
+            proc.wait(timeout=10)
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
