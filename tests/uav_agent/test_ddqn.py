@@ -1,0 +1,127 @@
+"""The DDQN update rule: exact Double-DQN target arithmetic, terminated-only masking, convergence on a tiny MDP."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from skylane.uav_agent.ddqn import DdqnConfig, DdqnLearner, DdqnPool, ReplayBuffer, linear_epsilon
+
+
+def linear_learner(double: bool, **kw) -> DdqnLearner:
+    cfg = DdqnConfig(obs_dim=2, n_actions=2, hidden=(), gamma=0.5, double=double, **kw)
+    return DdqnLearner(cfg)
+
+
+def set_linear(net: torch.nn.Module, weight, bias=(0.0, 0.0)) -> None:
+    lin = net.net[0]
+    with torch.no_grad():
+        lin.weight.copy_(torch.tensor(weight, dtype=torch.float32))
+        lin.bias.copy_(torch.tensor(bias, dtype=torch.float32))
+
+
+def test_double_target_uses_online_argmax_and_target_value():
+    # s' = (1, 2). Online Q(s') = (1, 2) → a* = 1. Target Q(s') = (3, 2): Double values a* = 1 at 2,
+    # plain DQN takes the target max 3. y = r + γ·v with r = 1, γ = 0.5.
+    s2 = torch.tensor([[1.0, 2.0]])
+    r = torch.tensor([1.0])
+    for double, want in ((True, 1.0 + 0.5 * 2.0), (False, 1.0 + 0.5 * 3.0)):
+        ln = linear_learner(double)
+        set_linear(ln.q, [[1.0, 0.0], [0.0, 1.0]])
+        set_linear(ln.q_target, [[3.0, 0.0], [0.0, 1.0]])
+        assert ln.td_target(r, s2, torch.tensor([0.0])).item() == pytest.approx(want)
+        # terminated: no bootstrap at all
+        assert ln.td_target(r, s2, torch.tensor([1.0])).item() == pytest.approx(1.0)
+
+
+def test_update_step_moves_q_toward_target_with_huber_gradient():
+    ln = linear_learner(True, lr=0.1, batch_size=1, learning_starts=1, buffer_size=1, max_grad_norm=1e9)
+    set_linear(ln.q, [[0.0, 0.0], [0.0, 0.0]])
+    set_linear(ln.q_target, [[0.0, 0.0], [0.0, 0.0]])
+    s = np.array([[1.0, 0.0]], np.float32)
+    ln.replay.add(s, np.array([0]), np.array([5.0], np.float32), s, np.array([1.0], np.float32))
+    m = ln.update()
+    # Huber with δ = 1 and error 5: loss = 5 − 0.5 = 4.5; the gradient is clipped to magnitude 1 per unit.
+    assert m["losses/td_loss"] == pytest.approx(4.5)
+    q = ln.q_values(s)[0]
+    assert q[0] > 0 and q[1] == pytest.approx(0.0)
+
+
+def test_converges_to_known_q_star_on_a_two_state_chain():
+    # s0: a0 → r=1, terminal; a1 → r=0 → s1.   s1: a0 → r=2, terminal; a1 → r=0 → s0.   γ = 0.9
+    # Q*(s1,a0)=2, Q*(s0,a1)=1.8, Q*(s0,a0)=1, Q*(s1,a1)=0.9·1.8=1.62.
+    cfg = DdqnConfig(
+        obs_dim=2,
+        n_actions=2,
+        hidden=(),
+        lr=0.05,
+        gamma=0.9,
+        batch_size=16,
+        buffer_size=512,
+        learning_starts=16,
+        train_frequency=1,
+        target_update_interval=20,
+        seed=3,
+    )
+    ln = DdqnLearner(cfg)
+    ln.train_mode = True
+    eye = np.eye(2, dtype=np.float32)
+    nxt = {(0, 0): (1.0, 0, 1.0), (0, 1): (0.0, 1, 0.0), (1, 0): (2.0, 1, 1.0), (1, 1): (0.0, 0, 0.0)}
+    rng = np.random.default_rng(0)
+    for _ in range(1500):
+        s, a = int(rng.integers(2)), int(rng.integers(2))
+        r, s2, term = nxt[(s, a)]
+        ln.observe(eye[[s]], np.array([a]), np.array([r], np.float32), eye[[s2]], np.array([term], np.float32))
+    q = ln.q_values(eye)
+    np.testing.assert_allclose(q, [[1.0, 1.8], [2.0, 1.62]], atol=0.05)
+    ln.train_mode = False
+    assert ln.act(eye).tolist() == [1, 0]
+
+
+def test_epsilon_schedule_and_masked_exploration():
+    cfg = DdqnConfig(obs_dim=2, n_actions=3, eps_start=1.0, eps_end=0.1, eps_decay_steps=100)
+    assert linear_epsilon(0, cfg) == 1.0 and linear_epsilon(50, cfg) == pytest.approx(0.55)
+    assert linear_epsilon(10_000, cfg) == pytest.approx(0.1)
+    ln = DdqnLearner(cfg)
+    ln.train_mode = True  # ε = 1: every action random, but only allowed ones
+    mask = np.array([[True, False, True]] * 200)
+    acts = ln.act(np.zeros((200, 2), np.float32), mask)
+    assert set(acts.tolist()) == {0, 2}
+    ln.train_mode = False  # eval: greedy, ε = 0
+    assert ln.epsilon == 0.0
+
+
+def test_replay_ring_and_sampling_deterministic():
+    buf = ReplayBuffer(capacity=4, obs_dim=1)
+    for i in range(6):
+        buf.add(np.array([[i]], np.float32), np.array([i]), np.array([i], np.float32), np.array([[i]]), np.array([0.0]))
+    assert buf.size == 4 and sorted(buf.actions.tolist()) == [2, 3, 4, 5]
+    a = buf.sample(8, np.random.default_rng(1))[1]
+    b = buf.sample(8, np.random.default_rng(1))[1]
+    assert a.tolist() == b.tolist()
+
+
+def test_checkpoint_roundtrip_weights_only_and_per_uav_from_shared(tmp_path):
+    cfg = DdqnConfig(obs_dim=5, n_actions=4, hidden=(8,), seed=2)
+    pool = DdqnPool(cfg, shared=True)
+    x = np.random.default_rng(0).normal(size=(3, 5)).astype(np.float32)
+    q = pool.learner(0).q_values(x)
+    path = pool.save(tmp_path / "c.pt", meta={"episodes": 1})
+    blob = torch.load(path, weights_only=True)  # plain dicts and tensors only
+    assert blob["config"]["obs_dim"] == 5
+    again = DdqnPool.load(path)
+    np.testing.assert_allclose(again.learner(7).q_values(x), q)
+    per = DdqnPool.load(path, shared=False)
+    np.testing.assert_allclose(per.learner(3).q_values(x), q)
+    assert per.learner(3) is not per.learner(4)
+
+
+def test_seeded_init_is_deterministic_and_independent_of_global_rng():
+    cfg = DdqnConfig(obs_dim=4, n_actions=3, seed=11)
+    x = np.ones((1, 4), np.float32)
+    torch.manual_seed(0)
+    a = DdqnLearner(cfg).q_values(x)
+    torch.manual_seed(999)
+    b = DdqnLearner(cfg).q_values(x)
+    np.testing.assert_array_equal(a, b)
