@@ -53,7 +53,7 @@ from skylane.schemas.agent import TeleHints
 
 from .hosts import HostPool, live_hosts
 from .metrics import EpisodeMetrics
-from .observations import build_observations
+from .obs_messages import build_observations
 from .rewards import collided_mask, uav_rewards
 from .world import World
 
