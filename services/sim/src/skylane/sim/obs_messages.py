@@ -25,8 +25,8 @@ def build_observations(
 ) -> list[UavObservation]:
     """One observation per UAV (index = UAV id)."""
     o = world.observe(rng)
-    n = len(o.positions_m)
-    pos, vel = o.positions_m.tolist(), o.velocities_mps.tolist()
+    n = len(o.position_m)
+    pos, vel = o.position_m.tolist(), o.velocity_mps.tolist()
     eul, rates, rpm = o.euler_rad.tolist(), o.angular_velocity_radps.tolist(), o.rpm.tolist()
     targets = np.asarray(world.targets_m).tolist()
     named: dict[int, str] = {}
@@ -35,9 +35,10 @@ def build_observations(
     rewards = last_reward.tolist() if last_reward is not None else None
     out = []
     for i in range(n):
+        ns = o.neighbours[i]
         neigh = [
             Neighbour.model_construct(uav_id=int(j), rel_position_m=tuple(rp), rel_velocity_mps=tuple(rv))
-            for j, rp, rv in o.neighbours[i]
+            for j, rp, rv in zip(ns.ids.tolist(), ns.rel_position_m.tolist(), ns.rel_velocity_mps.tolist(), strict=True)
         ]
         out.append(
             UavObservation.model_construct(
