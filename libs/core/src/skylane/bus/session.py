@@ -327,6 +327,8 @@ class Bus:
                 try:
                     msg = decode(reply_model, reply.ok.payload.to_bytes(), reply.ok.encoding)
                 except ValueError as exc:
+                    self.stats.reject(key, f"reply: {exc}")
+                    log.warning("rejected reply", extra={"key": key, "error": str(exc)})
                     raise InvalidReply(f"{key}: {exc}") from None
                 self.stats.inc_in()
                 return msg
