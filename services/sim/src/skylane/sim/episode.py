@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skylane.bus import Bus, BusError
+from skylane.bus import Bus, BusError, InvalidReply
 from skylane.schemas import (
     ActionBatch,
     ChannelInfo,
@@ -327,6 +327,9 @@ class EpisodeRunner:
             n_miss = 0
             for (h, u), rep in zip(hosts, replies, strict=True):
                 if isinstance(rep, BusError):
+                    if isinstance(rep, InvalidReply):
+                        m.rejected_replies += 1
+                        m.events.append(f"tick {k}: malformed actions from host {h} rejected: {str(rep)[:200]}")
                     n_miss += 1
                     misses[h] = misses.get(h, 0) + 1
                     log.warning("host missed its deadline", extra={"episode": self.ep, "tick": k, "host": h})

@@ -68,6 +68,7 @@ class EpisodeMetrics:
     denials: Counter = field(default_factory=Counter)
     fallback_actions: int = 0
     deadline_misses: int = 0
+    rejected_replies: int = 0
     haps_fallbacks: int = 0
     haps_actions: Counter = field(default_factory=Counter)
     rpm_clips: int = 0
@@ -196,6 +197,7 @@ class EpisodeMetrics:
             "denials": dict(self.denials),
             "fallback_actions": self.fallback_actions,
             "deadline_misses": self.deadline_misses,
+            "rejected_replies": self.rejected_replies,
             "haps_fallbacks": self.haps_fallbacks,
             "haps_actions": dict(self.haps_actions),
             "rpm_clips": self.rpm_clips,
