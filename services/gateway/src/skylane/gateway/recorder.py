@@ -119,6 +119,7 @@ class EpisodeRecorder:
         self._serving: list[int | None] | None = None
         self._handovers = 0
         self._last_state: EpisodeState | None = None
+        self._seen_events: set[str] = set()
         self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=episode_id)
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -351,8 +352,10 @@ class EpisodeRecorder:
             text = f"tick {s.tick}/{s.total_ticks}: episode {s.state.value}" + (f" ({s.reason})" if s.reason else "")
             self.rec.log("events/status", rr.TextLog(text, level=level))
             self._last_state = s.state
-        for ev in s.events:
-            self.rec.log("events/status", rr.TextLog(ev, level="WARN"))
+        for ev in s.events:  # the sim repeats its recent events in every status: log each once
+            if ev not in self._seen_events:
+                self._seen_events.add(ev)
+                self.rec.log("events/status", rr.TextLog(ev, level="WARN"))
         if s.state in FINAL_STATES:
             self.finished.set()
 
