@@ -75,7 +75,13 @@ class NetworkState(TickMessage):
     haps_capacity_bps: float = Field(gt=0, description="C_max.")
     offloaded: list[UavId] = Field(default_factory=list, description="UAVs the HAPS has offloaded and not recalled.")
     denials: list[Denial] = Field(default_factory=list)
-    outage: list[UavId] = Field(default_factory=list, description="UAVs with no serving node.")
+    outage: list[UavId] = Field(default_factory=list, description="Active UAVs with no serving node.")
+    over_quota: int = Field(
+        default=0, ge=0, description="UAVs attached beyond Q_c (full_node_policy soft_quota): Σ_c max(0, n_c − Q_c)."
+    )
+    serving_sector: list[int | None] | None = Field(
+        default=None, description="Sector index of the serving BS (None on the HAPS or unserved)."
+    )
     best_sinr_db_per_bs: list[list[float]] | None = Field(
         default=None, description="(M, B) best-sector SINR per BS, for agents that choose a handover target."
     )
@@ -97,6 +103,9 @@ class ChannelInfo(TickMessage):
     haps_position_m: Vec3
     haps_capacity_bps: float
     quota_per_node: int
+    bs_bandwidth_hz: float = Field(default=20e6, gt=0, description="Bandwidth of each TBS carrier.")
+    haps_bandwidth_hz: float = Field(default=20e6, gt=0, description="B_HAPS.")
+    association_mode: str = Field(default="controlled", description="controlled or greedy (ablation).")
 
 
 class ErrorReply(Model):

@@ -1,0 +1,399 @@
+"""ChannelModel: the network side of one episode (links, associations, loads, weighted rates, HAPS load).
+
+``step(positions, tele_actions, active)`` for tick k applies the tele actions decided at k−1 under the
+quotas (C2) and HAPS gating, then computes links/SINR/rates/WR/HO at the tick-k positions.
+``apply_haps(directive)`` applies Offload/Recall on the same channel realization and recomputes.
+Everything is seeded from ``seed``: fading, LoS draws, shadowing and tie-breaking use separate streams.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skylane.schemas import HapsDirective, HapsMetaObservation
+from skylane.schemas.channel_config import (
+    AssociationMode,
+    ChannelConfig,
+    FullNodePolicy,
+    HapsBandwidthSplit,
+    InitialAssociation,
+)
+from skylane.schemas.haps import HapsActionKind
+from skylane.schemas.network import ChannelInfo, DenialReason, NetworkState, TeleAction, TeleKind
+
+from .association import NONE, attach_overflow, attach_to_bs, attach_to_haps, grant_by_quota, node_loads
+from .haps_link import rician_power
+from .links import LinkCalculator, Links
+from .state import NetworkArrays
+
+STAY, HANDOVER, REQUEST_HAPS = 0, 1, 2
+_KIND_CODE = {TeleKind.stay: STAY, TeleKind.handover: HANDOVER, TeleKind.request_haps: REQUEST_HAPS}
+_FADE_BLOCK = 256  # ticks of fading drawn at once (fixed, so the sequence does not depend on call pattern)
+
+
+def encode_tele_actions(actions: list[TeleAction], n_uavs: int) -> tuple[np.ndarray, np.ndarray]:
+    """(kind (M,) int8, target (M,) int) from TeleAction messages; target −1 where not a handover."""
+    if len(actions) != n_uavs:
+        raise ValueError(f"tele_actions has {len(actions)} entries, the episode has {n_uavs} UAVs")
+    kind = np.fromiter((_KIND_CODE[a.kind] for a in actions), dtype=np.int8, count=n_uavs)
+    target = np.fromiter((-1 if a.target_bs is None else a.target_bs for a in actions), dtype=np.int64, count=n_uavs)
+    return kind, target
+
+
+class ChannelModel:
+    """Per-episode network state over M UAVs, B BSs (S sectors each) and one HAPS."""
+
+    def __init__(self, config: ChannelConfig, n_uavs: int, seed: int = 0) -> None:
+        if n_uavs < 1:
+            raise ValueError(f"n_uavs must be ≥ 1, got {n_uavs}")
+        self.config = config
+        self.n_uavs = n_uavs
+        self.n_bs = config.n_bs
+        self.haps = config.n_bs  # node index of the HAPS inside the library
+        self.links_calc = LinkCalculator(config)
+        self.reset(seed)
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def reset(self, seed: int) -> None:
+        """Fresh episode: no associations (the first step associates), new random streams."""
+        m, b = self.n_uavs, self.n_bs
+        self.seed = seed
+        fade_ss, los_ss, shadow_ss, prio_ss = np.random.SeedSequence(seed).spawn(4)
+        self._fade_rng = np.random.default_rng(fade_ss)
+        self._los_rng = np.random.default_rng(los_ss)
+        self._prio_rng = np.random.default_rng(prio_ss)
+        self._los_u = self._los_rng.random((m, b))
+        self._shadow_z = np.random.default_rng(shadow_ss).standard_normal((m, b)) if self.config.shadow_fading else None
+        self._fade_buf = np.empty((0, m))
+        self._fade_pos = 0
+        self.serving = np.full(m, NONE, dtype=np.int64)
+        self.prev_serving = self.serving.copy()
+        self.offloaded = np.zeros(m, dtype=bool)
+        self.ho_count = np.zeros(m, dtype=np.int64)
+        self._ho_base = self.ho_count.copy()
+        self.n_steps = 0
+        self.links: Links | None = None
+        self.active = np.ones(m, dtype=bool)
+        self.latest: NetworkArrays | None = None
+        self._denials: list[tuple[int, int, DenialReason]] = []
+        self._haps_denied_capacity: dict[int, bool] = {}
+
+    def _next_fading(self) -> np.ndarray:
+        if self._fade_pos >= self._fade_buf.shape[0]:
+            self._fade_buf = rician_power(self._fade_rng, (_FADE_BLOCK, self.n_uavs), self.config.rician_k_db)
+            self._fade_pos = 0
+        row = self._fade_buf[self._fade_pos]
+        self._fade_pos += 1
+        return row
+
+    # --- validation -----------------------------------------------------------------------------
+    def _check_positions(self, positions_m: np.ndarray, active: np.ndarray) -> np.ndarray:
+        c = self.config
+        pos = np.asarray(positions_m, dtype=float)
+        if pos.shape != (self.n_uavs, 3):
+            raise ValueError(f"positions_m has shape {pos.shape}, expected ({self.n_uavs}, 3) for this episode")
+        act = pos[active]
+        bad = ~np.isfinite(act).all(axis=1)
+        if bad.any():
+            ids = np.flatnonzero(active)[bad][:5].tolist()
+            raise ValueError(f"positions_m of UAV(s) {ids} are not finite")
+        lo = -c.airspace_margin_m
+        hi = np.array([c.area_m[0], c.area_m[1], c.airspace_height_m]) + c.airspace_margin_m
+        out = ((act < lo) | (act > hi)).any(axis=1)
+        if out.any():
+            k = np.flatnonzero(active)[out][0]
+            raise ValueError(
+                f"UAV {int(k)} at {pos[k].round(1).tolist()} m is outside the airspace "
+                f"[0, {c.area_m[0]}] × [0, {c.area_m[1]}] × [0, {c.airspace_height_m}] m "
+                f"(± {c.airspace_margin_m} m)"
+            )
+        if not active.all():  # inactive UAVs hold no link; park them somewhere harmless for the arithmetic
+            pos = pos.copy()
+            pos[~active] = (c.area_m[0] / 2.0, c.area_m[1] / 2.0, c.airspace_height_m / 2.0)
+        return pos
+
+    # --- the tick -------------------------------------------------------------------------------
+    def step(
+        self,
+        positions_m: np.ndarray,
+        tele_actions: list[TeleAction] | None = None,
+        active: np.ndarray | None = None,
+    ) -> NetworkArrays:
+        """Tick k: apply the tele actions of k−1, then compute the network state at ``positions_m`` (M, 3)."""
+        if tele_actions is None:
+            return self.step_arrays(positions_m, None, None, active)
+        kind, target = encode_tele_actions(tele_actions, self.n_uavs)
+        return self.step_arrays(positions_m, kind, target, active)
+
+    def step_arrays(
+        self,
+        positions_m: np.ndarray,
+        tele_kind: np.ndarray | None,
+        tele_target: np.ndarray | None,
+        active: np.ndarray | None = None,
+    ) -> NetworkArrays:
+        """``step`` with tele actions as arrays: kind (M,) in {0 stay, 1 handover, 2 request HAPS}, target (M,)."""
+        m = self.n_uavs
+        act = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
+        if act.shape != (m,):
+            raise ValueError(f"active has {act.size} entries, the episode has {m} UAVs")
+        pos = self._check_positions(positions_m, act)
+        if tele_kind is not None:
+            tele_kind = np.asarray(tele_kind)
+            tele_target = np.asarray(tele_target)
+            if tele_kind.shape != (m,) or tele_target.shape != (m,):
+                raise ValueError(f"tele actions must have one entry per UAV ({m})")
+            ho = tele_kind == HANDOVER
+            bad = ho & ((tele_target < 0) | (tele_target >= self.n_bs))
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise ValueError(
+                    f"UAV {k} requests handover to BS {int(tele_target[k])}, but the BS ids are 0..{self.n_bs - 1}"
+                )
+
+        c = self.config
+        if c.los_redraw_ticks and self.n_steps and self.n_steps % c.los_redraw_ticks == 0:
+            self._los_u = self._los_rng.random((m, self.n_bs))
+        self.links = self.links_calc.compute(pos, self._next_fading(), self._los_u, self._shadow_z)
+        self.prev_serving = self.serving.copy()
+        self._ho_base = self.ho_count.copy()
+        self._denials = []
+        self.active = act
+        self.serving[~act] = NONE
+
+        if c.association_mode is AssociationMode.greedy:
+            self._greedy()
+        elif tele_kind is not None and self.n_steps > 0:
+            self._apply_tele(tele_kind, tele_target)
+        self._attach_unserved(first=self.n_steps == 0)
+        self.n_steps += 1
+        return self._finalize()
+
+    # --- associations ---------------------------------------------------------------------------
+    def _loads(self) -> np.ndarray:
+        return node_loads(self.serving, self.n_bs + 1)
+
+    def _haps_fraction(self, n_haps: int) -> float:
+        if self.config.haps_bandwidth_split is HapsBandwidthSplit.quota_slots:
+            return 1.0 / self.config.quota_per_node
+        return 1.0 / max(n_haps, 1)
+
+    def candidate_haps_rates(self) -> np.ndarray:
+        """(M,) rate each UAV would get on the HAPS now (members: their current rate)."""
+        n_h = int(np.count_nonzero(self.serving == self.haps))
+        on_h = self.serving == self.haps
+        frac = np.where(on_h, self._haps_fraction(n_h), self._haps_fraction(n_h + 1))
+        return self.links_calc.haps_rates(self.links.haps_snr_per_hz, frac)
+
+    def _node_rates(self) -> np.ndarray:
+        """(M, B+1) link rate each UAV would get on each node (BS full-carrier rate; HAPS its sub-band rate)."""
+        return np.column_stack([self.links.rate_bs_bps, self.candidate_haps_rates()])
+
+    def _apply_tele(self, kind: np.ndarray, target: np.ndarray) -> None:
+        srv = self.serving
+        req = np.where(kind == HANDOVER, target, np.where(kind == REQUEST_HAPS, self.haps, srv))
+        movers = self.active & (kind != STAY) & (req != srv)
+        gated = movers & (req == self.haps) & self.offloaded
+        for k in np.flatnonzero(gated):
+            self._denials.append((int(k), self.haps, DenialReason.haps_offloaded))
+        cand = np.flatnonzero(movers & ~gated)
+        self._haps_denied_capacity = {}
+        if cand.size == 0:
+            return
+        q = self.config.quota_per_node
+        free = np.maximum(q - self._loads(), 0)
+        tgt = req[cand]
+        ok = grant_by_quota(tgt, self._prio_rng.random(cand.size), free)
+        if self.config.haps_admission_control:
+            ok = self._admission(cand, tgt, ok)
+        for k, t in zip(cand[~ok].tolist(), tgt[~ok].tolist(), strict=True):
+            reason = DenialReason.quota_full
+            if t == self.haps and self._haps_denied_capacity.get(k):
+                reason = DenialReason.haps_capacity
+            self._denials.append((k, t, reason))
+        srv[cand[ok]] = tgt[ok]
+
+    def _admission(self, cand: np.ndarray, tgt: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Optional C3 gate: granted HAPS joiners are admitted while ℓ + their candidate rates ≤ C_max."""
+        joiners = np.flatnonzero(ok & (tgt == self.haps))
+        if joiners.size == 0:
+            return ok
+        on_h = self.serving == self.haps
+        n_after = int(on_h.sum()) + joiners.size
+        frac = self._haps_fraction(n_after)
+        rates = self.links_calc.haps_rates(self.links.haps_snr_per_hz, frac)
+        load = rates[on_h].sum() + np.cumsum(rates[cand[joiners]])
+        reject = joiners[load > self.config.haps_capacity_bps]
+        ok = ok.copy()
+        ok[reject] = False
+        self._haps_denied_capacity = {int(cand[j]): True for j in reject}
+        return ok
+
+    def _greedy(self) -> None:
+        """Ablation: each active UAV moves to the node with the best link rate that has room (hysteresis)."""
+        c = self.config
+        srv = self.serving
+        rates = self._node_rates()
+        loads = self._loads()
+        m_idx = np.arange(self.n_uavs)
+        allowed = (loads < c.quota_per_node)[None, :] | (np.arange(self.n_bs + 1)[None, :] == srv[:, None])
+        sc = np.where(allowed, rates, -np.inf)
+        best = np.argmax(sc, axis=1)
+        best_rate = sc[m_idx, best]
+        cur_rate = np.where(srv >= 0, rates[m_idx, np.maximum(srv, 0)], 0.0)
+        switch = self.active & (best != srv) & (best_rate > cur_rate * (1.0 + c.greedy_switch_margin))
+        cand = np.flatnonzero(switch)
+        if cand.size:
+            free = np.maximum(c.quota_per_node - loads, 0)
+            ok = grant_by_quota(best[cand], best_rate[cand], free)
+            srv[cand[ok]] = best[cand[ok]]
+
+    def _attach_unserved(self, first: bool) -> None:
+        """Give every active UAV without a node one: HAPS first on the first tick (if so configured), else the
+        best BS with room, then the HAPS, then ``full_node_policy``."""
+        c = self.config
+        srv = self.serving
+        pending = np.flatnonzero(self.active & (srv == NONE))
+        if pending.size == 0:
+            return
+        loads = self._loads()
+        q = c.quota_per_node
+        greedy = c.association_mode is AssociationMode.greedy
+        eligible_h = np.ones(self.n_uavs, dtype=bool) if greedy else ~self.offloaded
+        sinr = self.links.sinr_bs
+        if first and not greedy and c.initial_association is InitialAssociation.haps_first:
+            # The HAPS takes the UAVs the terrestrial tier serves worst.
+            order = pending[np.argsort(sinr[pending].max(axis=1), kind="stable")]
+            pending = np.sort(attach_to_haps(srv, order, eligible_h, loads, q, self.haps))
+        pending = attach_to_bs(srv, pending, sinr, loads, q)
+        if pending.size:
+            pending = attach_to_haps(srv, pending, eligible_h, loads, q, self.haps)
+        if pending.size and c.full_node_policy is FullNodePolicy.soft_quota:
+            allowed = np.ones((self.n_uavs, self.n_bs + 1), dtype=bool)
+            allowed[:, self.haps] = eligible_h
+            attach_overflow(srv, pending, self._node_rates(), allowed, loads)
+
+    # --- HAPS directives ------------------------------------------------------------------------
+    def apply_haps(self, directive: HapsDirective) -> NetworkArrays:
+        """Offload(U): UAVs of U on the HAPS move to their best BS with room; Recall(U): offloaded UAVs of U may
+        return (and rejoin the HAPS while its quota allows); Idle: nothing. Then recompute this tick's state."""
+        if self.links is None:
+            raise ValueError("no tick has been stepped yet in this episode; step before applying a HAPS directive")
+        ids = np.asarray(directive.uav_ids, dtype=np.int64)
+        if ids.size and ids.max() >= self.n_uavs:
+            raise ValueError(f"directive names UAV {int(ids.max())}, the episode has UAVs 0..{self.n_uavs - 1}")
+        if directive.action is not HapsActionKind.idle and self.config.association_mode is AssociationMode.greedy:
+            raise ValueError("association_mode 'greedy' (ablation w/o meta-controller) takes no Offload/Recall")
+        ids = ids[np.sort(np.unique(ids, return_index=True)[1])]  # unique, keeping the directive's order
+        if directive.action is HapsActionKind.offload:
+            self._offload(ids)
+        elif directive.action is HapsActionKind.recall:
+            self._recall(ids)
+        return self._finalize()
+
+    def _offload(self, ids: np.ndarray) -> None:
+        srv = self.serving
+        movers = ids[srv[ids] == self.haps]
+        if movers.size == 0:
+            return
+        loads = self._loads()
+        loads[self.haps] -= movers.size
+        trial = srv.copy()
+        trial[movers] = NONE
+        rest = attach_to_bs(trial, movers.copy(), self.links.sinr_bs, loads, self.config.quota_per_node)
+        if rest.size and self.config.full_node_policy is FullNodePolicy.soft_quota:
+            allowed = np.zeros((self.n_uavs, self.n_bs + 1), dtype=bool)
+            allowed[:, : self.n_bs] = True
+            attach_overflow(trial, rest, self._node_rates(), allowed, loads)
+            rest = np.zeros(0, dtype=np.int64)
+        for k in rest.tolist():  # outage policy and every BS full: the UAV stays on the HAPS
+            trial[k] = self.haps
+            self._denials.append((k, int(np.argmax(self.links.sinr_bs[k])), DenialReason.no_node_available))
+        moved = movers[trial[movers] != self.haps]
+        srv[moved] = trial[moved]
+        self.offloaded[moved] = True
+
+    def _recall(self, ids: np.ndarray) -> None:
+        back = ids[self.offloaded[ids]]
+        if back.size == 0:
+            return
+        self.offloaded[back] = False
+        srv = self.serving
+        loads = self._loads()
+        free = max(self.config.quota_per_node - int(loads[self.haps]), 0)
+        cand = back[self.active[back] & (srv[back] != self.haps)]
+        srv[cand[:free]] = self.haps
+        for k in cand[free:].tolist():
+            self._denials.append((k, self.haps, DenialReason.quota_full))
+
+    # --- state ----------------------------------------------------------------------------------
+    def _finalize(self) -> NetworkArrays:
+        c = self.config
+        lk = self.links
+        srv = self.serving
+        m_idx = np.arange(self.n_uavs)
+        served = srv >= 0
+        on_h = srv == self.haps
+        on_bs = served & ~on_h
+        loads = self._loads()
+        frac = self._haps_fraction(int(loads[self.haps]))
+        haps_rate = self.links_calc.haps_rates(lk.haps_snr_per_hz, frac)
+        bs_col = np.clip(srv, 0, self.n_bs - 1)
+        rate = np.where(on_bs, lk.rate_bs_bps[m_idx, bs_col], np.where(on_h, haps_rate, 0.0))
+        ho = served & (self.prev_serving >= 0) & (srv != self.prev_serving)
+        share = np.maximum(np.minimum(c.quota_per_node, loads[np.maximum(srv, 0)]), 1)
+        wr = np.where(served, rate / share * (1.0 - c.handover_penalty_gamma * ho), 0.0)
+        haps_snr_db = 10.0 * np.log10(lk.haps_snr_per_hz / (frac * c.haps_bandwidth_hz))
+        sinr_db = np.where(on_bs, lk.sinr_bs_db[m_idx, bs_col], np.where(on_h, haps_snr_db, np.nan))
+        dist = np.where(on_bs, lk.d3d_bs_m[m_idx, bs_col], np.where(on_h, lk.d_haps_m, np.nan))
+        self.ho_count = self._ho_base + ho
+        self.latest = NetworkArrays(
+            serving=srv.copy(),
+            haps_index=self.haps,
+            serving_sector=np.where(on_bs, lk.best_sector[m_idx, bs_col], -1),
+            serving_distance_m=dist,
+            sinr_db=sinr_db,
+            rate_bps=rate,
+            weighted_rate_bps=wr,
+            handover=ho,
+            handover_count=self.ho_count.copy(),
+            loads=loads,
+            haps_load_bps=float(rate[on_h].sum()),
+            haps_capacity_bps=c.haps_capacity_bps,
+            offloaded=self.offloaded.copy(),
+            outage=self.active & ~served,
+            over_quota=int(np.maximum(loads - c.quota_per_node, 0).sum()),
+            best_sinr_db_per_bs=lk.sinr_bs_db,
+            haps_distance_m=lk.d_haps_m,
+            denials=list(self._denials),
+        )
+        return self.latest
+
+    def to_message(self, episode_id: str, tick: int) -> NetworkState:
+        """The latest state as the bus message."""
+        if self.latest is None:
+            raise ValueError("no tick has been stepped yet in this episode")
+        return self.latest.to_message(episode_id, tick)
+
+    def meta_observation(self, episode_id: str, tick: int) -> HapsMetaObservation:
+        """The HAPS meta-observation o^HAPS from the latest state: ℓ, C_rem, distances and WR of HAPS users."""
+        st = self.latest
+        if st is None:
+            raise ValueError("no tick has been stepped yet in this episode")
+        return st.meta_observation(episode_id, tick, self.candidate_haps_rates(), self.config.quota_per_node)
+
+    def info(self, episode_id: str, tick: int = 0) -> ChannelInfo:
+        c = self.config
+        lc = self.links_calc
+        return ChannelInfo(
+            episode_id=episode_id,
+            tick=tick,
+            bs_positions_m=[tuple(map(float, p)) for p in lc.bs_m],
+            bs_sector_azimuth_deg=[list(c.sector_azimuths_deg) for _ in range(c.n_bs)],
+            haps_position_m=tuple(map(float, lc.haps_m)),
+            haps_capacity_bps=c.haps_capacity_bps,
+            quota_per_node=c.quota_per_node,
+            bs_bandwidth_hz=c.bs_bandwidth_hz,
+            haps_bandwidth_hz=c.haps_bandwidth_hz,
+            association_mode=c.association_mode.value,
+        )
