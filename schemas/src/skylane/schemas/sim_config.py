@@ -39,6 +39,20 @@ class SimConfig(Model):
     attitude_noise_std_rad: float = Field(default=0.005, ge=0)
     rate_noise_std_radps: float = Field(default=0.01, ge=0)
     rpm_noise_std: float = Field(default=5.0, ge=0)
+    corridor_width_m: float = Field(
+        default=300.0, gt=0, description="Width (y) of the highway corridor, centred on the airspace's mid-line y."
+    )
+    spawn_margin_m: float = Field(default=50.0, ge=0, description="Distance of the spawn/target boxes from x edges.")
+    spawn_depth_m: float = Field(
+        default=120.0, gt=0, description="Along-corridor (x) depth of the origin box (west end) and target box (east)."
+    )
+    spawn_spacing_m: float = Field(
+        default=15.0, gt=0, description="Lattice pitch of origin/target slots; must exceed 2·d_safe_m."
+    )
+    crash_distance_m: float = Field(
+        default=1.0, gt=0, description="Pairs closer than this touch physically: both crash and leave the episode."
+    )
+    drone_model: str = Field(default="default", pattern=r"^[A-Za-z0-9_.-]{1,64}$", description="Drone parameters file.")
 
     @model_validator(mode="after")
     def _substeps_integral(self) -> SimConfig:

@@ -25,6 +25,12 @@ class DroneModel(Message):
     rpm_max: float = Field(gt=0)
     drag_coeff_n_s_per_m: Vec3 = Field(description="Diagonal linear drag D (body axes), force = −D·v.")
     ground_effect_coeff: float = Field(ge=0, description="k_G in G_k = k_G·kF·(r_P/(4h))²·P².")
+    ground_effect_max_gain: float = Field(
+        default=1.0, ge=0, description="Cap on G_k/F_k so the model stays finite as h → 0."
+    )
+    body_half_extents_m: Vec3 = Field(
+        default=(0.31, 0.31, 0.06), description="Collision box half sizes (frame + propeller discs)."
+    )
     gravity_mps2: float = Field(default=9.81, gt=0)
     rotor_spin: Vec4 = Field(
         default=(1.0, -1.0, 1.0, -1.0), description="Yaw-moment sign per rotor: τz = Σ spin_k·km·P_k²."

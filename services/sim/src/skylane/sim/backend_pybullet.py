@@ -1,0 +1,133 @@
+"""PyBullet backend (headless DIRECT): single-body drones, two API calls per drone per physics sub-step.
+
+Per decision tick the rotor thrusts, X-configuration torques, drag and ground effect are computed for
+all UAVs at once in numpy (:mod:`.dynamics`) from the state read back at the start of the tick. Each
+sub-step then applies one body-frame force (collective thrust + drag) and one body-frame torque per
+drone and calls ``stepSimulation``; the state is read back once, after the last sub-step. Thrust and
+torque follow the body as PyBullet rotates it (LINK_FRAME); drag and ground effect are held over the
+tick (a 50 ms zero-order hold; their change within a tick is < 1 % of the thrust at 15 m/s). Ground
+contact is PyBullet's own contact detection against a static plane.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from skylane.schemas import DroneModel, SimConfig
+
+from .drone import urdf_text
+from .dynamics import RotorModel, quat_to_rot
+
+_ORIGIN = (0.0, 0.0, 0.0)
+
+
+class PyBulletBackend:
+    name = "pybullet"
+
+    def __init__(self, drone: DroneModel, config: SimConfig, maximal_coordinates: bool = True) -> None:
+        self.model = RotorModel(drone)
+        self.config = config
+        self.substeps = config.physics_hz // config.decision_hz
+        self.maximal = maximal_coordinates
+        self._dir = tempfile.TemporaryDirectory(prefix="skylane-sim-")
+        self._urdf = Path(self._dir.name) / f"{drone.name}.urdf"
+        self._urdf.write_text(urdf_text(drone))
+        self.cid = p.connect(p.DIRECT)
+        self.uids: list[int] = []
+        self.plane = -1
+        self.pos = self.vel = self.omega = np.zeros((0, 3))
+        self.quat = np.zeros((0, 4))
+        self._active = np.zeros(0, dtype=bool)
+
+    def reset(self, origins_m: np.ndarray) -> None:
+        cid = self.cid
+        p.resetSimulation(physicsClientId=cid)
+        p.setGravity(0.0, 0.0, -self.model.g, physicsClientId=cid)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / self.config.physics_hz,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            physicsClientId=cid,
+        )
+        plane_shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        self.plane = p.createMultiBody(0.0, plane_shape, physicsClientId=cid)
+        self.uids = []
+        for xyz in np.asarray(origins_m, dtype=float):
+            uid = p.loadURDF(str(self._urdf), xyz.tolist(), useMaximalCoordinates=self.maximal, physicsClientId=cid)
+            # Bullet damps every body by default (0.04); the paper's only damping is the drag term.
+            p.changeDynamics(uid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            self.uids.append(uid)
+        m = len(self.uids)
+        self._active = np.ones(m, dtype=bool)
+        self.pos = np.array(origins_m, dtype=float)
+        self.vel = np.zeros((m, 3))
+        self.omega = np.zeros((m, 3))
+        self.quat = np.tile([0.0, 0.0, 0.0, 1.0], (m, 1))
+
+    def step(self, rpm: np.ndarray, active: np.ndarray) -> None:
+        idx = np.flatnonzero(active & self._active)
+        if idx.size == 0:
+            return
+        model = self.model
+        rot = quat_to_rot(self.quat[idx])
+        thrusts = model.rotor_thrusts_n(rpm[idx], rot, self.pos[idx, 2])
+        collective, tau = model.body_wrench(thrusts, rpm[idx])
+        force = model.drag_body_n(rot, self.vel[idx])
+        force[:, 2] += collective
+        jobs = list(zip([self.uids[i] for i in idx], force.tolist(), tau.tolist(), strict=True))
+        apply_force, apply_torque, step = p.applyExternalForce, p.applyExternalTorque, p.stepSimulation
+        cid, frame = self.cid, p.LINK_FRAME
+        for _ in range(self.substeps):
+            for uid, f, t in jobs:
+                apply_force(uid, -1, f, _ORIGIN, frame, physicsClientId=cid)
+                apply_torque(uid, -1, t, frame, physicsClientId=cid)
+            step(physicsClientId=cid)
+        self._read(idx)
+
+    def _read(self, idx: np.ndarray) -> None:
+        cid = self.cid
+        for i in idx:
+            uid = self.uids[i]
+            xyz, q = p.getBasePositionAndOrientation(uid, physicsClientId=cid)
+            v, w = p.getBaseVelocity(uid, physicsClientId=cid)
+            self.pos[i], self.quat[i], self.vel[i], self.omega[i] = xyz, q, v, w
+        # PyBullet reports world-frame angular velocity; the contract's p, q, r are body rates.
+        rot = quat_to_rot(self.quat[idx])
+        self.omega[idx] = np.einsum("mji,mj->mi", rot, self.omega[idx])
+
+    def read_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self.pos.copy(), self.vel.copy(), self.quat.copy(), self.omega.copy()
+
+    def deactivate(self, ids: np.ndarray) -> None:
+        """Remove the bodies from the PyBullet world; their last state stays frozen in the arrays."""
+        for i in ids:
+            if self._active[i]:
+                p.removeBody(self.uids[i], physicsClientId=self.cid)
+                self._active[i] = False
+        self.vel[ids] = 0.0
+        self.omega[ids] = 0.0
+
+    def ground_contacts(self) -> np.ndarray:
+        """(M,) bool: bodies PyBullet reports in contact with the ground plane this tick."""
+        out = np.zeros(len(self.uids), dtype=bool)
+        contacts = p.getContactPoints(bodyA=self.plane, physicsClientId=self.cid)
+        if contacts:
+            index = {uid: i for i, uid in enumerate(self.uids)}
+            for c in contacts:
+                i = index.get(c[2])
+                if i is not None and self._active[i]:
+                    out[i] = True
+        return out
+
+    def close(self) -> None:
+        if self.cid >= 0:
+            try:
+                p.disconnect(physicsClientId=self.cid)
+            except p.error:
+                pass
+            self.cid = -1
+        self._dir.cleanup()

@@ -1,0 +1,79 @@
+"""Vectorized explicit-dynamics backend: all UAVs integrated in one numpy step per physics sub-step."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skylane.schemas import DroneModel, SimConfig
+
+from .dynamics import RotorModel, explicit_substep
+from .kernel import integrate_tick, pack_params
+
+
+class VectorizedBackend:
+    """Integrates the paper's equations itself (semi-implicit Euler at physics_hz).
+
+    There is no contact solver: a UAV that reaches the ground is reported by the world's analytic
+    check at the end of the tick and taken out of the episode, so nothing ever rests on (or falls
+    through) the ground. Inactive UAVs are frozen where they left.
+    """
+
+    name = "vectorized"
+
+    def __init__(self, drone: DroneModel, config: SimConfig, compiled: bool = True) -> None:
+        self.model = RotorModel(drone)
+        self.compiled = compiled
+        self._params = pack_params(self.model)
+        self.dt_s = 1.0 / config.physics_hz
+        self.substeps = config.physics_hz // config.decision_hz
+        self.pos = self.vel = self.omega = np.zeros((0, 3))
+        self.quat = np.zeros((0, 4))
+
+    def reset(self, origins_m: np.ndarray) -> None:
+        m = origins_m.shape[0]
+        self.pos = np.array(origins_m, dtype=float)
+        self.vel = np.zeros((m, 3))
+        self.omega = np.zeros((m, 3))
+        self.quat = np.tile([0.0, 0.0, 0.0, 1.0], (m, 1))
+
+    def step(self, rpm: np.ndarray, active: np.ndarray) -> None:
+        """Advance one decision tick with RPMs (M, 4) held; only rows where active (M,) move."""
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            return
+        if self.compiled:
+            rpm = np.ascontiguousarray(rpm, dtype=np.float64)
+            integrate_tick(
+                self.pos,
+                self.vel,
+                self.quat,
+                self.omega,
+                rpm,
+                idx,
+                self._params,
+                self.model.rotors_body,
+                self.substeps,
+                self.dt_s,
+            )
+            return
+        # numpy reference path (same equations; the kernel is tested against it)
+        pos, vel, quat, omega = self.pos[idx], self.vel[idx], self.quat[idx], self.omega[idx]
+        p = rpm[idx]
+        for _ in range(self.substeps):
+            pos, vel, quat, omega = explicit_substep(self.model, pos, vel, quat, omega, p, self.dt_s)
+        self.pos[idx], self.vel[idx], self.quat[idx], self.omega[idx] = pos, vel, quat, omega
+
+    def read_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(positions (M, 3), velocities (M, 3), quaternions xyzw (M, 4), body rates (M, 3)), copies."""
+        return self.pos.copy(), self.vel.copy(), self.quat.copy(), self.omega.copy()
+
+    def deactivate(self, ids: np.ndarray) -> None:
+        self.vel[ids] = 0.0
+        self.omega[ids] = 0.0
+
+    def ground_contacts(self) -> np.ndarray:
+        """(M,) bool of contacts the engine itself detected; this backend has none (the world checks)."""
+        return np.zeros(self.pos.shape[0], dtype=bool)
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,214 @@
+"""Compiled inner loop of the vectorized backend: the same equations as :func:`.dynamics.explicit_substep`.
+
+At 30 UAVs a numpy sub-step costs ~100 µs of per-call overhead, so the 12 sub-steps of a tick would cap
+the backend near 35× real time; this numba kernel runs the identical semi-implicit Euler step (tested
+equal to the numpy reference to 1e-9) for all UAVs and all sub-steps of a tick in one call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, fastmath=False)
+def integrate_tick(
+    pos: np.ndarray,  # (M, 3) in/out
+    vel: np.ndarray,  # (M, 3) in/out
+    quat: np.ndarray,  # (M, 4) xyzw in/out
+    omega: np.ndarray,  # (M, 3) body rates in/out
+    rpm: np.ndarray,  # (M, 4)
+    idx: np.ndarray,  # (K,) int rows to integrate
+    params: np.ndarray,  # packed, see pack_params
+    rotors: np.ndarray,  # (4, 3) body-frame rotor positions
+    substeps: int,
+    dt: float,
+) -> None:
+    kf, km, mass, g = params[0], params[1], params[2], params[3]
+    ix, iy, iz = params[4], params[5], params[6]
+    dx, dy, dz = params[7], params[8], params[9]
+    ge_coeff, ge_cap, arm = params[10], params[11], params[12]
+    spin = params[13:17]
+    for n in range(idx.shape[0]):
+        m = idx[n]
+        p0, p1, p2 = pos[m, 0], pos[m, 1], pos[m, 2]
+        v0, v1, v2 = vel[m, 0], vel[m, 1], vel[m, 2]
+        qx, qy, qz, qw = quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3]
+        w0, w1, w2 = omega[m, 0], omega[m, 1], omega[m, 2]
+        base = np.empty(4)
+        yaw_tau = 0.0
+        for k in range(4):
+            base[k] = kf * rpm[m, k] * rpm[m, k]
+            yaw_tau += spin[k] * km * rpm[m, k] * rpm[m, k]
+        for _ in range(substeps):
+            r00 = 1 - 2 * (qy * qy + qz * qz)
+            r01 = 2 * (qx * qy - qz * qw)
+            r02 = 2 * (qx * qz + qy * qw)
+            r10 = 2 * (qx * qy + qz * qw)
+            r11 = 1 - 2 * (qx * qx + qz * qz)
+            r12 = 2 * (qy * qz - qx * qw)
+            r20 = 2 * (qx * qz - qy * qw)
+            r21 = 2 * (qy * qz + qx * qw)
+            r22 = 1 - 2 * (qx * qx + qy * qy)
+            f1 = f2 = f3 = f4 = 0.0
+            for k in range(4):
+                rz = p2 + r20 * rotors[k, 0] + r21 * rotors[k, 1] + r22 * rotors[k, 2]
+                gain = 0.0
+                if r22 > 0 and rz > 0:
+                    h = max(rz, 1e-3)
+                    gain = min(ge_coeff / (h * h), ge_cap)
+                f = base[k] * (1.0 + gain)
+                if k == 0:
+                    f1 = f
+                elif k == 1:
+                    f2 = f
+                elif k == 2:
+                    f3 = f
+                else:
+                    f4 = f
+            thrust = f1 + f2 + f3 + f4
+            tx = arm * (f1 - f2 - f3 + f4)
+            ty = arm * (f1 + f2 - f3 - f4)
+            tz = yaw_tau
+            # drag −D·v in body axes, v_body = Rᵀ v
+            b0 = -dx * (r00 * v0 + r10 * v1 + r20 * v2)
+            b1 = -dy * (r01 * v0 + r11 * v1 + r21 * v2)
+            b2 = -dz * (r02 * v0 + r12 * v1 + r22 * v2) + thrust
+            a0 = (r00 * b0 + r01 * b1 + r02 * b2) / mass
+            a1 = (r10 * b0 + r11 * b1 + r12 * b2) / mass
+            a2 = (r20 * b0 + r21 * b1 + r22 * b2) / mass - g
+            j0, j1, j2 = ix * w0, iy * w1, iz * w2
+            wd0 = (tx - (w1 * j2 - w2 * j1)) / ix
+            wd1 = (ty - (w2 * j0 - w0 * j2)) / iy
+            wd2 = (tz - (w0 * j1 - w1 * j0)) / iz
+            v0 += a0 * dt
+            v1 += a1 * dt
+            v2 += a2 * dt
+            w0 += wd0 * dt
+            w1 += wd1 * dt
+            w2 += wd2 * dt
+            p0 += v0 * dt
+            p1 += v1 * dt
+            p2 += v2 * dt
+            wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+            half = 0.5 * wn * dt
+            s = 0.5 * dt if half < 1e-12 else math.sin(half) / wn
+            ex, ey, ez, ew = w0 * s, w1 * s, w2 * s, math.cos(half)
+            nx = qw * ex + qx * ew + qy * ez - qz * ey
+            ny = qw * ey - qx * ez + qy * ew + qz * ex
+            nz = qw * ez + qx * ey - qy * ex + qz * ew
+            nw = qw * ew - qx * ex - qy * ey - qz * ez
+            norm = math.sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
+            qx, qy, qz, qw = nx / norm, ny / norm, nz / norm, nw / norm
+        pos[m, 0], pos[m, 1], pos[m, 2] = p0, p1, p2
+        vel[m, 0], vel[m, 1], vel[m, 2] = v0, v1, v2
+        quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3] = qx, qy, qz, qw
+        omega[m, 0], omega[m, 1], omega[m, 2] = w0, w1, w2
+
+
+def pack_params(model: object) -> np.ndarray:
+    """Flatten a :class:`.dynamics.RotorModel` into the kernel's parameter vector."""
+    d = model.drone  # type: ignore[attr-defined]
+    return np.array(
+        [
+            d.kf_n_per_rpm2,
+            d.km_nm_per_rpm2,
+            d.mass_kg,
+            d.gravity_mps2,
+            *d.inertia_kgm2,
+            *d.drag_coeff_n_s_per_m,
+            model.ge_coeff,  # type: ignore[attr-defined]
+            model.ge_cap,  # type: ignore[attr-defined]
+            d.arm_length_m / math.sqrt(2.0),
+            *d.rotor_spin,
+        ],
+        dtype=np.float64,
+    )
+
+
+#: Bits of the per-UAV flags returned by :func:`tick_checks`.
+NO_FLY, OUTSIDE, GROUND, REACHED, CONTACT = 1, 2, 4, 8, 16
+
+
+@njit(cache=True)
+def tick_checks(
+    pos: np.ndarray,  # (M, 3)
+    quat: np.ndarray,  # (M, 4)
+    active: np.ndarray,  # (M,) bool
+    targets: np.ndarray,  # (M, 3)
+    zones: np.ndarray,  # (Z, 4) centre x, centre y, radius, top
+    bounds: np.ndarray,  # (3,) airspace extent
+    half_extents: np.ndarray,  # (3,)
+    d_safe: float,
+    crash_d: float,
+    target_r: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The analytic safety checks of :mod:`.safety` in one pass: (flags (M,), min_sep (M,), pairs (K, 3)).
+
+    pairs rows are (i, j, touching) for active i < j closer than d_safe; flags use the bits above.
+    """
+    m = pos.shape[0]
+    flags = np.zeros(m, dtype=np.int64)
+    min_sep = np.full(m, np.inf)
+    d2_safe = d_safe * d_safe
+    count = 0
+    for i in range(m):
+        if not active[i]:
+            continue
+        for j in range(i + 1, m):
+            if not active[j]:
+                continue
+            e0 = pos[i, 0] - pos[j, 0]
+            e1 = pos[i, 1] - pos[j, 1]
+            e2 = pos[i, 2] - pos[j, 2]
+            d2 = e0 * e0 + e1 * e1 + e2 * e2
+            if d2 < min_sep[i]:
+                min_sep[i] = d2
+            if d2 < min_sep[j]:
+                min_sep[j] = d2
+            if d2 < d2_safe:
+                count += 1
+    pairs = np.empty((count, 3), dtype=np.int64)
+    n = 0
+    if count:
+        for i in range(m):
+            if not active[i]:
+                continue
+            for j in range(i + 1, m):
+                if not active[j]:
+                    continue
+                e0 = pos[i, 0] - pos[j, 0]
+                e1 = pos[i, 1] - pos[j, 1]
+                e2 = pos[i, 2] - pos[j, 2]
+                d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                if d < d_safe:
+                    touching = 1 if d < crash_d else 0
+                    pairs[n, 0], pairs[n, 1], pairs[n, 2] = i, j, touching
+                    n += 1
+                    if touching:
+                        flags[i] |= CONTACT
+                        flags[j] |= CONTACT
+    for i in range(m):
+        min_sep[i] = math.sqrt(min_sep[i])
+        if not active[i]:
+            continue
+        x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
+        for k in range(zones.shape[0]):
+            dxz, dyz = x - zones[k, 0], y - zones[k, 1]
+            if dxz * dxz + dyz * dyz < zones[k, 2] * zones[k, 2] and z < zones[k, 3]:
+                flags[i] |= NO_FLY
+        if x < 0 or y < 0 or x > bounds[0] or y > bounds[1] or z > bounds[2]:
+            flags[i] |= OUTSIDE
+        qx, qy, qz, qw = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        r20 = 2 * (qx * qz - qy * qw)
+        r21 = 2 * (qy * qz + qx * qw)
+        r22 = 1 - 2 * (qx * qx + qy * qy)
+        reach = abs(r20) * half_extents[0] + abs(r21) * half_extents[1] + abs(r22) * half_extents[2]
+        if z - reach <= 1e-3:
+            flags[i] |= GROUND
+        t0, t1, t2 = x - targets[i, 0], y - targets[i, 1], z - targets[i, 2]
+        if t0 * t0 + t1 * t1 + t2 * t2 < target_r * target_r:
+            flags[i] |= REACHED
+    return flags, min_sep, pairs

@@ -1,0 +1,59 @@
+"""Per-UAV observation inputs (the paper's õ^m_t): noisy own kinematics and neighbours in range.
+
+Noise model (all seeded from the caller's ``np.random.Generator``, independent per UAV, axis and call):
+additive zero-mean Gaussian with the scenario's std per quantity (``position_noise_std_m``,
+``velocity_noise_std_mps``, ``attitude_noise_std_rad``, ``rate_noise_std_radps``, ``rpm_noise_std``);
+yaw is wrapped back into (−π, π] and noisy RPMs are floored at 0. Neighbours are the other *active*
+UAVs whose true distance is below ``perception_radius_m``; their relative position/velocity is the
+difference of the two UAVs' noisy readings (each UAV broadcasts what its own sensors measure, as
+ADS-B / Remote ID would), so both ends see consistent, equally noisy numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from skylane.schemas import SimConfig
+
+from .safety import pairwise_distances
+from .state import KinematicState
+
+
+@dataclass
+class NeighbourSet:
+    """Neighbours of one UAV: ids (K,), rel_position_m (K, 3), rel_velocity_mps (K, 3) (neighbour − self)."""
+
+    ids: np.ndarray
+    rel_position_m: np.ndarray
+    rel_velocity_mps: np.ndarray
+
+
+@dataclass
+class Observations:
+    """Noisy readings for all M UAVs: arrays (M, 3) / rpm (M, 4), neighbours one NeighbourSet per UAV."""
+
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    euler_rad: np.ndarray
+    angular_velocity_radps: np.ndarray
+    rpm: np.ndarray
+    neighbours: list[NeighbourSet]
+
+
+def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) -> Observations:
+    m = state.positions_m.shape[0]
+    pos = state.positions_m + rng.normal(0.0, config.position_noise_std_m, (m, 3))
+    vel = state.velocities_mps + rng.normal(0.0, config.velocity_noise_std_mps, (m, 3))
+    euler = state.euler_rad + rng.normal(0.0, config.attitude_noise_std_rad, (m, 3))
+    euler[:, 2] = np.angle(np.exp(1j * euler[:, 2]))
+    rates = state.angular_velocity_radps + rng.normal(0.0, config.rate_noise_std_radps, (m, 3))
+    rpm = np.maximum(state.rpm + rng.normal(0.0, config.rpm_noise_std, (m, 4)), 0.0)
+    dist = pairwise_distances(state.positions_m, state.active)
+    in_range = dist < config.perception_radius_m
+    neighbours = []
+    for i in range(m):
+        ids = np.flatnonzero(in_range[i])
+        neighbours.append(NeighbourSet(ids, pos[ids] - pos[i], vel[ids] - vel[i]))
+    return Observations(pos, vel, euler, rates, rpm, neighbours)

@@ -1,0 +1,66 @@
+"""Plain array containers the world hands out: the kinematic state and the per-tick safety events."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class KinematicState:
+    """Ground-truth kinematics of all M UAVs after a tick.
+
+    positions_m, velocities_mps (M, 3) world frame; quaternions_xyzw (M, 4); euler_rad (M, 3) roll,
+    pitch, yaw; angular_velocity_radps (M, 3) body rates p, q, r; rpm (M, 4) the RPMs last applied
+    (0 for inactive UAVs); active (M,) bool.
+    """
+
+    positions_m: np.ndarray
+    velocities_mps: np.ndarray
+    quaternions_xyzw: np.ndarray
+    euler_rad: np.ndarray
+    angular_velocity_radps: np.ndarray
+    rpm: np.ndarray
+    active: np.ndarray
+
+
+@dataclass
+class StepEvents:
+    """What happened during one decision tick (checked on the state at the end of the tick).
+
+    collisions (K, 2) int pairs i < j of active UAVs closer than d_safe; contacts (C, 2) pairs closer
+    than crash_distance (a physical crash); the id arrays list UAVs; min_separation_m (M,) distance to
+    the nearest other active UAV (inf if none); clipped_per_uav (M,) RPM values clipped this tick.
+    """
+
+    tick: int
+    collisions: np.ndarray
+    contacts: np.ndarray
+    no_fly_entries: np.ndarray
+    out_of_airspace: np.ndarray
+    ground_contacts: np.ndarray
+    completed: np.ndarray
+    deactivated: np.ndarray
+    min_separation_m: np.ndarray
+    clipped_per_uav: np.ndarray
+    clip_count: int = 0
+    nan_count: int = 0
+    extra: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, n_uavs: int, tick: int = 0) -> StepEvents:
+        ids = np.zeros(0, dtype=np.int64)
+        pairs = np.zeros((0, 2), dtype=np.int64)
+        return cls(
+            tick=tick,
+            collisions=pairs,
+            contacts=pairs.copy(),
+            no_fly_entries=ids,
+            out_of_airspace=ids.copy(),
+            ground_contacts=ids.copy(),
+            completed=ids.copy(),
+            deactivated=ids.copy(),
+            min_separation_m=np.full(n_uavs, np.inf),
+            clipped_per_uav=np.zeros(n_uavs, dtype=np.int64),
+        )

@@ -1,0 +1,199 @@
+"""The physical world of one episode: missions, a physics backend, RPM sanitising and per-tick safety.
+
+``World`` is what the sim's tick loop drives. Both backends ('pybullet', 'vectorized') sit behind the
+same API. A UAV that completes its mission or crashes (ground contact, physical contact with another
+UAV, leaving the airspace) becomes inactive: it is taken out of the physics (PyBullet removes the
+body; the vectorized backend stops integrating it), its state stays frozen where it left with zero
+velocity and 0 RPM, and it takes no further part in separation, no-fly or neighbour checks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skylane.schemas import DroneModel, PhysicsBackend, SimConfig, UavKinematics, WorldState
+
+from .backend_pybullet import PyBulletBackend
+from .backend_vectorized import VectorizedBackend
+from .drone import hover_rpm, load_drone_model
+from .dynamics import quat_to_euler
+from .kernel import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, tick_checks
+from .missions import generate_missions, validate_scenario
+from .observation import Observations, observe
+from .state import KinematicState, StepEvents
+
+
+class World:
+    """M UAVs on the aerial highway. Construct once, ``reset`` per episode, ``step`` once per tick."""
+
+    def __init__(self, config: SimConfig, n_uavs: int, seed: int, drone: DroneModel | None = None) -> None:
+        validate_scenario(config, n_uavs)
+        self.config = config
+        self.n_uavs = n_uavs
+        self.drone = drone or load_drone_model(config.drone_model)
+        self.hover_rpm = hover_rpm(self.drone)
+        if config.backend == PhysicsBackend.pybullet:
+            self.backend: PyBulletBackend | VectorizedBackend = PyBulletBackend(self.drone, config)
+        else:
+            self.backend = VectorizedBackend(self.drone, config)
+        self._half_extents = np.asarray(self.drone.body_half_extents_m, dtype=float)
+        self._bounds = np.asarray(config.airspace_m, dtype=float)
+        self._zones = np.array(
+            [(*z.center_xy_m, z.radius_m, z.height_m) for z in config.no_fly_zones], dtype=float
+        ).reshape(-1, 4)
+        self.reset(seed)
+
+    # -- episode -----------------------------------------------------------------------------
+    def reset(self, seed: int, origins_m: np.ndarray | None = None, targets_m: np.ndarray | None = None) -> None:
+        """New episode in place: seeded missions (or the given ones), UAVs hovering at their origins."""
+        self.seed = seed
+        if origins_m is None or targets_m is None:
+            origins, targets = generate_missions(self.config, self.n_uavs, np.random.default_rng(seed))
+        else:
+            origins, targets = np.array(origins_m, dtype=float), np.array(targets_m, dtype=float)
+            if origins.shape != (self.n_uavs, 3) or targets.shape != (self.n_uavs, 3):
+                raise ValueError(f"origins_m and targets_m must both have shape ({self.n_uavs}, 3)")
+        self.origins_m: np.ndarray = origins
+        self.targets_m: np.ndarray = targets
+        self.backend.reset(origins)
+        self.tick = 0
+        self.active = np.ones(self.n_uavs, dtype=bool)
+        self.rpm = np.full((self.n_uavs, 4), self.hover_rpm)
+        self.clip_count = 0
+        self.nan_count = 0
+        self.completed_mask = np.zeros(self.n_uavs, dtype=bool)
+        self.crashed_mask = np.zeros(self.n_uavs, dtype=bool)
+        self.last_events = StepEvents.empty(self.n_uavs)
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.tick * self.config.tick_s
+
+    # -- physics -----------------------------------------------------------------------------
+    def sanitize_rpm(self, rpm: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """Clip RPMs (M, 4) into [rpm_min, rpm_max]; NaN/inf become hover RPM. Returns (rpm, per-UAV count, nans)."""
+        rpm = np.asarray(rpm, dtype=float)
+        if rpm.shape != (self.n_uavs, 4):
+            raise ValueError(f"rpm must have shape ({self.n_uavs}, 4), got {rpm.shape}")
+        lo, hi = self.drone.rpm_min, self.drone.rpm_max
+        ok = (rpm >= lo) & (rpm <= hi)  # False for NaN too
+        if ok.all():
+            return rpm.copy(), np.zeros(self.n_uavs, dtype=np.int64), 0
+        bad_value = ~np.isfinite(rpm)
+        clean = np.clip(np.where(bad_value, self.hover_rpm, rpm), lo, hi)
+        per_uav = (~ok).sum(axis=1) * self.active
+        return clean, per_uav, int((bad_value.any(axis=1) & self.active).sum())
+
+    def step(self, rpm: np.ndarray) -> StepEvents:
+        """Advance one decision tick (physics_hz/decision_hz sub-steps) with the RPMs (M, 4) held."""
+        clean, per_uav, nans = self.sanitize_rpm(rpm)
+        clean[~self.active] = 0.0
+        self.backend.step(clean, self.active)
+        self.rpm = clean
+        self.tick += 1
+        events = self._check(per_uav)
+        events.nan_count = nans
+        self.clip_count += events.clip_count
+        self.nan_count += nans
+        self.last_events = events
+        return events
+
+    def _check(self, clipped_per_uav: np.ndarray) -> StepEvents:
+        pos, _, quat, _ = self.backend.read_state()
+        active = self.active
+        flags, min_sep, pairs = tick_checks(
+            pos,
+            quat,
+            active,
+            self.targets_m,
+            self._zones,
+            self._bounds,
+            self._half_extents,
+            self.config.d_safe_m,
+            self.config.crash_distance_m,
+            self.config.target_radius_m,
+        )
+        flags[self.backend.ground_contacts()] |= GROUND
+        flags[~active] = 0
+        crashed = (flags & (GROUND | OUTSIDE | CONTACT)) != 0
+        completed = ((flags & REACHED) != 0) & ~crashed
+        self.completed_mask |= completed
+        self.crashed_mask |= crashed
+        leave_ids = np.flatnonzero(crashed | completed)
+        if leave_ids.size:
+            self.backend.deactivate(leave_ids)
+            self.active = active & ~(crashed | completed)
+            self.rpm[leave_ids] = 0.0
+        return StepEvents(
+            tick=self.tick,
+            collisions=pairs[:, :2],
+            contacts=pairs[pairs[:, 2] == 1, :2],
+            no_fly_entries=np.flatnonzero(flags & NO_FLY),
+            out_of_airspace=np.flatnonzero(flags & OUTSIDE),
+            ground_contacts=np.flatnonzero(flags & GROUND),
+            completed=np.flatnonzero(completed),
+            deactivated=leave_ids,
+            min_separation_m=min_sep,
+            clipped_per_uav=clipped_per_uav,
+            clip_count=int(clipped_per_uav.sum()),
+        )
+
+    # -- views -------------------------------------------------------------------------------
+    def state(self) -> KinematicState:
+        pos, vel, quat, omega = self.backend.read_state()
+        return KinematicState(
+            positions_m=pos,
+            velocities_mps=vel,
+            quaternions_xyzw=quat,
+            euler_rad=quat_to_euler(quat),
+            angular_velocity_radps=omega,
+            rpm=self.rpm.copy(),
+            active=self.active.copy(),
+        )
+
+    def observe(self, rng: np.random.Generator) -> Observations:
+        """Noisy per-UAV readings and neighbours (see :mod:`.observation` for the noise model)."""
+        return observe(self.state(), self.config, rng)
+
+    def transport_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(distance to target (M,), rpm (M, 4), euler (M, 3)) for R_tran = α1·e^(−d) − α2‖a_mot‖² − α3‖θ‖²."""
+        s = self.state()
+        return np.linalg.norm(s.positions_m - self.targets_m, axis=1), s.rpm, s.euler_rad
+
+    def world_state(self, episode_id: str, tick: int | None = None) -> WorldState:
+        """The WorldState message for the current tick (events are those of the last step)."""
+        s = self.state()
+        ev = self.last_events
+        uavs = [
+            UavKinematics(
+                position_m=tuple(s.positions_m[i]),
+                velocity_mps=tuple(s.velocities_mps[i]),
+                euler_rad=tuple(s.euler_rad[i]),
+                angular_velocity_radps=tuple(s.angular_velocity_radps[i]),
+                rpm=tuple(s.rpm[i]),
+            )
+            for i in range(self.n_uavs)
+        ]
+        tick = self.tick if tick is None else tick
+        return WorldState(
+            episode_id=episode_id,
+            tick=tick,
+            sim_time_s=tick * self.config.tick_s,
+            uavs=uavs,
+            targets_m=[tuple(t) for t in self.targets_m.tolist()],
+            active=s.active.tolist(),
+            collisions=[(int(i), int(j)) for i, j in ev.collisions],
+            no_fly_entries=ev.no_fly_entries.tolist(),
+            out_of_airspace=ev.out_of_airspace.tolist(),
+            ground_contacts=ev.ground_contacts.tolist(),
+            completed=ev.completed.tolist(),
+        )
+
+    def close(self) -> None:
+        self.backend.close()
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
