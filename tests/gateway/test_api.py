@@ -183,3 +183,24 @@ def test_scenarios_and_health(api, sim_bus):
     assert isinstance(h["services"], list)
     assert api.get("/docs").status_code == 200
     assert "/episodes/{episode_id}/stop" in api.get("/openapi.json").json()["paths"]
+
+
+def test_scenario_defaults_file_switches_backends(sim, client_bus, tmp_path):
+    defaults = tmp_path / "llm-overrides.json"
+    client, mgr = make_client(client_bus, tmp_path, scenario_defaults_file=defaults)
+    with client:
+        assert client.post("/episodes", json={**SMALL, "episode_id": "d0"}, headers=AUTH).status_code == 201
+        assert mgr.registry.scenario("d0").agents.edge.backend.value == "rule"  # no file yet: rule backends
+        defaults.write_text(
+            json.dumps({"agents": {"edge": {"backend": "ollama"}}, "haps": {"llm": {"backend": "ollama"}}})
+        )
+        assert client.post("/episodes", json={**SMALL, "episode_id": "d1"}, headers=AUTH).status_code == 201
+        sc = mgr.registry.scenario("d1")
+        assert sc.agents.edge.backend.value == "ollama" and sc.haps.llm.backend.value == "ollama"
+        assert sc.n_uavs == 3  # the request's overrides still win
+        defaults.write_text("[1, 2]")
+        r = client.post("/episodes", json={**SMALL, "episode_id": "d2"}, headers=AUTH)
+        assert r.status_code == 500 and "must hold a mapping" in r.json()["detail"]
+        for ep in ("d0", "d1"):
+            wait_state(client, ep, {"completed"})
+    mgr.close()

@@ -14,6 +14,7 @@ import secrets
 from collections.abc import Callable
 from typing import Annotated, Any
 
+import yaml
 from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Query, Request
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
@@ -58,8 +59,11 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def resolve_scenario(body: EpisodeCreate) -> ScenarioConfig:
-    """The validated scenario of a request; HTTP 422 naming the field and why otherwise."""
+def resolve_scenario(body: EpisodeCreate, defaults: dict | None = None) -> ScenarioConfig:
+    """The validated scenario of a request; HTTP 422 naming the field and why otherwise.
+
+    Merge order: the named (or inline) scenario < ``defaults`` (the gateway's defaults file) < ``overrides``.
+    """
     if isinstance(body.scenario, str):
         try:
             data = scenarios.load(body.scenario).model_dump(mode="json")
@@ -70,7 +74,7 @@ def resolve_scenario(body: EpisodeCreate) -> ScenarioConfig:
     else:
         data = body.scenario
     try:
-        return ScenarioConfig.model_validate(_merge(data, body.overrides))
+        return ScenarioConfig.model_validate(_merge(_merge(data, defaults or {}), body.overrides))
     except ValidationError as err:
         detail = [
             {"loc": ["body", "scenario", *e["loc"]], "msg": e["msg"], "type": e["type"]}
@@ -122,7 +126,11 @@ def create_app(
 
     @episodes.post("", status_code=201, response_model=EpisodeRecord, dependencies=writer)
     def launch(body: EpisodeCreate) -> EpisodeRecord:
-        return manager.launch(resolve_scenario(body), body.episode_id)
+        try:
+            defaults = settings.scenario_defaults()
+        except (ValueError, yaml.YAMLError) as exc:
+            raise HTTPException(500, f"gateway scenario_defaults_file is unusable: {exc}") from None
+        return manager.launch(resolve_scenario(body, defaults), body.episode_id)
 
     @episodes.get("", response_model=list[EpisodeRecord], dependencies=reader)
     def list_episodes(

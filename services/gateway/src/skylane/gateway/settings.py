@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import yaml
 from pydantic import Field, field_validator
 from pydantic_settings import SettingsConfigDict
 
@@ -44,7 +45,17 @@ class GatewaySettings(ServiceSettings):
     rerun_web_port: int | None = Field(
         default=9090, ge=1, le=65535, description="Rerun web viewer port (static files). None: no web viewer."
     )
+    scenario_defaults_file: Path | None = Field(
+        default=None,
+        description="JSON/YAML file merged over every launched scenario (before the request's overrides), "
+        "read at each launch; a missing file is skipped. compose's llm profile writes the ollama backends here.",
+    )
     sim_timeout_s: float = Field(default=5.0, gt=0, description="How long to wait for the sim's control plane.")
+
+    @field_validator("auth_token", mode="before")
+    @classmethod
+    def _empty_is_unset(cls, v: object) -> object:
+        return None if isinstance(v, str) and not v.strip() else v
 
     @field_validator("auth_token")
     @classmethod
@@ -52,6 +63,16 @@ class GatewaySettings(ServiceSettings):
         if v is not None and v.strip().lower() in _PLACEHOLDERS:
             raise ValueError("auth_token is a placeholder; set SKYLANE_GATEWAY_AUTH_TOKEN to a real secret")
         return v
+
+    def scenario_defaults(self) -> dict:
+        """The defaults file's mapping, {} when unset or absent; ValueError when it is not a mapping."""
+        path = self.scenario_defaults_file
+        if path is None or not path.is_file():
+            return {}
+        data = yaml.safe_load(path.read_text()) or {}  # JSON is YAML
+        if not isinstance(data, dict):
+            raise ValueError(f"{path} must hold a mapping of scenario fields")
+        return data
 
     def viewer_host(self) -> str:
         if self.public_host:
