@@ -1,0 +1,532 @@
+"""The agent host (the paper's Algorithm 2 for many UAVs at once): one host flies the UAVs assigned to it.
+
+Per episode the host keeps, for its UAVs (rows, in assignment order):
+
+* a :class:`~skylane.uav_agent.decoder.MotionDecoder` G for all rows (directive → 4 RPMs, every tick);
+* the tele selector (ddqn | greedy | stay, AgentConfig.tele_selector) on s = f(o, a_mot, hints);
+* the edge policy (rule / LLM backends) asked on LLM ticks and HAPS ticks with T(o) and the top-K
+  memories of pool ``uav-<id>``;
+* the current *directive epoch* of each UAV (T(o), φ(o), directive, reward sum) for memory and reflection.
+
+On every ``act`` the reward vector of the previous tick (``obs.last_reward``, computed by the runner)
+is booked first: it completes the DDQN transition (s_{k−1}, a_{k−1}, r, s_k) and adds to the epoch's
+sum; when w·R < ρ_thresh the policy reflects (at most once per UAV and epoch, so a collision that
+lasts many ticks costs one reflection) and the record (o, a, R, o', c) goes to memory with its
+correction note. An epoch without reflection is stored as a positive exemplar (c = ∅) with the mean
+reward vector when the next directive replaces it (or at the episode's end).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from skylane.cognition.discretize import describe_uav_action, features_text, uav_embedding, uav_features
+from skylane.cognition.memory import InProcessMemory, Memory
+from skylane.cognition.policy import Outcome, OutcomeKind, ReflectionContext, UavContext, UavPolicy
+from skylane.cognition.rule import RuleUavPolicy
+from skylane.schemas import (
+    ActionBatch,
+    AgentAssignment,
+    EpisodeAck,
+    EpisodeMode,
+    EpisodeStop,
+    LlmExchange,
+    MemoryRecord,
+    ObservationBatch,
+    Reflection,
+    SemanticDirective,
+    TeleSelector,
+    UavAction,
+    UavObservation,
+)
+
+from .ddqn import DdqnConfig, DdqnPool
+from .tele import DdqnSelector, GreedySelector, StaySelector
+from .tele_state import action_mask, action_table, n_tele_actions, tele_state_dim, tele_states
+
+log = logging.getLogger("skylane.uav_agent.host")
+
+DEFAULT_CHECKPOINT = Path(__file__).parent / "data" / "ddqn_default.pt"
+
+DecoderFactory = Callable[..., object]
+
+
+def _default_decoder(drone, n_uavs, tick_s, altitude_band_m):
+    from .decoder import MotionDecoder
+
+    return MotionDecoder(drone, n_uavs, tick_s, altitude_band_m)
+
+
+def _default_policy(sc) -> UavPolicy:
+    from skylane.cognition.factory import make_uav_policy
+
+    return make_uav_policy(sc.agents.edge)
+
+
+def resolve_checkpoint(name: str | None) -> Path | None:
+    """AgentConfig.ddqn_checkpoint → a file: 'default' = the committed one, None = untrained."""
+    if name is None:
+        return None
+    path = DEFAULT_CHECKPOINT if name == "default" else Path(name)
+    if not path.is_file():
+        raise ValueError(f"DDQN checkpoint {str(path)!r} not found (agents.ddqn_checkpoint={name!r})")
+    return path
+
+
+class _Episode:
+    """What a host holds for one episode. Guarded by ``lock``: one act at a time per episode."""
+
+    def __init__(self, a: AgentAssignment, host: AgentHost) -> None:
+        self.id = a.episode_id
+        self.sc = a.scenario
+        self.drone = a.drone
+        self.n_bs = a.n_bs
+        self.lock = threading.Lock()
+        self.uav_ids: list[int] = []
+        self.row: dict[int, int] = {}
+        self.targets = np.zeros((0, 3))
+        self.kin = np.zeros((0, 12))
+        self.directive: list[SemanticDirective | None] = []
+        self.ep_feat: list[dict[str, str] | None] = []
+        self.ep_emb: list[np.ndarray | None] = []
+        self.ep_action: list[str] = []
+        self.ep_tick = np.zeros(0, dtype=np.int64)
+        self.ep_rsum = np.zeros((0, 4))
+        self.ep_n = np.zeros(0, dtype=np.int64)
+        self.ep_reflected = np.zeros(0, dtype=bool)
+        self.offloaded = np.zeros(0, dtype=bool)
+        self.pend_s = np.zeros((0, tele_state_dim(self.n_bs)), dtype=np.float32)
+        self.pend_a = np.zeros(0, dtype=np.int64)
+        self.pend_tick = np.zeros(0, dtype=np.int64)
+        self.decoder = None
+        self.policy: UavPolicy = host._policy_factory(self.sc)
+        self.rule = RuleUavPolicy()
+        self.selector, self.ddqn = host._selector_for(self.sc, self.n_bs)
+        self.table = action_table(self.n_bs)
+        self.w = np.asarray(self.sc.rewards.weights, dtype=np.float64)
+        self.w_tele = np.asarray(self.ddqn.cfg.reward_weights if self.ddqn else (0, 1, 0, 1), dtype=np.float64)
+        self.future: Future | None = None
+        self.counts: Counter = Counter()
+
+    def add_uavs(self, a: AgentAssignment, host: AgentHost) -> None:
+        new = [u for u in a.uav_ids if u not in self.row]
+        if not new:
+            return
+        k = len(new)
+        self.uav_ids += new
+        self.row = {u: i for i, u in enumerate(self.uav_ids)}
+        tmap = dict(zip(a.uav_ids, a.targets_m, strict=True))
+        self.targets = np.vstack([self.targets, np.asarray([tmap[u] for u in new], dtype=np.float64)])
+        self.kin = np.vstack([self.kin, np.zeros((k, 12))])
+        self.directive += [None] * k
+        self.ep_feat += [None] * k
+        self.ep_emb += [None] * k
+        self.ep_action += [""] * k
+        self.ep_tick = np.concatenate([self.ep_tick, np.zeros(k, dtype=np.int64)])
+        self.ep_rsum = np.vstack([self.ep_rsum, np.zeros((k, 4))])
+        self.ep_n = np.concatenate([self.ep_n, np.zeros(k, dtype=np.int64)])
+        self.ep_reflected = np.concatenate([self.ep_reflected, np.zeros(k, dtype=bool)])
+        self.offloaded = np.concatenate([self.offloaded, np.zeros(k, dtype=bool)])
+        self.pend_s = np.vstack([self.pend_s, np.zeros((k, self.pend_s.shape[1]), dtype=np.float32)])
+        self.pend_a = np.concatenate([self.pend_a, np.zeros(k, dtype=np.int64)])
+        self.pend_tick = np.concatenate([self.pend_tick, np.full(k, -2, dtype=np.int64)])
+        # The decoder is sized at construction: rebuild it for the grown set and replay the directives.
+        sim = self.sc.sim
+        self.decoder = host._decoder_factory(self.drone, len(self.uav_ids), sim.tick_s, sim.altitude_band_m)
+        for i, d in enumerate(self.directive):
+            if d is not None:
+                self.decoder.set_directive(i, d, tuple(self.kin[i, 0:3]), tuple(self.targets[i]))
+
+
+class AgentHost:
+    """Flies the UAVs assigned to it, in any number of concurrent episodes (keyed by episode id)."""
+
+    def __init__(
+        self,
+        host_id: str,
+        memory: Memory | None = None,
+        *,
+        ddqn: DdqnPool | None = None,
+        checkpoint_dir: str | Path = "runs/checkpoints",
+        decoder_factory: DecoderFactory | None = None,
+        policy_factory: Callable[..., UavPolicy] | None = None,
+        max_async: int = 4,
+    ) -> None:
+        """``ddqn``: a learner pool that persists across episodes (training); else each episode loads
+        AgentConfig.ddqn_checkpoint. ``memory``: the Memory pools (InProcessMemory by default)."""
+        self.host_id = host_id
+        self.memory: Memory = memory if memory is not None else InProcessMemory()
+        self.ddqn = ddqn
+        self.checkpoint_dir = Path(checkpoint_dir)
+        self._decoder_factory = decoder_factory or _default_decoder
+        self._policy_factory = policy_factory or _default_policy
+        self._episodes: dict[str, _Episode] = {}
+        self._lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(max_workers=max_async, thread_name_prefix="uav-llm")
+        self.totals: Counter = Counter()
+
+    # -------------------------------------------------------------------------------------------
+    def _selector_for(self, sc, n_bs: int):
+        kind = sc.agents.tele_selector
+        if kind is TeleSelector.stay:
+            return StaySelector(), None
+        if kind is TeleSelector.greedy:
+            return GreedySelector(n_bs), None
+        pool = self.ddqn
+        if pool is None:
+            path = resolve_checkpoint(sc.agents.ddqn_checkpoint)
+            if path is None:
+                cfg = DdqnConfig(obs_dim=tele_state_dim(n_bs), n_actions=n_tele_actions(n_bs), seed=sc.seed)
+                pool = DdqnPool(cfg, shared=sc.agents.ddqn_shared)
+            else:
+                pool = DdqnPool.load(path, shared=sc.agents.ddqn_shared, seed=sc.seed)
+            pool.set_train(sc.agents.ddqn_train)
+        if pool.cfg.obs_dim != tele_state_dim(n_bs) or pool.cfg.n_actions != n_tele_actions(n_bs):
+            raise ValueError(
+                f"DDQN expects {pool.cfg.n_actions - 2} BSs (obs_dim {pool.cfg.obs_dim}) but the episode has "
+                f"{n_bs}: set agents.ddqn_checkpoint to null or to a checkpoint trained for B={n_bs}"
+            )
+        return DdqnSelector(pool), pool
+
+    def episodes(self) -> list[str]:
+        with self._lock:
+            return sorted(self._episodes)
+
+    def stats(self) -> dict:
+        with self._lock:
+            eps = {e: len(s.uav_ids) for e, s in self._episodes.items()}
+        return {"episodes": eps, **dict(self.totals)}
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+    # -------------------------------------------------------------------------------------------
+    def assign(self, a: AgentAssignment) -> EpisodeAck:
+        """Take (more) UAVs of an episode. A refusal says why (bad checkpoint, unknown backend, …)."""
+        if a.host_id != self.host_id:
+            return EpisodeAck(episode_id=a.episode_id, accepted=False, detail=f"this is host {self.host_id!r}")
+        if len(a.targets_m) != len(a.uav_ids):
+            return EpisodeAck(
+                episode_id=a.episode_id,
+                accepted=False,
+                detail=f"{len(a.targets_m)} targets for {len(a.uav_ids)} UAVs",
+            )
+        try:
+            with self._lock:
+                ep = self._episodes.get(a.episode_id)
+                fresh = ep is None
+                if fresh:
+                    ep = _Episode(a, self)
+            with ep.lock:
+                ep.add_uavs(a, self)
+            if fresh:
+                with self._lock:
+                    self._episodes[a.episode_id] = ep
+                if a.scenario.agents.memory_fresh:
+                    for u in a.uav_ids:
+                        self.memory.clear(f"uav-{u}")
+        except (ValueError, ImportError) as exc:
+            return EpisodeAck(episode_id=a.episode_id, accepted=False, detail=str(exc))
+        log.info("assigned", extra={"episode": a.episode_id, "uavs": a.uav_ids, "host": self.host_id})
+        return EpisodeAck(episode_id=a.episode_id, accepted=True, detail=f"flying {len(ep.uav_ids)} UAVs")
+
+    def end(self, stop: EpisodeStop) -> EpisodeAck:
+        """Flush open epochs to memory; in DDQN train mode save the checkpoint."""
+        with self._lock:
+            ep = self._episodes.pop(stop.episode_id, None)
+        if ep is None:
+            return EpisodeAck(episode_id=stop.episode_id, accepted=False, detail="unknown episode on this host")
+        detail = []
+        with ep.lock:
+            if ep.future is not None:
+                ep.future.cancel()
+            self._close_epochs(ep, list(range(len(ep.uav_ids))), None, tick=None)
+            if ep.ddqn is not None and ep.sc.agents.ddqn_train and self.ddqn is None:
+                path = ep.ddqn.save(self.checkpoint_dir / f"{ep.id}-{self.host_id}.pt", meta={"episode": ep.id})
+                detail.append(f"checkpoint {path}")
+        return EpisodeAck(episode_id=stop.episode_id, accepted=True, detail="; ".join(detail) or "ended")
+
+    # -------------------------------------------------------------------------------------------
+    def act(self, batch: ObservationBatch) -> ActionBatch:
+        """RPMs + tele action for every observation in the batch (Algorithm 2, one tick)."""
+        t0 = time.perf_counter()
+        with self._lock:
+            ep = self._episodes.get(batch.episode_id)
+        if ep is None:
+            raise ValueError(f"episode {batch.episode_id!r} has no UAVs on host {self.host_id!r} (assign first)")
+        obs = batch.observations
+        try:
+            rows = np.asarray([ep.row[o.uav_id] for o in obs], dtype=np.int64)
+        except KeyError as exc:
+            raise ValueError(
+                f"UAV {exc.args[0]} is not assigned to host {self.host_id!r} in episode {ep.id!r}"
+            ) from None
+        if len(set(rows.tolist())) != len(rows):
+            raise ValueError("a UAV appears twice in the observation batch")
+        with ep.lock:
+            return self._act(ep, batch, rows, t0)
+
+    def _act(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, t0: float) -> ActionBatch:
+        obs, k = batch.observations, batch.tick
+        ep.kin[rows] = [(*o.position_m, *o.velocity_mps, *o.euler_rad, *o.angular_velocity_radps) for o in obs]
+        for j, o in enumerate(obs):
+            if o.haps_directive == "offload":
+                ep.offloaded[rows[j]] = True
+            elif o.haps_directive == "recall":
+                ep.offloaded[rows[j]] = False
+        reflections, exchanges, outcomes = [], [], Counter()
+        j_r, r = self._book_rewards(ep, obs, rows, k, reflections, exchanges)
+        # directives: on LLM/HAPS ticks, and for any UAV that has none yet
+        refresh = [j for j, o in enumerate(obs) if o.llm_tick or o.haps_tick or ep.directive[rows[j]] is None]
+        new_dir: dict[int, Outcome[SemanticDirective]] = {}
+        if ep.future is not None and ep.future.done():
+            new_dir.update(self._apply_async(ep, exchanges, outcomes))
+        if refresh and self._is_async(ep):
+            # Until the first model answer lands, a UAV flies the rule directive (never an empty one).
+            first = [j for j in refresh if ep.directive[rows[j]] is None]
+            if first:
+                ctx0 = self._contexts(ep, obs, rows, first, k)
+                new_dir.update(self._apply(ep, ctx0, ep.rule.decide([x for _, x in ctx0]), exchanges, outcomes, k))
+        if refresh:
+            if self._is_async(ep) and ep.future is None:
+                ctx = self._contexts(ep, obs, rows, refresh, k)
+                ep.future = self._pool.submit(lambda c=ctx: (c, ep.policy.decide([x for _, x in c])))
+            elif not self._is_async(ep):
+                ctx = self._contexts(ep, obs, rows, refresh, k)
+                results = ep.policy.decide([x for _, x in ctx])
+                new_dir.update(self._apply(ep, ctx, results, exchanges, outcomes, k))
+        # every tick: G → RPMs, then the tele selector on (o, a_mot)
+        rpm_all = np.asarray(
+            ep.decoder.act(ep.kin[:, 0:3], ep.kin[:, 3:6], ep.kin[:, 6:9], ep.kin[:, 9:12]), dtype=np.float64
+        )
+        rpm = rpm_all[rows]
+        states = tele_states(
+            obs,
+            rpm,
+            batch.tele_hints,
+            ep.offloaded[rows],
+            n_bs=ep.n_bs,
+            rpm_max=ep.drone.rpm_max,
+            airspace_m=ep.sc.sim.airspace_m,
+            quota_per_node=ep.sc.channel.quota_per_node,
+        )
+        mask = action_mask(obs, ep.offloaded[rows], ep.n_bs)
+        uav_ids = [o.uav_id for o in obs]
+        actions = ep.selector.select(uav_ids, states, mask, obs, batch.tele_hints, ep.offloaded[rows])
+        if ep.ddqn is not None and ep.sc.agents.ddqn_train:
+            self._learn(ep, obs, rows, j_r, r, states, k)
+            ep.pend_s[rows], ep.pend_a[rows], ep.pend_tick[rows] = states, actions, k
+        out = []
+        for j, o in enumerate(obs):
+            res = new_dir.get(j)
+            act = UavAction.model_construct(
+                episode_id=ep.id,
+                tick=k,
+                uav_id=o.uav_id,
+                rpm=tuple(rpm[j].tolist()),
+                tele=ep.table[int(actions[j])],
+                directive=res.value if res else None,
+                directive_source=_source(res) if res else ep.policy.label,
+                decision_latency_s=res.latency_s if res else 0.0,
+                schema_version="1.0",
+            )
+            out.append(act)
+        self.totals["ticks"] += 1
+        return ActionBatch(
+            episode_id=ep.id,
+            tick=k,
+            actions=out,
+            reflections=reflections,
+            exchanges=exchanges,
+            outcomes=dict(outcomes),
+            decision_latency_s=time.perf_counter() - t0,
+        )
+
+    # --- rewards, reflection, memory -------------------------------------------------------------
+    def _book_rewards(self, ep: _Episode, obs, rows: np.ndarray, k: int, reflections, exchanges):
+        """Book obs.last_reward (tick k−1) into the epochs; reflect where w·R < ρ_thresh.
+
+        Returns (batch indices that carried a reward (n_r,), their reward vectors (n_r, 4)).
+        """
+        j_have = np.asarray([j for j, o in enumerate(obs) if o.last_reward is not None], dtype=np.int64)
+        if len(j_have) == 0:
+            return j_have, np.zeros((0, 4))
+        r = np.asarray([obs[j].last_reward for j in j_have], dtype=np.float64).reshape(len(j_have), -1)[:, :4]
+        rr = rows[j_have]
+        open_ep = np.asarray([ep.ep_feat[i] is not None for i in rr], dtype=bool)
+        ep.ep_rsum[rr[open_ep]] += r[open_ep]
+        ep.ep_n[rr[open_ep]] += 1
+        scalar = r @ ep.w
+        bad = np.flatnonzero((scalar < ep.sc.rewards.rho_thresh) & open_ep & ~ep.ep_reflected[rr])
+        if len(bad):
+            records: dict[str, list[MemoryRecord]] = {}
+            for b in bad.tolist():
+                i, o = int(rr[b]), obs[int(j_have[b])]
+                ctx = ReflectionContext(
+                    tier="uav",
+                    agent_id=f"uav-{o.uav_id}",
+                    tick=max(k - 1, 0),
+                    features=ep.ep_feat[i],
+                    action=ep.ep_action[i],
+                    reward=r[b].tolist(),
+                    scalar_reward=float(scalar[b]),
+                )
+                note = ep.policy.reflect(ctx)
+                ep.ep_reflected[i] = True
+                reflections.append(
+                    Reflection(
+                        episode_id=ep.id,
+                        tick=ctx.tick,
+                        tier="uav",
+                        agent_id=ctx.agent_id,
+                        scalar_reward=ctx.scalar_reward,
+                        note=note.value[:600],
+                        source=_source(note),
+                    )
+                )
+                self._log_exchange(ep, note, ctx.agent_id, ctx.tick, exchanges)
+                records.setdefault(f"uav-{o.uav_id}", []).append(
+                    MemoryRecord(
+                        embedding=ep.ep_emb[i].tolist(),
+                        observation=features_text(ep.ep_feat[i]),
+                        action=ep.ep_action[i],
+                        reward=r[b].tolist(),
+                        next_observation=features_text(uav_features(o, ep.sc.sim)),
+                        correction=note.value[:600],
+                        episode_id=ep.id,
+                        tick=ctx.tick,
+                    )
+                )
+            self._insert(records)
+            self.totals["reflections"] += len(bad)
+        return j_have, r
+
+    def _learn(self, ep: _Episode, obs, rows, j_r: np.ndarray, r: np.ndarray, states: np.ndarray, k: int) -> None:
+        """Complete (s_{k−1}, a_{k−1}, r_{k−1}, s_k) for the UAVs that acted last tick; train the DDQN.
+
+        No observation is terminal for the tele task (a UAV that leaves simply stops sending), so
+        ``terminated`` is 0 and the last transition of a UAV is dropped unfinished (a truncation).
+        """
+        if len(j_r) == 0:
+            return
+        rr = rows[j_r]
+        ok = ep.pend_tick[rr] == k - 1
+        j_r, rr = j_r[ok], rr[ok]
+        if len(j_r) == 0:
+            return
+        reward = (r[ok] @ ep.w_tele).astype(np.float32)
+        ids = [obs[j].uav_id for j in j_r.tolist()]
+        for learner, g in ep.ddqn.groups(ids):
+            learner.observe(
+                ep.pend_s[rr[g]], ep.pend_a[rr[g]], reward[g], states[j_r[g]], np.zeros(len(g), dtype=np.float32)
+            )
+
+    def _close_epochs(self, ep: _Episode, rows: list[int], obs: list[UavObservation] | None, tick: int | None):
+        """Store the finished epochs of ``rows`` that had no reflection as positive exemplars (c = ∅)."""
+        records: dict[str, list[MemoryRecord]] = {}
+        for j, i in enumerate(rows):
+            if ep.ep_feat[i] is None or ep.ep_reflected[i] or ep.ep_n[i] == 0:
+                continue
+            nxt = features_text(uav_features(obs[j], ep.sc.sim)) if obs is not None else ""
+            records.setdefault(f"uav-{ep.uav_ids[i]}", []).append(
+                MemoryRecord(
+                    embedding=ep.ep_emb[i].tolist(),
+                    observation=features_text(ep.ep_feat[i]),
+                    action=ep.ep_action[i],
+                    reward=(ep.ep_rsum[i] / ep.ep_n[i]).tolist(),
+                    next_observation=nxt,
+                    episode_id=ep.id,
+                    tick=int(ep.ep_tick[i]),
+                )
+            )
+        self._insert(records)
+
+    def _insert(self, records: dict[str, list[MemoryRecord]]) -> None:
+        for pool, recs in records.items():
+            try:
+                self.memory.insert(pool, recs)
+                self.totals["memory_inserts"] += len(recs)
+            except Exception as exc:  # memory is advisory: a dead store must not stop the UAVs
+                self.totals["memory_errors"] += 1
+                log.warning("memory insert failed", extra={"pool": pool, "error": str(exc)})
+
+    # --- directives -----------------------------------------------------------------------------
+    def _is_async(self, ep: _Episode) -> bool:
+        return ep.sc.mode is EpisodeMode.realtime and ep.policy.label != "rule"
+
+    def _contexts(self, ep: _Episode, obs, rows, refresh: list[int], k: int) -> list[tuple[int, UavContext]]:
+        """(batch index, UavContext) for the refreshing UAVs; closes their previous epoch first."""
+        self._close_epochs(ep, [int(rows[j]) for j in refresh], [obs[j] for j in refresh], k)
+        out = []
+        use_mem = ep.sc.agents.memory
+        for j in refresh:
+            o, i = obs[j], int(rows[j])
+            f = uav_features(o, ep.sc.sim)
+            emb = uav_embedding(o, ep.sc.sim)
+            hits = []
+            if use_mem:
+                try:
+                    hits = self.memory.query(f"uav-{o.uav_id}", emb, ep.sc.agents.memory_k)
+                except Exception as exc:
+                    self.totals["memory_errors"] += 1
+                    log.warning("memory query failed", extra={"uav": o.uav_id, "error": str(exc)})
+            ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i] = f, emb, k
+            ep.ep_rsum[i], ep.ep_n[i], ep.ep_reflected[i] = 0.0, 0, False
+            out.append((j, UavContext(agent_id=f"uav-{o.uav_id}", tick=k, observation=o, features=f, memories=hits)))
+        return out
+
+    def _apply(self, ep, ctx, results, exchanges, outcomes, k) -> dict[int, Outcome]:
+        if len(results) != len(ctx):
+            raise RuntimeError(f"policy {ep.policy.label} answered {len(results)} directives for {len(ctx)} UAVs")
+        out = {}
+        for (j, c), res in zip(ctx, results, strict=True):
+            i = ep.row[c.observation.uav_id]
+            ep.directive[i] = res.value
+            ep.ep_action[i] = describe_uav_action(res.value)
+            ep.decoder.set_directive(i, res.value, tuple(ep.kin[i, 0:3]), tuple(ep.targets[i]))
+            outcomes[res.kind.value] += 1
+            self._log_exchange(ep, res, c.agent_id, k, exchanges)
+            out[j] = res
+        return out
+
+    def _apply_async(self, ep, exchanges, outcomes) -> dict[int, Outcome]:
+        fut, ep.future = ep.future, None
+        try:
+            ctx, results = fut.result()
+        except Exception as exc:
+            self.totals["policy_errors"] += 1
+            log.warning("async directive failed; keeping the last ones", extra={"error": str(exc)})
+            return {}
+        # A late directive was asked for with an older batch: its batch indices mean nothing now.
+        self._apply(ep, ctx, results, exchanges, outcomes, ctx[0][1].tick if ctx else 0)
+        return {}
+
+    def _log_exchange(self, ep: _Episode, res: Outcome, agent_id: str, tick: int, out: list[LlmExchange]) -> None:
+        if not ep.sc.agents.edge.log_prompts or res.prompt is None:
+            return
+        out.append(
+            LlmExchange(
+                episode_id=ep.id,
+                tick=tick,
+                tier="uav",
+                agent_id=agent_id,
+                backend=res.backend,
+                model=res.model,
+                prompt=res.prompt,
+                answer=res.answer or "",
+                outcome=res.kind.value,
+                latency_s=max(res.latency_s, 0.0),
+            )
+        )
+
+
+def _source(res: Outcome) -> str:
+    return "fallback" if res.kind is OutcomeKind.fallback else res.backend

@@ -1,0 +1,67 @@
+"""Tele state layout, action mask and action decoding."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skylane.schemas import TeleKind, UavObservation
+from skylane.schemas.agent import TeleHints
+from skylane.uav_agent.tele_state import action_mask, decode_actions, n_tele_actions, tele_state_dim, tele_states
+
+
+def obs(node, sinr=10.0) -> UavObservation:
+    return UavObservation(
+        episode_id="e",
+        tick=0,
+        uav_id=0,
+        position_m=(500.0, 250.0, 150.0),
+        velocity_mps=(20.0, 0.0, 0.0),
+        euler_rad=(0.0, 0.0, 0.0),
+        angular_velocity_radps=(0.0, 0.0, 0.0),
+        rpm=(0.0,) * 4,
+        target_m=(0.0, 0.0, 0.0),
+        serving_node=node,
+        sinr_db=None if node is None else sinr,
+        rate_bps=25e6,
+    )
+
+
+def test_layout_one_hot_hints_and_flags():
+    b = 4
+    o = [obs(2), obs(-1), obs(None)]
+    hints = [TeleHints(best_sinr_db_per_bs=[30.0, -10.0, 10.0, 0.0], haps_sinr_db=10.0, node_loads=[5, 0, 0, 0, 1])] * 3
+    s = tele_states(
+        o,
+        np.full((3, 4), 5000.0),
+        hints,
+        np.array([False, False, True]),
+        n_bs=b,
+        rpm_max=10000.0,
+        airspace_m=(1000.0, 1000.0, 300.0),
+        quota_per_node=5,
+    )
+    assert s.shape == (3, tele_state_dim(b)) == (3, 37)
+    np.testing.assert_allclose(s[0, 0:3], [0.5, 0.25, 0.5])
+    assert s[0, 3] == 1.0 and s[0, 12] == 0.5 and s[0, 16] == 0.5 and s[0, 17] == 0.5
+    onehot = s[:, 19 : 19 + b + 2]
+    assert onehot.argmax(axis=1).tolist() == [2, 4, 5] and onehot.sum() == 3
+    assert s[2, 16] == 0.0  # outage: no SINR
+    base = 19 + b + 2
+    np.testing.assert_allclose(s[0, base : base + b], [1.0, 0.0, 0.5, 0.25])
+    assert s[0, base + 4] == 0.5 and s[0, base + 5] == 1.0 and s[0, base + 9] == 0.2
+    assert s[:, -2].tolist() == [0, 0, 1] and s[:, -1].tolist() == [1, 1, 1]
+    no_hints = tele_states(
+        o, np.zeros((3, 4)), None, np.zeros(3, bool), n_bs=b, rpm_max=1.0, airspace_m=(1.0, 1.0, 1.0), quota_per_node=5
+    )
+    assert no_hints[:, -1].sum() == 0
+
+
+def test_mask_and_decode():
+    m = action_mask([obs(1), obs(-1), obs(None)], np.array([False, False, True]), 4)
+    assert m.shape == (3, n_tele_actions(4))
+    assert m[0].tolist() == [True, True, False, True, True, True]  # no HO to its own BS 1
+    assert m[1].tolist() == [True] * 5 + [False]  # on the HAPS: no request
+    assert m[2].tolist() == [True] * 5 + [False]  # offloaded: no request
+    acts = decode_actions(np.array([0, 3, 5]), 4)
+    assert [a.kind for a in acts] == [TeleKind.stay, TeleKind.handover, TeleKind.request_haps]
+    assert acts[1].target_bs == 2
