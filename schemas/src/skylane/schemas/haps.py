@@ -31,6 +31,12 @@ class HapsMetaObservation(TickMessage):
     bs_loads: list[int] = Field(default_factory=list, description="UAVs per terrestrial BS.")
     quota_per_node: int = Field(default=5, ge=1)
     n_uavs: int = Field(ge=0)
+    sum_weighted_rate_bps: float | None = Field(
+        default=None, ge=0, description="Σ_m WR^{m,c} over all UAVs now (R_HAPS's throughput term); None = unknown."
+    )
+    handover_count_total: int | None = Field(
+        default=None, ge=0, description="Handovers of all UAVs since the episode began (R_HAPS's HO term)."
+    )
 
 
 class HapsActionKind(str, Enum):
