@@ -1,14 +1,16 @@
-# skylane-haps-meta: The HAPS meta-controller: Offload / Recall / Idle on the slow timescale.
+# skylane-haps-meta: the HAPS meta-controller (Offload / Recall / Idle).
 # Build from the repository root:  docker build -f services/haps-meta/Dockerfile .
-FROM python:3.11-slim AS build
+# Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
+FROM python:3.11-slim-bookworm AS build
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 COPY schemas /src/schemas
 COPY libs/core /src/libs/core
 COPY libs/cognition /src/libs/cognition
 COPY services/haps-meta /src/services/haps-meta
-RUN pip install --no-cache-dir --prefix=/install /src/schemas /src/libs/core /src/libs/cognition /src/services/haps-meta
+RUN pip install --prefix=/install /src/schemas /src/libs/core /src/libs/cognition /src/services/haps-meta
 
-FROM python:3.11-slim
+FROM python:3.11-slim-bookworm
 RUN useradd --create-home --uid 10001 skylane
 COPY --from=build /install /usr/local
 USER skylane

@@ -1,14 +1,17 @@
-# skylane-memory-store: Episodic vector memory for both tiers (SQLite + FAISS).
+# skylane-memory-store: episodic vector memory for both tiers (SQLite + FAISS).
 # Build from the repository root:  docker build -f services/memory-store/Dockerfile .
-FROM python:3.11-slim AS build
+# Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
+FROM python:3.11-slim-bookworm AS build
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 COPY schemas /src/schemas
 COPY libs/core /src/libs/core
 COPY services/memory-store /src/services/memory-store
-RUN pip install --no-cache-dir --prefix=/install /src/schemas /src/libs/core /src/services/memory-store
+RUN pip install --prefix=/install /src/schemas /src/libs/core /src/services/memory-store
 
-FROM python:3.11-slim
-RUN useradd --create-home --uid 10001 skylane
+FROM python:3.11-slim-bookworm
+RUN useradd --create-home --uid 10001 skylane \
+ && mkdir -p /data && chown skylane:skylane /data
 COPY --from=build /install /usr/local
 USER skylane
 WORKDIR /home/skylane

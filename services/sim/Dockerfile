@@ -1,14 +1,17 @@
-# skylane-sim: Physics (PyBullet or vectorized numpy) and the episode clock.
+# skylane-sim: physics and the episode clock.
 # Build from the repository root:  docker build -f services/sim/Dockerfile .
-FROM python:3.11-slim AS build
+# Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
+FROM python:3.11-slim-bookworm AS build
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 COPY schemas /src/schemas
 COPY libs/core /src/libs/core
 COPY services/sim /src/services/sim
-RUN pip install --no-cache-dir --prefix=/install /src/schemas /src/libs/core /src/services/sim
+RUN pip install --prefix=/install /src/schemas /src/libs/core /src/services/sim
 
-FROM python:3.11-slim
-RUN useradd --create-home --uid 10001 skylane
+FROM python:3.11-slim-bookworm
+RUN useradd --create-home --uid 10001 skylane \
+ && mkdir -p /runs && chown skylane:skylane /runs
 COPY --from=build /install /usr/local
 USER skylane
 WORKDIR /home/skylane

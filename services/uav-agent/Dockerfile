@@ -1,14 +1,16 @@
-# skylane-uav-agent: UAV edge agents (a pool per process): semantic directive, motion decoder, DDQN handover, reflection.
+# skylane-uav-agent: the edge agents: semantic directive, motion decoder, DDQN handover, reflection.
 # Build from the repository root:  docker build -f services/uav-agent/Dockerfile .
-FROM python:3.11-slim AS build
+# Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
+FROM python:3.11-slim-bookworm AS build
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 COPY schemas /src/schemas
 COPY libs/core /src/libs/core
 COPY libs/cognition /src/libs/cognition
 COPY services/uav-agent /src/services/uav-agent
-RUN pip install --no-cache-dir --prefix=/install --extra-index-url https://download.pytorch.org/whl/cpu /src/schemas /src/libs/core /src/libs/cognition /src/services/uav-agent
+RUN pip install --prefix=/install --extra-index-url https://download.pytorch.org/whl/cpu /src/schemas /src/libs/core /src/libs/cognition /src/services/uav-agent
 
-FROM python:3.11-slim
+FROM python:3.11-slim-bookworm
 RUN useradd --create-home --uid 10001 skylane
 COPY --from=build /install /usr/local
 USER skylane

@@ -1,0 +1,194 @@
+"""compose.yaml and the Dockerfiles agree with the launcher, the services' settings and their packages.
+
+No Docker engine runs here, so this parses the files and checks them against the code that the local
+launcher (and its tests) run: the same entry points, settings every service accepts, consistent
+ports and volumes, the llm profile.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import re
+import shlex
+import tomllib
+from pathlib import Path
+
+import pytest
+import yaml
+
+from skylane.bus import BusMode, BusSettings
+from skylane.launcher.local import SERVICES, module_of
+from skylane.schemas import LlmConfig, ScenarioConfig, scenarios
+
+ROOT = Path(__file__).resolve().parents[2]
+COMPOSE = yaml.safe_load((ROOT / "compose.yaml").read_text())
+SVCS = COMPOSE["services"]
+_VAR = re.compile(r"\$\{([A-Z0-9_]+)(?::-([^}]*))?\}")
+
+SETTINGS = {
+    "sim": "skylane.sim.service:SimSettings",
+    "channel": "skylane.channel.service:ChannelSettings",
+    "uav-agent": "skylane.uav_agent.service:UavAgentSettings",
+    "haps-meta": "skylane.haps_meta.service:HapsMetaSettings",
+    "memory-store": "skylane.memory_store.service:MemoryStoreSettings",
+    "gateway": "skylane.gateway.settings:GatewaySettings",
+}
+#: Environment every process may read besides its own SKYLANE_<PKG>_ settings.
+COMMON_ENV = {"SKYLANE_INSTANCE", "SKYLANE_LOG_LEVEL", "SKYLANE_STOP_TIMEOUT_S", "OLLAMA_HOST"}
+
+
+def interpolate(value: str) -> str:
+    """Compose's ${VAR:-default} with the defaults (the environment of `docker compose up` with nothing set)."""
+    return _VAR.sub(lambda m: m.group(2) or "", str(value))
+
+
+def env_of(svc: str) -> dict[str, str]:
+    return {k: interpolate(v) for k, v in (SVCS[svc].get("environment") or {}).items()}
+
+
+def settings_cls(svc: str):
+    mod, name = SETTINGS[svc].split(":")
+    return getattr(importlib.import_module(mod), name)
+
+
+def volume_mounts(svc: str) -> dict[str, str]:
+    """container path → named volume."""
+    out = {}
+    for v in SVCS[svc].get("volumes", []):
+        vol, path, *_ = v.split(":")
+        out[path] = vol
+    return out
+
+
+def test_every_launcher_service_is_in_compose_with_the_launcher_entry_point():
+    assert set(SERVICES) <= set(SVCS), f"compose lacks {set(SERVICES) - set(SVCS)}"
+    for svc in SERVICES:
+        assert SVCS[svc]["command"] == ["python", "-m", module_of(svc)], svc
+    skylane_images = {s for s, d in SVCS.items() if "build" in d}
+    assert skylane_images == set(SERVICES), "every built image is a service the launcher runs and tests"
+
+
+@pytest.mark.parametrize("svc", SERVICES)
+def test_dockerfile_installs_the_package_the_launcher_starts(svc):
+    text = (ROOT / "services" / svc / "Dockerfile").read_text()
+    assert SVCS[svc]["build"] == {"context": ".", "dockerfile": f"services/{svc}/Dockerfile"}
+    cmd = re.search(r"^CMD (.+)$", text, re.M)
+    assert cmd and json.loads(cmd.group(1)) == ["python", "-m", module_of(svc)]
+    install = re.search(r"^RUN pip install (.+)$", text, re.M)
+    assert install, "no pip install line"
+    paths = [a for a in shlex.split(install.group(1)) if a.startswith("/src/")]
+    assert f"/src/services/{svc}" in paths
+    # The installed distributions are exactly the service's own and its skylane dependencies.
+    project = tomllib.loads((ROOT / "services" / svc / "pyproject.toml").read_text())["project"]
+    assert project["name"] == f"skylane-{svc}"
+    deps = {re.split(r"[<>=\[ ]", d)[0] for d in project["dependencies"]}
+    local = {
+        "skylane-schemas": "/src/schemas",
+        "skylane-core": "/src/libs/core",
+        "skylane-cognition": "/src/libs/cognition",
+    }
+    want = {local[d] for d in deps if d.startswith("skylane-")} | {f"/src/services/{svc}"}
+    assert set(paths) == want, f"{svc}: installs {sorted(paths)}, pyproject needs {sorted(want)}"
+    for p in paths:
+        assert f"COPY {p.removeprefix('/src/')} {p}" in text, f"{p} installed but not copied"
+    assert "torch" not in project["dependencies"] or "download.pytorch.org/whl/cpu" in text
+    # Small and unprivileged: slim bases, multi-stage, a non-root user at run time.
+    froms = re.findall(r"^FROM (\S+)", text, re.M)
+    assert len(froms) == 2 and all("-slim" in f for f in froms), froms
+    assert re.search(r"^USER skylane$", text, re.M) and "--uid 10001" in text
+    # Directories the compose volumes mount exist and belong to that user (named volumes copy ownership).
+    for path in volume_mounts(svc):
+        assert path in text and "chown skylane:skylane" in text, f"{svc}: {path} not prepared in the image"
+
+
+@pytest.mark.parametrize("svc", SERVICES)
+def test_environment_is_what_the_settings_accept(svc, monkeypatch):
+    env = env_of(svc)
+    cls = settings_cls(svc)
+    prefix = cls.model_config["env_prefix"]
+    for key in env:
+        if key.startswith("SKYLANE_BUS_") or key in COMMON_ENV:
+            continue
+        assert key.startswith(prefix), f"{svc}: {key} is not one of its settings (prefix {prefix})"
+        field = key.removeprefix(prefix).lower()
+        assert field in cls.model_fields, f"{svc}: {key} names no field of {cls.__name__}"
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
+    settings = cls()  # refuses nonsense values with a message naming the field
+    bus = BusSettings()
+    assert bus.mode is BusMode.client and bus.connect == ["tcp/zenohd:7447"], f"{svc} must be a client of zenohd"
+    assert settings.bus.mode is BusMode.client
+    assert "healthcheck" in SVCS[svc], f"{svc} has no healthcheck"
+    assert SVCS[svc]["depends_on"]["zenohd"]["condition"] == "service_healthy"
+
+
+def test_router_is_zenohd_without_multicast_and_listens_where_clients_connect():
+    z = SVCS["zenohd"]
+    assert z["image"].startswith("eclipse/zenoh:")
+    assert "--no-multicast-scouting" in z["command"]
+    assert z["command"][z["command"].index("-l") + 1] == "tcp/0.0.0.0:7447"
+    assert "healthcheck" in z
+
+
+def test_gateway_ports_volumes_and_limits_agree(monkeypatch):
+    for k, v in env_of("gateway").items():
+        monkeypatch.setenv(k, v)
+    from skylane.gateway.settings import GatewaySettings
+
+    gw = GatewaySettings()
+    assert gw.host == "0.0.0.0" and gw.auth_token is None  # empty token in compose: generated at start
+    published = {}
+    for p in SVCS["gateway"]["ports"]:
+        host_ip, host_port, container_port = interpolate(p).rsplit(":", 2)
+        assert host_ip == "127.0.0.1", "published on loopback unless SKYLANE_BIND says otherwise"
+        published[container_port] = host_port
+    assert published[str(gw.port)] == str(gw.port)
+    assert published[str(gw.rerun_web_port)] == str(gw.rerun_web_port)
+    grpc = f"{gw.rerun_grpc_port}-{gw.rerun_grpc_port + gw.max_concurrent_episodes - 1}"
+    assert published[grpc] == grpc, "one published live-view port per concurrent episode"
+    # The sim writes where the gateway reads, on one shared volume.
+    sim = env_of("sim")
+    assert sim["SKYLANE_SIM_RUNS_DIR"] == str(gw.runs_dir)
+    assert volume_mounts("gateway")[str(gw.runs_dir)] == volume_mounts("sim")[str(gw.runs_dir)] == "runs"
+    assert gw.registry_path.parent == gw.runs_dir, "the registry survives restarts on the volume"
+    assert int(sim["SKYLANE_SIM_MAX_CONCURRENT_EPISODES"]) >= gw.max_concurrent_episodes
+    mem = env_of("memory-store")["SKYLANE_MEMORY_STORE_DB_PATH"]
+    assert volume_mounts("memory-store")[str(Path(mem).parent)] == "memory"
+    for vol in ("runs", "memory", "ollama", "llm-config"):
+        assert vol in COMPOSE["volumes"]
+
+
+def test_uav_agent_scales():
+    a = SVCS["uav-agent"]
+    assert "container_name" not in a and "ports" not in a, "a scaled service cannot pin a name or host port"
+    assert "replicas" in a["deploy"]
+
+
+def test_llm_profile_pulls_the_configured_models_and_switches_both_tiers():
+    ollama, pull = SVCS["ollama"], SVCS["ollama-pull"]
+    assert ollama["profiles"] == ["llm"] and pull["profiles"] == ["llm"]
+    assert all("profiles" not in SVCS[s] for s in SERVICES), "without the profile the stack runs on rule backends"
+    dev = ollama["deploy"]["resources"]["reservations"]["devices"][0]
+    assert dev["driver"] == "nvidia" and "gpu" in dev["capabilities"]
+    assert pull["depends_on"]["ollama"]["condition"] == "service_healthy"
+    env = env_of("ollama-pull")
+    assert env["SKYLANE_EDGE_MODEL"] == LlmConfig().model, "edge model = the contract's default"
+    from skylane.schemas import HapsConfig
+
+    assert env["SKYLANE_HAPS_MODEL"] == HapsConfig().llm.model, "HAPS model = the contract's default"
+    script = pull["command"][0].replace("$$", "$")
+    assert 'ollama pull "$SKYLANE_EDGE_MODEL"' in script and 'ollama pull "$SKYLANE_HAPS_MODEL"' in script
+    # Run the printf the job runs and check the file it writes is what the gateway expects.
+    fmt = re.search(r"printf '([^']+)'", script).group(1)
+    overrides = json.loads(fmt % (env["SKYLANE_EDGE_MODEL"], env["SKYLANE_HAPS_MODEL"]))
+    target = re.search(r"> (\S+)$", script.strip()).group(1)
+    assert target == env_of("gateway")["SKYLANE_GATEWAY_SCENARIO_DEFAULTS_FILE"]
+    assert volume_mounts("ollama-pull")[str(Path(target).parent)] == volume_mounts("gateway")[str(Path(target).parent)]
+    from skylane.gateway.api import _merge
+
+    sc = ScenarioConfig.model_validate(_merge(scenarios.load("default").model_dump(mode="json"), overrides))
+    assert sc.agents.edge.backend.value == "ollama" and sc.haps.llm.backend.value == "ollama"
+    assert sc.agents.edge.model == env["SKYLANE_EDGE_MODEL"] and sc.haps.llm.model == env["SKYLANE_HAPS_MODEL"]
+    for svc in ("uav-agent", "haps-meta"):
+        assert env_of(svc)["OLLAMA_HOST"] == "http://ollama:11434"
