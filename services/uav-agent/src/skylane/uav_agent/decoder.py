@@ -1,0 +1,334 @@
+"""The motion decoder G: semantic directive → four rotor RPMs, every decision tick, for a pool of UAVs.
+
+A cascade, vectorized over the n UAVs a host flies (all arrays are (n, …)):
+
+1. guidance — the latched directive becomes a velocity command: follow the *lane* (a line through the
+   goal along the latched track direction, shifted sideways by the lane offset) toward a carrot
+   ``lookahead_m`` ahead, at the directive's speed, braking as √(2·decel·d) near the goal; altitude
+   holds the latched lane altitude and glides to the goal's altitude on the final approach; every
+   altitude reference is clipped into the altitude band;
+2. velocity loop — a slew-limited velocity reference, P on velocity error (+ I on the vertical axis),
+   model feed-forward of gravity and drag → a world force demand, tilt-limited to ``max_tilt_rad``;
+3. attitude loop — desired roll/pitch from the force direction (yaw held at 0: the corridor heading),
+   a per-axis controller designed *in discrete time* for the zero-order hold the 20 Hz decision step
+   imposes (pole placement on the exact ZOH double integrator), plus gyroscopic compensation;
+4. mixer — the inverse of the paper's X-configuration equations with saturation priorities: roll/pitch
+   torque first (scaled down, never distorted, when the rotors cannot deliver it), then collective
+   thrust (shifted to fit), yaw last (scaled into the remaining headroom); RPMs clipped to
+   [rpm_min, rpm_max].
+
+It needs only the contract's :class:`~skylane.schemas.DroneModel` (the sim publishes it at episode
+start); it never imports sim code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from skylane.schemas import DroneModel, Maneuver, SemanticDirective
+
+
+@dataclass(frozen=True)
+class DecoderGains:
+    """Tuning of the cascade for a ~1.5 kg quadrotor at a 20 Hz decision step."""
+
+    att_omega_n_radps: float = 8.0
+    """Natural frequency of the closed roll/pitch loop (discrete design at tick_s)."""
+    att_zeta: float = 0.9
+    """Damping ratio of the roll/pitch loop."""
+    yaw_omega_n_radps: float = 3.0
+    """Natural frequency of the yaw loop."""
+    vel_gain_xy_per_s: float = 1.2
+    """Horizontal velocity-error gain (acceleration per m/s of error)."""
+    vel_gain_z_per_s: float = 2.0
+    """Vertical velocity-error gain."""
+    vel_int_z_per_s2: float = 0.3
+    """Integral gain on the vertical velocity error (absorbs thrust-model mismatch)."""
+    int_limit_mps2: float = 1.5
+    """Clamp of the integral term (anti-windup)."""
+    pos_gain_z_per_s: float = 0.8
+    """Altitude error → climb-rate command."""
+    pos_gain_xy_per_s: float = 0.5
+    """Horizontal distance → speed command close to the goal."""
+    max_tilt_rad: float = math.radians(12.0)
+    """Tilt limit of the force demand; keeps roll and pitch inside the ±15° envelope."""
+    max_accel_xy_mps2: float = 1.8
+    """Horizontal acceleration command limit."""
+    max_accel_z_mps2: float = 3.0
+    """Vertical acceleration command limit."""
+    slew_xy_mps2: float = 1.5
+    """Rate limit of the horizontal velocity reference."""
+    slew_z_mps2: float = 2.0
+    """Rate limit of the vertical velocity reference."""
+    max_climb_mps: float = 4.0
+    max_descent_mps: float = 3.0
+    decel_mps2: float = 1.2
+    """Braking profile toward the goal."""
+    hold_speed_mps: float = 3.0
+    """Speed cap of 'hold' (returning to the hold point)."""
+    climb_speed_max_mps: float = 8.0
+    """Horizontal speed cap while climbing/descending ('cruising slowly')."""
+    lookahead_m: float = 40.0
+    """Carrot distance along the lane; sets how briskly a lane change is flown."""
+    approach_m: float = 120.0
+    """Final approach: the lane offset fades and the altitude glides to the goal within this distance."""
+    max_lane_offset_m: float = 60.0
+    """Accumulated lane offsets are clipped to ± this."""
+    position_blend: float = 0.08
+    """Complementary filter: share of the measured position mixed into the velocity-predicted one each tick."""
+    velocity_blend: float = 0.3
+    """Complementary filter on velocity: share of the measurement mixed into the acceleration-predicted one."""
+    accel_feedforward: float = 0.0
+    """Share of the velocity reference's rate of change fed forward as acceleration. 0 by default: with
+    0.5 m position noise its differentiated reference doubled the hover attitude jitter (step_response)."""
+
+
+def _discrete_pd_gains(omega_n: float, zeta: float, tick_s: float) -> tuple[float, float]:
+    """Gains (k_angle, k_rate) placing the poles of the ZOH double integrator at exp(s·T)."""
+    t = tick_s
+    a = np.array([[1.0, t], [0.0, 1.0]])
+    b = np.array([[t * t / 2.0], [t]])
+    wd = omega_n * math.sqrt(max(1.0 - zeta * zeta, 0.0))
+    z1 = complex(math.exp(-zeta * omega_n * t) * math.cos(wd * t), math.exp(-zeta * omega_n * t) * math.sin(wd * t))
+    s1, p1 = (2 * z1.real), abs(z1) ** 2
+    phi = a @ a - s1 * a + p1 * np.eye(2)
+    ctrb = np.hstack([b, a @ b])
+    k = np.array([[0.0, 1.0]]) @ np.linalg.inv(ctrb) @ phi
+    return float(k[0, 0]), float(k[0, 1])
+
+
+class MotionDecoder:
+    """Flies n UAVs of one drone model; ``set_directive`` latches references, ``act`` returns RPMs (n, 4)."""
+
+    def __init__(
+        self,
+        drone: DroneModel,
+        n_uavs: int,
+        tick_s: float,
+        altitude_band_m: tuple[float, float] = (100.0, 300.0),
+        gains: DecoderGains | None = None,
+    ) -> None:
+        if n_uavs < 1:
+            raise ValueError(f"n_uavs must be ≥ 1, got {n_uavs}")
+        if not tick_s > 0:
+            raise ValueError(f"tick_s must be positive, got {tick_s}")
+        lo, hi = altitude_band_m
+        if not 0 <= lo <= hi:
+            raise ValueError(f"altitude_band_m must be (low, high) with 0 ≤ low ≤ high, got {altitude_band_m}")
+        self.drone = drone
+        self.n = n_uavs
+        self.tick_s = tick_s
+        self.band = (float(lo), float(hi))
+        self.gains = gains or DecoderGains()
+        g = self.gains
+        self._inertia = np.asarray(drone.inertia_kgm2, dtype=float)
+        self._drag = np.asarray(drone.drag_coeff_n_s_per_m, dtype=float)
+        k_rp = _discrete_pd_gains(g.att_omega_n_radps, g.att_zeta, tick_s)
+        k_yaw = _discrete_pd_gains(g.yaw_omega_n_radps, 1.0, tick_s)
+        self._k_angle = np.array([k_rp[0], k_rp[0], k_yaw[0]])
+        self._k_rate = np.array([k_rp[1], k_rp[1], k_yaw[1]])
+        arm = drone.arm_length_m / math.sqrt(2.0)
+        c_yaw = drone.km_nm_per_rpm2 / drone.kf_n_per_rpm2
+        # Inverse of the paper's X mixing: F_k = T/4 + s_x,k τx/(4a) + s_y,k τy/(4a) + s_z,k τz/(4c).
+        self._mix_rp = np.array([[1.0, -1.0, -1.0, 1.0], [1.0, 1.0, -1.0, -1.0]]) / (4.0 * arm)  # (2, 4)
+        self._mix_yaw = np.asarray(drone.rotor_spin, dtype=float) / (4.0 * c_yaw)  # (4,)
+        self._f_min = drone.kf_n_per_rpm2 * drone.rpm_min**2
+        self._f_max = drone.kf_n_per_rpm2 * drone.rpm_max**2
+        self.reset()
+
+    @property
+    def hover_rpm(self) -> float:
+        d = self.drone
+        return math.sqrt(d.mass_kg * d.gravity_mps2 / (4.0 * d.kf_n_per_rpm2))
+
+    def reset(self) -> None:
+        """Forget every latched directive (new episode); each UAV holds where it is first seen."""
+        n = self.n
+        self.goal_m = np.zeros((n, 3))
+        self.track_dir = np.tile([1.0, 0.0], (n, 1))
+        self.lane_offset_m = np.zeros(n)
+        self.alt_ref_m = np.zeros(n)
+        self.speed_mps = np.zeros(n)
+        self.hold = np.ones(n, dtype=bool)
+        self.altitude_only = np.zeros(n, dtype=bool)
+        self._pos_est = np.zeros((n, 3))
+        self._vel_est = np.zeros((n, 3))
+        self._acc_cmd = np.zeros((n, 3))
+        self.latched = np.zeros(n, dtype=bool)
+        self._v_ref = np.zeros((n, 3))
+        self._int_z = np.zeros(n)
+        self._primed = np.zeros(n, dtype=bool)
+
+    # -- directives ------------------------------------------------------------------------
+    def set_directive(self, i: int, directive: SemanticDirective, position_m, target_m) -> None:
+        """Latch UAV i's references from a directive, its current position and its mission target."""
+        if not 0 <= i < self.n:
+            raise ValueError(f"UAV index {i} out of range 0..{self.n - 1}")
+        pos = np.asarray(position_m, dtype=float).reshape(3)
+        target = np.asarray(target_m, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(target))):
+            raise ValueError("position_m and target_m must be finite")
+        lo, hi = self.band
+        g = self.gains
+        kind = directive.maneuver
+        self.altitude_only[i] = kind in (Maneuver.climb, Maneuver.descend)
+        if not self.latched[i]:
+            self.alt_ref_m[i] = np.clip(pos[2], lo, hi)
+        self.latched[i] = True
+        if kind == Maneuver.hold:
+            self._set_goal(i, pos, pos)
+            self.hold[i] = True
+            self.lane_offset_m[i] = 0.0
+            self.alt_ref_m[i] = np.clip(pos[2], lo, hi)
+            self.speed_mps[i] = g.hold_speed_mps
+            return
+        if kind == Maneuver.waypoint:
+            if directive.waypoint_m is None:
+                raise ValueError("a 'waypoint' directive needs waypoint_m")
+            wp = np.asarray(directive.waypoint_m, dtype=float)
+            wp[2] = np.clip(wp[2], lo, hi)
+            self._set_goal(i, wp, pos)
+            self.lane_offset_m[i] = 0.0
+            self.alt_ref_m[i] = wp[2]
+            self.hold[i] = False
+            self.speed_mps[i] = directive.speed_mps
+            return
+        target = target.copy()
+        target[2] = np.clip(target[2], lo, hi)
+        if self.hold[i] or not np.allclose(self.goal_m[i], target):
+            self._set_goal(i, target, pos)
+            self.lane_offset_m[i] = 0.0
+        self.hold[i] = False
+        self.speed_mps[i] = directive.speed_mps
+        if kind in (Maneuver.lane_change_left, Maneuver.lane_change_right):
+            side = 1.0 if kind == Maneuver.lane_change_left else -1.0
+            self.lane_offset_m[i] = np.clip(
+                self.lane_offset_m[i] + side * directive.lane_offset_m, -g.max_lane_offset_m, g.max_lane_offset_m
+            )
+        elif kind in (Maneuver.climb, Maneuver.descend):
+            step = abs(directive.altitude_change_m)
+            if kind == Maneuver.climb:
+                self.alt_ref_m[i] = hi if step == 0 else min(pos[2] + step, hi)
+            else:
+                self.alt_ref_m[i] = lo if step == 0 else max(pos[2] - step, lo)
+            self.speed_mps[i] = min(directive.speed_mps, g.climb_speed_max_mps)
+
+    def _set_goal(self, i: int, goal: np.ndarray, pos: np.ndarray) -> None:
+        self.goal_m[i] = goal
+        d = goal[:2] - pos[:2]
+        norm = float(np.hypot(d[0], d[1]))
+        if norm > 1.0:
+            self.track_dir[i] = d / norm
+
+    # -- control -----------------------------------------------------------------------------
+    def act(self, positions_m, velocities_mps, euler_rad, angular_velocity_radps) -> np.ndarray:
+        """RPMs (n, 4) for this tick from the UAVs' (n, 3) position, velocity, roll-pitch-yaw and body rates."""
+        pos = np.asarray(positions_m, dtype=float).reshape(self.n, 3)
+        vel = np.asarray(velocities_mps, dtype=float).reshape(self.n, 3)
+        euler = np.asarray(euler_rad, dtype=float).reshape(self.n, 3)
+        rates = np.asarray(angular_velocity_radps, dtype=float).reshape(self.n, 3)
+        fresh = ~self.latched
+        if fresh.any():
+            self.goal_m[fresh] = pos[fresh]
+            self.alt_ref_m[fresh] = np.clip(pos[fresh, 2], *self.band)
+            self.speed_mps[fresh] = self.gains.hold_speed_mps
+            self.latched |= fresh
+        # Readings are noisy (GNSS-like); blend them into model-propagated estimates (complementary filters).
+        g, t, primed = self.gains, self.tick_s, self._primed[:, None]
+        v_pred = np.where(primed, self._vel_est + self._acc_cmd * t, vel)
+        self._vel_est = v_pred + g.velocity_blend * (vel - v_pred) * primed
+        p_pred = np.where(primed, self._pos_est + self._vel_est * t, pos)
+        self._pos_est = p_pred + g.position_blend * (pos - p_pred) * primed
+        v_cmd = self._guidance(self._pos_est)
+        force = self._force_demand(self._vel_est, v_cmd)
+        collective, torque = self._attitude(force, euler, rates)
+        return self._mix(collective, torque)
+
+    def _guidance(self, pos: np.ndarray) -> np.ndarray:
+        g = self.gains
+        d = self.track_dir
+        left = np.stack([-d[:, 1], d[:, 0]], axis=1)
+        rel = pos[:, :2] - self.goal_m[:, :2]
+        dist_xy = np.hypot(rel[:, 0], rel[:, 1])
+        dz_lane = np.abs(self.alt_ref_m - self.goal_m[:, 2])
+        glide_m = np.maximum(g.approach_m, dz_lane * np.maximum(self.speed_mps, 1.0) / (0.75 * g.max_climb_mps))
+        blend = np.where(self.hold, 0.0, np.clip(dist_xy / glide_m, 0.0, 1.0))
+        blend = np.where(self.altitude_only, 1.0, blend)
+        offset = (self.lane_offset_m * np.clip(dist_xy / g.approach_m, 0.0, 1.0))[:, None] * left
+        along = np.einsum("ij,ij->i", rel, d)
+        carrot_along = np.minimum(along + g.lookahead_m, 0.0)
+        carrot = self.goal_m[:, :2] + carrot_along[:, None] * d + offset
+        to_carrot = carrot - pos[:, :2]
+        n_carrot = np.hypot(to_carrot[:, 0], to_carrot[:, 1])
+        speed = np.minimum.reduce(
+            [self.speed_mps, np.sqrt(2.0 * g.decel_mps2 * dist_xy), g.pos_gain_xy_per_s * n_carrot]
+        )
+        v_xy = to_carrot * (speed / np.maximum(n_carrot, 1e-6))[:, None]
+        lo, hi = self.band
+        z_ref = np.clip(self.goal_m[:, 2] + (self.alt_ref_m - self.goal_m[:, 2]) * blend, lo, hi)
+        v_z = np.clip(g.pos_gain_z_per_s * (z_ref - pos[:, 2]), -g.max_descent_mps, g.max_climb_mps)
+        return np.concatenate([v_xy, v_z[:, None]], axis=1)
+
+    def _force_demand(self, vel: np.ndarray, v_cmd: np.ndarray) -> np.ndarray:
+        g, t = self.gains, self.tick_s
+        d = self.drone
+        prev = np.where(self._primed[:, None], self._v_ref, vel)
+        step = v_cmd - prev
+        step_xy = step[:, :2]
+        n_xy = np.hypot(step_xy[:, 0], step_xy[:, 1])
+        cap = g.slew_xy_mps2 * t
+        step[:, :2] = step_xy * (np.minimum(1.0, cap / np.maximum(n_xy, 1e-9)))[:, None]
+        step[:, 2] = np.clip(step[:, 2], -g.slew_z_mps2 * t, g.slew_z_mps2 * t)
+        v_ref = prev + step
+        self._v_ref = v_ref
+        self._primed[:] = True
+        err = v_ref - vel
+        self._int_z = np.clip(self._int_z + g.vel_int_z_per_s2 * err[:, 2] * t, -g.int_limit_mps2, g.int_limit_mps2)
+        acc = g.accel_feedforward * step / t
+        acc[:, :2] += g.vel_gain_xy_per_s * err[:, :2]
+        acc[:, 2] += g.vel_gain_z_per_s * err[:, 2] + self._int_z
+        a_xy = np.hypot(acc[:, 0], acc[:, 1])
+        acc[:, :2] *= np.minimum(1.0, g.max_accel_xy_mps2 / np.maximum(a_xy, 1e-9))[:, None]
+        acc[:, 2] = np.clip(acc[:, 2], -g.max_accel_z_mps2, g.max_accel_z_mps2)
+        self._acc_cmd = acc.copy()
+        force = d.mass_kg * acc + self._drag * vel
+        force[:, 2] += d.mass_kg * d.gravity_mps2
+        force[:, 2] = np.maximum(force[:, 2], 0.3 * d.mass_kg * d.gravity_mps2)
+        f_xy = np.hypot(force[:, 0], force[:, 1])
+        limit = force[:, 2] * math.tan(g.max_tilt_rad)
+        force[:, :2] *= np.minimum(1.0, limit / np.maximum(f_xy, 1e-9))[:, None]
+        return force
+
+    def _attitude(self, force: np.ndarray, euler: np.ndarray, rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # Yaw is held at 0, so the yaw frame is the world frame and roll/pitch follow from the force.
+        pitch_d = np.arctan2(force[:, 0], force[:, 2])
+        roll_d = np.arctan2(-force[:, 1], np.hypot(force[:, 0], force[:, 2]))
+        err = euler - np.stack([roll_d, pitch_d, np.zeros_like(roll_d)], axis=1)
+        err[:, 2] = np.angle(np.exp(1j * err[:, 2]))
+        u = -self._k_angle * err - self._k_rate * rates
+        j_omega = rates * self._inertia
+        torque = self._inertia * u + np.cross(rates, j_omega)
+        roll, pitch = euler[:, 0], euler[:, 1]
+        body_z = np.stack(
+            [np.cos(roll) * np.sin(pitch), -np.sin(roll), np.cos(roll) * np.cos(pitch)], axis=1
+        )  # yaw-frame body z; yaw ≈ 0 by construction
+        collective = np.maximum(np.einsum("ij,ij->i", force, body_z), 4.0 * self._f_min)
+        return collective, torque
+
+    def _mix(self, collective: np.ndarray, torque: np.ndarray) -> np.ndarray:
+        span = self._f_max - self._f_min
+        d_rp = torque[:, :2] @ self._mix_rp  # (n, 4)
+        spread = d_rp.max(axis=1) - d_rp.min(axis=1)
+        d_rp *= np.minimum(1.0, span / np.maximum(spread, 1e-12))[:, None]
+        base = np.clip(collective / 4.0, self._f_min - d_rp.min(axis=1), self._f_max - d_rp.max(axis=1))
+        f = base[:, None] + d_rp
+        d_yaw = torque[:, 2:3] * self._mix_yaw[None, :]
+        room = np.where(d_yaw > 0, self._f_max - f, f - self._f_min)
+        ratio = np.where(np.abs(d_yaw) > 1e-12, room / np.maximum(np.abs(d_yaw), 1e-12), np.inf)
+        lam = np.clip(ratio.min(axis=1), 0.0, 1.0)
+        f = np.clip(f + lam[:, None] * d_yaw, self._f_min, self._f_max)
+        rpm = np.sqrt(f / self.drone.kf_n_per_rpm2)
+        return np.clip(rpm, self.drone.rpm_min, self.drone.rpm_max)
