@@ -95,7 +95,7 @@ class EpisodeMetrics:
         rate_bps: np.ndarray,
         wr_bps: np.ndarray,
         handover: np.ndarray,
-        pairs: list[tuple[int, int]],
+        pairs,
         haps_users: int,
         haps_load_bps: float,
         outage: int,
@@ -119,7 +119,7 @@ class EpisodeMetrics:
         self.wr_sum_bps += float(np.asarray(wr_bps)[act].sum())
         n_ho = int(np.asarray(handover, dtype=bool)[act].sum())
         self.handovers += n_ho
-        pairs_now = {tuple(sorted(p)) for p in pairs}
+        pairs_now = {(int(min(a, b)), int(max(a, b))) for a, b in np.asarray(pairs).reshape(-1, 2).tolist()}
         new_pairs = pairs_now - self._pairs_prev
         self._pairs_prev = pairs_now
         self.separation_violations += len(pairs_now)
@@ -129,7 +129,7 @@ class EpisodeMetrics:
         self.no_fly_entries += len(no_fly)
         self.out_of_airspace += len(out_of_airspace)
         self.ground_contacts += len(ground)
-        self.completed_ever[list(completed)] = True
+        self.completed_ever[np.asarray(completed, dtype=np.int64)] = True
         violation = haps_load_bps > self.haps_capacity_bps
         self.haps_violation_ticks += int(violation)
         self.outage_uav_ticks += outage

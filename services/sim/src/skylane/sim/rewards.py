@@ -47,10 +47,10 @@ def uav_rewards(
     return np.stack([r_tran, r_tele, neg_safe, neg_ho], axis=1)
 
 
-def collided_mask(n_uavs: int, pairs: list[tuple[int, int]]) -> np.ndarray:
-    """(M,) bool: UAVs that are part of at least one pair closer than d_safe."""
+def collided_mask(n_uavs: int, pairs) -> np.ndarray:
+    """(M,) bool: UAVs that are part of at least one pair closer than d_safe. ``pairs``: (K, 2) ints."""
     mask = np.zeros(n_uavs, dtype=bool)
-    if pairs:
+    if len(pairs):
         idx = np.asarray(pairs, dtype=np.int64).reshape(-1)
         mask[idx] = True
     return mask
