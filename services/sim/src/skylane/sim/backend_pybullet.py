@@ -57,7 +57,14 @@ class PyBulletBackend:
         self.plane = p.createMultiBody(0.0, plane_shape, physicsClientId=cid)
         self.uids = []
         for xyz in np.asarray(origins_m, dtype=float):
-            uid = p.loadURDF(str(self._urdf), xyz.tolist(), useMaximalCoordinates=self.maximal, physicsClientId=cid)
+            # Without URDF_USE_INERTIA_FROM_FILE PyBullet recomputes inertia from the collision box.
+            uid = p.loadURDF(
+                str(self._urdf),
+                xyz.tolist(),
+                useMaximalCoordinates=self.maximal,
+                flags=p.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=cid,
+            )
             # Bullet damps every body by default (0.04); the paper's only damping is the drag term.
             p.changeDynamics(uid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
             self.uids.append(uid)

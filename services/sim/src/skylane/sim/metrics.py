@@ -134,7 +134,8 @@ class EpisodeMetrics:
         self.haps_violation_ticks += int(violation)
         self.outage_uav_ticks += outage
         for d in denials:
-            self.denials[str(getattr(d, "reason", d))] += 1
+            reason = getattr(d, "reason", d)
+            self.denials[str(getattr(reason, "value", reason))] += 1
         self.fallback_actions += fallback_actions
         self.deadline_misses += deadline_misses
         self.rows.append(

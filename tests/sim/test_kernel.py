@@ -1,0 +1,103 @@
+"""The compiled kernels equal the numpy reference implementations they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skylane.schemas import NoFlyZone, SimConfig
+from skylane.sim import safety
+from skylane.sim.drone import hover_rpm, load_drone_model
+from skylane.sim.dynamics import RotorModel, explicit_substep, quat_to_euler, quat_to_rot
+from skylane.sim.kernel import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, integrate_tick, pack_params
+
+
+def _random_state(rng: np.random.Generator, m: int):
+    pos = rng.uniform([0, 0, 0.05], [1000, 1000, 300], (m, 3))
+    pos[:3, 2] = [0.1, 0.3, 0.8]  # some rotors inside the ground-effect range
+    vel = rng.normal(0, 5, (m, 3))
+    q = rng.normal(0, 1, (m, 4))
+    q[:, 3] += 6.0  # mostly upright
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    omega = rng.normal(0, 1, (m, 3))
+    return pos, vel, q, omega
+
+
+def test_integrate_tick_equals_numpy_substeps() -> None:
+    rng = np.random.default_rng(3)
+    model = RotorModel(load_drone_model())
+    m = 40
+    pos, vel, q, omega = _random_state(rng, m)
+    rpm = hover_rpm(model.drone) + rng.normal(0, 800, (m, 4))
+    ref = (pos.copy(), vel.copy(), q.copy(), omega.copy())
+    for _ in range(12):
+        ref = explicit_substep(model, *ref, rpm, 1 / 240)
+    out = [a.copy() for a in (pos, vel, q, omega)]
+    integrate_tick(*out, rpm, np.arange(m), pack_params(model), model.rotors_body, 12, 1 / 240)
+    for a, b in zip(out, ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+
+
+def test_integrate_tick_leaves_rows_outside_idx_untouched() -> None:
+    model = RotorModel(load_drone_model())
+    rng = np.random.default_rng(1)
+    pos, vel, q, omega = _random_state(rng, 5)
+    before = pos.copy()
+    integrate_tick(
+        pos,
+        vel,
+        q,
+        omega,
+        np.full((5, 4), 9000.0),
+        np.array([1, 3]),
+        pack_params(model),
+        model.rotors_body,
+        12,
+        1 / 240,
+    )
+    np.testing.assert_array_equal(pos[[0, 2, 4]], before[[0, 2, 4]])
+    assert not np.allclose(pos[[1, 3]], before[[1, 3]])
+
+
+def test_tick_checks_equal_the_numpy_safety_functions() -> None:
+    from skylane.sim.kernel import tick_checks
+
+    rng = np.random.default_rng(5)
+    cfg = SimConfig(no_fly_zones=[NoFlyZone(center_xy_m=(500, 500), radius_m=80, height_m=200)])
+    m = 60
+    pos = rng.uniform([-20, -20, -1], [1020, 1020, 310], (m, 3))
+    pos[10:20] = pos[10] + rng.normal(0, 3, (10, 3))  # a tight cluster: close pairs and contacts
+    pos[30] = [500, 510, 100]
+    q = np.tile([0, 0, 0, 1.0], (m, 1))
+    active = rng.random(m) > 0.1
+    targets = pos + rng.normal(0, 8, (m, 3))
+    half = np.array(load_drone_model().body_half_extents_m)
+    zones = np.array([[500, 500, 80, 200.0]])
+    flags, min_sep, pairs = tick_checks(
+        pos, q, active, targets, zones, np.array(cfg.airspace_m), half, cfg.d_safe_m, 1.0, 10.0
+    )
+    dist = safety.pairwise_distances(pos, active)
+    np.testing.assert_array_equal(pairs[:, :2], safety.close_pairs(dist, cfg.d_safe_m))
+    np.testing.assert_array_equal(pairs[pairs[:, 2] == 1, :2], safety.close_pairs(dist, 1.0))
+    np.testing.assert_allclose(min_sep[active], dist.min(axis=1)[active])
+    a = active
+    assert np.array_equal((flags & NO_FLY) != 0, safety.in_no_fly(pos, cfg) & a)
+    assert np.array_equal((flags & OUTSIDE) != 0, safety.out_of_airspace(pos, cfg) & a)
+    assert np.array_equal((flags & GROUND) != 0, safety.touching_ground(pos, quat_to_rot(q), half) & a)
+    assert np.array_equal((flags & REACHED) != 0, (np.linalg.norm(pos - targets, axis=1) < 10) & a)
+    touching = np.zeros(m, bool)
+    touching[safety.close_pairs(dist, 1.0).ravel()] = True
+    assert np.array_equal((flags & CONTACT) != 0, touching)
+    assert len(pairs) > 0 and (flags & NO_FLY).any() and (flags & OUTSIDE).any()
+
+
+def test_euler_matches_pybullet_convention() -> None:
+    import pybullet as p
+
+    rng = np.random.default_rng(2)
+    q = rng.normal(0, 1, (20, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    ours = quat_to_euler(q)
+    theirs = np.array([p.getEulerFromQuaternion(x) for x in q])
+    np.testing.assert_allclose(ours, theirs, atol=1e-9)
+    mats = np.array([np.reshape(p.getMatrixFromQuaternion(x), (3, 3)) for x in q])
+    np.testing.assert_allclose(quat_to_rot(q), mats, atol=1e-9)
