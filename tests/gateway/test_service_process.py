@@ -19,7 +19,9 @@ from skylane.schemas import HealthQuery, HealthReport, keys
 TOKEN = "p" * 32
 
 
-def spawn_gateway(router: str, tmp_path: Path, port: int, instance: str = "gw-test") -> subprocess.Popen:
+def spawn_gateway(
+    router: str, tmp_path: Path, port: int, instance: str = "gw-test", web_port: int = 0, grpc_port: int = 0
+) -> subprocess.Popen:
     env = {
         **os.environ,
         "SKYLANE_INSTANCE": instance,
@@ -29,8 +31,8 @@ def spawn_gateway(router: str, tmp_path: Path, port: int, instance: str = "gw-te
         "SKYLANE_GATEWAY_AUTH_TOKEN": TOKEN,
         "SKYLANE_GATEWAY_RUNS_DIR": str(tmp_path / "runs"),
         "SKYLANE_GATEWAY_REGISTRY_PATH": str(tmp_path / "registry.sqlite3"),
-        "SKYLANE_GATEWAY_RERUN_GRPC_PORT": str(free_port()),
-        "SKYLANE_GATEWAY_RERUN_WEB_PORT": str(free_port()),
+        "SKYLANE_GATEWAY_RERUN_GRPC_PORT": str(grpc_port or free_port()),
+        "SKYLANE_GATEWAY_RERUN_WEB_PORT": str(web_port or free_port()),
         "SKYLANE_GATEWAY_SIM_TIMEOUT_S": "1.0",
     }
     log = open(tmp_path / f"{instance}.log", "ab")  # noqa: SIM115 - the child owns it

@@ -249,7 +249,7 @@ class EpisodeRecorder:
                 "world/bs",
                 rr.Cylinders3D(
                     lengths=np.maximum(bs[:, 2], 1.0),
-                    radii=np.full(len(bs), 4.0),
+                    radii=np.full(len(bs), 8.0),
                     centers=np.column_stack([bs[:, :2], bs[:, 2] / 2]),
                     colors=_BS_COLORS[np.arange(len(bs)) % len(_BS_COLORS)],
                     labels=[f"BS {b}" for b in range(len(bs))],
@@ -285,7 +285,7 @@ class EpisodeRecorder:
             self.rec.log("metrics/sinr_db", rr.SeriesLines(names=[f"uav {i}" for i in range(n)]), static=True)
         colors = node_colors(self._serving) if self._serving and len(self._serving) == n else None
         labels = [f"uav {i}" if w.active[i] else f"uav {i} (done)" for i in range(n)]
-        self.rec.log("world/uavs", rr.Points3D(pos, labels=labels, colors=colors, radii=np.full(n, 3.0)))
+        self.rec.log("world/uavs", rr.Points3D(pos, labels=labels, colors=colors, radii=np.full(n, 6.0)))
         if w.tick % _TRAJECTORY_EVERY_TICKS == 0 or w.completed:
             self._trail.append(pos.copy())
             strips = np.stack(self._trail, axis=1)  # (n_uav, n_points, 3)

@@ -1,0 +1,66 @@
+"""The live web viewer, opened from the link the API returns, in a real headless Chromium.
+
+Set SKYLANE_UPDATE_SCREENSHOT=1 to refresh docs/viewer-screenshot.png from this test.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from browser import chromium, screenshot_when
+from conftest import free_port
+from PIL import Image
+from test_service_process import TOKEN, spawn_gateway, stop, wait_live
+
+DOCS_SHOT = Path(__file__).resolve().parents[2] / "docs" / "viewer-screenshot.png"
+
+
+def shows_scene(png: bytes) -> bool:
+    """The 3D view (left part, below the top bar) holds the orange HAPS and at least two BS colours."""
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    view = a[80:, 20 : a.shape[1] * 55 // 100]
+
+    def near(rgb: tuple[int, int, int], tol: int = 30) -> int:
+        return int((np.abs(view - np.array(rgb)).max(axis=-1) < tol).sum())
+
+    bs_colours = [(31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207)]
+    return near((255, 127, 14)) > 40 and sum(near(c) > 20 for c in bs_colours) >= 2
+
+
+@pytest.mark.slow
+def test_live_viewer_shows_the_episode(router_endpoint, client_bus, sim, tmp_path):
+    if chromium() is None:
+        pytest.fail("chromium is needed for this test: apt-get install -y chromium (scripts/ci-system-deps.sh)")
+    sim.tick_wall_s = 0.05
+    port, web, grpc = free_port(), free_port(), free_port()
+    proc = spawn_gateway(router_endpoint, tmp_path, port, web_port=web, grpc_port=grpc)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        wait_live(client_bus, "gw-test", proc, tmp_path)
+        r = httpx.post(
+            f"{url}/episodes",
+            json={"scenario": "default", "overrides": {"n_uavs": 8, "duration_s": 60}, "episode_id": "view"},
+            headers={"Authorization": f"Bearer {TOKEN}"},
+            timeout=10,
+        )
+        assert r.status_code == 201, r.text
+        time.sleep(2.0)  # a few dozen ticks, past the first association changes
+        link = httpx.get(f"{url}/episodes/view/viewer").json()
+        assert link["live"] and link["source_url"] == f"rerun+http://127.0.0.1:{grpc}/proxy"
+        assert link["viewer_url"].startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp")
+        png, ok = screenshot_when(link["viewer_url"], shows_scene, timeout_s=90)
+        (tmp_path / "viewer.png").write_bytes(png)
+        assert ok, f"the viewer never showed the scene; last screenshot: {tmp_path / 'viewer.png'}"
+        if os.environ.get("SKYLANE_UPDATE_SCREENSHOT") == "1":
+            shutil.copy(tmp_path / "viewer.png", DOCS_SHOT)
+        assert httpx.post(f"{url}/episodes/view/stop", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
+    finally:
+        if proc.poll() is None:
+            stop(proc)
