@@ -42,6 +42,7 @@ class MemoryStoreSettings(ServiceSettings):
     index: IndexKind = Field(default=IndexKind.flat, description="flat = exact top-K (default); hnsw = approximate.")
     hnsw_m: int = Field(default=32, ge=4, le=128)
     hnsw_ef_search: int = Field(default=64, ge=8, le=4096)
+    search_threads: int = Field(default=1, ge=1, le=64, description="FAISS OpenMP threads (process-wide).")
 
 
 class MemoryStoreService(Service):
@@ -55,7 +56,12 @@ class MemoryStoreService(Service):
         self._lock = threading.Lock()
 
     def on_start(self) -> None:
-        params = IndexParams(kind=self.cfg.index, hnsw_m=self.cfg.hnsw_m, hnsw_ef_search=self.cfg.hnsw_ef_search)
+        params = IndexParams(
+            kind=self.cfg.index,
+            hnsw_m=self.cfg.hnsw_m,
+            hnsw_ef_search=self.cfg.hnsw_ef_search,
+            search_threads=self.cfg.search_threads,
+        )
         self.store = MemoryStore(self.cfg.db_path, params)
         log.info("memory store open", extra={"db_path": str(self.cfg.db_path), "pools": self.store.pools()})
         b = self.bus

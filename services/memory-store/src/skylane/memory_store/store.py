@@ -50,6 +50,9 @@ class IndexParams:
     hnsw_m: int = 32
     hnsw_ef_search: int = 64
     hnsw_ef_construction: int = 80
+    search_threads: int = 1
+    """FAISS OpenMP threads (process-wide). One query at a time gains nothing from more, and OpenMP
+    spin-waiting on a busy 2-core machine made a 10k-record query ~50× slower (0.44 ms → 25 ms)."""
 
 
 class UnknownPool(ValueError):
@@ -67,6 +70,7 @@ class MemoryStore:
         self.params = params or IndexParams()
         if self.path != ":memory:":
             Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+        faiss.omp_set_num_threads(self.params.search_threads)
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")

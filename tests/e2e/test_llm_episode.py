@@ -1,0 +1,80 @@
+"""End to end with a real model: a short lockstep episode (M = 3) with both tiers on the ``openai``
+backend against the real llama.cpp server (llama-cpp-python) loading Gemma 3 270M.
+
+Every tier runs as the real service on one shared bus session (the in-process deployment, one code
+path with the multi-process one); the memory-store keeps its SQLite file in the test's tmp folder.
+The LLM exchanges are read back from the bus (``skylane/ep/<ep>/events/llm``), as a recorder sees them.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter, defaultdict
+
+import pytest
+
+from skylane.cognition import llama_server
+from skylane.cognition.prompting import MEMORY_HEADER
+from skylane.schemas import EpisodeStart, EpisodeState, HapsDecision, LlmExchange, SemanticDirective, keys, scenarios
+
+pytestmark = [pytest.mark.llm, pytest.mark.slow, pytest.mark.timeout(900)]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    missing = llama_server.available()
+    if missing:
+        pytest.skip(missing)
+    with llama_server.LlamaServer(log_path=tmp_path_factory.mktemp("llama") / "server.log") as srv:
+        yield srv
+
+
+def test_short_lockstep_episode_on_a_real_model(server, tmp_path):
+    from skylane.cli.episodes import run_over_bus
+    from skylane.launcher.inprocess import InProcessStack
+
+    base = scenarios.load("default")
+    llm = server.config(timeout_s=120.0).model_dump()
+    sc = base.model_validate(
+        {
+            **base.model_dump(),
+            "name": "e2e-llm",
+            "n_uavs": 3,
+            "duration_s": 1.5,  # 30 ticks: LLM ticks 0, 10, 20 per UAV; HAPS ticks 0 and 20
+            "agents": {**base.agents.model_dump(), "edge": llm, "llm_period_ticks": 10, "memory_fresh": True},
+            "haps": {**base.haps.model_dump(), "llm": llm, "period_ticks": 20},
+        }
+    )
+    ep = "e2e-llm-ep"
+    exchanges: list[LlmExchange] = []
+    lock = threading.Lock()
+    overrides = {"memory-store": {"db_path": str(tmp_path / "memory.sqlite3")}}
+    with InProcessStack(settings_overrides=overrides) as stack:
+
+        def keep(x: LlmExchange, _k: str) -> None:
+            with lock:
+                exchanges.append(x)
+
+        stack.bus.subscribe(keys.events(ep, "llm"), LlmExchange, keep)
+        st = run_over_bus(stack.bus, EpisodeStart(episode_id=ep, scenario=sc, runs_dir=str(tmp_path)), False)
+    assert st.state is EpisodeState.completed, st.reason
+
+    decisions = [x for x in exchanges if "Answer (JSON)" in x.prompt and "went badly" not in x.prompt]
+    uav = [x for x in decisions if x.tier == "uav"]
+    haps = [x for x in decisions if x.tier == "haps"]
+    per_uav = Counter(x.agent_id for x in uav)
+    assert len(per_uav) == 3 and min(per_uav.values()) >= 2, per_uav
+    assert len(haps) >= 1
+    # Directives came from the model for most calls, and every model answer used was schema-valid.
+    outcomes = Counter(x.outcome for x in decisions)
+    assert outcomes["valid"] + outcomes["retried"] + outcomes["cached"] > len(decisions) / 2, outcomes
+    for x in decisions:
+        if x.outcome in ("valid", "retried", "cached"):
+            (SemanticDirective if x.tier == "uav" else HapsDecision).model_validate_json(x.answer)
+        assert x.backend == "openai" and x.model == llama_server.MODEL_ALIAS
+    # By the last LLM tick every pool holds experience, and the prompts carry the memory section.
+    by_tick = defaultdict(list)
+    for x in uav:
+        by_tick[x.tick].append(x)
+    last = by_tick[max(by_tick)]
+    assert len(by_tick) >= 2 and all(MEMORY_HEADER in x.prompt for x in last), sorted(by_tick)
