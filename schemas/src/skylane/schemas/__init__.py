@@ -40,7 +40,7 @@ from .network import (
     TeleKind,
 )
 from .scenario import EpisodeMode, ScenarioConfig
-from .sim_config import NoFlyZone, PhysicsBackend, SimConfig
+from .sim_config import Mission, NoFlyZone, PhysicsBackend, SimConfig
 from .world import DroneModel, Neighbour, UavKinematics, UavObservation, WorldState
 
 __all__ = [name for name in dir() if not name.startswith("_")]

@@ -40,6 +40,12 @@ class ScenarioConfig(Model):
             raise ValueError(f"duration_s ({self.duration_s}) must be a whole number of ticks of {self.sim.tick_s} s")
         return self
 
+    @model_validator(mode="after")
+    def _missions_match(self) -> ScenarioConfig:
+        if self.sim.missions is not None and len(self.sim.missions) != self.n_uavs:
+            raise ValueError(f"sim.missions lists {len(self.sim.missions)} missions for n_uavs = {self.n_uavs}")
+        return self
+
     @property
     def n_ticks(self) -> int:
         return round(self.duration_s * self.sim.decision_hz)

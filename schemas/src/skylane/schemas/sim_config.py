@@ -22,6 +22,13 @@ class NoFlyZone(Model):
     height_m: float = Field(default=300.0, gt=0)
 
 
+class Mission(Model):
+    """An explicit transit mission (instead of a generated one)."""
+
+    origin_m: tuple[float, float, float]
+    target_m: tuple[float, float, float]
+
+
 class SimConfig(Model):
     backend: PhysicsBackend = Field(default=PhysicsBackend.pybullet, description="Physics backend.")
     physics_hz: int = Field(default=240, gt=0, description="Physics integration rate.")
@@ -53,6 +60,9 @@ class SimConfig(Model):
         default=1.0, gt=0, description="Pairs closer than this touch physically: both crash and leave the episode."
     )
     drone_model: str = Field(default="default", pattern=r"^[A-Za-z0-9_.-]{1,64}$", description="Drone parameters file.")
+    missions: list[Mission] | None = Field(
+        default=None, description="Explicit missions, one per UAV (None: generated from the seed)."
+    )
 
     @model_validator(mode="after")
     def _substeps_integral(self) -> SimConfig:

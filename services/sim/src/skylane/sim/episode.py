@@ -166,7 +166,12 @@ class EpisodeRunner:
     def _setup(self) -> None:
         sc = self.sc
         self.world = World(sc.sim, sc.n_uavs, sc.seed)
-        self.world.reset(sc.seed)
+        if sc.sim.missions is not None:
+            self.world.reset(
+                sc.seed,
+                origins_m=np.array([m.origin_m for m in sc.sim.missions]),
+                targets_m=np.array([m.target_m for m in sc.sim.missions]),
+            )
         self.obs_rng = np.random.default_rng([sc.seed, 1])
         ch_timeout = 10.0
         self.info: ChannelInfo = self.bus.request(
