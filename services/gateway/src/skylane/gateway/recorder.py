@@ -128,13 +128,8 @@ class EpisodeRecorder:
         return None if self.grpc_port is None else f"rerun+http://{self.grpc_bind_ip}:{self.grpc_port}/proxy"
 
     def start(self) -> EpisodeRecorder:
-        self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
-        sinks: list = [rr.FileSink(str(self.rrd_path))]
-        if self.grpc_port is not None:
-            sinks.append(rr.GrpcServerSink(self.grpc_bind_ip, self.grpc_port, server_memory_limit="256MiB"))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
-        self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self._log_scenario_geometry()
+        """Open the sinks, start the worker, subscribe to the episode's keys."""
+        self.start_sinks()
         self._worker = threading.Thread(target=self._run, name=f"recorder-{self.episode_id}", daemon=True)
         self._worker.start()
         ep = self.episode_id
@@ -148,6 +143,16 @@ class EpisodeRecorder:
         ):
             self._subs.append(self.bus.subscribe(key, model, self._enqueue(kind)))
         return self
+
+    def start_sinks(self) -> None:
+        """Open the file (and live gRPC) sinks with the blueprint and log the static scene."""
+        self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
+        sinks: list = [rr.FileSink(str(self.rrd_path))]
+        if self.grpc_port is not None:
+            sinks.append(rr.GrpcServerSink(self.grpc_bind_ip, self.grpc_port, server_memory_limit="256MiB"))
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._log_scenario_geometry()
 
     def _enqueue(self, kind: str):
         def cb(msg: BaseModel, _key: str) -> None:
@@ -177,25 +182,28 @@ class EpisodeRecorder:
 
     # --- worker ---------------------------------------------------------------------------------
     def _run(self) -> None:
-        handlers = {
+        while True:
+            item = self._q.get()
+            if item is _STOP:
+                return
+            self.handle(*item)
+
+    def handle(self, kind: str, msg: BaseModel) -> None:
+        """Log one message (``kind``: status / world / net / haps / reflection / llm) on the calling thread."""
+        handler = {
             "status": self._on_status,
             "world": self._on_world,
             "net": self._on_net,
             "haps": self._on_haps,
             "reflection": self._on_reflection,
             "llm": self._on_llm,
-        }
-        while True:
-            item = self._q.get()
-            if item is _STOP:
-                return
-            kind, msg = item
-            try:
-                handlers[kind](msg)
-                self.counts[kind] += 1
-            except Exception:  # a bad message must not end the recording
-                self.errors += 1
-                log.exception("recorder failed to log a message", extra={"episode": self.episode_id, "kind": kind})
+        }[kind]
+        try:
+            handler(msg)
+            self.counts[kind] += 1
+        except Exception:  # a bad message must not end the recording
+            self.errors += 1
+            log.exception("recorder failed to log a message", extra={"episode": self.episode_id, "kind": kind})
 
     def _at(self, tick: int, sim_time_s: float | None = None) -> None:
         self.rec.set_time("tick", sequence=tick)
@@ -299,13 +307,6 @@ class EpisodeRecorder:
             if ids:
                 self.rec.log("events/world", rr.TextLog(f"tick {w.tick}: {kind}: {ids}", level="WARN"))
 
-    def _node_position(self, node: int | None) -> tuple[float, float, float] | None:
-        if node is None or self._info is None:
-            return None
-        if node == -1:
-            return self._haps_display
-        return self._info.bs_positions_m[node] if 0 <= node < len(self._info.bs_positions_m) else None
-
     def _on_net(self, n: NetworkState) -> None:
         self._ensure_info()
         self._at(n.tick)
@@ -328,17 +329,17 @@ class EpisodeRecorder:
             self.rec.log("events/handover", rr.TextLog(f"tick {n.tick}: uav {m}: {_node(old)} → {_node(new)}"))
         self.rec.log("metrics/handovers", rr.Scalars([float(self._handovers)]))
         pos = self._positions
-        if pos is not None and len(pos) == len(n.serving_node):
-            strips, cols = [], []
-            colors = node_colors(self._serving)
-            for m, node in enumerate(n.serving_node):
-                target = self._node_position(node)
-                if target is not None:
-                    strips.append([pos[m], target])
-                    cols.append(colors[m])
+        if pos is not None and len(pos) == len(n.serving_node) and self._info is not None:
+            # Node table: BSs 0..B-1 then the HAPS at row B, so node −1 indexes it as the last row.
+            nodes = np.vstack([np.asarray(self._info.bs_positions_m, dtype=np.float64).reshape(-1, 3),
+                               np.asarray(self._haps_display, dtype=np.float64)])  # fmt: skip
+            idx = np.array([len(nodes) if s is None else s for s in n.serving_node], dtype=np.int64)
+            ok = (idx >= -1) & (idx < len(nodes) - 1)
+            ends = nodes[idx[ok]]  # (n_served, 3); −1 → the HAPS row
+            strips = np.stack([pos[ok], ends], axis=1)  # (n_served, 2, 3)
             self.rec.log(
                 "world/associations",
-                rr.LineStrips3D(strips, colors=np.asarray(cols, dtype=np.uint8).reshape(-1, 3), radii=0.4),
+                rr.LineStrips3D(strips, colors=node_colors(self._serving)[ok], radii=0.4),
             )
 
     def _on_status(self, s: EpisodeStatus) -> None:
