@@ -137,6 +137,11 @@ class MotionDecoder:
         self._mix_yaw = np.asarray(drone.rotor_spin, dtype=float) / (4.0 * c_yaw)  # (4,)
         self._f_min = drone.kf_n_per_rpm2 * drone.rpm_min**2
         self._f_max = drone.kf_n_per_rpm2 * drone.rpm_max**2
+        self._inv_kf = 1.0 / drone.kf_n_per_rpm2
+        self._neg_k_angle = -self._k_angle
+        self._vel_gain = np.array([g.vel_gain_xy_per_s, g.vel_gain_xy_per_s, g.vel_gain_z_per_s])
+        self._tan_tilt = math.tan(g.max_tilt_rad)
+        self._glide_per_mps = 1.0 / (0.75 * g.max_climb_mps)
         self.reset()
 
     @property
@@ -250,85 +255,102 @@ class MotionDecoder:
     def _guidance(self, pos: np.ndarray) -> np.ndarray:
         g = self.gains
         d = self.track_dir
-        left = np.stack([-d[:, 1], d[:, 0]], axis=1)
-        rel = pos[:, :2] - self.goal_m[:, :2]
-        dist_xy = np.hypot(rel[:, 0], rel[:, 1])
-        dz_lane = np.abs(self.alt_ref_m - self.goal_m[:, 2])
-        glide_m = np.maximum(g.approach_m, dz_lane * np.maximum(self.speed_mps, 1.0) / (0.75 * g.max_climb_mps))
-        blend = np.where(self.hold, 0.0, np.clip(dist_xy / glide_m, 0.0, 1.0))
+        dx, dy = d[:, 0], d[:, 1]
+        goal = self.goal_m
+        rx, ry = pos[:, 0] - goal[:, 0], pos[:, 1] - goal[:, 1]
+        dist_xy = np.hypot(rx, ry)
+        dz_lane = np.abs(self.alt_ref_m - goal[:, 2])
+        glide_m = np.maximum(g.approach_m, dz_lane * np.maximum(self.speed_mps, 1.0) * self._glide_per_mps)
+        blend = np.where(self.hold, 0.0, np.minimum(dist_xy / glide_m, 1.0))
         blend = np.where(self.altitude_only, 1.0, blend)
-        offset = (self.lane_offset_m * np.clip(dist_xy / g.approach_m, 0.0, 1.0))[:, None] * left
-        along = np.einsum("ij,ij->i", rel, d)
-        carrot_along = np.minimum(along + g.lookahead_m, 0.0)
-        carrot = self.goal_m[:, :2] + carrot_along[:, None] * d + offset
-        to_carrot = carrot - pos[:, :2]
-        n_carrot = np.hypot(to_carrot[:, 0], to_carrot[:, 1])
-        speed = np.minimum.reduce(
-            [self.speed_mps, np.sqrt(2.0 * g.decel_mps2 * dist_xy), g.pos_gain_xy_per_s * n_carrot]
+        offset = self.lane_offset_m * np.minimum(dist_xy / g.approach_m, 1.0)
+        carrot_along = np.minimum(rx * dx + ry * dy + g.lookahead_m, 0.0)
+        # carrot = goal + along·d + offset·left, left = (−dy, dx); relative to the UAV:
+        cx = carrot_along * dx - offset * dy - rx
+        cy = carrot_along * dy + offset * dx - ry
+        n_carrot = np.hypot(cx, cy)
+        speed = np.minimum(
+            np.minimum(self.speed_mps, np.sqrt(2.0 * g.decel_mps2 * dist_xy)), g.pos_gain_xy_per_s * n_carrot
         )
-        v_xy = to_carrot * (speed / np.maximum(n_carrot, 1e-6))[:, None]
+        scale = speed / np.maximum(n_carrot, 1e-6)
         lo, hi = self.band
-        z_ref = np.clip(self.goal_m[:, 2] + (self.alt_ref_m - self.goal_m[:, 2]) * blend, lo, hi)
-        v_z = np.clip(g.pos_gain_z_per_s * (z_ref - pos[:, 2]), -g.max_descent_mps, g.max_climb_mps)
-        return np.concatenate([v_xy, v_z[:, None]], axis=1)
+        z_ref = _clip(goal[:, 2] + (self.alt_ref_m - goal[:, 2]) * blend, lo, hi)
+        out = np.empty((self.n, 3))
+        out[:, 0] = cx * scale
+        out[:, 1] = cy * scale
+        out[:, 2] = _clip(g.pos_gain_z_per_s * (z_ref - pos[:, 2]), -g.max_descent_mps, g.max_climb_mps)
+        return out
 
     def _force_demand(self, vel: np.ndarray, v_cmd: np.ndarray) -> np.ndarray:
         g, t = self.gains, self.tick_s
         d = self.drone
         prev = np.where(self._primed[:, None], self._v_ref, vel)
         step = v_cmd - prev
-        step_xy = step[:, :2]
-        n_xy = np.hypot(step_xy[:, 0], step_xy[:, 1])
-        cap = g.slew_xy_mps2 * t
-        step[:, :2] = step_xy * (np.minimum(1.0, cap / np.maximum(n_xy, 1e-9)))[:, None]
-        step[:, 2] = np.clip(step[:, 2], -g.slew_z_mps2 * t, g.slew_z_mps2 * t)
+        n_xy = np.hypot(step[:, 0], step[:, 1])
+        step[:, :2] *= np.minimum(1.0, (g.slew_xy_mps2 * t) / np.maximum(n_xy, 1e-9))[:, None]
+        step[:, 2] = _clip(step[:, 2], -g.slew_z_mps2 * t, g.slew_z_mps2 * t)
         v_ref = prev + step
         self._v_ref = v_ref
         self._primed[:] = True
         err = v_ref - vel
-        self._int_z = np.clip(self._int_z + g.vel_int_z_per_s2 * err[:, 2] * t, -g.int_limit_mps2, g.int_limit_mps2)
-        acc = g.accel_feedforward * step / t
-        acc[:, :2] += g.vel_gain_xy_per_s * err[:, :2]
-        acc[:, 2] += g.vel_gain_z_per_s * err[:, 2] + self._int_z
+        self._int_z = _clip(self._int_z + (g.vel_int_z_per_s2 * t) * err[:, 2], -g.int_limit_mps2, g.int_limit_mps2)
+        acc = step * (g.accel_feedforward / t) + err * self._vel_gain
+        acc[:, 2] += self._int_z
         a_xy = np.hypot(acc[:, 0], acc[:, 1])
         acc[:, :2] *= np.minimum(1.0, g.max_accel_xy_mps2 / np.maximum(a_xy, 1e-9))[:, None]
-        acc[:, 2] = np.clip(acc[:, 2], -g.max_accel_z_mps2, g.max_accel_z_mps2)
-        self._acc_cmd = acc.copy()
+        acc[:, 2] = _clip(acc[:, 2], -g.max_accel_z_mps2, g.max_accel_z_mps2)
+        self._acc_cmd = acc
         force = d.mass_kg * acc + self._drag * vel
-        force[:, 2] += d.mass_kg * d.gravity_mps2
-        force[:, 2] = np.maximum(force[:, 2], 0.3 * d.mass_kg * d.gravity_mps2)
+        weight = d.mass_kg * d.gravity_mps2
+        force[:, 2] = np.maximum(force[:, 2] + weight, 0.3 * weight)
         f_xy = np.hypot(force[:, 0], force[:, 1])
-        limit = force[:, 2] * math.tan(g.max_tilt_rad)
+        limit = force[:, 2] * self._tan_tilt
         force[:, :2] *= np.minimum(1.0, limit / np.maximum(f_xy, 1e-9))[:, None]
         return force
 
     def _attitude(self, force: np.ndarray, euler: np.ndarray, rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # Yaw is held at 0, so the yaw frame is the world frame and roll/pitch follow from the force.
-        pitch_d = np.arctan2(force[:, 0], force[:, 2])
-        roll_d = np.arctan2(-force[:, 1], np.hypot(force[:, 0], force[:, 2]))
-        err = euler - np.stack([roll_d, pitch_d, np.zeros_like(roll_d)], axis=1)
-        err[:, 2] = np.angle(np.exp(1j * err[:, 2]))
-        u = -self._k_angle * err - self._k_rate * rates
-        j_omega = rates * self._inertia
-        torque = self._inertia * u + np.cross(rates, j_omega)
-        roll, pitch = euler[:, 0], euler[:, 1]
-        body_z = np.stack(
-            [np.cos(roll) * np.sin(pitch), -np.sin(roll), np.cos(roll) * np.cos(pitch)], axis=1
-        )  # yaw-frame body z; yaw ≈ 0 by construction
-        collective = np.maximum(np.einsum("ij,ij->i", force, body_z), 4.0 * self._f_min)
-        return collective, torque
+        fx, fy, fz = force[:, 0], force[:, 1], force[:, 2]
+        err = euler.copy()
+        err[:, 0] -= np.arctan2(-fy, np.hypot(fx, fz))
+        err[:, 1] -= np.arctan2(fx, fz)
+        err[:, 2] = (err[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        u = err * self._neg_k_angle - rates * self._k_rate
+        jw = rates * self._inertia
+        torque = self._inertia * u
+        # gyroscopic compensation ω × Jω
+        torque[:, 0] += rates[:, 1] * jw[:, 2] - rates[:, 2] * jw[:, 1]
+        torque[:, 1] += rates[:, 2] * jw[:, 0] - rates[:, 0] * jw[:, 2]
+        torque[:, 2] += rates[:, 0] * jw[:, 1] - rates[:, 1] * jw[:, 0]
+        cr = np.cos(euler[:, 0])
+        # force · body z (yaw-frame body z = (cos r sin p, −sin r, cos r cos p); yaw ≈ 0 by construction)
+        along_z = cr * (fx * np.sin(euler[:, 1]) + fz * np.cos(euler[:, 1])) - fy * np.sin(euler[:, 0])
+        return np.maximum(along_z, 4.0 * self._f_min), torque
 
     def _mix(self, collective: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        span = self._f_max - self._f_min
+        f_min, f_max = self._f_min, self._f_max
         d_rp = torque[:, :2] @ self._mix_rp  # (n, 4)
-        spread = d_rp.max(axis=1) - d_rp.min(axis=1)
-        d_rp *= np.minimum(1.0, span / np.maximum(spread, 1e-12))[:, None]
-        base = np.clip(collective / 4.0, self._f_min - d_rp.min(axis=1), self._f_max - d_rp.max(axis=1))
+        hi, lo = _row_max(d_rp), _row_min(d_rp)
+        shrink = np.minimum(1.0, (f_max - f_min) / np.maximum(hi - lo, 1e-12))
+        d_rp *= shrink[:, None]
+        hi, lo = hi * shrink, lo * shrink
+        base = _clip(collective * 0.25, f_min - lo, f_max - hi)
         f = base[:, None] + d_rp
         d_yaw = torque[:, 2:3] * self._mix_yaw[None, :]
-        room = np.where(d_yaw > 0, self._f_max - f, f - self._f_min)
-        ratio = np.where(np.abs(d_yaw) > 1e-12, room / np.maximum(np.abs(d_yaw), 1e-12), np.inf)
-        lam = np.clip(ratio.min(axis=1), 0.0, 1.0)
-        f = np.clip(f + lam[:, None] * d_yaw, self._f_min, self._f_max)
-        rpm = np.sqrt(f / self.drone.kf_n_per_rpm2)
-        return np.clip(rpm, self.drone.rpm_min, self.drone.rpm_max)
+        room = np.where(d_yaw > 0, f_max - f, f - f_min)
+        lam = _clip(_row_min(room / np.maximum(np.abs(d_yaw), 1e-12)), 0.0, 1.0)
+        f = _clip(f + lam[:, None] * d_yaw, f_min, f_max)
+        return _clip(np.sqrt(f * self._inv_kf), self.drone.rpm_min, self.drone.rpm_max)
+
+
+def _clip(x: np.ndarray, lo, hi) -> np.ndarray:
+    """np.clip without its Python-level overhead (this runs ~20× per tick)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def _row_max(a: np.ndarray) -> np.ndarray:
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), np.maximum(a[:, 2], a[:, 3]))
+
+
+def _row_min(a: np.ndarray) -> np.ndarray:
+    return np.minimum(np.minimum(a[:, 0], a[:, 1]), np.minimum(a[:, 2], a[:, 3]))

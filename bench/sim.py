@@ -1,0 +1,202 @@
+"""Sim benchmark: the naive gym-pybullet-drones-style loop vs Skylane's PyBullet and vectorized backends.
+
+    .venv/bin/python bench/sim.py [--ticks 200] [--repeats 3] [--m 5 30 100]
+
+All three fly the same 1.5 kg drone at 240 Hz physics / 20 Hz decisions with the motion decoder in the
+loop (every tick: read the state, ``MotionDecoder.act`` for all UAVs, integrate one tick), every UAV
+cruising toward its mission target at 15 m/s. The naive loop is written the way gym-pybullet-drones'
+BaseAviary works in its PYB mode: a multi-link URDF (base + 4 propeller links + a centre-of-mass link,
+all massless fixed joints, not merged), a per-drone Python loop with forces computed per drone in numpy
+and 4 ``applyExternalForce`` + 1 ``applyExternalTorque`` per drone per sub-step, the state of every
+drone read back after the control step. It applies no drag or ground effect (gym's PYB mode has none),
+which only flatters it. Prints JSON: × real time (median of the repeats) per loop and M, and ratios
+measured side by side in this one run, each by wall clock and by this process's CPU time (on a shared
+machine the CPU-time figure is the one that does not count time spent waiting for a core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from skylane.schemas import DroneModel, Maneuver, PhysicsBackend, SemanticDirective, SimConfig
+from skylane.sim.drone import load_drone_model
+from skylane.sim.world import World
+from skylane.uav_agent.decoder import MotionDecoder
+
+
+def multilink_urdf(drone: DroneModel) -> str:
+    """gym-pybullet-drones' layout (cf2x.urdf): base + prop0..3 + center_of_mass_link on fixed joints."""
+    ixx, iyy, izz = drone.inertia_kgm2
+    a = drone.arm_length_m / np.sqrt(2.0)
+    rotors = [(-a, a), (-a, -a), (a, -a), (a, a)]
+    links = [
+        f"""<link name="base_link"><inertial><origin xyz="0 0 0"/><mass value="{drone.mass_kg}"/>
+<inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/></inertial>
+<collision><geometry><box size="0.62 0.62 0.12"/></geometry></collision></link>"""
+    ]
+    names = [f"prop{k}_link" for k in range(4)] + ["center_of_mass_link"]
+    xyz = [(x, y, 0.0) for x, y in rotors] + [(0.0, 0.0, 0.0)]
+    for name, (x, y, z) in zip(names, xyz, strict=True):
+        links.append(
+            f"""<link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0"/>
+<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial></link>
+<joint name="{name}_joint" type="fixed"><parent link="base_link"/><child link="{name}"/>
+<origin xyz="{x} {y} {z}"/></joint>"""
+        )
+    return f'<?xml version="1.0"?><robot name="naive">{"".join(links)}</robot>'
+
+
+class NaiveLoop:
+    """The reference: per-drone Python loop, 5 PyBullet force/torque calls per drone per sub-step."""
+
+    def __init__(self, drone: DroneModel, origins: np.ndarray, substeps: int, physics_hz: int) -> None:
+        self.drone, self.substeps = drone, substeps
+        self.dir = tempfile.TemporaryDirectory()
+        path = Path(self.dir.name) / "naive.urdf"
+        path.write_text(multilink_urdf(drone))
+        self.cid = p.connect(p.DIRECT)
+        p.setGravity(0, 0, -drone.gravity_mps2, physicsClientId=self.cid)
+        p.setTimeStep(1.0 / physics_hz, physicsClientId=self.cid)
+        self.ids = [
+            p.loadURDF(str(path), xyz.tolist(), flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.cid)
+            for xyz in origins
+        ]
+        for uid in self.ids:
+            p.changeDynamics(uid, -1, linearDamping=0, angularDamping=0, physicsClientId=self.cid)
+
+    def _physics(self, rpm: np.ndarray, nth: int) -> None:
+        # as BaseAviary._physics: forces and torques computed per drone, per sub-step
+        forces = np.array(rpm**2) * self.drone.kf_n_per_rpm2
+        torques = np.array(rpm**2) * self.drone.km_nm_per_rpm2
+        z_torque = torques[0] - torques[1] + torques[2] - torques[3]
+        for i in range(4):
+            p.applyExternalForce(
+                self.ids[nth],
+                i,
+                forceObj=[0, 0, forces[i]],
+                posObj=[0, 0, 0],
+                flags=p.LINK_FRAME,
+                physicsClientId=self.cid,
+            )
+        p.applyExternalTorque(
+            self.ids[nth], 4, torqueObj=[0, 0, z_torque], flags=p.LINK_FRAME, physicsClientId=self.cid
+        )
+
+    def step(self, rpm: np.ndarray) -> None:
+        for _ in range(self.substeps):
+            for i in range(len(self.ids)):
+                self._physics(rpm[i, :], i)
+            p.stepSimulation(physicsClientId=self.cid)
+
+    def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        pos, euler, vel, rates = [], [], [], []
+        for uid in self.ids:
+            xyz, q = p.getBasePositionAndOrientation(uid, physicsClientId=self.cid)
+            v, w = p.getBaseVelocity(uid, physicsClientId=self.cid)
+            pos.append(xyz)
+            euler.append(p.getEulerFromQuaternion(q))
+            vel.append(v)
+            rot = np.reshape(p.getMatrixFromQuaternion(q), (3, 3))
+            rates.append(rot.T @ np.asarray(w))
+        return np.array(pos), np.array(vel), np.array(euler), np.array(rates)
+
+    def close(self) -> None:
+        p.disconnect(self.cid)
+        self.dir.cleanup()
+
+
+def _decoder(drone: DroneModel, origins: np.ndarray, targets: np.ndarray, tick_s: float) -> MotionDecoder:
+    dec = MotionDecoder(drone, len(origins), tick_s)
+    for i in range(len(origins)):
+        dec.set_directive(i, SemanticDirective(maneuver=Maneuver.cruise, speed_mps=15.0), origins[i], targets[i])
+    return dec
+
+
+def run_naive(m: int, ticks: int) -> tuple[float, float]:
+    cfg = SimConfig()
+    with World(SimConfig(backend=PhysicsBackend.vectorized), m, 1) as w:  # only for the seeded missions
+        origins, targets = w.origins_m, w.targets_m
+    drone = load_drone_model()
+    loop = NaiveLoop(drone, origins, cfg.substeps, cfg.physics_hz)
+    dec = _decoder(drone, origins, targets, cfg.tick_s)
+    try:
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(ticks):
+            pos, vel, euler, rates = loop.state()
+            loop.step(dec.act(pos, vel, euler, rates))
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        loop.close()
+    return ticks * cfg.tick_s / wall, ticks * cfg.tick_s / cpu
+
+
+def run_world(backend: str, m: int, ticks: int) -> tuple[float, float]:
+    cfg = SimConfig(backend=PhysicsBackend(backend))
+    with World(cfg, m, 1) as w:
+        dec = _decoder(w.drone, w.origins_m, w.targets_m, cfg.tick_s)
+        s = w.state()
+        w.step(dec.act(s.positions_m, s.velocities_mps, s.euler_rad, s.angular_velocity_radps))  # JIT warm-up
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(ticks):
+            s = w.state()
+            w.step(dec.act(s.positions_m, s.velocities_mps, s.euler_rad, s.angular_velocity_radps))
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        assert w.active.all(), "a UAV left the episode during the benchmark"
+    return ticks * cfg.tick_s / wall, ticks * cfg.tick_s / cpu
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=200, help="decision ticks per measurement (0.05 s each)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--m", type=int, nargs="+", default=[5, 30, 100])
+    args = ap.parse_args()
+    results: dict[str, dict[str, float]] = {}
+    for m in args.m:
+        ticks = max(20, args.ticks * 30 // max(m, 30))  # keep the naive loop at M = 100 bounded
+        runs: dict[str, list[tuple[float, float]]] = {"naive": [], "pybullet": [], "vectorized": []}
+        for _ in range(args.repeats):  # interleaved so machine load hits all three alike
+            runs["naive"].append(run_naive(m, ticks))
+            runs["pybullet"].append(run_world("pybullet", m, ticks))
+            runs["vectorized"].append(run_world("vectorized", m, ticks))
+        row: dict[str, float] = {"ticks": ticks}
+        for clock, col in (("wall", 0), ("cpu", 1)):
+            x = {k: float(np.median([r[col] for r in v])) for k, v in runs.items()}
+            row |= {
+                f"naive_x_realtime_{clock}": round(x["naive"], 2),
+                f"pybullet_x_realtime_{clock}": round(x["pybullet"], 2),
+                f"vectorized_x_realtime_{clock}": round(x["vectorized"], 2),
+                f"pybullet_over_naive_{clock}": round(x["pybullet"] / x["naive"], 2),
+                f"vectorized_over_naive_{clock}": round(x["vectorized"] / x["naive"], 2),
+                f"vectorized_over_pybullet_{clock}": round(x["vectorized"] / x["pybullet"], 2),
+            }
+        results[f"M={m}"] = row
+    print(
+        json.dumps(
+            {
+                "bench": "sim",
+                "physics_hz": 240,
+                "decision_hz": 20,
+                "decoder_in_loop": True,
+                "repeats": args.repeats,
+                "python": platform.python_version(),
+                "load_average_1m": round(__import__("os").getloadavg()[0], 2),
+                "cpus": __import__("os").cpu_count(),
+                "pybullet_api": p.getAPIVersion(),
+                "results": results,
+            },
+            indent=1,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
