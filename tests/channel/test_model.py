@@ -150,6 +150,15 @@ def test_every_node_full():
     assert (out.rate_bps[out.outage] == 0).all()
     soft = ChannelModel(CFG, 30, seed=3).step(corridor(30))
     assert soft.outage.sum() == 0 and soft.over_quota == 5 and soft.loads.sum() == 30
+    assert soft.loads[-1] == 5, "the HAPS has Q_H sub-bands: never beyond its quota"
+
+
+def test_haps_weighted_share_knob():
+    pos = corridor(3, 4)
+    lit = ChannelModel(CFG, 3, seed=4).step(pos)
+    off = ChannelModel(ChannelConfig(haps_weighted_share=False), 3, seed=4).step(pos)
+    assert np.allclose(lit.weighted_rate_bps, lit.rate_bps / 3)  # eq. (11) literally: R / min(Q, n_H)
+    assert np.allclose(off.weighted_rate_bps, off.rate_bps)
 
 
 def test_greedy_mode():

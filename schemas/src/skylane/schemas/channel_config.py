@@ -29,7 +29,7 @@ class LosMode(str, Enum):
 
 class FullNodePolicy(str, Enum):
     outage = "outage"  # hard quota: a UAV no node can take has no service
-    soft_quota = "soft_quota"  # the least-loaded node takes it beyond Q_c; the WR share divides the rate
+    soft_quota = "soft_quota"  # the least-loaded BS takes it beyond Q_c; the WR share divides the rate
 
 
 class InterferenceModel(str, Enum):
@@ -108,6 +108,10 @@ class ChannelConfig(Model):
     haps_power_fraction: float = Field(default=1.0, gt=0, le=1, description="p^{H,m}: fraction of P_max used.")
     haps_admission_control: bool = Field(
         default=False, description="Deny Request HAPS when it would push ℓ over C_max (off: that is the meta's job)."
+    )
+    haps_weighted_share: bool = Field(
+        default=True,
+        description="WR of HAPS users divided by min(Q, n_H) as eq. (11) says; False: not (b already shares it).",
     )
     rician_k_db: float = Field(default=15.0, description="Rician K of the UAV–HAPS link (paper: 15 dB).")
     uav_tx_power_dbm: float = Field(default=23.0, description="UAV P_max (paper: 23 dBm).")

@@ -34,7 +34,7 @@ def grant_by_quota(targets: np.ndarray, priority: np.ndarray, free_slots: np.nda
 
 def node_loads(serving: np.ndarray, n_nodes: int) -> np.ndarray:
     """(n_nodes,) number of UAVs per node; ``serving`` (M,) with −1 for none."""
-    return np.bincount(serving[serving >= 0], minlength=n_nodes)
+    return np.bincount(serving + 1, minlength=n_nodes + 1)[1:]
 
 
 def attach_to_bs(
@@ -66,11 +66,13 @@ def attach_to_haps(
 ) -> np.ndarray:
     """Attach eligible pending UAVs (in the given order) to the HAPS while it has room. Returns the rest."""
     free = max(quota - int(loads[haps]), 0)
-    cand = pending[eligible[pending]]
-    take = cand[:free]
-    serving[take] = haps
-    loads[haps] += take.size
-    return np.setdiff1d(pending, take, assume_unique=True)
+    if free == 0:
+        return pending
+    ok = eligible[pending]
+    ok &= np.cumsum(ok) <= free
+    serving[pending[ok]] = haps
+    loads[haps] += int(ok.sum())
+    return pending[~ok]
 
 
 def attach_overflow(

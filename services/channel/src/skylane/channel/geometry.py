@@ -39,6 +39,7 @@ class LinkGeometry:
 
     d2d_m: np.ndarray
     d3d_m: np.ndarray
+    dz_m: np.ndarray  # UAV height above the BS antenna
     elevation_deg: np.ndarray  # of the UAV seen from the BS, positive upward
     azimuth_off_deg: np.ndarray  # UAV azimuth relative to each sector boresight, in [−180, 180)
 
@@ -53,4 +54,4 @@ def link_geometry(positions_m: np.ndarray, bs_m: np.ndarray, sector_az_deg: np.n
     elev = np.degrees(np.arctan2(dz, d2d))
     az = np.degrees(np.arctan2(dy, dx))
     off = (az[..., None] - sector_az_deg + 180.0) % 360.0 - 180.0
-    return LinkGeometry(d2d, d3d, elev, off)
+    return LinkGeometry(d2d, d3d, dz, elev, off)

@@ -13,7 +13,7 @@ from skylane.schemas.channel_config import ChannelConfig, InterferenceModel, Los
 
 from .geometry import bs_positions_m, haps_position_m, link_geometry
 from .haps_link import haps_rate_bps
-from .pathloss import fspl_db, los_probability, path_loss_db, shadow_sigma_db
+from .pathloss import certain_los, fspl_db, los_probability, path_loss_db, shadow_sigma_db
 
 
 @dataclass
@@ -61,40 +61,49 @@ class LinkCalculator:
         """positions_m: (M, 3); fading: (M,) |h|² of the HAPS link; los_u: (M, B) uniforms; shadow_z: (M, B) or None."""
         c = self.config
         g = link_geometry(positions_m, self.bs_m, self.sector_az_deg)
-        bw = c.element_beamwidth_deg
-        h_att_all = np.minimum(12.0 * np.square(g.azimuth_off_deg / bw), c.element_front_back_db)  # (M, B, S)
-        best_sector = np.argmin(h_att_all, axis=2)
-        v_att = np.minimum(12.0 * np.square(g.elevation_deg / bw), c.element_sla_db)  # (M, B)
-        # Array factor of the vertical ULA (see antenna.array_gain_db), inlined for speed.
-        half_psi = np.pi * c.element_spacing_wavelengths * (np.sin(np.radians(g.elevation_deg)) + self.sin_tilt)
+        k_bw = 12.0 / c.element_beamwidth_deg**2
+        abs_off = np.abs(g.azimuth_off_deg)  # (M, B, S)
+        best_sector = np.argmin(abs_off, axis=2)
+        v_att = np.minimum(k_bw * np.square(g.elevation_deg), c.element_sla_db)  # (M, B)
+        # Array factor of the vertical ULA (see antenna.array_gain_db), inlined: sin ζ = Δz / d3D.
+        half_psi = (np.pi * c.element_spacing_wavelengths) * (g.dz_m / g.d3d_m + self.sin_tilt)
         n = c.n_vertical_elements
         den = n * np.square(np.sin(half_psi))
         ratio = np.divide(np.square(np.sin(n * half_psi)), den, out=np.full(den.shape, float(n)), where=den > 1e-12)
         arr_db = 10.0 * np.log10(np.maximum(ratio, self.array_floor))
 
         h = positions_m[:, 2:3]
-        pl_los, pl_nlos = path_loss_db(g.d2d_m, g.d3d_m, h, c.carrier_ghz, c.bs_height_m, c.scenario)
-        p_los = los_probability(g.d2d_m, h, c.scenario)
-        if c.los_mode is LosMode.draw:
-            los = los_u < p_los
-            pl = np.where(los, pl_los, pl_nlos)
+        if certain_los(float(h.min()), c.scenario):  # the corridor case (UMa-AV above 100 m): no draw needed
+            pl, _ = path_loss_db(g.d2d_m, g.d3d_m, h, c.carrier_ghz, c.bs_height_m, c.scenario, los_only=True)
+            p_los = None
+            los = np.ones(pl.shape, dtype=bool)
         else:
-            los = p_los >= 0.5
-            pl = p_los * pl_los + (1.0 - p_los) * pl_nlos
+            pl_los, pl_nlos = path_loss_db(g.d2d_m, g.d3d_m, h, c.carrier_ghz, c.bs_height_m, c.scenario)
+            p_los = los_probability(g.d2d_m, h, c.scenario)
+            if c.los_mode is LosMode.draw:
+                los = los_u < p_los
+                pl = np.where(los, pl_los, pl_nlos)
+            else:
+                los = p_los >= 0.5
+                pl = p_los * pl_los + (1.0 - p_los) * pl_nlos
         if shadow_z is not None:
             s_los, s_nlos = shadow_sigma_db(h, c.scenario)
-            sigma = np.where(los, s_los, s_nlos) if c.los_mode is LosMode.draw else p_los * s_los + (1 - p_los) * s_nlos
+            if p_los is None or c.los_mode is LosMode.draw:
+                sigma = np.where(los, s_los, s_nlos)
+            else:
+                sigma = p_los * s_los + (1.0 - p_los) * s_nlos
             pl = pl + sigma * shadow_z
 
         common_db = self.bs_tx_dbm + c.element_gain_dbi + arr_db - pl  # (M, B): the sector-independent part
+        cap = c.element_front_back_db
         if c.interference is InterferenceModel.per_bs:
-            # The best sector has the smallest horizontal attenuation (the total is monotone in it).
-            h_att = np.min(h_att_all, axis=2)
-            p_mw = 10.0 ** ((common_db - np.minimum(h_att + v_att, c.element_front_back_db)) / 10.0)
+            # The best sector is the one closest in azimuth (the total attenuation is monotone in |φ|).
+            h_att = np.minimum(k_bw * np.square(np.min(abs_off, axis=2)), cap)
+            p_mw = 10.0 ** ((common_db - np.minimum(h_att + v_att, cap)) / 10.0)
             interference = np.maximum(p_mw @ self.cochannel - p_mw, 0.0)
         else:
-            att = np.minimum(h_att_all + v_att[..., None], c.element_front_back_db)
-            p_all = 10.0 ** ((common_db[..., None] - att) / 10.0)  # (M, B, S)
+            h_att_all = np.minimum(k_bw * np.square(abs_off), cap)
+            p_all = 10.0 ** ((common_db[..., None] - np.minimum(h_att_all + v_att[..., None], cap)) / 10.0)
             p_mw = np.max(p_all, axis=2)
             interference = np.maximum(p_all.sum(axis=2) @ self.cochannel - p_mw, 0.0)
         sinr = p_mw / (self.noise_bs_mw + interference)

@@ -92,18 +92,15 @@ class ChannelModel:
         pos = np.asarray(positions_m, dtype=float)
         if pos.shape != (self.n_uavs, 3):
             raise ValueError(f"positions_m has shape {pos.shape}, expected ({self.n_uavs}, 3) for this episode")
-        act = pos[active]
-        bad = ~np.isfinite(act).all(axis=1)
-        if bad.any():
-            ids = np.flatnonzero(active)[bad][:5].tolist()
-            raise ValueError(f"positions_m of UAV(s) {ids} are not finite")
         lo = -c.airspace_margin_m
         hi = np.array([c.area_m[0], c.area_m[1], c.airspace_height_m]) + c.airspace_margin_m
-        out = ((act < lo) | (act > hi)).any(axis=1)
-        if out.any():
-            k = np.flatnonzero(active)[out][0]
+        inside = ((pos >= lo) & (pos <= hi)).all(axis=1)  # NaN compares False: caught here too
+        if not inside[active].all():
+            k = int(np.flatnonzero(active & ~inside)[0])
+            if not np.isfinite(pos[k]).all():
+                raise ValueError(f"positions_m of UAV {k} is not finite: {pos[k].tolist()}")
             raise ValueError(
-                f"UAV {int(k)} at {pos[k].round(1).tolist()} m is outside the airspace "
+                f"UAV {k} at {pos[k].round(1).tolist()} m is outside the airspace "
                 f"[0, {c.area_m[0]}] × [0, {c.area_m[1]}] × [0, {c.airspace_height_m}] m "
                 f"(± {c.airspace_margin_m} m)"
             )
@@ -250,7 +247,7 @@ class ChannelModel:
 
     def _attach_unserved(self, first: bool) -> None:
         """Give every active UAV without a node one: HAPS first on the first tick (if so configured), else the
-        best BS with room, then the HAPS, then ``full_node_policy``."""
+        best BS with room, then the HAPS, then ``full_node_policy`` (soft quota: the least-loaded BS)."""
         c = self.config
         srv = self.serving
         pending = np.flatnonzero(self.active & (srv == NONE))
@@ -269,8 +266,9 @@ class ChannelModel:
         if pending.size:
             pending = attach_to_haps(srv, pending, eligible_h, loads, q, self.haps)
         if pending.size and c.full_node_policy is FullNodePolicy.soft_quota:
-            allowed = np.ones((self.n_uavs, self.n_bs + 1), dtype=bool)
-            allowed[:, self.haps] = eligible_h
+            # Beyond Q_c only on BSs: the HAPS has exactly Q_H sub-bands (quota_slots), a BS shares its carrier.
+            allowed = np.zeros((self.n_uavs, self.n_bs + 1), dtype=bool)
+            allowed[:, : self.n_bs] = True
             attach_overflow(srv, pending, self._node_rates(), allowed, loads)
 
     # --- HAPS directives ------------------------------------------------------------------------
@@ -334,23 +332,26 @@ class ChannelModel:
         m_idx = np.arange(self.n_uavs)
         served = srv >= 0
         on_h = srv == self.haps
-        on_bs = served & ~on_h
         loads = self._loads()
         frac = self._haps_fraction(int(loads[self.haps]))
-        haps_rate = self.links_calc.haps_rates(lk.haps_snr_per_hz, frac)
-        bs_col = np.clip(srv, 0, self.n_bs - 1)
-        rate = np.where(on_bs, lk.rate_bs_bps[m_idx, bs_col], np.where(on_h, haps_rate, 0.0))
+        bw_h = frac * c.haps_bandwidth_hz
+        col = np.where(on_h, 0, srv)  # any valid column where the BS value is not used
+        rate = np.where(on_h, bw_h * np.log2(1.0 + lk.haps_snr_per_hz / bw_h), lk.rate_bs_bps[m_idx, col]) * served
         ho = served & (self.prev_serving >= 0) & (srv != self.prev_serving)
-        share = np.maximum(np.minimum(c.quota_per_node, loads[np.maximum(srv, 0)]), 1)
-        wr = np.where(served, rate / share * (1.0 - c.handover_penalty_gamma * ho), 0.0)
-        haps_snr_db = 10.0 * np.log10(lk.haps_snr_per_hz / (frac * c.haps_bandwidth_hz))
-        sinr_db = np.where(on_bs, lk.sinr_bs_db[m_idx, bs_col], np.where(on_h, haps_snr_db, np.nan))
-        dist = np.where(on_bs, lk.d3d_bs_m[m_idx, bs_col], np.where(on_h, lk.d_haps_m, np.nan))
+        share = np.maximum(np.minimum(c.quota_per_node, loads[srv]), 1)  # loads[−1] for unserved: rate is 0 anyway
+        if not c.haps_weighted_share:  # the HAPS sub-band rate is already a per-user share
+            share = np.where(on_h, 1, share)
+        wr = rate / share * (1.0 - c.handover_penalty_gamma * ho)
+        sinr_db = np.where(on_h, 10.0 * np.log10(lk.haps_snr_per_hz / bw_h), lk.sinr_bs_db[m_idx, col])
+        dist = np.where(on_h, lk.d_haps_m, lk.d3d_bs_m[m_idx, col])
+        if not served.all():
+            sinr_db[~served] = np.nan
+            dist[~served] = np.nan
         self.ho_count = self._ho_base + ho
         self.latest = NetworkArrays(
             serving=srv.copy(),
             haps_index=self.haps,
-            serving_sector=np.where(on_bs, lk.best_sector[m_idx, bs_col], -1),
+            serving_sector=np.where(served & ~on_h, lk.best_sector[m_idx, col], -1),
             serving_distance_m=dist,
             sinr_db=sinr_db,
             rate_bps=rate,

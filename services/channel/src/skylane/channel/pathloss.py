@@ -18,6 +18,13 @@ C_MPS = 299_792_458.0
 AERIAL_MIN_HEIGHT_M = {AerialScenario.uma_av: 22.5, AerialScenario.umi_av: 22.5, AerialScenario.rma_av: 10.0}
 
 
+def certain_los(h_min_m: float, scenario: AerialScenario) -> bool:
+    """True when every link of UAVs at or above ``h_min_m`` is LoS with probability exactly 1 (Table B-1)."""
+    return (scenario is AerialScenario.uma_av and h_min_m > 100.0) or (
+        scenario is AerialScenario.rma_av and h_min_m > 40.0
+    )
+
+
 def _los_prob_formula(d2d: np.ndarray, d1: np.ndarray, p1: np.ndarray) -> np.ndarray:
     """1 if d2D ≤ d1, else d1/d2D + exp(−d2D/p1)·(1 − d1/d2D)."""
     ratio = d1 / d2d
@@ -34,7 +41,7 @@ def los_probability(d2d_m: np.ndarray, h_m: np.ndarray, scenario: AerialScenario
         p1 = np.maximum(4300.0 * logh - 3800.0, 1e-3)
         aerial = np.where(h > 100.0, 1.0, _los_prob_formula(d2d, d1, p1))
         if np.all(h > 22.5):
-            return np.broadcast_to(aerial, np.broadcast_shapes(d2d.shape, h.shape)).astype(float)
+            return aerial
         # TR 38.901 Table 7.4.2-1, UMa, 1.5 m ≤ h ≤ 22.5 m.
         c_h = np.where(h <= 13.0, 0.0, np.power(np.maximum(h - 13.0, 0.0) / 10.0, 1.5))
         base = _los_prob_formula(d2d, 18.0, 63.0)
@@ -70,9 +77,18 @@ def _breakpoint_los(d2d, d3d, h, fc_ghz, h_bs, a, slope1, slope2, bp_coeff):
 
 
 def path_loss_db(
-    d2d_m: np.ndarray, d3d_m: np.ndarray, h_m: np.ndarray, fc_ghz: float, h_bs_m: float, scenario: AerialScenario
-) -> tuple[np.ndarray, np.ndarray]:
-    """(PL_LoS, PL_NLoS) in dB (TR 36.777 Table B-2; TR 38.901 Table 7.4.1-1 below the aerial band)."""
+    d2d_m: np.ndarray,
+    d3d_m: np.ndarray,
+    h_m: np.ndarray,
+    fc_ghz: float,
+    h_bs_m: float,
+    scenario: AerialScenario,
+    los_only: bool = False,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """(PL_LoS, PL_NLoS) in dB (TR 36.777 Table B-2; TR 38.901 Table 7.4.1-1 below the aerial band).
+
+    ``los_only``: skip the NLoS term (returned as None) when every link is known to be LoS.
+    """
     h = np.maximum(h_m, 1.5)
     d3d = np.maximum(d3d_m, 1.0)
     logd = np.log10(d3d)
@@ -81,6 +97,8 @@ def path_loss_db(
     shape = np.broadcast_shapes(d3d.shape, h.shape)
     if scenario is AerialScenario.uma_av:
         los = 28.0 + 22.0 * logd + 20.0 * logf
+        if los_only and np.all(h > 22.5):
+            return los if los.shape == shape else np.broadcast_to(los, shape), None
         nlos = -17.5 + (46.0 - 7.0 * logh) * logd + 20.0 * np.log10(40.0 * np.pi * fc_ghz / 3.0)
         if np.any(h <= 22.5):
             g_los = _breakpoint_los(d2d_m, d3d, h, fc_ghz, h_bs_m, 28.0, 22.0, 40.0, 9.0)
@@ -102,6 +120,8 @@ def path_loss_db(
     lh = np.log10(np.maximum(h, 10.0))
     ff = 20.0 * np.log10(40.0 * np.pi * fc_ghz / 3.0)
     los = np.maximum(23.9 - 1.8 * lh, 20.0) * logd + ff
+    if los_only:
+        return np.broadcast_to(los, shape), None
     nlos = np.maximum(los, -12.0 + (35.0 - 5.3 * lh) * logd + ff)
     return np.broadcast_to(los, shape), np.broadcast_to(nlos, shape)
 

@@ -1,0 +1,61 @@
+"""Channel benchmark: one tick of the full network state for M = 30, 300, 3000 UAVs (4 BSs × 3 sectors).
+
+Prints JSON: median and p90 µs per tick of ``ChannelModel.step_arrays`` (links, associations under quotas,
+rates, WR, HO) and of ``step`` + ``to_message`` (the service's work per request), plus the growth ratio
+against M = 30. Run: ``.venv/bin/python bench/channel.py [--ticks N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from skylane.channel.model import ChannelModel
+from skylane.schemas.channel_config import ChannelConfig, FullNodePolicy
+
+
+def _positions(rng: np.random.Generator, m: int) -> np.ndarray:
+    return np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(100, 300, m)])
+
+
+def bench(m: int, ticks: int, with_message: bool) -> dict:
+    cfg = ChannelConfig(full_node_policy=FullNodePolicy.outage)  # soft quota at M ≫ 25 would test the overflow loop
+    model = ChannelModel(cfg, m, seed=1)
+    rng = np.random.default_rng(0)
+    pos = _positions(rng, m)
+    kind = np.zeros(m, dtype=np.int8)
+    target = np.full(m, -1)
+    model.step_arrays(pos, kind, target)
+    times = []
+    for k in range(ticks):
+        pos = np.clip(pos + rng.normal(0, 0.5, pos.shape), [0, 0, 100], [1000, 1000, 300])
+        kind = np.where(rng.random(m) < 0.02, rng.integers(1, 3, m), 0).astype(np.int8)
+        target = rng.integers(0, cfg.n_bs, m)
+        t0 = time.perf_counter_ns()
+        model.step_arrays(pos, kind, target)
+        if with_message:
+            model.to_message("bench", k)
+        times.append(time.perf_counter_ns() - t0)
+    us = np.asarray(times) / 1e3
+    return {"median_us": round(float(np.median(us)), 1), "p90_us": round(float(np.percentile(us, 90)), 1)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--ticks", type=int, default=2000)
+    args = ap.parse_args()
+    out: dict = {"bench": "channel", "n_bs": 4, "sectors": 3, "ticks": args.ticks, "step": {}, "step_and_message": {}}
+    for m in (30, 300, 3000):
+        n = max(args.ticks * 30 // m, 50)
+        out["step"][f"M={m}"] = bench(m, n, with_message=False)
+        out["step_and_message"][f"M={m}"] = bench(m, n, with_message=True)
+    base = out["step"]["M=30"]["median_us"]
+    out["growth_vs_M30"] = {k: round(v["median_us"] / base, 2) for k, v in out["step"].items()}
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
