@@ -69,6 +69,9 @@ class DdqnConfig:
     (the motion terms do not depend on a_tele and would only add variance)."""
     seed: int = 0
     """Seeds network init, ε draws and replay sampling."""
+    torch_threads: int = 1
+    """torch intra-op threads (process-wide). For this tiny MLP more threads only spin: on a loaded 2-core
+    machine one gradient step took ~80 ms with 2 threads vs ~2.1 ms with 1 (`python bench/ddqn.py`)."""
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -152,6 +155,8 @@ class DdqnLearner:
 
     def __init__(self, cfg: DdqnConfig) -> None:
         self.cfg = cfg
+        if cfg.torch_threads > 0 and torch.get_num_threads() != cfg.torch_threads:
+            torch.set_num_threads(cfg.torch_threads)
         self.rng = np.random.default_rng(cfg.seed)
         gen = torch.Generator().manual_seed(cfg.seed)
         with torch.random.fork_rng(devices=[]):
@@ -164,6 +169,7 @@ class DdqnLearner:
         self.env_steps = 0
         self.grad_steps = 0
         self._since_update = 0
+        self.reward_sum = 0.0
         self.last_metrics: dict[str, float] = {}
 
     # action selection -----------------------------------------------------------------------------
@@ -212,6 +218,7 @@ class DdqnLearner:
         if len(a) == 0 or not self.train_mode:
             return {}
         self.replay.add(s, a, r, s2, terminated)
+        self.reward_sum += float(np.sum(r))
         self.env_steps += len(a)
         self._since_update += len(a)
         metrics: dict[str, float] = {}
