@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -172,9 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     flights = run(args.backend, args.duration_s, args.seed)
     plot(flights, args.out)
     figures = {name: acceptance(f) for name, f in flights.items()}
-    json.dump(
-        {"backend": args.backend, "plot": str(args.out), "manoeuvres": figures}, fp=__import__("sys").stdout, indent=1
-    )
+    json.dump({"backend": args.backend, "plot": str(args.out), "manoeuvres": figures}, fp=sys.stdout, indent=1)
     return 0
 
 
