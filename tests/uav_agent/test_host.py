@@ -267,3 +267,33 @@ def test_llm_exchanges_are_logged_when_the_backend_has_prompts():
     assert out.outcomes == {"valid": 1} and out.actions[0].directive_source == "openai"
     assert out.actions[0].decision_latency_s == pytest.approx(0.25)
     assert len(out.exchanges) == 1 and out.exchanges[0].prompt == "P" and out.exchanges[0].tier == "uav"
+
+
+def test_realtime_llm_runs_async_and_the_decoder_keeps_flying_meanwhile():
+    import threading
+
+    release = threading.Event()
+
+    class Slow(RuleUavPolicy):
+        label = "ollama"
+
+        def decide(self, contexts):
+            release.wait(5.0)
+            return [
+                o.model_copy(update={"kind": OutcomeKind.valid, "backend": "ollama"}) for o in super().decide(contexts)
+            ]
+
+    host = make_host(policy_factory=lambda sc: Slow())
+    sc = ScenarioConfig.model_validate({**scenario().model_dump(), "mode": "realtime"})
+    host.assign(assignment(sc, uavs=(0,)))
+    out = host.act(batch([observation(0, 0, llm=True)]))  # returns at once: rule directive meanwhile
+    assert out.outcomes == {"rule": 1} and out.actions[0].directive_source == "rule"
+    out = host.act(batch([observation(0, 1)]))
+    assert out.outcomes == {}
+    release.set()
+    for k in range(2, 50):
+        out = host.act(batch([observation(0, k)]))
+        if out.outcomes:
+            break
+        threading.Event().wait(0.02)
+    assert out.outcomes == {"valid": 1}

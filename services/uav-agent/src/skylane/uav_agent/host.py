@@ -460,7 +460,7 @@ class AgentHost:
 
     # --- directives -----------------------------------------------------------------------------
     def _is_async(self, ep: _Episode) -> bool:
-        return ep.sc.mode is EpisodeMode.realtime and ep.policy.label != "rule"
+        return ep.sc.mode == EpisodeMode.realtime and ep.policy.label != "rule"
 
     def _contexts(self, ep: _Episode, obs, rows, refresh: list[int], k: int) -> list[tuple[int, UavContext]]:
         """(batch index, UavContext) for the refreshing UAVs; closes their previous epoch first."""
