@@ -226,12 +226,7 @@ class Bus:
                 self._reply_error(query, "internal", repr(exc))
                 return
             if reply is not None:
-                query.reply(
-                    query.key_expr,
-                    encode(reply),
-                    encoding=encoding_for(reply),
-                    congestion_control=zenoh.CongestionControl.BLOCK,
-                )
+                query.reply(query.key_expr, encode(reply), encoding=encoding_for(reply))
                 self.stats.inc_out()
 
         return self._keep(self._session.declare_queryable(key, on_query))
