@@ -6,3 +6,5 @@ seed: 10
 duration_s: 60
 haps:
   enabled: false
+channel:
+  association_mode: greedy

@@ -176,7 +176,7 @@ class EpisodeRunner:
         ch_timeout = 10.0
         self.info: ChannelInfo = self.bus.request(
             keys.channel(self.ep, "reset"),
-            ChannelReset(episode_id=self.ep, tick=0, n_uavs=sc.n_uavs, seed=sc.seed, config=sc.channel),
+            ChannelReset(episode_id=self.ep, tick=0, n_uavs=sc.n_uavs, seed=sc.seed, config=self._channel_config()),
             ChannelInfo,
             ch_timeout,
         )
@@ -196,6 +196,16 @@ class EpisodeRunner:
         self.pub_world = self.bus.publisher(keys.world(self.ep)) if self.publish_world else None
         self.pub_net = self.bus.publisher(keys.net(self.ep)) if self.publish_world else None
         self._end_reason = "duration reached"
+
+    def _channel_config(self):
+        """The paper's ablation "w/o meta-controller" means greedy association: with no HAPS directives,
+        each UAV takes the best-rate node itself."""
+        from skylane.schemas.channel_config import AssociationMode
+
+        cfg = self.sc.channel
+        if not self.sc.haps.enabled and cfg.association_mode is not AssociationMode.greedy:
+            cfg = cfg.model_copy(update={"association_mode": AssociationMode.greedy})
+        return cfg
 
     def _teardown(self) -> None:
         hosts = getattr(self, "hosts", None)
