@@ -34,7 +34,12 @@ def test_episode_through_the_real_stack(tmp_path: Path):
         assert {"sim", "channel", "uav-agent", "haps-meta", "memory-store", "gateway"} <= services, health
         r = httpx.post(
             f"{url}/episodes",
-            json={"scenario": "default", "overrides": {"n_uavs": 3, "duration_s": 2}, "episode_id": "e2e"},
+            json={
+                "scenario": "default",
+                # greedy handover: the test is about the gateway, not the DDQN checkpoint
+                "overrides": {"n_uavs": 3, "duration_s": 2, "agents": {"tele_selector": "greedy"}},
+                "episode_id": "e2e",
+            },
             headers={"Authorization": f"Bearer {TOKEN}"},
             timeout=30,
         )

@@ -102,10 +102,12 @@ def test_live_grpc_sink_and_file_together(sim, client_bus, tmp_path):
 
 def test_bad_messages_are_counted_not_fatal(sim, client_bus, sim_bus, tmp_path):
     rec = EpisodeRecorder(client_bus, "ep2", tmp_path / "ep2.rrd").start()
-    sim_bus.publish_raw(keys.world("ep2"), b'{"tick": -1}', schema="WorldState")
-    time.sleep(0.3)
+    deadline = time.monotonic() + 10
+    while client_bus.stats.snapshot()["rejected"] < 1:
+        assert time.monotonic() < deadline, "the invalid WorldState was never rejected"
+        sim_bus.publish_raw(keys.world("ep2"), b'{"tick": -1}', schema="WorldState")
+        time.sleep(0.1)
     rec.close()
-    assert client_bus.stats.snapshot()["rejected"] >= 1
     assert rec.counts["world"] == 0
 
 
