@@ -302,8 +302,10 @@ class EpisodeRunner:
                 directive, net = self._haps_tick(k, net)
                 prev_haps_action = directive.action.value
             if self.pub_world is not None:
+                t = time.perf_counter()
                 self.pub_world.put(world.world_state(self.ep, k))
                 self.pub_net.put(net)
+                m.add_latency("publish", time.perf_counter() - t)
             # 3. agents decide on their own partial observations
             lost = self.hosts.take_lost()
             if lost or self.hosts.orphans:
@@ -311,8 +313,10 @@ class EpisodeRunner:
                 misses = {h: misses.get(h, 0) for h in self.hosts.assignment}
             llm_tick = k % sc.agents.llm_period_ticks == 0
             haps_tick = sc.haps.enabled and k % sc.haps.period_ticks == 0
+            t = time.perf_counter()
             obs = build_observations(world, self.obs_rng, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick)
             hints = self._tele_hints(net)
+            m.add_latency("observe", time.perf_counter() - t)
             rpm = last_rpm.copy() if realtime else np.full((n, 4), hover)
             tele: list[TeleAction] = [TeleAction() for _ in range(n)]
             answered = np.zeros(n, dtype=bool)
@@ -357,8 +361,10 @@ class EpisodeRunner:
             last_rpm = rpm
             # 4. physics for one slot
             self._active_prev = active
+            t = time.perf_counter()
             step = world.step(rpm)
             prev_step, prev_terms = step, world.transport_terms()
+            m.add_latency("physics", time.perf_counter() - t)
             prev_fallbacks, prev_misses = fallbacks, n_miss
             tele_prev = tele
             if realtime:
