@@ -1,0 +1,102 @@
+"""Closed-loop benchmark: a full lockstep episode, rule backends, two deployments side by side.
+
+    .venv/bin/python bench/loop.py [--n-uavs 30] [--duration-s 30] [--backend pybullet|vectorized|both]
+
+(a) every tier in its own OS process over Zenoh (the launcher's topology), (b) every tier in this process
+on one Zenoh session (the in-process stack). Same scenario and seed in both, so the work is identical.
+Prints JSON: simulated seconds per wall second (× real time) of the tick loop, the ratio (b)/(a), and
+the per-tick time split by tier (mean ms per tick: channel step, agents' decisions, HAPS, physics,
+observation assembly, publishing). Process start-up is excluded; episode set-up is included.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import tempfile
+from pathlib import Path
+
+from skylane.cli.episodes import run_over_bus
+from skylane.launcher import Launcher
+from skylane.launcher.inprocess import EPISODE_SERVICES, InProcessStack
+from skylane.schemas import EpisodeStart, ScenarioConfig, scenarios
+
+
+def scenario(n: int, duration_s: float, backend: str) -> ScenarioConfig:
+    data = scenarios.load("default").model_dump()
+    data.update(n_uavs=n, duration_s=duration_s, name=f"bench-m{n}")
+    data["sim"]["backend"] = backend
+    data["agents"]["memory_fresh"] = True
+    return ScenarioConfig.model_validate(data)
+
+
+def split(metrics: dict, ticks: int) -> dict:
+    out = {}
+    for tier, lat in metrics["latency_s"].items():
+        if lat["n"]:
+            # mean per tick over the episode: tiers that run on some ticks only (HAPS) are amortised
+            total = lat["p50"] * lat["n"] if tier == "haps" else None
+            out[tier] = {"p50_ms": round(lat["p50"] * 1e3, 3), "p95_ms": round(lat["p95"] * 1e3, 3), "calls": lat["n"]}
+            if total is not None:
+                out[tier]["amortised_ms_per_tick"] = round(total / ticks * 1e3, 3)
+    return out
+
+
+def run_processes(sc: ScenarioConfig, runs: Path) -> dict:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {"SKYLANE_MEMORY_STORE_DB_PATH": str(runs / "mem-proc.sqlite"), "SKYLANE_LOG_LEVEL": "WARNING"}
+    with Launcher(
+        services=EPISODE_SERVICES, router_endpoint=f"tcp/127.0.0.1:{port}", log_dir=runs / "logs", env=env
+    ) as lz:
+        st = run_over_bus(lz.bus, EpisodeStart(episode_id="bench-proc", scenario=sc, runs_dir=str(runs)), False)
+    return st.metrics
+
+
+def run_inprocess(sc: ScenarioConfig, runs: Path) -> dict:
+    over = {"memory-store": {"db_path": str(runs / "mem-inproc.sqlite")}}
+    with InProcessStack(settings_overrides=over) as stack:
+        st = run_over_bus(stack.bus, EpisodeStart(episode_id="bench-inproc", scenario=sc, runs_dir=str(runs)), False)
+    return st.metrics
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n-uavs", type=int, default=30)
+    ap.add_argument("--duration-s", type=float, default=30.0)
+    ap.add_argument("--backend", default="both", choices=["pybullet", "vectorized", "both"])
+    args = ap.parse_args()
+    backends = ["pybullet", "vectorized"] if args.backend == "both" else [args.backend]
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for backend in backends:
+            sc = scenario(args.n_uavs, args.duration_s, backend)
+            a = run_processes(sc, Path(tmp) / f"a-{backend}")
+            b = run_inprocess(sc, Path(tmp) / f"b-{backend}")
+            same = {k: v for k, v in a.items() if k not in ("wall_time_s", "real_time_factor", "latency_s", "events")}
+            same_b = {k: v for k, v in b.items() if k not in ("wall_time_s", "real_time_factor", "latency_s", "events")}
+            results.append(
+                {
+                    "physics": backend,
+                    "n_uavs": args.n_uavs,
+                    "sim_time_s": a["sim_time_s"],
+                    "a_processes_x_real_time": round(a["real_time_factor"], 2),
+                    "b_one_process_x_real_time": round(b["real_time_factor"], 2),
+                    "ratio_b_over_a": round(b["real_time_factor"] / a["real_time_factor"], 2),
+                    "identical_metrics": same == same_b,
+                    "a_split": split(a, a["ticks"]),
+                    "b_split": split(b, b["ticks"]),
+                }
+            )
+    print(
+        json.dumps(
+            {"bench": "loop", "cpus": os.cpu_count(), "load_avg_1m": os.getloadavg()[0], "results": results}, indent=2
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
