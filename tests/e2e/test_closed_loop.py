@@ -156,3 +156,31 @@ def test_malformed_actions_are_rejected_and_counted(stack: Launcher, router_endp
     assert any("unresponsive" in e for e in m["events"])  # ... then moved to the healthy host
     assert any("reassigned to host" in e for e in m["events"])
     assert m["ticks"] == 100
+
+
+def _run_and_kill(stack: Launcher, service: str, sc: ScenarioConfig, ep: str, runs: Path) -> EpisodeStatus:
+    result: list[EpisodeStatus] = []
+    reached = threading.Event()
+    stack.bus.subscribe(keys.status(ep), EpisodeStatus, lambda s, _k: s.tick >= 40 and reached.set())
+    t = threading.Thread(target=lambda: result.append(run(stack.bus, sc, ep, runs)))
+    t.start()
+    assert reached.wait(120), "episode never reached tick 40"
+    victim = next(c for c in stack.children if c.service == service)
+    os.kill(victim.proc.pid, signal.SIGKILL)
+    t.join(120)
+    assert not t.is_alive(), f"the episode hung after {service} died"
+    return result[0]
+
+
+def test_a_dead_channel_ends_the_episode_with_a_clear_reason(stack: Launcher, tmp_path: Path) -> None:
+    st = _run_and_kill(stack, "channel", scenario(n_uavs=4, duration_s=30), "dead-channel", tmp_path / "runs")
+    assert st.state is EpisodeState.failed
+    assert "channel" in st.reason
+    assert (tmp_path / "runs" / "dead-channel" / "metrics.json").exists()  # what happened so far is kept
+
+
+def test_a_dead_meta_controller_degrades_to_idle(stack: Launcher, tmp_path: Path) -> None:
+    st = _run_and_kill(stack, "haps-meta", scenario(n_uavs=4, duration_s=12), "dead-haps", tmp_path / "runs")
+    assert st.state is EpisodeState.completed, st.reason
+    assert st.metrics["haps_fallbacks"] >= 1  # tick 100, 200 had no meta-controller: Idle, counted
+    assert any("HAPS directive missing" in e for e in st.metrics["events"])
