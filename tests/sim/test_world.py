@@ -183,3 +183,20 @@ def test_transport_terms_shapes(backend: str) -> None:
         dist, rpm, euler = w.transport_terms()
         assert dist.shape == (4,) and rpm.shape == (4, 4) and euler.shape == (4, 3)
         np.testing.assert_allclose(dist, np.linalg.norm(w.origins_m - w.targets_m, axis=1))
+
+
+def test_pybullet_reports_its_own_ground_contact_and_filters_the_plane_at_altitude() -> None:
+    with _placed("pybullet", [[300, 500, 0.5], [500, 500, 150]]) as w:
+        backend = w.backend
+        rpm = np.full((2, 4), w.drone.rpm_min)
+        rpm[1] = w.hover_rpm
+        for _ in range(10):  # fall 0.44 m onto the plane, straight through the backend (no world check)
+            backend.step(rpm, np.array([True, True]))
+        assert backend.ground_contacts().tolist() == [True, False]
+        assert backend._ground_armed.tolist() == [True, False]
+        assert backend.read_state()[0][0, 2] == pytest.approx(w.drone.body_half_extents_m[2], abs=0.01)
+
+
+def test_force_update_rate_must_fit_the_step_sizes() -> None:
+    with pytest.raises(ValueError, match="pybullet_force_hz"):
+        World(SimConfig(pybullet_force_hz=70), 3, 0)

@@ -59,6 +59,12 @@ class SimConfig(Model):
     crash_distance_m: float = Field(
         default=1.0, gt=0, description="Pairs closer than this touch physically: both crash and leave the episode."
     )
+    pybullet_force_hz: int = Field(
+        default=80,
+        gt=0,
+        description="PyBullet backend: rotor forces are re-applied at this rate (body-frame, held in between) while "
+        "PyBullet integrates at physics_hz; must divide physics_hz and be a multiple of decision_hz.",
+    )
     drone_model: str = Field(default="default", pattern=r"^[A-Za-z0-9_.-]{1,64}$", description="Drone parameters file.")
     missions: list[Mission] | None = Field(
         default=None, description="Explicit missions, one per UAV (None: generated from the seed)."

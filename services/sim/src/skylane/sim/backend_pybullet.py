@@ -1,12 +1,15 @@
-"""PyBullet backend (headless DIRECT): single-body drones, two API calls per drone per physics sub-step.
+"""PyBullet backend (headless DIRECT): single-body drones, two API calls per drone per force update.
 
 Per decision tick the rotor thrusts, X-configuration torques, drag and ground effect are computed for
-all UAVs at once in numpy (:mod:`.dynamics`) from the state read back at the start of the tick. Each
-sub-step then applies one body-frame force (collective thrust + drag) and one body-frame torque per
-drone and calls ``stepSimulation``; the state is read back once, after the last sub-step. Thrust and
-torque follow the body as PyBullet rotates it (LINK_FRAME); drag and ground effect are held over the
-tick (a 50 ms zero-order hold; their change within a tick is < 1 % of the thrust at 15 m/s). Ground
-contact is PyBullet's own contact detection against a static plane.
+all UAVs at once in numpy (:mod:`.dynamics`) from the state read back at the start of the tick. At
+each force update (``pybullet_force_hz``, default 80 Hz = every 3rd 240 Hz sub-step) one body-frame
+force (collective thrust + drag) and one body-frame torque are applied per drone; PyBullet converts
+them to the world frame with the body's orientation at that moment and holds them over its internal
+sub-steps (``numSubSteps``), integrating at ``physics_hz``. The state is read back once per tick.
+Drag and ground effect are held over the tick (their change within 50 ms is < 1 % of the thrust at
+15 m/s). Ground contact is PyBullet's own contact detection against a static plane; a drone's
+collision pair with the plane is enabled only while it is below ``GROUND_ARM_M`` (an infinite plane
+otherwise costs a narrow-phase test per drone per sub-step: 43 vs 16 µs per step at M = 30).
 """
 
 from __future__ import annotations
@@ -23,6 +26,10 @@ from .drone import urdf_text
 from .dynamics import RotorModel, quat_to_rot
 
 _ORIGIN = (0.0, 0.0, 0.0)
+#: A drone whose lowest point is below this altitude at the start of a tick collides with the ground
+#: plane; above it the pair is filtered out (no UAV falls 20 m within one 50 ms tick).
+GROUND_ARM_M = 20.0
+_DRONE_GROUP, _PLANE_GROUP = 1, 2
 
 
 class PyBulletBackend:
@@ -32,6 +39,8 @@ class PyBulletBackend:
         self.model = RotorModel(drone)
         self.config = config
         self.substeps = config.physics_hz // config.decision_hz
+        #: physics sub-steps per force update
+        self.hold = config.physics_hz // config.pybullet_force_hz
         self.maximal = maximal_coordinates
         self._dir = tempfile.TemporaryDirectory(prefix="skylane-sim-")
         self._urdf = Path(self._dir.name) / f"{drone.name}.urdf"
@@ -48,13 +57,14 @@ class PyBulletBackend:
         p.resetSimulation(physicsClientId=cid)
         p.setGravity(0.0, 0.0, -self.model.g, physicsClientId=cid)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=1.0 / self.config.physics_hz,
-            numSubSteps=0,
+            fixedTimeStep=self.hold / self.config.physics_hz,
+            numSubSteps=self.hold if self.hold > 1 else 0,
             deterministicOverlappingPairs=1,
             physicsClientId=cid,
         )
         plane_shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
         self.plane = p.createMultiBody(0.0, plane_shape, physicsClientId=cid)
+        p.setCollisionFilterGroupMask(self.plane, -1, _PLANE_GROUP, _DRONE_GROUP | _PLANE_GROUP, physicsClientId=cid)
         self.uids = []
         for xyz in np.asarray(origins_m, dtype=float):
             # Without URDF_USE_INERTIA_FROM_FILE PyBullet recomputes inertia from the collision box.
@@ -67,9 +77,11 @@ class PyBulletBackend:
             )
             # Bullet damps every body by default (0.04); the paper's only damping is the drag term.
             p.changeDynamics(uid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+            p.setCollisionFilterGroupMask(uid, -1, _DRONE_GROUP, _DRONE_GROUP, physicsClientId=cid)
             self.uids.append(uid)
         m = len(self.uids)
         self._active = np.ones(m, dtype=bool)
+        self._ground_armed = np.zeros(m, dtype=bool)
         self.pos = np.array(origins_m, dtype=float)
         self.vel = np.zeros((m, 3))
         self.omega = np.zeros((m, 3))
@@ -81,6 +93,7 @@ class PyBulletBackend:
             return
         model = self.model
         rot = quat_to_rot(self.quat[idx])
+        self._arm_ground(idx, rot)
         thrusts = model.rotor_thrusts_n(rpm[idx], rot, self.pos[idx, 2])
         collective, tau = model.body_wrench(thrusts, rpm[idx])
         force = model.drag_body_n(rot, self.vel[idx])
@@ -88,12 +101,20 @@ class PyBulletBackend:
         jobs = list(zip([self.uids[i] for i in idx], force.tolist(), tau.tolist(), strict=True))
         apply_force, apply_torque, step = p.applyExternalForce, p.applyExternalTorque, p.stepSimulation
         cid, frame = self.cid, p.LINK_FRAME
-        for _ in range(self.substeps):
+        for _ in range(self.substeps // self.hold):
             for uid, f, t in jobs:
                 apply_force(uid, -1, f, _ORIGIN, frame, physicsClientId=cid)
                 apply_torque(uid, -1, t, frame, physicsClientId=cid)
             step(physicsClientId=cid)
         self._read(idx)
+
+    def _arm_ground(self, idx: np.ndarray, rot: np.ndarray) -> None:
+        low = self.pos[idx, 2] - np.abs(rot[:, 2, :]) @ np.asarray(self.model.drone.body_half_extents_m) < GROUND_ARM_M
+        for i in idx[low != self._ground_armed[idx]]:
+            armed = not self._ground_armed[i]
+            mask = _DRONE_GROUP | _PLANE_GROUP if armed else _DRONE_GROUP
+            p.setCollisionFilterGroupMask(self.uids[i], -1, _DRONE_GROUP, mask, physicsClientId=self.cid)
+            self._ground_armed[i] = armed
 
     def _read(self, idx: np.ndarray) -> None:
         cid = self.cid

@@ -54,6 +54,12 @@ def validate_scenario(config: SimConfig, n_uavs: int) -> None:
         )
     if config.physics_hz % config.decision_hz:
         raise ValueError(f"sim.physics_hz ({config.physics_hz}) must be a multiple of sim.decision_hz")
+    force_hz = config.pybullet_force_hz
+    if config.physics_hz % force_hz or force_hz % config.decision_hz:
+        raise ValueError(
+            f"sim.pybullet_force_hz ({force_hz}) must divide sim.physics_hz ({config.physics_hz}) and be a "
+            f"multiple of sim.decision_hz ({config.decision_hz}); e.g. set it to {config.physics_hz}"
+        )
     if n_uavs < 1:
         raise ValueError(f"n_uavs must be at least 1 (got {n_uavs})")
     x_len, y_len, z_len = config.airspace_m
