@@ -255,6 +255,8 @@ class ChannelModel:
             return
         loads = self._loads()
         q = c.quota_per_node
+        if c.full_node_policy is FullNodePolicy.outage and (loads >= q).all():
+            return  # every node full: they stay in outage (the common case at M > 25, so decided cheaply)
         greedy = c.association_mode is AssociationMode.greedy
         eligible_h = np.ones(self.n_uavs, dtype=bool) if greedy else ~self.offloaded
         sinr = self.links.sinr_bs

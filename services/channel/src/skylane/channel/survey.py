@@ -1,6 +1,6 @@
 """What a channel configuration gives over the corridor: SINR / SNR / rate ranges and HAPS load per user count.
 
-``python -m skylane.channel.survey [--json-config FILE]`` prints JSON; docs/channel-model.md quotes it.
+``python -m skylane.channel.survey [--json-config FILE] [--greedy]`` prints JSON; docs/channel-model.md quotes it.
 Grid: x, y every 25 m over the area, heights 100, 150, 200, 250, 300 m; HAPS figures over 20 000 fading
 draws; aggregate figures over 50 seeded episodes of M UAVs placed uniformly in the corridor.
 """
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skylane.schemas.channel_config import ChannelConfig
+from skylane.schemas.channel_config import AssociationMode, ChannelConfig
 
 from .model import ChannelModel
 
@@ -87,12 +87,40 @@ def _aggregate(cfg: ChannelConfig, m: int, episodes: int = 50) -> dict:
     return {"sum_rate": _pct(sum_r, 1e6, 0), "sum_weighted_rate": _pct(sum_wr, 1e6, 0)}
 
 
+def greedy_ablation(cfg: ChannelConfig, m: int = 10, seeds: int = 5, ticks: int = 1200) -> dict:
+    """Share of ticks with ℓ > C_max when every UAV associates greedily (no meta-controller).
+
+    Mobility here is only a stand-in (constant horizontal velocity ~N(0, 10 m/s), reflected at the area
+    edges, altitude fixed in the corridor), not the project's flight stack.
+    """
+    greedy = cfg.model_copy(update={"association_mode": AssociationMode.greedy})
+    per_seed = []
+    for s in range(seeds):
+        rng = np.random.default_rng(s)
+        pos = np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(100, 300, m)])
+        vel = np.column_stack([rng.normal(0, 10, (m, 2)), np.zeros(m)])
+        model = ChannelModel(greedy, m, seed=s)
+        viol, n_h = 0, 0
+        for _ in range(ticks):
+            pos = pos + vel * 0.05
+            for d in (0, 1):
+                out = (pos[:, d] < 0) | (pos[:, d] > cfg.area_m[d])
+                vel[out, d] *= -1
+                pos[:, d] = np.clip(pos[:, d], 0, cfg.area_m[d])
+            st = model.step(pos)
+            viol += st.capacity_violated
+            n_h += int(st.loads[-1])
+        per_seed.append({"violation_share": round(viol / ticks, 3), "mean_haps_users": round(n_h / ticks, 2)})
+    return {"M": m, "ticks": ticks, "per_seed": per_seed}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--json-config", type=Path, help="ChannelConfig as JSON (default: the shipped defaults)")
+    ap.add_argument("--greedy", action="store_true", help="only the greedy-association ablation at M = 10")
     args = ap.parse_args(argv)
     cfg = ChannelConfig.model_validate_json(args.json_config.read_text()) if args.json_config else ChannelConfig()
-    print(json.dumps(survey(cfg), indent=2))
+    print(json.dumps(greedy_ablation(cfg) if args.greedy else survey(cfg), indent=2))
     return 0
 
 
