@@ -248,3 +248,32 @@ def test_bad_counts_and_nodes_are_refused():
     with pytest.raises(ValueError, match=r"UAVs 0\.\.3"):
         model.apply_haps(directive(HapsActionKind.offload, [9]))
     model.step(corridor(4))  # still usable after every refusal
+
+
+@pytest.mark.parametrize("scenario", ["uma_av", "umi_av", "rma_av"])
+@pytest.mark.parametrize("los_mode", ["draw", "average"])
+@pytest.mark.parametrize("interference", ["per_bs", "all_sectors"])
+def test_every_mode_gives_finite_states_down_to_the_ground(scenario, los_mode, interference):
+    cfg = ChannelConfig(scenario=scenario, los_mode=los_mode, interference=interference, shadow_fading=True)
+    rng = np.random.default_rng(0)
+    m = 40
+    pos = np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(0, 300, m)])
+    pos[:5, 2] = [0.0, 1.5, 10.0, 22.5, 40.0]
+    model = ChannelModel(cfg, m, seed=1)
+    for _ in range(3):
+        st = model.step(pos)
+    served = st.serving >= 0
+    assert np.isfinite(st.best_sinr_db_per_bs).all() and np.isfinite(st.sinr_db[served]).all()
+    assert (st.rate_bps[served] > 0).all()
+    model.to_message("e", 2)
+    if los_mode == "draw" and scenario == "uma_av":
+        low = pos[:, 2] < 60
+        assert not model.links.los[low].all(), "low UAVs far from a BS must draw some NLoS links"
+        assert model.links.los[pos[:, 2] > 100].all()
+
+
+def test_low_uavs_lose_more_than_corridor_uavs_in_average_mode():
+    cfg = ChannelConfig(n_bs=1, bs_positions_xy_m=[(0.0, 0.0)], los_mode="average")
+    model = ChannelModel(cfg, 2, seed=0)
+    st = model.step(np.array([[800.0, 0.0, 30.0], [800.0, 0.0, 150.0]]))
+    assert st.best_sinr_db_per_bs[0, 0] < st.best_sinr_db_per_bs[1, 0]
