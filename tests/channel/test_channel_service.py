@@ -14,7 +14,16 @@ import pytest
 
 from skylane.bus import Bus, BusSettings
 from skylane.bus.errors import RemoteError
-from skylane.schemas import HapsDirective, HapsMetaObservation, HealthQuery, HealthReport, TickRequest, keys
+from skylane.schemas import (
+    EpisodeAck,
+    EpisodeStop,
+    HapsDirective,
+    HapsMetaObservation,
+    HealthQuery,
+    HealthReport,
+    TickRequest,
+    keys,
+)
 from skylane.schemas.base import HAPS_NODE_ID
 from skylane.schemas.channel_config import ChannelConfig
 from skylane.schemas.network import ChannelInfo, ChannelReset, ChannelStepRequest, NetworkState, TeleAction
@@ -90,11 +99,18 @@ def test_episode_round_trip(bus: Bus):
     assert got.bs_positions_m == info.bs_positions_m
 
 
-def test_episodes_are_isolated(bus: Bus):
+def test_episodes_are_isolated_and_end(bus: Bus):
     _reset(bus, "ep-b", 4)
     _reset(bus, "ep-c", 10)
     assert _step(bus, "ep-b", 0, 4).serving_node.count(HAPS_NODE_ID) == 4
     assert len(_step(bus, "ep-c", 0, 10).serving_node) == 10
+    ack = bus.request(keys.channel("ep-b", "end"), EpisodeStop(episode_id="ep-b"), EpisodeAck)
+    assert ack.accepted
+    with pytest.raises(RemoteError, match="unknown episode"):
+        _step(bus, "ep-b", 1, 4)
+    assert len(_step(bus, "ep-c", 1, 10).serving_node) == 10
+    again = bus.request(keys.channel("ep-b", "end"), EpisodeStop(episode_id="ep-b"), EpisodeAck)
+    assert not again.accepted
 
 
 @pytest.mark.parametrize(

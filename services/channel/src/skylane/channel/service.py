@@ -6,6 +6,7 @@ Queryables (``keys.channel_any(op)``, one episode per key prefix):
   meta   TickRequest   → HapsMetaObservation from the latest step
   apply  HapsDirective → NetworkState        Offload / Recall / Idle on the latest tick, recomputed
   info   TickRequest   → ChannelInfo
+  end    EpisodeStop   → EpisodeAck          drop the episode's state (accepted=False if it was unknown)
 Bad input raises ValueError (the bus answers ``bad_request`` with the message); it is counted per op.
 """
 
@@ -21,7 +22,7 @@ from pydantic import Field
 from pydantic_settings import SettingsConfigDict
 
 from skylane.runtime import Service, ServiceSettings, run_service
-from skylane.schemas import HapsDirective, HapsMetaObservation, TickRequest, keys
+from skylane.schemas import EpisodeAck, EpisodeStop, HapsDirective, HapsMetaObservation, TickRequest, keys
 from skylane.schemas.network import ChannelInfo, ChannelReset, ChannelStepRequest, NetworkState
 
 from .model import ChannelModel
@@ -66,6 +67,7 @@ class ChannelService(Service):
             "meta": (TickRequest, self.handle_meta),
             "apply": (HapsDirective, self.handle_apply),
             "info": (TickRequest, self.handle_info),
+            "end": (EpisodeStop, self.handle_end),
         }
         for op, (model, fn) in ops.items():
             self.bus.queryable(keys.channel_any(op), model, self._counted(op, fn))
@@ -161,6 +163,12 @@ class ChannelService(Service):
 
     def handle_info(self, req: TickRequest) -> ChannelInfo:
         return self._episode(req.episode_id).model.info(req.episode_id, req.tick)
+
+    def handle_end(self, req: EpisodeStop) -> EpisodeAck:
+        with self._lock:
+            ep = self._episodes.pop(req.episode_id, None)
+        detail = f"ended after tick {ep.last_tick}" if ep is not None else "unknown episode (nothing to end)"
+        return EpisodeAck(episode_id=req.episode_id, accepted=ep is not None, detail=detail)
 
 
 def main(argv: list[str] | None = None) -> int:
