@@ -297,3 +297,20 @@ def test_realtime_llm_runs_async_and_the_decoder_keeps_flying_meanwhile():
             break
         threading.Event().wait(0.02)
     assert out.outcomes == {"valid": 1}
+
+
+def test_default_scenario_loads_the_committed_checkpoint():
+    from skylane.schemas import scenarios
+
+    sc = scenarios.load("default")
+    assert sc.agents.tele_selector is TeleSelector.ddqn and sc.agents.ddqn_checkpoint == "default"
+    host = make_host()
+    a = assignment(sc, uavs=(0, 1))
+    assert host.assign(a).accepted
+    out = host.act(
+        batch(
+            [observation(0, 0, llm=True), observation(1, 0, llm=True)],
+            [TeleHints(best_sinr_db_per_bs=[2.0, 9.0, 1.0, 0.0], node_loads=[2, 0, 0, 0, 0])] * 2,
+        )
+    )
+    assert len(out.actions) == 2
