@@ -95,7 +95,7 @@ def test_launch_follow_and_fetch_artifacts(api, tmp_path):
     path.write_bytes(rrd.content)
     assert rr.chunk.RrdReader(str(path)).recordings()[0].recording_id == "ep-a"
     v = api.get("/episodes/ep-a/viewer").json()
-    assert not v["live"] and v["source_url"].endswith("/episodes/ep-a/recording")
+    assert not v["live"] and v["source_url"].endswith("/episodes/ep-a/recording.rrd")
     assert v["viewer_url"].startswith("http://127.0.0.1:9090/?url=")
 
 

@@ -61,6 +61,15 @@ def test_live_viewer_shows_the_episode(router_endpoint, client_bus, sim, tmp_pat
         if os.environ.get("SKYLANE_UPDATE_SCREENSHOT") == "1":
             shutil.copy(tmp_path / "viewer.png", DOCS_SHOT)
         assert httpx.post(f"{url}/episodes/view/stop", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
+        deadline = time.monotonic() + 20
+        while (link := httpx.get(f"{url}/episodes/view/viewer").json())["live"]:
+            assert time.monotonic() < deadline, link
+            time.sleep(0.2)
+        # Finished: the viewer loads the saved .rrd from the API (cross-origin, allowed by the gateway's CORS).
+        assert link["source_url"] == f"{url}/episodes/view/recording.rrd"
+        png, ok = screenshot_when(link["viewer_url"], shows_scene, timeout_s=90)
+        (tmp_path / "viewer-finished.png").write_bytes(png)
+        assert ok, f"the viewer never showed the saved recording; last screenshot: {tmp_path / 'viewer-finished.png'}"
     finally:
         if proc.poll() is None:
             stop(proc)

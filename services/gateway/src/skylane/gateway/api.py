@@ -174,6 +174,8 @@ def create_app(
             "metrics": final or rec.metrics,
         }
 
+    # The .rrd suffix lets the Rerun web viewer recognise the link as a recording.
+    @episodes.get("/{episode_id}/recording.rrd", response_class=FileResponse, dependencies=reader)
     @episodes.get("/{episode_id}/recording", response_class=FileResponse, dependencies=reader)
     def recording(episode_id: str) -> FileResponse:
         rec = manager.get(episode_id)

@@ -229,7 +229,7 @@ class EpisodeManager:
         source = (
             f"rerun+http://{host}:{recorder.grpc_port}/proxy"
             if live and recorder is not None
-            else f"{api_base.rstrip('/')}/episodes/{ep}/recording"
+            else f"{api_base.rstrip('/')}/episodes/{ep}/recording.rrd"
         )
         web = f"http://{host}:{s.rerun_web_port}/?url={quote(source, safe='')}" if s.rerun_web_port else None
         return {"episode_id": ep, "live": live, "source_url": source, "viewer_url": web, "state": rec.state.value}
