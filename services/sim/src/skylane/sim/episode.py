@@ -198,14 +198,19 @@ class EpisodeRunner:
         self._end_reason = "duration reached"
 
     def _channel_config(self):
-        """The paper's ablation "w/o meta-controller" means greedy association: with no HAPS directives,
-        each UAV takes the best-rate node itself."""
+        """The channel settings of this episode.
+
+        The paper's ablation "w/o meta-controller" means greedy association: with no HAPS directives,
+        each UAV takes the best-rate node itself.
+        """
         from skylane.schemas.channel_config import AssociationMode
 
         cfg = self.sc.channel
         if not self.sc.haps.enabled and cfg.association_mode is not AssociationMode.greedy:
             cfg = cfg.model_copy(update={"association_mode": AssociationMode.greedy})
-        return cfg
+        # One world: the channel checks positions against the sim's airspace, not a copy of its own.
+        x, y, z = self.sc.sim.airspace_m
+        return cfg.model_copy(update={"area_m": (x, y), "airspace_height_m": z})
 
     def _teardown(self) -> None:
         hosts = getattr(self, "hosts", None)
