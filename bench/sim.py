@@ -1,6 +1,6 @@
 """Sim benchmark: the naive gym-pybullet-drones-style loop vs Skylane's PyBullet and vectorized backends.
 
-    .venv/bin/python bench/sim.py [--ticks 200] [--repeats 3] [--m 5 30 100]
+    .venv/bin/python bench/sim.py [--ticks 200] [--repeats 3] [--m 5 30 100] [--force-sweep]
 
 All three fly the same 1.5 kg drone at 240 Hz physics / 20 Hz decisions with the motion decoder in the
 loop (every tick: read the state, ``MotionDecoder.act`` for all UAVs, integrate one tick), every UAV
@@ -159,11 +159,50 @@ def run_world(backend: str, m: int, ticks: int) -> tuple[float, float]:
     return ticks * cfg.tick_s / wall, ticks * cfg.tick_s / cpu
 
 
+def force_rate_sweep(ticks: int) -> dict[str, dict[str, float]]:
+    """PyBullet backend at each force-update rate: × real time at M = 30 and the cross-validation gap.
+
+    The gap is the largest position difference to the vectorized backend over the 10 s replayed flight
+    of tests/sim/test_cross_validation.py (hover, 10 m climb, 20 m lateral waypoint).
+    """
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
+    from test_cross_validation import ORIGIN, TARGET, _closed_loop_rpms
+
+    rpms = _closed_loop_rpms()
+
+    def replay(cfg: SimConfig) -> np.ndarray:
+        with World(cfg, 1, 0) as w:
+            w.reset(0, ORIGIN, TARGET)
+            out = []
+            for rpm in rpms:
+                w.step(rpm)
+                out.append(w.state().positions_m[0])
+        return np.array(out)
+
+    ref = replay(SimConfig(backend=PhysicsBackend.vectorized, no_fly_zones=[]))
+    out = {}
+    for hz in (240, 120, 80, 60, 40, 20):
+        gap = np.linalg.norm(replay(SimConfig(pybullet_force_hz=hz, no_fly_zones=[])) - ref, axis=1).max()
+        cfg = SimConfig(pybullet_force_hz=hz)
+        with World(cfg, 30, 1) as w:
+            rpm = np.full((30, 4), w.hover_rpm)
+            w.step(rpm)
+            c0 = time.process_time()
+            for _ in range(ticks):
+                w.step(rpm)
+            x_cpu = ticks * cfg.tick_s / (time.process_time() - c0)
+        out[f"{hz}Hz"] = {"x_realtime_cpu_m30_no_decoder": round(x_cpu, 1), "xval_max_position_gap_m": round(gap, 4)}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=200, help="decision ticks per measurement (0.05 s each)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--m", type=int, nargs="+", default=[5, 30, 100])
+    ap.add_argument("--force-sweep", action="store_true", help="also sweep sim.pybullet_force_hz")
     args = ap.parse_args()
     results: dict[str, dict[str, float]] = {}
     for m in args.m:
@@ -198,6 +237,7 @@ def main() -> None:
                 "cpus": os.cpu_count(),
                 "pybullet_api": p.getAPIVersion(),
                 "results": results,
+                **({"pybullet_force_hz_sweep": force_rate_sweep(args.ticks)} if args.force_sweep else {}),
             },
             indent=1,
         )
