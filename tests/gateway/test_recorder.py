@@ -84,6 +84,10 @@ def test_recording_holds_the_episode(sim, client_bus, tmp_path):
     assert len(rates) == sc.n_ticks and np.allclose(rates[0], [5.0, 5.1, 5.2, 5.3])
     llm = texts(rrd, "/events/llm")
     assert "PROMPT:" in llm[0] and '"maneuver": "cruise"' in llm[0]
+    # ticks.csv (written by the sim beside the recording) is added as per-tick series when it closes.
+    per_tick = column(rrd, "/metrics/ticks/mean_rate_bps", "Scalars:scalars")
+    assert len(per_tick) == sc.n_ticks and per_tick[0] == [5.15e6]
+    assert column(rrd, "/metrics/ticks/mean_rate_bps", "tick") == list(range(sc.n_ticks))
     status = texts(rrd, "/events/status")
     assert any("completed" in s for s in status)
     # Association colours follow the serving node: HAPS orange in the middle phase.

@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -72,6 +73,7 @@ def gateway_proc(router_endpoint, client_bus, tmp_path):
 
 def test_health_over_bus_and_http_then_sigterm(gateway_proc, client_bus, sim):
     proc, url = gateway_proc
+    sim.tick_wall_s = 0.05
     rep = client_bus.request(keys.health("gateway", "gw-test"), HealthQuery(), HealthReport, 3.0)
     assert rep.detail["url"] == url and rep.detail["token_generated"] is False
     h = httpx.get(f"{url}/health", timeout=10).json()
@@ -79,13 +81,31 @@ def test_health_over_bus_and_http_then_sigterm(gateway_proc, client_bus, sim):
     assert any(s["service"] == "gateway" for s in h["services"])
     r = httpx.post(
         f"{url}/episodes",
-        json={"scenario": "default", "overrides": {"n_uavs": 2, "duration_s": 1}},
+        json={"scenario": "default", "overrides": {"n_uavs": 2, "duration_s": 30}, "episode_id": "long"},
         headers={"Authorization": f"Bearer {TOKEN}"},
         timeout=10,
     )
     assert r.status_code == 201, r.text
+    # A client holding a server-sent-event stream open must not delay the stop past the 2 s budget.
+    events: list[str] = []
+
+    def follow() -> None:
+        try:
+            with httpx.stream("GET", f"{url}/episodes/long/events", timeout=30) as resp:
+                for line in resp.iter_lines():
+                    events.append(line)
+        except httpx.HTTPError:
+            pass
+
+    t = threading.Thread(target=follow, daemon=True)
+    t.start()
+    deadline = time.monotonic() + 10
+    while not any(e.startswith("data:") for e in events):
+        assert time.monotonic() < deadline, "no server-sent event arrived"
+        time.sleep(0.05)
     assert stop(proc) < 2.5
-    assert proc.returncode == 0
+    assert proc.returncode == 0, "the stop overran its budget (exit 3) or failed"
+    t.join(5)
 
 
 def test_restart_marks_orphans_interrupted_and_reattaches(router_endpoint, client_bus, sim, tmp_path):

@@ -10,6 +10,8 @@ haps / reflection / llm events) and logs:
 * ``metrics/rate_mbps``, ``metrics/sinr_db``  Scalars, one series per UAV
 * ``metrics/haps_load_mbps``  Scalars [ℓ, C_max];  ``metrics/handovers``  cumulative count
 * ``metrics/episode/<name>``  every numeric live metric of the sim's EpisodeStatus (reward terms, ...)
+* ``metrics/ticks/<column>``  every numeric column of the sim's ticks.csv (per-tick reward terms
+  ``mean_r_tran`` / ``mean_r_tele``, violations, ...), added from the file when the recording is closed
 * ``events/handover``, ``events/haps``, ``events/reflection``, ``events/llm``, ``events/status``  TextLog
 
 Bus callbacks only enqueue; one worker thread does the logging, so a slow log call never stalls the
@@ -18,6 +20,7 @@ bus threads and messages are logged in arrival order.
 
 from __future__ import annotations
 
+import csv
 import logging
 import queue
 import threading
@@ -71,7 +74,8 @@ def blueprint() -> rrb.Blueprint:
                 rrb.TimeSeriesView(origin="/metrics/rate_mbps", name="Data rate (Mbit/s)"),
                 rrb.TimeSeriesView(origin="/metrics/sinr_db", name="SINR (dB)"),
                 rrb.TimeSeriesView(origin="/metrics/haps_load_mbps", name="HAPS load vs C_max (Mbit/s)"),
-                rrb.TimeSeriesView(origin="/metrics/episode", name="Episode metrics and rewards"),
+                rrb.TimeSeriesView(origin="/metrics/episode", name="Episode metrics (live)"),
+                rrb.TimeSeriesView(origin="/metrics/ticks", name="Per-tick rewards and metrics (ticks.csv)"),
                 rrb.TextLogView(origin="/events", name="Events, LLM and reflections"),
             ),
             column_shares=[3, 2],
@@ -174,8 +178,40 @@ class EpisodeRecorder:
         self._q.put(_STOP)
         if self._worker is not None:
             self._worker.join(timeout_s)
+        try:
+            self.log_tick_table(self.rrd_path.parent / "ticks.csv")
+        except Exception:  # a malformed table must not lose the recording
+            self.errors += 1
+            log.exception("could not add ticks.csv to the recording", extra={"episode": self.episode_id})
         self.rec.flush()
         self.rec.disconnect()
+
+    def log_tick_table(self, path: Path) -> int:
+        """Add every numeric column of the sim's per-tick table as a series on the tick timeline.
+
+        Returns the number of columns logged (0 when the file does not exist, e.g. a stopped sim).
+        """
+        if not path.is_file():
+            return 0
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows or "tick" not in rows[0]:
+            return 0
+        ticks = np.array([int(float(r["tick"])) for r in rows], dtype=np.int64)
+        n = 0
+        for col in rows[0]:
+            if col == "tick":
+                continue
+            values = np.array([_float(r[col]) for r in rows], dtype=np.float64)
+            if np.isnan(values).all():
+                continue  # a text column (e.g. the HAPS action)
+            self.rec.send_columns(
+                f"metrics/ticks/{_entity(col)}",
+                indexes=[rr.TimeColumn("tick", sequence=ticks)],
+                columns=rr.Scalars.columns(scalars=values),
+            )
+            n += 1
+        return n
 
     def wait_finished(self, timeout_s: float) -> bool:
         return self.finished.wait(timeout_s)
@@ -383,6 +419,13 @@ class EpisodeRecorder:
                 f"PROMPT:\n{x.prompt}\nANSWER:\n{x.answer}"
             ),
         )
+
+
+def _float(text: str | None) -> float:
+    try:
+        return float(text) if text not in (None, "") else float("nan")
+    except ValueError:
+        return float("nan")
 
 
 def _node(node: int | None) -> str:
