@@ -59,22 +59,31 @@ def multilink_urdf(drone: DroneModel) -> str:
 
 
 class NaiveLoop:
-    """The reference: per-drone Python loop, 5 PyBullet force/torque calls per drone per sub-step."""
+    """The reference: per-drone Python loop, PyBullet force/torque calls per drone per sub-step.
 
-    def __init__(self, drone: DroneModel, origins: np.ndarray, substeps: int, physics_hz: int) -> None:
-        self.drone, self.substeps = drone, substeps
+    physics="pyb": gym-pybullet-drones' PYB mode (thrust and yaw torque only, state read after the
+    control step). physics="pyb_gnd_drag": its PYB_GND_DRAG mode, the same physics as Skylane's
+    backends (thrust, torque, ground effect, drag): the state of every drone is read every sub-step
+    and ground effect (getLinkStates + 4 forces) and drag (1 force) are added per drone.
+    """
+
+    def __init__(self, drone: DroneModel, origins: np.ndarray, substeps: int, physics_hz: int, physics: str) -> None:
+        self.drone, self.substeps, self.physics = drone, substeps, physics
         self.dir = tempfile.TemporaryDirectory()
         path = Path(self.dir.name) / "naive.urdf"
         path.write_text(multilink_urdf(drone))
         self.cid = p.connect(p.DIRECT)
         p.setGravity(0, 0, -drone.gravity_mps2, physicsClientId=self.cid)
         p.setTimeStep(1.0 / physics_hz, physicsClientId=self.cid)
+        p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=self.cid), physicsClientId=self.cid)
         self.ids = [
             p.loadURDF(str(path), xyz.tolist(), flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.cid)
             for xyz in origins
         ]
         for uid in self.ids:
             p.changeDynamics(uid, -1, linearDamping=0, angularDamping=0, physicsClientId=self.cid)
+        self.drag = np.asarray(drone.drag_coeff_n_s_per_m)
+        self._state = self.state()
 
     def _physics(self, rpm: np.ndarray, nth: int) -> None:
         # as BaseAviary._physics: forces and torques computed per drone, per sub-step
@@ -94,22 +103,64 @@ class NaiveLoop:
             self.ids[nth], 4, torqueObj=[0, 0, z_torque], flags=p.LINK_FRAME, physicsClientId=self.cid
         )
 
+    def _ground_effect(self, rpm: np.ndarray, nth: int) -> None:
+        # as BaseAviary._groundEffect: propeller heights from the link states, 4 more forces
+        d = self.drone
+        link_states = p.getLinkStates(
+            self.ids[nth],
+            linkIndices=[0, 1, 2, 3, 4],
+            computeLinkVelocity=1,
+            computeForwardKinematics=1,
+            physicsClientId=self.cid,
+        )
+        heights = np.maximum(np.array([link_states[i][0][2] for i in range(4)]), 1e-3)
+        gain = np.minimum(d.ground_effect_coeff * (d.prop_radius_m / (4 * heights)) ** 2, d.ground_effect_max_gain)
+        extra = np.array(rpm**2) * d.kf_n_per_rpm2 * gain
+        euler = self._state[2][nth]
+        if np.abs(euler[0]) < np.pi / 2 and np.abs(euler[1]) < np.pi / 2:
+            for i in range(4):
+                p.applyExternalForce(
+                    self.ids[nth],
+                    i,
+                    forceObj=[0, 0, extra[i]],
+                    posObj=[0, 0, 0],
+                    flags=p.LINK_FRAME,
+                    physicsClientId=self.cid,
+                )
+
+    def _drag(self, nth: int) -> None:
+        # as BaseAviary._drag: body-frame drag from the world velocity, one force on the base
+        rot = np.array(p.getMatrixFromQuaternion(self._quats[nth])).reshape(3, 3)
+        drag = -self.drag * (rot.T @ self._state[1][nth])
+        p.applyExternalForce(
+            self.ids[nth], -1, forceObj=drag.tolist(), posObj=[0, 0, 0], flags=p.LINK_FRAME, physicsClientId=self.cid
+        )
+
     def step(self, rpm: np.ndarray) -> None:
+        full = self.physics == "pyb_gnd_drag"
         for _ in range(self.substeps):
+            if full:
+                self._state = self.state()
             for i in range(len(self.ids)):
                 self._physics(rpm[i, :], i)
+                if full:
+                    self._ground_effect(rpm[i, :], i)
+                    self._drag(i)
             p.stepSimulation(physicsClientId=self.cid)
+        self._state = self.state()
 
     def state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        pos, euler, vel, rates = [], [], [], []
+        pos, euler, vel, rates, quats = [], [], [], [], []
         for uid in self.ids:
             xyz, q = p.getBasePositionAndOrientation(uid, physicsClientId=self.cid)
             v, w = p.getBaseVelocity(uid, physicsClientId=self.cid)
             pos.append(xyz)
+            quats.append(q)
             euler.append(p.getEulerFromQuaternion(q))
             vel.append(v)
             rot = np.reshape(p.getMatrixFromQuaternion(q), (3, 3))
             rates.append(rot.T @ np.asarray(w))
+        self._quats = quats
         return np.array(pos), np.array(vel), np.array(euler), np.array(rates)
 
     def close(self) -> None:
@@ -124,17 +175,17 @@ def _decoder(drone: DroneModel, origins: np.ndarray, targets: np.ndarray, tick_s
     return dec
 
 
-def run_naive(m: int, ticks: int) -> tuple[float, float]:
+def run_naive(m: int, ticks: int, physics: str) -> tuple[float, float]:
     cfg = SimConfig()
     with World(SimConfig(backend=PhysicsBackend.vectorized), m, 1) as w:  # only for the seeded missions
         origins, targets = w.origins_m, w.targets_m
     drone = load_drone_model()
-    loop = NaiveLoop(drone, origins, cfg.substeps, cfg.physics_hz)
+    loop = NaiveLoop(drone, origins, cfg.substeps, cfg.physics_hz, physics)
     dec = _decoder(drone, origins, targets, cfg.tick_s)
     try:
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(ticks):
-            pos, vel, euler, rates = loop.state()
+            pos, vel, euler, rates = loop._state
             loop.step(dec.act(pos, vel, euler, rates))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
@@ -207,9 +258,10 @@ def main() -> None:
     results: dict[str, dict[str, float]] = {}
     for m in args.m:
         ticks = max(20, args.ticks * 30 // max(m, 30))  # keep the naive loop at M = 100 bounded
-        runs: dict[str, list[tuple[float, float]]] = {"naive": [], "pybullet": [], "vectorized": []}
-        for _ in range(args.repeats):  # interleaved so machine load hits all three alike
-            runs["naive"].append(run_naive(m, ticks))
+        runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("naive", "naive_pyb", "pybullet", "vectorized")}
+        for _ in range(args.repeats):  # interleaved so machine load hits all of them alike
+            runs["naive"].append(run_naive(m, ticks, "pyb_gnd_drag"))
+            runs["naive_pyb"].append(run_naive(m, ticks, "pyb"))
             runs["pybullet"].append(run_world("pybullet", m, ticks))
             runs["vectorized"].append(run_world("vectorized", m, ticks))
         row: dict[str, float] = {"ticks": ticks}
@@ -217,9 +269,11 @@ def main() -> None:
             x = {k: float(np.median([r[col] for r in v])) for k, v in runs.items()}
             row |= {
                 f"naive_x_realtime_{clock}": round(x["naive"], 2),
+                f"naive_pyb_x_realtime_{clock}": round(x["naive_pyb"], 2),
                 f"pybullet_x_realtime_{clock}": round(x["pybullet"], 2),
                 f"vectorized_x_realtime_{clock}": round(x["vectorized"], 2),
                 f"pybullet_over_naive_{clock}": round(x["pybullet"] / x["naive"], 2),
+                f"pybullet_over_naive_pyb_{clock}": round(x["pybullet"] / x["naive_pyb"], 2),
                 f"vectorized_over_naive_{clock}": round(x["vectorized"] / x["naive"], 2),
                 f"vectorized_over_pybullet_{clock}": round(x["vectorized"] / x["pybullet"], 2),
             }

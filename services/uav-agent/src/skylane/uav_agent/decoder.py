@@ -165,7 +165,8 @@ class MotionDecoder:
         self.latched = np.zeros(n, dtype=bool)
         self._v_ref = np.zeros((n, 3))
         self._int_z = np.zeros(n)
-        self._primed = np.zeros(n, dtype=bool)
+        self._warm = False
+        self._all_latched = False
 
     # -- directives ------------------------------------------------------------------------
     def set_directive(self, i: int, directive: SemanticDirective, position_m, target_m) -> None:
@@ -235,18 +236,23 @@ class MotionDecoder:
         vel = np.asarray(velocities_mps, dtype=float).reshape(self.n, 3)
         euler = np.asarray(euler_rad, dtype=float).reshape(self.n, 3)
         rates = np.asarray(angular_velocity_radps, dtype=float).reshape(self.n, 3)
-        fresh = ~self.latched
-        if fresh.any():
+        if not self._all_latched:
+            fresh = ~self.latched
             self.goal_m[fresh] = pos[fresh]
             self.alt_ref_m[fresh] = np.clip(pos[fresh, 2], *self.band)
             self.speed_mps[fresh] = self.gains.hold_speed_mps
-            self.latched |= fresh
+            self.latched[:] = True
+            self._all_latched = True
         # Readings are noisy (GNSS-like); blend them into model-propagated estimates (complementary filters).
-        g, t, primed = self.gains, self.tick_s, self._primed[:, None]
-        v_pred = np.where(primed, self._vel_est + self._acc_cmd * t, vel)
-        self._vel_est = v_pred + g.velocity_blend * (vel - v_pred) * primed
-        p_pred = np.where(primed, self._pos_est + self._vel_est * t, pos)
-        self._pos_est = p_pred + g.position_blend * (pos - p_pred) * primed
+        g, t = self.gains, self.tick_s
+        if self._warm:
+            v_pred = self._vel_est + self._acc_cmd * t
+            self._vel_est = v_pred + g.velocity_blend * (vel - v_pred)
+            p_pred = self._pos_est + self._vel_est * t
+            self._pos_est = p_pred + g.position_blend * (pos - p_pred)
+        else:
+            self._vel_est, self._pos_est, self._v_ref = vel.copy(), pos.copy(), vel.copy()
+            self._warm = True
         v_cmd = self._guidance(self._pos_est)
         force = self._force_demand(self._vel_est, v_cmd)
         collective, torque = self._attitude(force, euler, rates)
@@ -284,14 +290,13 @@ class MotionDecoder:
     def _force_demand(self, vel: np.ndarray, v_cmd: np.ndarray) -> np.ndarray:
         g, t = self.gains, self.tick_s
         d = self.drone
-        prev = np.where(self._primed[:, None], self._v_ref, vel)
+        prev = self._v_ref
         step = v_cmd - prev
         n_xy = np.hypot(step[:, 0], step[:, 1])
         step[:, :2] *= np.minimum(1.0, (g.slew_xy_mps2 * t) / np.maximum(n_xy, 1e-9))[:, None]
         step[:, 2] = _clip(step[:, 2], -g.slew_z_mps2 * t, g.slew_z_mps2 * t)
         v_ref = prev + step
         self._v_ref = v_ref
-        self._primed[:] = True
         err = v_ref - vel
         self._int_z = _clip(self._int_z + (g.vel_int_z_per_s2 * t) * err[:, 2], -g.int_limit_mps2, g.int_limit_mps2)
         acc = step * (g.accel_feedforward / t) + err * self._vel_gain
