@@ -314,3 +314,26 @@ def test_default_scenario_loads_the_committed_checkpoint():
         )
     )
     assert len(out.actions) == 2
+
+
+def test_per_uav_ddqn_parameters_learn_separately():
+    cfg = DdqnConfig(
+        obs_dim=tele_state_dim(N_BS),
+        n_actions=n_tele_actions(N_BS),
+        learning_starts=4,
+        batch_size=2,
+        train_frequency=1,
+        seed=0,
+    )
+    pool = DdqnPool(cfg, shared=False)
+    pool.set_train(True)
+    host = make_host(ddqn=pool)
+    host.assign(assignment(scenario(tele_selector=TeleSelector.ddqn, ddqn_train=True, ddqn_shared=False)))
+    for k in range(6):
+        rew = None if k == 0 else [0.0, 2.0, 0.0, 0.0]
+        host.act(batch([observation(0, k, reward=rew, llm=k == 0), observation(1, k, reward=rew, llm=k == 0)]))
+    a, b = pool.learner(0), pool.learner(1)
+    assert a is not b and a.replay.size == b.replay.size == 5
+    assert a.grad_steps > 0 and b.grad_steps > 0
+    x = a.replay.obs[:1]
+    assert not np.allclose(a.q_values(x), b.q_values(x))  # own init seeds, own updates
