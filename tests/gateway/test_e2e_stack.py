@@ -29,9 +29,14 @@ def test_episode_through_the_real_stack(tmp_path: Path):
     }
     url = f"http://127.0.0.1:{port}"
     with Launcher(router_endpoint=f"tcp/127.0.0.1:{free_port()}", log_dir=tmp_path / "logs", env=env):
-        health = httpx.get(f"{url}/health", timeout=10).json()
-        services = {s["service"] for s in health["services"] if s["health"]}
-        assert {"sim", "channel", "uav-agent", "haps-meta", "memory-store", "gateway"} <= services, health
+        want = {"sim", "channel", "uav-agent", "haps-meta", "memory-store", "gateway"}
+        deadline = time.monotonic() + 20  # the gateway's session may still be joining the others
+        while True:
+            health = httpx.get(f"{url}/health", timeout=10).json()
+            if want <= {s["service"] for s in health["services"] if s["health"]}:
+                break
+            assert time.monotonic() < deadline, health
+            time.sleep(0.5)
         r = httpx.post(
             f"{url}/episodes",
             json={
