@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skylane.schemas import NoFlyZone, SimConfig, WorldState
+from skylane.schemas import NoFlyZone, SimConfig, UavObservation, WorldState
 from skylane.sim.missions import spawn_boxes
 from skylane.sim.world import World
 
@@ -174,6 +174,10 @@ def test_observations_are_seeded_noisy_and_see_neighbours_in_range(backend: str)
         assert a.neighbours[0].ids.tolist() == [1]
         assert a.neighbours[1].ids.tolist() == [0]  # 70 m to UAV 2: out of range
         np.testing.assert_allclose(a.neighbours[0].rel_position_m[0], a.position_m[1] - a.position_m[0])
+        msg = UavObservation(
+            episode_id="ep", tick=0, target_m=(900.0, 500.0, 200.0), serving_node=None, **a.message_fields(0)
+        )
+        assert msg.neighbours[0].uav_id == 1 and msg.position_m == tuple(a.position_m[0])
         big = [w.observe(np.random.default_rng(k)).position_m - w.origins_m for k in range(200)]
         assert np.std(big) == pytest.approx(w.config.position_noise_std_m, rel=0.1)
 

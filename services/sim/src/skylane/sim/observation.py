@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skylane.schemas import SimConfig
+from skylane.schemas import Neighbour, SimConfig
 
 from .safety import pairwise_distances
 from .state import KinematicState
@@ -40,6 +40,24 @@ class Observations:
     angular_velocity_radps: np.ndarray
     rpm: np.ndarray
     neighbours: list[NeighbourSet]
+
+    def message_fields(self, i: int) -> dict:
+        """UAV i's kinematic fields of a ``UavObservation`` (the caller adds episode, tick, target, telecom)."""
+        nb = self.neighbours[i]
+        return {
+            "uav_id": i,
+            "position_m": tuple(self.position_m[i].tolist()),
+            "velocity_mps": tuple(self.velocity_mps[i].tolist()),
+            "euler_rad": tuple(self.euler_rad[i].tolist()),
+            "angular_velocity_radps": tuple(self.angular_velocity_radps[i].tolist()),
+            "rpm": tuple(self.rpm[i].tolist()),
+            "neighbours": [
+                Neighbour(uav_id=int(j), rel_position_m=tuple(rp), rel_velocity_mps=tuple(rv))
+                for j, rp, rv in zip(
+                    nb.ids.tolist(), nb.rel_position_m.tolist(), nb.rel_velocity_mps.tolist(), strict=True
+                )
+            ],
+        }
 
 
 def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) -> Observations:
