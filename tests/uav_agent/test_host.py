@@ -337,3 +337,35 @@ def test_per_uav_ddqn_parameters_learn_separately():
     assert a.grad_steps > 0 and b.grad_steps > 0
     x = a.replay.obs[:1]
     assert not np.allclose(a.q_values(x), b.q_values(x))  # own init seeds, own updates
+
+
+def test_two_hosts_fed_the_same_batches_answer_identically():
+    from skylane.schemas import scenarios
+
+    sc = scenarios.load("default")  # ddqn selector with the committed checkpoint, eval mode
+    hints = [TeleHints(best_sinr_db_per_bs=[2.0, 9.0, 1.0, 0.0], node_loads=[2, 0, 0, 0, 0])] * 2
+    replies = []
+    for _ in range(2):
+        host = make_host(decoder_factory=None)  # the real motion decoder
+        host.assign(assignment(sc, uavs=(0, 1)))
+        seq = []
+        for k in range(25):
+            rew = None if k == 0 else [0.1, 3.0, -100.0 if k == 7 else 0.0, 0.0]
+            out = host.act(
+                batch(
+                    [observation(0, k, reward=rew, llm=k % 20 == 0), observation(1, k, reward=rew, llm=k % 20 == 0)],
+                    hints,
+                )
+            )
+            seq.append(
+                out.model_dump(
+                    exclude={
+                        "decision_latency_s": True,
+                        "actions": {"__all__": {"decision_latency_s"}},
+                        "reflections": True,
+                    }
+                )
+            )
+            seq.append([r.note for r in out.reflections])
+        replies.append(seq)
+    assert replies[0] == replies[1]
