@@ -71,9 +71,9 @@ class VectorizedBackend:
         self.vel[ids] = 0.0
         self.omega[ids] = 0.0
 
-    def ground_contacts(self) -> np.ndarray:
-        """(M,) bool of contacts the engine itself detected; this backend has none (the world checks)."""
-        return np.zeros(self.pos.shape[0], dtype=bool)
+    def ground_contacts(self) -> None:
+        """Contacts the engine itself detected: none here (the world's analytic check finds them)."""
+        return None
 
     def close(self) -> None:
         pass

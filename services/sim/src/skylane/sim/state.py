@@ -25,6 +25,12 @@ class KinematicState:
     active: np.ndarray
 
 
+_NO_IDS = np.zeros(0, dtype=np.int64)
+_NO_IDS.flags.writeable = False
+_NO_PAIRS = np.zeros((0, 2), dtype=np.int64)
+_NO_PAIRS.flags.writeable = False
+
+
 @dataclass
 class StepEvents:
     """What happened during one decision tick (checked on the state at the end of the tick).
@@ -50,17 +56,15 @@ class StepEvents:
 
     @classmethod
     def empty(cls, n_uavs: int, tick: int = 0) -> StepEvents:
-        ids = np.zeros(0, dtype=np.int64)
-        pairs = np.zeros((0, 2), dtype=np.int64)
         return cls(
             tick=tick,
-            collisions=pairs,
-            contacts=pairs.copy(),
-            no_fly_entries=ids,
-            out_of_airspace=ids.copy(),
-            ground_contacts=ids.copy(),
-            completed=ids.copy(),
-            deactivated=ids.copy(),
+            collisions=_NO_PAIRS,
+            contacts=_NO_PAIRS,
+            no_fly_entries=_NO_IDS,
+            out_of_airspace=_NO_IDS,
+            ground_contacts=_NO_IDS,
+            completed=_NO_IDS,
+            deactivated=_NO_IDS,
             min_separation_m=np.full(n_uavs, np.inf),
             clipped_per_uav=np.zeros(n_uavs, dtype=np.int64),
         )

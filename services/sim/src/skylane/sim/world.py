@@ -99,7 +99,7 @@ class World:
         return events
 
     def _check(self, clipped_per_uav: np.ndarray) -> StepEvents:
-        pos, _, quat, _ = self.backend.read_state()
+        pos, quat = self.backend.pos, self.backend.quat  # read-only here: no copies
         active = self.active
         flags, min_sep, pairs = tick_checks(
             pos,
@@ -113,8 +113,16 @@ class World:
             self.config.crash_distance_m,
             self.config.target_radius_m,
         )
-        flags[self.backend.ground_contacts()] |= GROUND
-        flags[~active] = 0
+        engine_ground = self.backend.ground_contacts()
+        if engine_ground is not None:
+            flags[engine_ground] |= GROUND
+        if not flags.any():  # the common tick: nothing happened (pairs need flags only when touching)
+            empty = StepEvents.empty(self.n_uavs, self.tick)
+            empty.collisions = pairs[:, :2]
+            empty.min_separation_m = min_sep
+            empty.clipped_per_uav = clipped_per_uav
+            empty.clip_count = int(clipped_per_uav.sum())
+            return empty
         crashed = (flags & (GROUND | OUTSIDE | CONTACT)) != 0
         completed = ((flags & REACHED) != 0) & ~crashed
         self.completed_mask |= completed
