@@ -51,7 +51,7 @@ from skylane.schemas import (
 )
 from skylane.schemas.agent import TeleHints
 
-from .hosts import HostPool, live_hosts
+from .hosts import HostPool, wait_for_hosts
 from .metrics import EpisodeMetrics
 from .obs_messages import build_observations
 from .rewards import collided_mask, uav_rewards
@@ -190,7 +190,7 @@ class EpisodeRunner:
                 raise RuntimeError(f"haps-meta refused the episode: {ack.detail}")
         targets = [tuple(map(float, t)) for t in self.world.targets_m]
         self.hosts = HostPool(self.bus, self.ep, sc, self.world.drone, targets, self.n_bs)
-        self.hosts.start(live_hosts(self.bus))
+        self.hosts.start(wait_for_hosts(self.bus))
         self.metrics = EpisodeMetrics(sc.n_uavs, sc.sim.tick_s, self.info.haps_capacity_bps)
         self.metrics.events = self.hosts.events  # one list: host events land in the metrics
         self.pub_world = self.bus.publisher(keys.world(self.ep)) if self.publish_world else None

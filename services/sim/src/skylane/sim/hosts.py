@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass, field
 
 from skylane.bus import Bus, BusError
@@ -17,6 +18,17 @@ HOST_SERVICE = "uav-agent"
 def live_hosts(bus: Bus, timeout_s: float = 1.0) -> list[str]:
     """Instance ids of the uav-agent hosts whose liveliness tokens are visible now."""
     return sorted(keys.parse_alive(k)[1] for k in bus.alive(keys.alive_all(HOST_SERVICE), timeout_s))
+
+
+def wait_for_hosts(bus: Bus, wait_s: float = 10.0) -> list[str]:
+    """Live hosts, waiting up to ``wait_s`` for the first one: a session that has just joined may not
+    have heard of the others' tokens yet."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        hosts = live_hosts(bus, 0.5)
+        if hosts or time.monotonic() > deadline:
+            return hosts
+        time.sleep(0.1)
 
 
 def split_evenly(uav_ids: list[int], hosts: list[str]) -> dict[str, list[int]]:
