@@ -108,3 +108,25 @@ def test_lane_offsets_accumulate_and_are_bounded_and_altitudes_stay_in_band() ->
     wp = SemanticDirective(maneuver=Maneuver.waypoint, waypoint_m=(500.0, 500.0, 20.0))
     dec.set_directive(0, wp, p, t)
     assert dec.goal_m[0, 2] == 100.0
+
+
+def test_recovers_from_an_initial_yaw_and_rate_disturbance() -> None:
+    from skylane.schemas import SimConfig
+    from skylane.sim.world import World
+
+    origin = np.array([[300.0, 500.0, 150.0]])
+    with World(SimConfig(backend="vectorized", no_fly_zones=[]), 1, 0) as w:
+        w.reset(0, origin, np.array([[900.0, 500.0, 200.0]]))
+        w.backend.quat[0] = [0.0, 0.0, math.sin(0.3), math.cos(0.3)]  # yaw 0.6 rad
+        w.backend.omega[0] = [0.4, -0.3, 0.2]
+        dec = MotionDecoder(w.drone, 1, w.config.tick_s)
+        dec.set_directive(0, SemanticDirective(maneuver=Maneuver.hold), origin[0], origin[0])
+        tilt = []
+        for _ in range(300):
+            s = w.state()
+            w.step(dec.act(s.positions_m, s.velocities_mps, s.euler_rad, s.angular_velocity_radps))
+            tilt.append(np.degrees(np.abs(w.state().euler_rad[0, :2])).max())
+        s = w.state()
+    assert max(tilt) < 15.0
+    assert abs(s.euler_rad[0, 2]) < 0.01 and np.abs(s.angular_velocity_radps).max() < 0.01
+    assert np.linalg.norm(s.positions_m[0] - origin[0]) < 0.3

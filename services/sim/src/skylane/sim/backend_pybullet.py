@@ -15,6 +15,7 @@ otherwise costs a narrow-phase test per drone per sub-step: 43 vs 16 µs per ste
 from __future__ import annotations
 
 import tempfile
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,8 @@ class PyBulletBackend:
         self._urdf = Path(self._dir.name) / f"{drone.name}.urdf"
         self._urdf.write_text(urdf_text(drone))
         self.cid = p.connect(p.DIRECT)
+        # A World the caller forgets to close() must not leak its physics server.
+        self._finalizer = weakref.finalize(self, _disconnect, self.cid)
         self.uids: list[int] = []
         self.plane = -1
         self.pos = self.vel = self.omega = np.zeros((0, 3))
@@ -152,10 +155,13 @@ class PyBulletBackend:
         return out
 
     def close(self) -> None:
-        if self.cid >= 0:
-            try:
-                p.disconnect(physicsClientId=self.cid)
-            except p.error:
-                pass
-            self.cid = -1
+        self._finalizer()
+        self.cid = -1
         self._dir.cleanup()
+
+
+def _disconnect(cid: int) -> None:
+    try:
+        p.disconnect(physicsClientId=cid)
+    except p.error:
+        pass

@@ -9,7 +9,8 @@ A cascade, vectorized over the n UAVs a host flies (all arrays are (n, …)):
    altitude reference is clipped into the altitude band;
 2. velocity loop — a slew-limited velocity reference, P on velocity error (+ I on the vertical axis),
    model feed-forward of gravity and drag → a world force demand, tilt-limited to ``max_tilt_rad``;
-3. attitude loop — desired roll/pitch from the force direction (yaw held at 0: the corridor heading),
+3. attitude loop — desired roll/pitch from the force direction in the yaw frame (yaw held at 0: the
+   corridor heading),
    a per-axis controller designed *in discrete time* for the zero-order hold the 20 Hz decision step
    imposes (pole placement on the exact ZOH double integrator), plus gyroscopic compensation;
 4. mixer — the inverse of the paper's X-configuration equations with saturation priorities: roll/pitch
@@ -314,8 +315,11 @@ class MotionDecoder:
         return force
 
     def _attitude(self, force: np.ndarray, euler: np.ndarray, rates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # Yaw is held at 0, so the yaw frame is the world frame and roll/pitch follow from the force.
-        fx, fy, fz = force[:, 0], force[:, 1], force[:, 2]
+        # Roll/pitch set-points from the force expressed in the yaw frame (yaw itself is held at 0).
+        cy, sy = np.cos(euler[:, 2]), np.sin(euler[:, 2])
+        fx = cy * force[:, 0] + sy * force[:, 1]
+        fy = cy * force[:, 1] - sy * force[:, 0]
+        fz = force[:, 2]
         err = euler.copy()
         err[:, 0] -= np.arctan2(-fy, np.hypot(fx, fz))
         err[:, 1] -= np.arctan2(fx, fz)
@@ -327,9 +331,9 @@ class MotionDecoder:
         torque[:, 0] += rates[:, 1] * jw[:, 2] - rates[:, 2] * jw[:, 1]
         torque[:, 1] += rates[:, 2] * jw[:, 0] - rates[:, 0] * jw[:, 2]
         torque[:, 2] += rates[:, 0] * jw[:, 1] - rates[:, 1] * jw[:, 0]
-        cr = np.cos(euler[:, 0])
-        # force · body z (yaw-frame body z = (cos r sin p, −sin r, cos r cos p); yaw ≈ 0 by construction)
-        along_z = cr * (fx * np.sin(euler[:, 1]) + fz * np.cos(euler[:, 1])) - fy * np.sin(euler[:, 0])
+        cr, sr = np.cos(euler[:, 0]), np.sin(euler[:, 0])
+        # collective = force · body z, body z in the yaw frame = (cos r sin p, −sin r, cos r cos p)
+        along_z = cr * (fx * np.sin(euler[:, 1]) + fz * np.cos(euler[:, 1])) - fy * sr
         return np.maximum(along_z, 4.0 * self._f_min), torque
 
     def _mix(self, collective: np.ndarray, torque: np.ndarray) -> np.ndarray:
