@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -10,17 +9,11 @@ from pathlib import Path
 import pytest
 
 from skylane.bus import Bus, BusMode, BusSettings
-from skylane.schemas import ScenarioConfig
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from gw_helpers import free_port
 from sim_double import SimDouble
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture
@@ -53,7 +46,3 @@ def sim(sim_bus: Bus) -> Iterator[SimDouble]:
 def client_bus(peer_settings: BusSettings) -> Iterator[Bus]:
     with Bus(peer_settings, name="test-client") as bus:
         yield bus
-
-
-def small_scenario(n_uavs: int = 4, duration_s: float = 3.0, seed: int = 3) -> ScenarioConfig:
-    return ScenarioConfig(name="small", n_uavs=n_uavs, duration_s=duration_s, seed=seed)

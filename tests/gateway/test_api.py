@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
-from conftest import free_port
 from fastapi.testclient import TestClient
+from gw_helpers import free_port
 
 from skylane.gateway.api import create_app
 from skylane.gateway.episodes import EpisodeManager

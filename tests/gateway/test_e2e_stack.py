@@ -8,7 +8,7 @@ from pathlib import Path
 import httpx
 import pytest
 import rerun as rr
-from conftest import free_port
+from gw_helpers import free_port
 
 from skylane.launcher import Launcher
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-from conftest import free_port, small_scenario
+from gw_helpers import free_port, small_scenario
 from sim_double import SWITCH_TICKS
 
 from skylane.bus import Bus

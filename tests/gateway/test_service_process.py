@@ -13,7 +13,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from conftest import free_port
+from gw_helpers import free_port
 
 from skylane.schemas import HealthQuery, HealthReport, keys
 

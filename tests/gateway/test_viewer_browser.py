@@ -14,8 +14,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from browser import chromium, screenshot_when
-from conftest import free_port
+from gw_browser import chromium, screenshot_when
+from gw_helpers import free_port
 from PIL import Image
 from test_service_process import TOKEN, spawn_gateway, stop, wait_live
 
