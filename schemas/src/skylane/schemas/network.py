@@ -85,6 +85,10 @@ class NetworkState(TickMessage):
     best_sinr_db_per_bs: list[list[float]] | None = Field(
         default=None, description="(M, B) best-sector SINR per BS, for agents that choose a handover target."
     )
+    haps_sinr_db: list[float] | None = Field(
+        default=None,
+        description="(M,) SNR each UAV's HAPS link has now (on the HAPS) or would have as its next user, dB.",
+    )
 
 
 class ChannelReset(TickMessage):

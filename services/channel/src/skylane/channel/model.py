@@ -369,8 +369,16 @@ class ChannelModel:
             best_sinr_db_per_bs=lk.sinr_bs_db,
             haps_distance_m=lk.d_haps_m,
             denials=list(self._denials),
+            haps_sinr_db=10.0 * np.log10(lk.haps_snr_per_hz / self._haps_join_bandwidth_hz(int(loads[self.haps]))),
         )
         return self.latest
+
+    def _haps_join_bandwidth_hz(self, n_haps: int) -> np.ndarray | float:
+        """Bandwidth a UAV would get on the HAPS: its current share if on it, else as the next user."""
+        on_h = self.serving == self.haps
+        now = self._haps_fraction(max(n_haps, 1)) * self.config.haps_bandwidth_hz
+        joined = self._haps_fraction(n_haps + 1) * self.config.haps_bandwidth_hz
+        return np.where(on_h, now, joined)
 
     def to_message(self, episode_id: str, tick: int) -> NetworkState:
         """The latest state as the bus message."""

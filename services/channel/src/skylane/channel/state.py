@@ -37,6 +37,7 @@ class NetworkArrays:
     best_sinr_db_per_bs: np.ndarray
     haps_distance_m: np.ndarray
     denials: list[tuple[int, int, DenialReason]] = field(default_factory=list)
+    haps_sinr_db: np.ndarray | None = None  # (M,) SNR of each UAV's HAPS link if it were on the HAPS now
 
     @property
     def node_ids(self) -> np.ndarray:
@@ -76,6 +77,7 @@ class NetworkArrays:
             over_quota=self.over_quota,
             serving_sector=[x if x >= 0 else None for x in sec],
             best_sinr_db_per_bs=self.best_sinr_db_per_bs.tolist(),
+            haps_sinr_db=self.haps_sinr_db.tolist() if self.haps_sinr_db is not None else None,
         )
 
     def meta_observation(
@@ -103,4 +105,6 @@ class NetworkArrays:
             bs_loads=self.loads[:-1].tolist(),
             quota_per_node=quota_per_node,
             n_uavs=int(self.serving.size),
+            sum_weighted_rate_bps=float(self.weighted_rate_bps.sum()),
+            handover_count_total=int(self.handover_count.sum()),
         )
