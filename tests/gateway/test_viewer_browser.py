@@ -73,3 +73,45 @@ def test_live_viewer_shows_the_episode(router_endpoint, client_bus, sim, tmp_pat
     finally:
         if proc.poll() is None:
             stop(proc)
+
+
+@pytest.mark.slow
+def test_live_viewer_on_the_real_stack(tmp_path):
+    """The same through the launcher's real services (PyBullet, 3GPP channel, agents): the docs screenshot."""
+    if chromium() is None:
+        pytest.fail("chromium is needed for this test: apt-get install -y chromium (scripts/ci-system-deps.sh)")
+    from skylane.launcher import Launcher
+
+    port, web, grpc = free_port(), free_port(), free_port()
+    env = {
+        "SKYLANE_GATEWAY_PORT": str(port),
+        "SKYLANE_GATEWAY_AUTH_TOKEN": TOKEN,
+        "SKYLANE_GATEWAY_RUNS_DIR": str(tmp_path / "runs"),
+        "SKYLANE_GATEWAY_REGISTRY_PATH": str(tmp_path / "registry.sqlite3"),
+        "SKYLANE_GATEWAY_RERUN_GRPC_PORT": str(grpc),
+        "SKYLANE_GATEWAY_RERUN_WEB_PORT": str(web),
+        "SKYLANE_GATEWAY_SIM_TIMEOUT_S": "10",
+    }
+    url = f"http://127.0.0.1:{port}"
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    with Launcher(router_endpoint=f"tcp/127.0.0.1:{free_port()}", log_dir=tmp_path / "logs", env=env):
+        r = httpx.post(
+            f"{url}/episodes",
+            json={
+                "scenario": "default",
+                "overrides": {"duration_s": 120, "mode": "realtime", "agents": {"tele_selector": "greedy"}},
+                "episode_id": "real",
+            },
+            headers=auth,
+            timeout=30,
+        )
+        assert r.status_code == 201, r.text
+        time.sleep(8.0)  # let the fleet fly a little
+        link = httpx.get(f"{url}/episodes/real/viewer").json()
+        assert link["live"], link
+        png, ok = screenshot_when(link["viewer_url"], shows_scene, timeout_s=90)
+        (tmp_path / "viewer.png").write_bytes(png)
+        assert ok, f"the viewer never showed the scene; last screenshot: {tmp_path / 'viewer.png'}"
+        if os.environ.get("SKYLANE_UPDATE_SCREENSHOT") == "1":
+            shutil.copy(tmp_path / "viewer.png", DOCS_SHOT)
+        httpx.post(f"{url}/episodes/real/stop", headers=auth, timeout=10)
