@@ -28,7 +28,7 @@ def test_missions_are_seeded_in_the_corridor_and_separated(backend: str) -> None
         for pts, box in ((w.origins_m, origin_box), (w.targets_m, target_box)):
             assert pts.shape == (30, 3)
             assert np.all(pts >= box.lo) and np.all(pts <= box.hi)
-            assert np.all((pts[:, 2] >= 100) & (pts[:, 2] <= 300))
+            assert np.all((pts[:, 2] >= 107.5) & (pts[:, 2] <= 292.5))  # band inset by half a pitch
             d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(30) * 1e9
             assert d.min() > cfg.d_safe_m
         first = w.origins_m.copy(), w.targets_m.copy()

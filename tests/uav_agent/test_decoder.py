@@ -102,12 +102,12 @@ def test_lane_offsets_accumulate_and_are_bounded_and_altitudes_stay_in_band() ->
         dec.set_directive(0, SemanticDirective(maneuver=Maneuver.lane_change_right, lane_offset_m=20), p, t)
     assert dec.lane_offset_m[0] == -dec.gains.max_lane_offset_m
     dec.set_directive(0, SemanticDirective(maneuver=Maneuver.climb, altitude_change_m=50), (100, 500, 280), t)
-    assert dec.alt_ref_m[0] == 300.0
+    assert dec.alt_ref_m[0] == 295.0  # band top less the 5 m margin
     dec.set_directive(0, SemanticDirective(maneuver=Maneuver.descend, altitude_change_m=0), p, t)
-    assert dec.alt_ref_m[0] == 100.0
+    assert dec.alt_ref_m[0] == 105.0
     wp = SemanticDirective(maneuver=Maneuver.waypoint, waypoint_m=(500.0, 500.0, 20.0))
     dec.set_directive(0, wp, p, t)
-    assert dec.goal_m[0, 2] == 100.0
+    assert dec.goal_m[0, 2] == 105.0
 
 
 def test_recovers_from_an_initial_yaw_and_rate_disturbance() -> None:

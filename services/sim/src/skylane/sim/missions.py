@@ -27,7 +27,11 @@ def spawn_boxes(config: SimConfig) -> tuple[Box, Box]:
     x_len, y_len, _ = config.airspace_m
     y_c = y_len / 2.0
     half_w = config.corridor_width_m / 2.0
-    z_lo, z_hi = config.altitude_band_m
+    # Half a pitch inside the band, so a slot jittered to the band's edge is not at the airspace ceiling.
+    inset = config.spawn_spacing_m / 2.0
+    z_lo, z_hi = config.altitude_band_m[0] + inset, config.altitude_band_m[1] - inset
+    if z_hi < z_lo:
+        z_lo = z_hi = sum(config.altitude_band_m) / 2.0
     m, d = config.spawn_margin_m, config.spawn_depth_m
     origin = Box(np.array([m, y_c - half_w, z_lo]), np.array([m + d, y_c + half_w, z_hi]))
     target = Box(np.array([x_len - m - d, y_c - half_w, z_lo]), np.array([x_len - m, y_c + half_w, z_hi]))

@@ -78,6 +78,8 @@ class DecoderGains:
     """Final approach: the lane offset fades and the altitude glides to the goal within this distance."""
     max_lane_offset_m: float = 60.0
     """Accumulated lane offsets are clipped to ± this."""
+    band_margin_m: float = 5.0
+    """Altitude references stay this far inside the altitude band (its top may be the airspace ceiling)."""
     position_blend: float = 0.08
     """Complementary filter: share of the measured position mixed into the velocity-predicted one each tick."""
     velocity_blend: float = 0.3
@@ -122,9 +124,10 @@ class MotionDecoder:
         self.drone = drone
         self.n = n_uavs
         self.tick_s = tick_s
-        self.band = (float(lo), float(hi))
         self.gains = gains or DecoderGains()
         g = self.gains
+        margin = min(g.band_margin_m, (hi - lo) / 2.0)
+        self.band = (float(lo) + margin, float(hi) - margin)
         self._inertia = np.asarray(drone.inertia_kgm2, dtype=float)
         self._drag = np.asarray(drone.drag_coeff_n_s_per_m, dtype=float)
         k_rp = _discrete_pd_gains(g.att_omega_n_radps, g.att_zeta, tick_s)
