@@ -193,16 +193,21 @@ def run_naive(m: int, ticks: int, physics: str) -> tuple[float, float]:
     return ticks * cfg.tick_s / wall, ticks * cfg.tick_s / cpu
 
 
-def run_world(backend: str, m: int, ticks: int) -> tuple[float, float]:
+def run_world(backend: str, m: int, ticks: int, decoder: bool = True) -> tuple[float, float]:
     cfg = SimConfig(backend=PhysicsBackend(backend))
     with World(cfg, m, 1) as w:
         dec = _decoder(w.drone, w.origins_m, w.targets_m, cfg.tick_s)
-        s = w.state()
-        w.step(dec.act(s.positions_m, s.velocities_mps, s.euler_rad, s.angular_velocity_radps))  # JIT warm-up
+        hover = np.full((m, 4), w.hover_rpm)
+
+        def tick() -> None:
+            s = w.state()
+            rpm = dec.act(s.positions_m, s.velocities_mps, s.euler_rad, s.angular_velocity_radps) if decoder else hover
+            w.step(rpm)
+
+        tick()  # JIT warm-up
         t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(ticks):
-            s = w.state()
-            w.step(dec.act(s.positions_m, s.velocities_mps, s.euler_rad, s.angular_velocity_radps))
+            tick()
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         left = int((~w.active).sum())
         if left:
@@ -248,6 +253,23 @@ def force_rate_sweep(ticks: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def plane_cost(steps: int = 2400, m: int = 30) -> dict[str, float]:
+    """CPU µs per 240 Hz stepSimulation with M drones at altitude: plane pairs filtered (as the backend does)
+    vs an always-colliding infinite plane."""
+    out = {}
+    for label, filtered in (("plane_filtered_us", True), ("plane_always_us", False)):
+        with World(SimConfig(pybullet_force_hz=240), m, 1) as w:
+            cid = w.backend.cid
+            if not filtered:
+                for uid in w.backend.uids:
+                    p.setCollisionFilterGroupMask(uid, -1, 1, 3, physicsClientId=cid)
+            c0 = time.process_time()
+            for _ in range(steps):
+                p.stepSimulation(physicsClientId=cid)
+            out[label] = round((time.process_time() - c0) / steps * 1e6, 1)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=200, help="decision ticks per measurement (0.05 s each)")
@@ -258,12 +280,15 @@ def main() -> None:
     results: dict[str, dict[str, float]] = {}
     for m in args.m:
         ticks = max(20, args.ticks * 30 // max(m, 30))  # keep the naive loop at M = 100 bounded
-        runs: dict[str, list[tuple[float, float]]] = {k: [] for k in ("naive", "naive_pyb", "pybullet", "vectorized")}
+        names = ("naive", "naive_pyb", "pybullet", "vectorized", "pybullet_no_decoder", "vectorized_no_decoder")
+        runs: dict[str, list[tuple[float, float]]] = {k: [] for k in names}
         for _ in range(args.repeats):  # interleaved so machine load hits all of them alike
             runs["naive"].append(run_naive(m, ticks, "pyb_gnd_drag"))
             runs["naive_pyb"].append(run_naive(m, ticks, "pyb"))
             runs["pybullet"].append(run_world("pybullet", m, ticks))
             runs["vectorized"].append(run_world("vectorized", m, ticks))
+            runs["pybullet_no_decoder"].append(run_world("pybullet", m, ticks, decoder=False))
+            runs["vectorized_no_decoder"].append(run_world("vectorized", m, ticks, decoder=False))
         row: dict[str, float] = {"ticks": ticks}
         for clock, col in (("wall", 0), ("cpu", 1)):
             x = {k: float(np.median([r[col] for r in v])) for k, v in runs.items()}
@@ -272,6 +297,8 @@ def main() -> None:
                 f"naive_pyb_x_realtime_{clock}": round(x["naive_pyb"], 2),
                 f"pybullet_x_realtime_{clock}": round(x["pybullet"], 2),
                 f"vectorized_x_realtime_{clock}": round(x["vectorized"], 2),
+                f"pybullet_no_decoder_x_realtime_{clock}": round(x["pybullet_no_decoder"], 2),
+                f"vectorized_no_decoder_x_realtime_{clock}": round(x["vectorized_no_decoder"], 2),
                 f"pybullet_over_naive_{clock}": round(x["pybullet"] / x["naive"], 2),
                 f"pybullet_over_naive_pyb_{clock}": round(x["pybullet"] / x["naive_pyb"], 2),
                 f"vectorized_over_naive_{clock}": round(x["vectorized"] / x["naive"], 2),
@@ -292,6 +319,7 @@ def main() -> None:
                 "pybullet_api": p.getAPIVersion(),
                 "results": results,
                 **({"pybullet_force_hz_sweep": force_rate_sweep(args.ticks)} if args.force_sweep else {}),
+                "pybullet_step_cost_m30": plane_cost(),
             },
             indent=1,
         )

@@ -69,9 +69,12 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
     rates = state.angular_velocity_radps + rng.normal(0.0, config.rate_noise_std_radps, (m, 3))
     rpm = np.maximum(state.rpm + rng.normal(0.0, config.rpm_noise_std, (m, 4)), 0.0)
     dist = pairwise_distances(state.positions_m, state.active)
-    in_range = dist < config.perception_radius_m
-    neighbours = []
-    for i in range(m):
-        ids = np.flatnonzero(in_range[i])
-        neighbours.append(NeighbourSet(ids, pos[ids] - pos[i], vel[ids] - vel[i]))
+    rows, cols = np.nonzero(dist < config.perception_radius_m)  # row-major: grouped by observer
+    rel_pos = pos[cols] - pos[rows]
+    rel_vel = vel[cols] - vel[rows]
+    cuts = np.cumsum(np.bincount(rows, minlength=m))[:-1]
+    neighbours = [
+        NeighbourSet(ids, rp, rv)
+        for ids, rp, rv in zip(np.split(cols, cuts), np.split(rel_pos, cuts), np.split(rel_vel, cuts), strict=True)
+    ]
     return Observations(pos, vel, euler, rates, rpm, neighbours)
