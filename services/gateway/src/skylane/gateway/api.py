@@ -84,8 +84,14 @@ def resolve_scenario(body: EpisodeCreate, defaults: dict | None = None) -> Scena
 
 
 def create_app(
-    manager: EpisodeManager, settings: GatewaySettings, health: Callable[[], HealthReport], token: str
+    manager: EpisodeManager,
+    settings: GatewaySettings,
+    health: Callable[[], HealthReport],
+    token: str,
+    alive: Callable[[], list[str]] | None = None,
 ) -> FastAPI:
+    """``alive`` lists the live services' liveliness keys (a :class:`~.liveness.LiveSet`); default: ask the bus."""
+
     def check(creds: HTTPAuthorizationCredentials | None, query_token: str | None = None) -> None:
         given = creds.credentials if creds is not None else query_token
         if not given or not secrets.compare_digest(given.encode(), token.encode()):
@@ -239,7 +245,7 @@ def create_app(
         """The gateway's own health, and every live service's liveliness and health over the bus."""
         bus = manager.bus
         try:
-            alive = bus.alive(keys.alive_all(), timeout_s=1.0)
+            live = alive() if alive is not None else bus.alive(keys.alive_all(), timeout_s=1.0)
             replies = bus.request_all(keys.health_all(), HealthQuery(), HealthReport, 1.5)
         except BusError as exc:
             return {"status": "degraded", "gateway": health().model_dump(mode="json"), "error": str(exc)}
@@ -247,9 +253,10 @@ def create_app(
         for _key, rep in replies:
             if isinstance(rep, HealthReport):
                 reports[keys.alive(rep.service, rep.instance)] = rep.model_dump(mode="json")
+        live = sorted(set(live) | set(reports))  # a service that answers health is alive
         services = [
             {"key": k, "service": keys.parse_alive(k)[0], "instance": keys.parse_alive(k)[1], "health": reports.get(k)}
-            for k in alive
+            for k in live
         ]
         ok = all(s["health"] is not None and s["health"]["status"] == "ok" for s in services)
         return {"status": "ok" if ok else "degraded", "gateway": health().model_dump(mode="json"), "services": services}

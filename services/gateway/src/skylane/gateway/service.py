@@ -18,6 +18,7 @@ from skylane.runtime import Service, run_service
 
 from .api import create_app
 from .episodes import EpisodeManager
+from .liveness import LiveSet
 from .registry import EpisodeRegistry
 from .settings import GatewaySettings
 
@@ -44,7 +45,8 @@ class GatewayService(Service):
         s = self.settings
         self.registry = EpisodeRegistry(s.registry_path)
         self.manager = EpisodeManager(self.bus, self.registry, s)
-        app = create_app(self.manager, s, self.health, self.token)
+        self.live = LiveSet(self.bus).start()
+        app = create_app(self.manager, s, self.health, self.token, alive=self.live.snapshot)
         config = uvicorn.Config(
             app, host=s.host, port=s.port, log_config=None, access_log=False, timeout_graceful_shutdown=1
         )
