@@ -1,7 +1,7 @@
 """Who is alive on the bus, kept current by a liveliness subscriber.
 
 A one-shot liveliness query (``Bus.alive``) through a router intermittently answers with an empty list
-while tokens exist (reproduced: about one call in three right after start); a subscriber with history
+while tokens exist (reproduced just after a service started); a subscriber with history
 sees every join and leave, so the gateway's ``/health`` reads this set instead.
 """
 
