@@ -254,15 +254,14 @@ def force_rate_sweep(ticks: int) -> dict[str, dict[str, float]]:
 
 
 def plane_cost(steps: int = 2400, m: int = 30) -> dict[str, float]:
-    """CPU µs per 240 Hz stepSimulation with M drones at altitude: plane pairs filtered (as the backend does)
-    vs an always-colliding infinite plane."""
+    """CPU µs per 240 Hz stepSimulation with M drones at cruise altitude: without a ground plane (the
+    backend's state up there) and with an infinite plane in the world."""
     out = {}
-    for label, filtered in (("plane_filtered_us", True), ("plane_always_us", False)):
+    for label, with_plane in (("no_plane_us", False), ("with_plane_us", True)):
         with World(SimConfig(pybullet_force_hz=240), m, 1) as w:
             cid = w.backend.cid
-            if not filtered:
-                for uid in w.backend.uids:
-                    p.setCollisionFilterGroupMask(uid, -1, 1, 3, physicsClientId=cid)
+            if with_plane:
+                p.createMultiBody(0.0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid)
             c0 = time.process_time()
             for _ in range(steps):
                 p.stepSimulation(physicsClientId=cid)

@@ -189,7 +189,7 @@ def test_transport_terms_shapes(backend: str) -> None:
         np.testing.assert_allclose(dist, np.linalg.norm(w.origins_m - w.targets_m, axis=1))
 
 
-def test_pybullet_reports_its_own_ground_contact_and_filters_the_plane_at_altitude() -> None:
+def test_pybullet_reports_its_own_ground_contact_and_drops_the_plane_at_altitude() -> None:
     with _placed("pybullet", [[300, 500, 0.5], [500, 500, 150]]) as w:
         backend = w.backend
         rpm = np.full((2, 4), w.drone.rpm_min)
@@ -197,8 +197,11 @@ def test_pybullet_reports_its_own_ground_contact_and_filters_the_plane_at_altitu
         for _ in range(10):  # fall 0.44 m onto the plane, straight through the backend (no world check)
             backend.step(rpm, np.array([True, True]))
         assert backend.ground_contacts().tolist() == [True, False]
-        assert backend._ground_armed.tolist() == [True, False]
+        assert backend.plane >= 0  # the plane exists while a drone is low
         assert backend.read_state()[0][0, 2] == pytest.approx(w.drone.body_half_extents_m[2], abs=0.01)
+        backend.deactivate(np.array([0]))
+        backend.step(rpm, np.array([False, True]))
+        assert backend.plane < 0 and not backend.ground_contacts().any()
 
 
 def test_force_update_rate_must_fit_the_step_sizes() -> None:

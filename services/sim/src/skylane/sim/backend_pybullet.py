@@ -7,9 +7,10 @@ force (collective thrust + drag) and one body-frame torque are applied per drone
 them to the world frame with the body's orientation at that moment and holds them over its internal
 sub-steps (``numSubSteps``), integrating at ``physics_hz``. The state is read back once per tick.
 Drag and ground effect are held over the tick (their change within 50 ms is < 1 % of the thrust at
-15 m/s). Ground contact is PyBullet's own contact detection against a static plane; a drone's
-collision pair with the plane is enabled only while it is below ``GROUND_ARM_M`` (an infinite plane
-otherwise costs a narrow-phase test per drone per sub-step: 43 vs 16 µs per step at M = 30).
+15 m/s). Ground contact is PyBullet's own contact detection against a static plane, which exists
+only while some active drone is below ``GROUND_ARM_M``: an infinite plane overlaps every drone's
+bounding box, so it would cost a narrow-phase test per drone per sub-step at cruise altitude
+(``bench/sim.py``, ``pybullet_step_cost_m30``), and collision filters cannot drop those pairs once made.
 """
 
 from __future__ import annotations
@@ -27,10 +28,9 @@ from .drone import urdf_text
 from .dynamics import RotorModel, quat_to_rot
 
 _ORIGIN = (0.0, 0.0, 0.0)
-#: A drone whose lowest point is below this altitude at the start of a tick collides with the ground
-#: plane; above it the pair is filtered out (no UAV falls 20 m within one 50 ms tick).
+#: The ground plane is in the PyBullet world while any active drone's lowest point is below this
+#: altitude at the start of a tick (no UAV falls 20 m within one 50 ms tick).
 GROUND_ARM_M = 20.0
-_DRONE_GROUP, _PLANE_GROUP = 1, 2
 
 
 class PyBulletBackend:
@@ -65,9 +65,8 @@ class PyBulletBackend:
             deterministicOverlappingPairs=1,
             physicsClientId=cid,
         )
-        plane_shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-        self.plane = p.createMultiBody(0.0, plane_shape, physicsClientId=cid)
-        p.setCollisionFilterGroupMask(self.plane, -1, _PLANE_GROUP, _DRONE_GROUP | _PLANE_GROUP, physicsClientId=cid)
+        self._plane_shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        self.plane = -1
         self.uids = []
         for xyz in np.asarray(origins_m, dtype=float):
             # Without URDF_USE_INERTIA_FROM_FILE PyBullet recomputes inertia from the collision box.
@@ -80,11 +79,10 @@ class PyBulletBackend:
             )
             # Bullet damps every body by default (0.04); the paper's only damping is the drag term.
             p.changeDynamics(uid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
-            p.setCollisionFilterGroupMask(uid, -1, _DRONE_GROUP, _DRONE_GROUP, physicsClientId=cid)
             self.uids.append(uid)
         m = len(self.uids)
         self._active = np.ones(m, dtype=bool)
-        self._ground_armed = np.zeros(m, dtype=bool)
+
         self.pos = np.array(origins_m, dtype=float)
         self.vel = np.zeros((m, 3))
         self.omega = np.zeros((m, 3))
@@ -112,12 +110,13 @@ class PyBulletBackend:
         self._read(idx)
 
     def _arm_ground(self, idx: np.ndarray, rot: np.ndarray) -> None:
-        low = self.pos[idx, 2] - np.abs(rot[:, 2, :]) @ np.asarray(self.model.drone.body_half_extents_m) < GROUND_ARM_M
-        for i in idx[low != self._ground_armed[idx]]:
-            armed = not self._ground_armed[i]
-            mask = _DRONE_GROUP | _PLANE_GROUP if armed else _DRONE_GROUP
-            p.setCollisionFilterGroupMask(self.uids[i], -1, _DRONE_GROUP, mask, physicsClientId=self.cid)
-            self._ground_armed[i] = armed
+        reach = np.abs(rot[:, 2, :]) @ np.asarray(self.model.drone.body_half_extents_m)
+        low = bool(np.any(self.pos[idx, 2] - reach < GROUND_ARM_M))
+        if low and self.plane < 0:
+            self.plane = p.createMultiBody(0.0, self._plane_shape, physicsClientId=self.cid)
+        elif not low and self.plane >= 0:
+            p.removeBody(self.plane, physicsClientId=self.cid)
+            self.plane = -1
 
     def _read(self, idx: np.ndarray) -> None:
         cid = self.cid
@@ -145,6 +144,8 @@ class PyBulletBackend:
     def ground_contacts(self) -> np.ndarray:
         """(M,) bool: bodies PyBullet reports in contact with the ground plane this tick."""
         out = np.zeros(len(self.uids), dtype=bool)
+        if self.plane < 0:
+            return out
         contacts = p.getContactPoints(bodyA=self.plane, physicsClientId=self.cid)
         if contacts:
             index = {uid: i for i, uid in enumerate(self.uids)}
