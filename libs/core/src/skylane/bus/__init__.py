@@ -1,6 +1,7 @@
 """Skylane's bus: the one place that owns Zenoh. See :mod:`skylane.bus.session`."""
 
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
+from .liveliness import LiveSet
 from .session import Bus, Publisher, Querier, decode, encode
 from .settings import DEFAULT_ROUTER_ENDPOINT, BusMode, BusSettings
 from .stats import BusStats
@@ -13,6 +14,7 @@ __all__ = [
     "BusSettings",
     "BusStats",
     "InvalidReply",
+    "LiveSet",
     "NoResponder",
     "Publisher",
     "Querier",

@@ -13,7 +13,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from skylane.bus import DEFAULT_ROUTER_ENDPOINT, Bus, BusSettings
+from skylane.bus import DEFAULT_ROUTER_ENDPOINT, Bus, BusSettings, LiveSet
 from skylane.schemas import HealthQuery, HealthReport, keys
 
 app = typer.Typer(
@@ -96,7 +96,9 @@ def status(
 ) -> None:
     """List live services with their health."""
     with Bus(BusSettings(mode="client", connect=[connect]), name="status") as bus:
-        alive = bus.alive(keys.alive_all())
+        live = LiveSet(bus).start()
+        live.wait_for(lambda ks: False, 0.5)  # let the subscriber's history arrive
+        alive = live.snapshot()
         reports = [
             r
             for _, r in bus.request_all(keys.health_all(), HealthQuery(), HealthReport, 2.0)

@@ -90,7 +90,7 @@ def create_app(
     token: str,
     alive: Callable[[], list[str]] | None = None,
 ) -> FastAPI:
-    """``alive`` lists the live services' liveliness keys (a :class:`~.liveness.LiveSet`); default: ask the bus."""
+    """``alive`` lists the live services' liveliness keys (a :class:`skylane.bus.LiveSet`); default: ask the bus."""
 
     def check(creds: HTTPAuthorizationCredentials | None, query_token: str | None = None) -> None:
         given = creds.credentials if creds is not None else query_token

@@ -13,12 +13,11 @@ import time
 
 import uvicorn
 
-from skylane.bus import Bus
+from skylane.bus import Bus, LiveSet
 from skylane.runtime import Service, run_service
 
 from .api import create_app
 from .episodes import EpisodeManager
-from .liveness import LiveSet
 from .registry import EpisodeRegistry
 from .settings import GatewaySettings
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skylane.bus import Bus, BusError, InvalidReply
+from skylane.bus import Bus, BusError, InvalidReply, LiveSet
 from skylane.schemas import (
     ActionBatch,
     ChannelInfo,
@@ -51,7 +51,7 @@ from skylane.schemas import (
 )
 from skylane.schemas.agent import TeleHints
 
-from .hosts import HostPool, wait_for_hosts
+from .hosts import HostPool, host_live_set
 from .metrics import EpisodeMetrics
 from .obs_messages import build_observations
 from .rewards import collided_mask, uav_rewards
@@ -86,6 +86,7 @@ class EpisodeRunner:
         *,
         on_status: Callable[[EpisodeStatus], None] | None = None,
         publish_world: bool = True,
+        live: LiveSet | None = None,
     ) -> None:
         self.bus = bus
         self.start = start
@@ -93,6 +94,7 @@ class EpisodeRunner:
         self.ep = start.episode_id
         self.on_status = on_status
         self.publish_world = publish_world
+        self.live = live
         self._stop = threading.Event()
         self._stop_reason = ""
         self.state = EpisodeState.queued
@@ -190,7 +192,7 @@ class EpisodeRunner:
                 raise RuntimeError(f"haps-meta refused the episode: {ack.detail}")
         targets = [tuple(map(float, t)) for t in self.world.targets_m]
         self.hosts = HostPool(self.bus, self.ep, sc, self.world.drone, targets, self.n_bs)
-        self.hosts.start(wait_for_hosts(self.bus))
+        self.hosts.start(self.live or host_live_set(self.bus))
         self.metrics = EpisodeMetrics(sc.n_uavs, sc.sim.tick_s, self.info.haps_capacity_bps)
         self.metrics.events = self.hosts.events  # one list: host events land in the metrics
         self.pub_world = self.bus.publisher(keys.world(self.ep)) if self.publish_world else None
@@ -216,6 +218,7 @@ class EpisodeRunner:
         hosts = getattr(self, "hosts", None)
         if hosts is None:
             return
+        hosts.close()
         stop = EpisodeStop(episode_id=self.ep, reason=self._stop_reason or "episode over")
         reqs = [(keys.host(self.ep, h, "end"), stop) for h in hosts.assignment]
         for r in self.bus.request_many(reqs, EpisodeAck, 10.0):

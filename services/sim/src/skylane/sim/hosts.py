@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from dataclasses import dataclass, field
 
-from skylane.bus import Bus, BusError
+from skylane.bus import Bus, BusError, LiveSet
 from skylane.schemas import AgentAssignment, DroneModel, EpisodeAck, ScenarioConfig, keys
 
 log = logging.getLogger("skylane.sim.hosts")
@@ -15,20 +14,13 @@ log = logging.getLogger("skylane.sim.hosts")
 HOST_SERVICE = "uav-agent"
 
 
-def live_hosts(bus: Bus, timeout_s: float = 1.0) -> list[str]:
+def host_ids(live: LiveSet) -> list[str]:
     """Instance ids of the uav-agent hosts whose liveliness tokens are visible now."""
-    return sorted(keys.parse_alive(k)[1] for k in bus.alive(keys.alive_all(HOST_SERVICE), timeout_s))
+    return sorted(keys.parse_alive(k)[1] for k in live.snapshot())
 
 
-def wait_for_hosts(bus: Bus, wait_s: float = 10.0) -> list[str]:
-    """Live hosts, waiting up to ``wait_s`` for the first one: a session that has just joined may not
-    have heard of the others' tokens yet."""
-    deadline = time.monotonic() + wait_s
-    while True:
-        hosts = live_hosts(bus, 0.5)
-        if hosts or time.monotonic() > deadline:
-            return hosts
-        time.sleep(0.1)
+def host_live_set(bus: Bus) -> LiveSet:
+    return LiveSet(bus, keys.alive_all(HOST_SERVICE)).start()
 
 
 def split_evenly(uav_ids: list[int], hosts: list[str]) -> dict[str, list[int]]:
@@ -59,7 +51,10 @@ class HostPool:
     _lost: set[str] = field(default_factory=set)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def start(self, hosts: list[str], timeout_s: float = 30.0) -> None:
+    def start(self, live: LiveSet, timeout_s: float = 30.0, wait_s: float = 10.0) -> None:
+        self.live = live
+        live.wait_for(bool, wait_s)  # a session that has just joined may not have heard of the hosts yet
+        hosts = host_ids(live)
         if not hosts:
             raise RuntimeError("no uav-agent host is alive: start one (skylane up, or python -m skylane.uav_agent)")
         plan = split_evenly(list(range(self.scenario.n_uavs)), hosts)
@@ -67,7 +62,7 @@ class HostPool:
             if uavs:
                 self._assign(host, uavs, tick=0, timeout_s=timeout_s)
         self.assignment = {h: u for h, u in plan.items() if u}
-        self.bus.watch_liveliness(keys.alive_all(HOST_SERVICE), on_leave=self._on_leave, history=False)
+        live.on_leave(self._on_leave)
 
     def _assign(self, host: str, uavs: list[int], tick: int, timeout_s: float) -> None:
         msg = AgentAssignment(
@@ -83,6 +78,11 @@ class HostPool:
         ack = self.bus.request(keys.host(self.episode_id, host, "assign"), msg, EpisodeAck, timeout_s)
         if not ack.accepted:
             raise RuntimeError(f"host {host} refused its UAVs: {ack.detail}")
+
+    def close(self) -> None:
+        live = getattr(self, "live", None)
+        if live is not None:
+            live.remove_on_leave(self._on_leave)
 
     def _on_leave(self, key: str) -> None:
         _svc, host = keys.parse_alive(key)
@@ -104,7 +104,7 @@ class HostPool:
             log.warning("agent host lost", extra={"episode": self.episode_id, "tick": tick, "host": host})
         moved += self.orphans
         self.orphans = []
-        candidates = [h for h in live_hosts(self.bus, 0.5) if h not in hosts_lost]
+        candidates = [h for h in host_ids(self.live) if h not in hosts_lost]
         if not moved:
             return
         if not candidates:

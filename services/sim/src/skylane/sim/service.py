@@ -19,6 +19,7 @@ from skylane.runtime import Service, ServiceSettings, run_service
 from skylane.schemas import EpisodeAck, EpisodeQuery, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop, keys
 
 from .episode import EpisodeResult, EpisodeRunner
+from .hosts import host_live_set
 
 log = logging.getLogger("skylane.sim.service")
 
@@ -45,6 +46,7 @@ class SimService(Service):
         self._lock = threading.Lock()
 
     def on_start(self) -> None:
+        self.hosts_live = host_live_set(self.bus)
         self.bus.queryable(keys.ctl("start"), EpisodeStart, self._start)
         self.bus.queryable(keys.ctl("stop"), EpisodeStop, self._stop)
         self.bus.queryable(keys.ctl("status"), EpisodeQuery, self._status)
@@ -75,7 +77,7 @@ class SimService(Service):
                 )
             if self.settings.runs_dir is not None:
                 req = req.model_copy(update={"runs_dir": str(self.settings.runs_dir)})
-            runner = EpisodeRunner(self.bus, req, publish_world=self.settings.publish_world)
+            runner = EpisodeRunner(self.bus, req, publish_world=self.settings.publish_world, live=self.hosts_live)
             self.runners[req.episode_id] = runner
             t = threading.Thread(target=self._run, args=(runner,), name=f"episode-{req.episode_id}", daemon=True)
             self._threads[req.episode_id] = t
