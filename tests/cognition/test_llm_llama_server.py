@@ -63,7 +63,7 @@ def test_haps_decision_and_reflection(server):
         assert set(dec.uav_ids) <= ({3, 5} if dec.action.value == "offload" else {1})
     note = make_uav_policy(server.config()).reflect(reflection_ctx())
     assert note.kind in (OutcomeKind.valid, OutcomeKind.retried), note.error
-    assert 0 < len(note.value) <= 300
+    assert 0 < len(note.value) <= 200
 
 
 def test_json_schema_response_format_is_refused_by_llama_cpp_and_falls_back(server):

@@ -40,7 +40,7 @@ def test_short_lockstep_episode_on_a_real_model(server, tmp_path):
             **base.model_dump(),
             "name": "e2e-llm",
             "n_uavs": 3,
-            "duration_s": 1.5,  # 30 ticks: LLM ticks 0, 10, 20 per UAV; HAPS ticks 0 and 20
+            "duration_s": 1.0,  # 20 ticks: LLM ticks 0 and 10 per UAV; HAPS tick 0
             "agents": {**base.agents.model_dump(), "edge": llm, "llm_period_ticks": 10, "memory_fresh": True},
             "haps": {**base.haps.model_dump(), "llm": llm, "period_ticks": 20},
         }

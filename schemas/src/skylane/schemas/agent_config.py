@@ -55,7 +55,7 @@ class LlmConfig(Model):
     ollama_api: OllamaApi = OllamaApi.generate
     openai_response_format: OpenAiResponseFormat = OpenAiResponseFormat.json_schema
     rationale_max_chars: int = Field(
-        default=120, ge=0, le=200, description="Bound on free text in the LLM's schema (cut answers are invalid)."
+        default=80, ge=0, le=200, description="Bound on free text in the LLM's schema (cut answers are invalid)."
     )
 
 

@@ -28,7 +28,7 @@ LLM_MANEUVERS = tuple(m.value for m in Maneuver if m is not Maneuver.waypoint)
 SPEEDS_MPS = (0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20)
 ALTITUDE_CHANGES_M = (-30, -20, -10, -5, 0, 5, 10, 20, 30)
 LANE_OFFSETS_M = (0, 5, 10, 15, 20)
-NOTE_MAX_CHARS = 300
+NOTE_MAX_CHARS = 200
 MAX_HAPS_IDS = 8
 
 
@@ -74,7 +74,7 @@ def _obj(props: dict) -> dict:
 
 
 # --- UAV --------------------------------------------------------------------------------------
-def directive_spec(rationale_max_chars: int = 120) -> AnswerSpec[SemanticDirective]:
+def directive_spec(rationale_max_chars: int = 80) -> AnswerSpec[SemanticDirective]:
     schema = _obj(
         {
             "maneuver": {"type": "string", "enum": list(LLM_MANEUVERS)},
@@ -98,7 +98,7 @@ def directive_spec(rationale_max_chars: int = 120) -> AnswerSpec[SemanticDirecti
 
 
 # --- HAPS -------------------------------------------------------------------------------------
-def haps_spec(obs: HapsMetaObservation, rationale_max_chars: int = 120) -> AnswerSpec[HapsDecision]:
+def haps_spec(obs: HapsMetaObservation, rationale_max_chars: int = 80) -> AnswerSpec[HapsDecision]:
     """Idle takes no ids; offload names HAPS users; recall names offloaded UAVs (one branch per action)."""
     users = sorted({u.uav_id for u in obs.haps_users})
     offloaded = sorted(set(obs.offloaded))
