@@ -207,3 +207,17 @@ def test_pybullet_reports_its_own_ground_contact_and_drops_the_plane_at_altitude
 def test_force_update_rate_must_fit_the_step_sizes() -> None:
     with pytest.raises(ValueError, match="pybullet_force_hz"):
         World(SimConfig(pybullet_force_hz=70), 3, 0)
+
+
+def test_explicit_missions_from_the_scenario_are_flown() -> None:
+    from skylane.schemas.sim_config import Mission
+
+    missions = [
+        Mission(origin_m=(100.0, 400.0, 150.0), target_m=(900.0, 400.0, 150.0)),
+        Mission(origin_m=(100.0, 600.0, 200.0), target_m=(900.0, 600.0, 250.0)),
+    ]
+    with World(SimConfig(backend="vectorized", missions=missions), 2, 0) as w:
+        np.testing.assert_array_equal(w.origins_m[1], [100.0, 600.0, 200.0])
+        np.testing.assert_array_equal(w.targets_m[0], [900.0, 400.0, 150.0])
+    with pytest.raises(ValueError, match="one per UAV"):
+        World(SimConfig(backend="vectorized", missions=missions), 3, 0)

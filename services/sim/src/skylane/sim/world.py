@@ -45,8 +45,15 @@ class World:
 
     # -- episode -----------------------------------------------------------------------------
     def reset(self, seed: int, origins_m: np.ndarray | None = None, targets_m: np.ndarray | None = None) -> None:
-        """New episode in place: seeded missions (or the given ones), UAVs hovering at their origins."""
+        """New episode in place: missions given here, else ``sim.missions``, else seeded; UAVs hover at origins."""
         self.seed = seed
+        if (origins_m is None or targets_m is None) and self.config.missions is not None:
+            if len(self.config.missions) != self.n_uavs:
+                raise ValueError(
+                    f"sim.missions has {len(self.config.missions)} entries for {self.n_uavs} UAVs: give one per UAV"
+                )
+            origins_m = [m.origin_m for m in self.config.missions]
+            targets_m = [m.target_m for m in self.config.missions]
         if origins_m is None or targets_m is None:
             origins, targets = generate_missions(self.config, self.n_uavs, np.random.default_rng(seed))
         else:
