@@ -37,6 +37,7 @@ def meta_proc(router: Bus, router_endpoint: str):
         **os.environ,
         "SKYLANE_BUS_CONNECT": json.dumps([router_endpoint]),
         "SKYLANE_INSTANCE": INST,
+        "SKYLANE_HAPS_META_MEMORY": "inprocess",  # this test runs no memory-store
         "SKYLANE_LOG_LEVEL": "WARNING",
     }
     proc = subprocess.Popen(

@@ -44,6 +44,7 @@ def agent_proc(router: Bus, router_endpoint: str):
         **os.environ,
         "SKYLANE_BUS_CONNECT": json.dumps([router_endpoint]),
         "SKYLANE_INSTANCE": HOST,
+        "SKYLANE_UAV_AGENT_MEMORY": "inprocess",  # this test runs no memory-store
         "SKYLANE_LOG_LEVEL": "WARNING",
     }
     proc = subprocess.Popen(

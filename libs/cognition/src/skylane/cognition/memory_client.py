@@ -8,6 +8,7 @@ memory-store runs, ``RequestTimeout``, ``RemoteError`` with the service's reason
 from __future__ import annotations
 
 from collections.abc import Iterator
+from enum import Enum
 
 import numpy as np
 
@@ -23,6 +24,8 @@ from skylane.schemas import (
     MemoryResult,
     keys,
 )
+
+from .memory import InProcessMemory, Memory
 
 #: Records per insert request: bounds one message (~1 KiB per record) while keeping round trips few.
 INSERT_CHUNK = 500
@@ -74,3 +77,16 @@ class BusMemory:
             offset += len(recs)
             if not recs or offset >= reply.count:
                 return
+
+
+class MemoryBackend(str, Enum):
+    """Where an agent's memory pools live."""
+
+    inprocess = "inprocess"  # this process only (fast sweeps; lost when it exits)
+    bus = "bus"  # the memory-store service (durable, shared, accumulates across episodes)
+
+
+def make_memory(bus: Bus, backend: MemoryBackend, timeout_s: float = 5.0) -> Memory:
+    if backend is MemoryBackend.bus:
+        return BusMemory(bus, timeout_s=timeout_s)
+    return InProcessMemory()

@@ -2,7 +2,7 @@
 
 from .config import ConfigError, load_settings
 from .logs import configure_logging
-from .service import VERSION, Service, ServiceSettings, default_instance, run_service
+from .service import VERSION, Service, ServiceSettings, default_instance, episode_scoped, run_service
 
 __all__ = [
     "VERSION",
@@ -11,6 +11,7 @@ __all__ = [
     "ServiceSettings",
     "configure_logging",
     "default_instance",
+    "episode_scoped",
     "load_settings",
     "run_service",
 ]

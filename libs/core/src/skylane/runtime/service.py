@@ -140,6 +140,19 @@ class Service:
 S = TypeVar("S", bound=ServiceSettings)
 
 
+def episode_scoped(fn: Callable):
+    """Wrap ``fn(msg)`` as a queryable handler that refuses a message whose ``episode_id`` is not the
+    episode named in the key it arrived on (a misrouted or forged request)."""
+
+    def handler(msg, key: str):
+        ep = keys.episode_of(key)
+        if ep != msg.episode_id:
+            raise ValueError(f"message for episode {msg.episode_id!r} sent on the key of episode {ep!r}")
+        return fn(msg)
+
+    return handler
+
+
 def _watch_parent(stop: threading.Event) -> None:
     """Stop when the launcher that started us dies (no orphans, even after its kill -9)."""
     want = os.environ.get("SKYLANE_PARENT_PID")
