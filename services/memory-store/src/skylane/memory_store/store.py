@@ -51,8 +51,9 @@ class IndexParams:
     hnsw_ef_search: int = 64
     hnsw_ef_construction: int = 80
     search_threads: int = 1
-    """FAISS OpenMP threads (process-wide). One query at a time gains nothing from more, and OpenMP
-    spin-waiting on a busy 2-core machine made a 10k-record query ~50× slower (0.44 ms → 25 ms)."""
+    """FAISS OpenMP threads. One query at a time gains nothing from more, and OpenMP spin-waiting on a
+    busy 2-core machine made a 10k-record query ~50× slower (0.44 ms → 25 ms). Applied on every call:
+    ``omp_set_num_threads`` only affects the calling thread, and queries arrive on the bus's threads."""
 
 
 class UnknownPool(ValueError):
@@ -70,7 +71,6 @@ class MemoryStore:
         self.params = params or IndexParams()
         if self.path != ":memory:":
             Path(self.path).parent.mkdir(parents=True, exist_ok=True)
-        faiss.omp_set_num_threads(self.params.search_threads)
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
@@ -145,6 +145,7 @@ class MemoryStore:
             except BaseException:
                 db.execute("ROLLBACK")
                 raise
+            faiss.omp_set_num_threads(self.params.search_threads)
             idx.add(vecs)
             self._index[pool], self._dim[pool] = idx, dim
             return idx.ntotal
@@ -169,6 +170,7 @@ class MemoryStore:
                 raise ValueError(f"pool {pool!r} holds embeddings of dimension {self._dim[pool]}, got {q.shape[1]}")
             if idx.ntotal == 0:
                 return []
+            faiss.omp_set_num_threads(self.params.search_threads)
             d2, ids = idx.search(q, min(k, idx.ntotal))
             found = [(float(d), int(i)) for d, i in zip(d2[0], ids[0], strict=True) if i >= 0]
             return self._hits(pool, q[0], found)
