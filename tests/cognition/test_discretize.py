@@ -67,7 +67,9 @@ def test_risk_levels_by_distance_and_closing_speed():
     assert risk_level(None, 0.0, d_safe) == "none"
     assert risk_level(7.0, 0.0, d_safe) == "imminent"  # < 1.5 d_safe
     assert risk_level(14.0, 0.0, d_safe) == "high"
-    assert risk_level(29.0, 0.0, d_safe) == "medium"
+    assert risk_level(19.0, 0.0, d_safe) == "medium"  # < 4 d_safe, whatever the motion
+    assert risk_level(29.0, 0.0, d_safe) == "low"  # flying alongside at 29 m: ordinary corridor traffic
+    assert risk_level(29.0, 1.0, d_safe) == "medium"  # < 6 d_safe and closing
     assert risk_level(50.0, 0.0, d_safe) == "low"
     assert risk_level(50.0, 50.0, d_safe) == "imminent"  # ttc = 0.9 s
     assert risk_level(50.0, 20.0, d_safe) == "high"  # ttc = 2.25 s

@@ -56,7 +56,7 @@ def decide(o):
 
 def test_free_corridor_cruises_at_cruise_speed():
     d = decide(obs())
-    assert d.maneuver is Maneuver.cruise and d.speed_mps == 10.0
+    assert d.maneuver is Maneuver.cruise and d.speed_mps == 14.0
 
 
 def test_evasion_by_bearing():
@@ -82,7 +82,7 @@ def test_imminent_slower_than_high_and_dense_traffic_slows():
     assert decide(obs(neighbours=[nb((6.0, 0, 0))])).speed_mps < decide(obs(neighbours=[nb((12.0, 0, 0))])).speed_mps
     four = [nb((40.0, 30.0 + i, 0.0), uid=i + 1) for i in range(4)]
     d = decide(obs(neighbours=four))
-    assert d.maneuver is Maneuver.cruise and d.speed_mps == 6.0
+    assert d.maneuver is Maneuver.cruise and 6.0 < d.speed_mps == 10.0 < 14.0  # slower than free, faster than risk
 
 
 def test_arrived_holds_and_band_is_restored():

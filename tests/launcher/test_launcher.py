@@ -75,5 +75,5 @@ def test_skylane_up_stops_everything_on_sigterm(router_endpoint: str, tmp_path) 
         proc.send_signal(how)
         proc.wait(timeout=10)
         # after SIGKILL of the launcher the services notice their parent is gone and stop by themselves
-        gone, alive = psutil.wait_procs(children, timeout=8)
+        _gone, alive = psutil.wait_procs(children, timeout=8)
         assert not alive, f"orphans after {how.name}: {[p.pid for p in alive]}"

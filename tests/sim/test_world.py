@@ -93,8 +93,8 @@ def test_bad_rpms_are_clipped_counted_and_never_reach_the_physics(backend: str) 
     ("kwargs", "n", "message"),
     [
         ({}, 5000, "do not fit the spawn area"),
-        ({"no_fly_zones": [NoFlyZone(center_xy_m=(100.0, 500.0), radius_m=30.0)]}, 5, "covers origin spawn points"),
-        ({"no_fly_zones": [NoFlyZone(center_xy_m=(900.0, 450.0), radius_m=30.0)]}, 5, "covers target spawn points"),
+        ({"no_fly_zones": [NoFlyZone(center_xy_m=(200.0, 500.0), radius_m=30.0)]}, 5, "covers origin spawn points"),
+        ({"no_fly_zones": [NoFlyZone(center_xy_m=(800.0, 450.0), radius_m=30.0)]}, 5, "covers target spawn points"),
         ({"spawn_spacing_m": 8.0}, 5, "must exceed 2·d_safe_m"),
         ({"spawn_depth_m": 600.0}, 5, "boxes overlap"),
     ],

@@ -72,7 +72,7 @@ def observation(uav: int, tick: int, reward=None, llm=False, **kw) -> UavObserva
 class HoverDecoder:
     """Test double with the MotionDecoder signature (the sim engineer's G): hover RPMs, directives recorded."""
 
-    def __init__(self, drone, n_uavs, tick_s, altitude_band_m):
+    def __init__(self, drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=None):
         self.n, self.hover = n_uavs, hover_rpm(drone)
         self.directives = [None] * n_uavs
 

@@ -106,8 +106,12 @@ class ChannelConfig(Model):
         default=HapsBandwidthSplit.quota_slots, description="How b^{H,m} is chosen."
     )
     haps_power_fraction: float = Field(default=1.0, gt=0, le=1, description="p^{H,m}: fraction of P_max used.")
-    haps_admission_control: bool = Field(
-        default=False, description="Deny Request HAPS when it would push ℓ over C_max (off: that is the meta's job)."
+    haps_admission_control: bool | None = Field(
+        default=None,
+        description=(
+            "Deny Request HAPS when it would push ℓ over C_max. None: on exactly when the meta-controller runs "
+            "(between its decisions its capacity policy is enforced at the HAPS node); off in greedy mode."
+        ),
     )
     haps_weighted_share: bool = Field(
         default=True,

@@ -49,7 +49,11 @@ class SimConfig(Model):
     corridor_width_m: float = Field(
         default=300.0, gt=0, description="Width (y) of the highway corridor, centred on the airspace's mid-line y."
     )
-    spawn_margin_m: float = Field(default=50.0, ge=0, description="Distance of the spawn/target boxes from x edges.")
+    spawn_margin_m: float = Field(
+        default=150.0,
+        ge=0,
+        description="Distance of the spawn/target boxes from the x edges; 150 m: 460-700 m missions (60 s at 14 m/s).",
+    )
     spawn_depth_m: float = Field(
         default=120.0, gt=0, description="Along-corridor (x) depth of the origin box (west end) and target box (east)."
     )

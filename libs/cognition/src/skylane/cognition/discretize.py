@@ -121,7 +121,8 @@ def risk_level(distance_m: float | None, closing_mps: float, d_safe_m: float) ->
         return "imminent"
     if distance_m < 3 * d_safe_m or ttc_s < 3.0:
         return "high"
-    if distance_m < 6 * d_safe_m or ttc_s < 6.0:
+    # A neighbour flying alongside (not closing) at 20-30 m is ordinary corridor traffic, not a risk.
+    if distance_m < 4 * d_safe_m or (distance_m < 6 * d_safe_m and closing_mps > 0.5) or ttc_s < 6.0:
         return "medium"
     return "low"
 

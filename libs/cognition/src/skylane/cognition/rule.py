@@ -8,7 +8,7 @@ UAV (:class:`RuleUavPolicy`), first matching rule wins:
    change left; above → descend; below → climb (vertical moves fall back to a lane change at the
    corridor's edge); behind → keep cruising. Speed: evade_speed_mps when imminent, else slow_speed_mps.
 3. outside the altitude band → climb/descend back into it.
-4. ``risk=medium`` or ``traffic=dense`` → cruise at slow_speed_mps (slow down in dense traffic).
+4. ``risk=medium`` → cruise at slow_speed_mps; ``traffic=dense`` → cruise at dense_speed_mps.
 5. otherwise → cruise toward the target at cruise_speed_mps, keeping the lane.
 
 HAPS (:class:`RuleHapsPolicy`) = the paper's Algorithm 1:
@@ -36,10 +36,12 @@ RULE_MODEL = "rule-v1"
 
 @dataclass(frozen=True)
 class RuleUavParams:
-    cruise_speed_mps: float = 10.0
+    cruise_speed_mps: float = 14.0
     """Speed on a free corridor."""
     slow_speed_mps: float = 6.0
-    """Speed in dense traffic or at medium/high risk."""
+    """Speed at medium/high risk."""
+    dense_speed_mps: float = 10.0
+    """Speed in dense traffic (≥ 4 neighbours in range) with no nearer risk."""
     evade_speed_mps: float = 4.0
     """Speed while evading an imminent conflict."""
     altitude_step_m: float = 10.0
@@ -101,10 +103,13 @@ class RuleUavPolicy:
                 altitude_change_m=-p.altitude_step_m,
                 rationale="rule: above the corridor, descend",
             )
-        if risk in ("medium", "high", "imminent") or f["traffic"] == "dense":
-            why = "dense traffic" if f["traffic"] == "dense" else f"{risk} risk"
+        if risk in ("medium", "high", "imminent"):
             return SemanticDirective(
-                maneuver=Maneuver.cruise, speed_mps=p.slow_speed_mps, rationale=f"rule: {why}, slow down"
+                maneuver=Maneuver.cruise, speed_mps=p.slow_speed_mps, rationale=f"rule: {risk} risk, slow down"
+            )
+        if f["traffic"] == "dense":
+            return SemanticDirective(
+                maneuver=Maneuver.cruise, speed_mps=p.dense_speed_mps, rationale="rule: dense traffic, slow down"
             )
         return SemanticDirective(
             maneuver=Maneuver.cruise, speed_mps=p.cruise_speed_mps, rationale="rule: keep lane and speed to target"

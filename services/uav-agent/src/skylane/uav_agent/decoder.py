@@ -84,6 +84,14 @@ class DecoderGains:
     """Complementary filter: share of the measured position mixed into the velocity-predicted one each tick."""
     velocity_blend: float = 0.3
     """Complementary filter on velocity: share of the measurement mixed into the acceleration-predicted one."""
+    geofence_margin_m: float = 20.0
+    """Buffer kept around every no-fly cylinder."""
+    geofence_lookahead_m: float = 120.0
+    """A zone whose buffer lies farther ahead than this does not bend the command yet."""
+    via_clearance_m: float = 15.0
+    """Via points sit this far outside a zone's buffer."""
+    via_reached_m: float = 30.0
+    """A via point counts as passed within this distance (or once the UAV is beyond it)."""
     accel_feedforward: float = 0.0
     """Share of the velocity reference's rate of change fed forward as acceleration. 0 by default: with
     0.5 m position noise its differentiated reference doubled the hover attitude jitter (step_response)."""
@@ -104,7 +112,10 @@ def _discrete_pd_gains(omega_n: float, zeta: float, tick_s: float) -> tuple[floa
 
 
 class MotionDecoder:
-    """Flies n UAVs of one drone model; ``set_directive`` latches references, ``act`` returns RPMs (n, 4)."""
+    """Flies n UAVs of one drone model; ``set_directive`` latches references, ``act`` returns RPMs (n, 4).
+
+    ``no_fly_zones``: (centre x m, centre y m, radius m, height m) of each static cylinder to keep out of.
+    """
 
     def __init__(
         self,
@@ -113,6 +124,7 @@ class MotionDecoder:
         tick_s: float,
         altitude_band_m: tuple[float, float] = (100.0, 300.0),
         gains: DecoderGains | None = None,
+        no_fly_zones: list[tuple[float, float, float, float]] | None = None,
     ) -> None:
         if n_uavs < 1:
             raise ValueError(f"n_uavs must be ≥ 1, got {n_uavs}")
@@ -146,6 +158,10 @@ class MotionDecoder:
         self._vel_gain = np.array([g.vel_gain_xy_per_s, g.vel_gain_xy_per_s, g.vel_gain_z_per_s])
         self._tan_tilt = math.tan(g.max_tilt_rad)
         self._glide_per_mps = 1.0 / (0.75 * g.max_climb_mps)
+        # (Z, 4): centre x, centre y, buffered radius, top altitude
+        zones = np.asarray(no_fly_zones or [], dtype=float).reshape(-1, 4)
+        self._zones = zones.copy()
+        self._zones[:, 2] += g.geofence_margin_m
         self.reset()
 
     @property
@@ -157,6 +173,9 @@ class MotionDecoder:
         """Forget every latched directive (new episode); each UAV holds where it is first seen."""
         n = self.n
         self.goal_m = np.zeros((n, 3))
+        self.target_goal_m = np.zeros((n, 3))
+        self.via_active = np.zeros(n, dtype=bool)
+        self._extra_m = np.zeros(n)
         self.track_dir = np.tile([1.0, 0.0], (n, 1))
         self.lane_offset_m = np.zeros(n)
         self.alt_ref_m = np.zeros(n)
@@ -189,7 +208,7 @@ class MotionDecoder:
             self.alt_ref_m[i] = np.clip(pos[2], lo, hi)
         self.latched[i] = True
         if kind == Maneuver.hold:
-            self._set_goal(i, pos, pos)
+            self._latch_goal(i, pos, pos)
             self.hold[i] = True
             self.lane_offset_m[i] = 0.0
             self.alt_ref_m[i] = np.clip(pos[2], lo, hi)
@@ -200,7 +219,7 @@ class MotionDecoder:
                 raise ValueError("a 'waypoint' directive needs waypoint_m")
             wp = np.asarray(directive.waypoint_m, dtype=float)
             wp[2] = np.clip(wp[2], lo, hi)
-            self._set_goal(i, wp, pos)
+            self._latch_goal(i, wp, pos)
             self.lane_offset_m[i] = 0.0
             self.alt_ref_m[i] = wp[2]
             self.hold[i] = False
@@ -208,8 +227,8 @@ class MotionDecoder:
             return
         target = target.copy()
         target[2] = np.clip(target[2], lo, hi)
-        if self.hold[i] or not np.allclose(self.goal_m[i], target):
-            self._set_goal(i, target, pos)
+        if self.hold[i] or not np.allclose(self.target_goal_m[i], target):
+            self._latch_goal(i, target, pos)
             self.lane_offset_m[i] = 0.0
         self.hold[i] = False
         self.speed_mps[i] = directive.speed_mps
@@ -225,6 +244,57 @@ class MotionDecoder:
             else:
                 self.alt_ref_m[i] = lo if step == 0 else max(pos[2] - step, lo)
             self.speed_mps[i] = min(directive.speed_mps, g.climb_speed_max_mps)
+
+    def _latch_goal(self, i: int, goal: np.ndarray, pos: np.ndarray) -> None:
+        """Make ``goal`` UAV i's goal, through a via point if the straight track crosses a no-fly zone."""
+        self.target_goal_m[i] = goal
+        via = self._via_point(i, pos, goal)
+        if via is None:
+            self.via_active[i] = False
+            self._extra_m[i] = 0.0
+            self._set_goal(i, goal, pos)
+            return
+        self.via_active[i] = True
+        self._extra_m[i] = float(np.hypot(*(goal[:2] - via)))
+        self._set_goal(i, np.array([via[0], via[1], goal[2]]), pos)
+
+    def _via_point(self, i: int, pos: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
+        """The via point (2,) abeam the first buffered zone the track pos → goal crosses, or None."""
+        z = self._zones
+        if not len(z):
+            return None
+        d = goal[:2] - pos[:2]
+        length = float(np.hypot(d[0], d[1]))
+        if length < 1.0:
+            return None
+        u = d / length
+        rel = z[:, :2] - pos[:2]
+        along = rel @ u
+        lateral = rel[:, 0] * -u[1] + rel[:, 1] * u[0]  # > 0: the centre lies left of the track
+        low = min(pos[2], goal[2])
+        crossing = (
+            (np.abs(lateral) < z[:, 2])
+            & (along > 0)
+            & (along < length)
+            & (low < z[:, 3] + self.gains.geofence_margin_m)
+        )
+        if not crossing.any():
+            return None
+        k = int(np.flatnonzero(crossing)[np.argmin(along[crossing])])
+        # pass on the side away from the centre; a track through the centre splits traffic by UAV index
+        side = -np.sign(lateral[k]) if abs(lateral[k]) > 1.0 else (1.0 if i % 2 == 0 else -1.0)
+        left = np.array([-u[1], u[0]])
+        return z[k, :2] + side * left * (z[k, 2] + self.gains.via_clearance_m)
+
+    def _advance_vias(self, pos: np.ndarray) -> None:
+        """Switch UAVs that have passed their via point back to their real goal."""
+        rel = pos[:, :2] - self.goal_m[:, :2]
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        to_goal = self.target_goal_m[:, :2] - self.goal_m[:, :2]
+        beyond = np.einsum("ij,ij->i", rel, to_goal) > 0.0
+        done = self.via_active & ((dist < self.gains.via_reached_m) | beyond)
+        for i in np.flatnonzero(done).tolist():
+            self._latch_goal(i, self.target_goal_m[i].copy(), pos[i])
 
     def _set_goal(self, i: int, goal: np.ndarray, pos: np.ndarray) -> None:
         self.goal_m[i] = goal
@@ -243,6 +313,7 @@ class MotionDecoder:
         if not self._all_latched:
             fresh = ~self.latched
             self.goal_m[fresh] = pos[fresh]
+            self.target_goal_m[fresh] = pos[fresh]
             self.alt_ref_m[fresh] = np.clip(pos[fresh, 2], *self.band)
             self.speed_mps[fresh] = self.gains.hold_speed_mps
             self.latched[:] = True
@@ -257,6 +328,8 @@ class MotionDecoder:
         else:
             self._vel_est, self._pos_est, self._v_ref = vel.copy(), pos.copy(), vel.copy()
             self._warm = True
+        if self.via_active.any():
+            self._advance_vias(self._pos_est)
         v_cmd = self._guidance(self._pos_est)
         force = self._force_demand(self._vel_est, v_cmd)
         collective, torque = self._attitude(force, euler, rates)
@@ -268,7 +341,7 @@ class MotionDecoder:
         dx, dy = d[:, 0], d[:, 1]
         goal = self.goal_m
         rx, ry = pos[:, 0] - goal[:, 0], pos[:, 1] - goal[:, 1]
-        dist_xy = np.hypot(rx, ry)
+        dist_xy = np.hypot(rx, ry) + self._extra_m  # through a via point: brake for the real goal
         dz_lane = np.abs(self.alt_ref_m - goal[:, 2])
         glide_m = np.maximum(g.approach_m, dz_lane * np.maximum(self.speed_mps, 1.0) * self._glide_per_mps)
         blend = np.where(self.hold, 0.0, np.minimum(dist_xy / glide_m, 1.0))
@@ -289,7 +362,42 @@ class MotionDecoder:
         out[:, 0] = cx * scale
         out[:, 1] = cy * scale
         out[:, 2] = _clip(g.pos_gain_z_per_s * (z_ref - pos[:, 2]), -g.max_descent_mps, g.max_climb_mps)
+        if len(self._zones):
+            self._geofence(pos, out)
         return out
+
+    def _geofence(self, pos: np.ndarray, v: np.ndarray) -> None:
+        """Bend the horizontal commands v[:, :2] (in place) around the buffered no-fly circles."""
+        z = self._zones
+        to_c = z[None, :, :2] - pos[:, None, :2]  # (n, Z, 2) UAV → zone centre
+        rho = np.maximum(np.hypot(to_c[..., 0], to_c[..., 1]), 1e-6)
+        r = z[None, :, 2]
+        speed = np.hypot(v[:, 0], v[:, 1])
+        vx, vy = v[:, 0] / np.maximum(speed, 1e-9), v[:, 1] / np.maximum(speed, 1e-9)
+        ux, uy = to_c[..., 0] / rho, to_c[..., 1] / rho
+        ahead = ux * vx[:, None] + uy * vy[:, None]  # cos of the angle between heading and centre
+        cross = ux * vy[:, None] - uy * vx[:, None]  # > 0: the heading passes the centre on the left
+        miss = rho * np.abs(cross)  # distance of the centre from the heading line
+        below_top = pos[:, None, 2] < z[None, :, 3] + self.gains.geofence_margin_m
+        inside = rho < r
+        blocking = below_top & (inside | ((ahead > 0) & (miss < r) & (rho - r < self.gains.geofence_lookahead_m)))
+        if not blocking.any():
+            return
+        # the most urgent zone per UAV: the one whose buffer is closest
+        gap = np.where(blocking, rho - r, np.inf)
+        k = np.argmin(gap, axis=1)
+        rows = np.flatnonzero(np.isfinite(gap[np.arange(len(k)), k]))
+        kk = k[rows]
+        side = np.where(cross[rows, kk] >= 0.0, 1.0, -1.0)  # keep passing on the side already chosen
+        # tangent: the direction to the centre turned by asin(r/ρ); inside the buffer, turn past 90° to exit
+        ratio = r[0, kk] / rho[rows, kk]
+        turn = np.where(
+            ratio < 1.0, np.arcsin(np.minimum(ratio, 1.0)), 0.5 * np.pi + 0.5 * np.minimum(ratio - 1.0, 1.0)
+        )
+        ang = np.arctan2(uy[rows, kk], ux[rows, kk]) - side * turn
+        spd = np.maximum(speed[rows], self.gains.hold_speed_mps)
+        v[rows, 0] = spd * np.cos(ang)
+        v[rows, 1] = spd * np.sin(ang)
 
     def _force_demand(self, vel: np.ndarray, v_cmd: np.ndarray) -> np.ndarray:
         g, t = self.gains, self.tick_s

@@ -57,10 +57,10 @@ DEFAULT_CHECKPOINT = Path(__file__).parent / "data" / "ddqn_default.pt"
 DecoderFactory = Callable[..., object]
 
 
-def _default_decoder(drone, n_uavs, tick_s, altitude_band_m):
+def _default_decoder(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=None):
     from .decoder import MotionDecoder
 
-    return MotionDecoder(drone, n_uavs, tick_s, altitude_band_m)
+    return MotionDecoder(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=no_fly_zones)
 
 
 def _default_policy(sc) -> UavPolicy:
@@ -138,7 +138,10 @@ class _Episode:
         self.pend_tick = np.concatenate([self.pend_tick, np.full(k, -2, dtype=np.int64)])
         # The decoder is sized at construction: rebuild it for the grown set and replay the directives.
         sim = self.sc.sim
-        self.decoder = host._decoder_factory(self.drone, len(self.uav_ids), sim.tick_s, sim.altitude_band_m)
+        zones = [(*z.center_xy_m, z.radius_m, z.height_m) for z in sim.no_fly_zones]  # the geofence map
+        self.decoder = host._decoder_factory(
+            self.drone, len(self.uav_ids), sim.tick_s, sim.altitude_band_m, no_fly_zones=zones
+        )
         for i, d in enumerate(self.directive):
             if d is not None:
                 self.decoder.set_directive(i, d, tuple(self.kin[i, 0:3]), tuple(self.targets[i]))
