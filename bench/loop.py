@@ -6,7 +6,8 @@
 on one Zenoh session (the in-process stack). Same scenario and seed in both, so the work is identical.
 Prints JSON: simulated seconds per wall second (× real time) of the tick loop, the ratio (b)/(a), and
 the per-tick time split by tier (mean ms per tick: channel step, agents' decisions, HAPS, physics,
-observation assembly, publishing). Process start-up is excluded; episode set-up is included.
+observation assembly, publishing). Process start-up and episode set-up (resets, host assignment, model loading) are
+excluded from × real time and reported as setup_s.
 """
 
 from __future__ import annotations
@@ -76,8 +77,9 @@ def main() -> None:
             sc = scenario(args.n_uavs, args.duration_s, backend)
             a = run_processes(sc, Path(tmp) / f"a-{backend}")
             b = run_inprocess(sc, Path(tmp) / f"b-{backend}")
-            same = {k: v for k, v in a.items() if k not in ("wall_time_s", "real_time_factor", "latency_s", "events")}
-            same_b = {k: v for k, v in b.items() if k not in ("wall_time_s", "real_time_factor", "latency_s", "events")}
+            timing = ("wall_time_s", "setup_s", "real_time_factor", "latency_s", "events")
+            same = {k: v for k, v in a.items() if k not in timing}
+            same_b = {k: v for k, v in b.items() if k not in timing}
             results.append(
                 {
                     "physics": backend,
@@ -86,6 +88,7 @@ def main() -> None:
                     "a_processes_x_real_time": round(a["real_time_factor"], 2),
                     "b_one_process_x_real_time": round(b["real_time_factor"], 2),
                     "ratio_b_over_a": round(b["real_time_factor"] / a["real_time_factor"], 2),
+                    "setup_s": {"a": round(a["setup_s"], 2), "b": round(b["setup_s"], 2)},
                     "identical_metrics": same == same_b,
                     "a_split": split(a, a["ticks"]),
                     "b_split": split(b, b["ticks"]),

@@ -22,7 +22,7 @@ from skylane.schemas import EpisodeStart, EpisodeState, EpisodeStatus, ScenarioC
 pytestmark = pytest.mark.slow
 
 #: Metrics that depend on wall time or scheduling, not on the simulated world.
-NON_DETERMINISTIC = {"wall_time_s", "real_time_factor", "latency_s", "events"}
+NON_DETERMINISTIC = {"wall_time_s", "setup_s", "real_time_factor", "latency_s", "events"}
 
 
 def scenario(name: str = "default", **overrides) -> ScenarioConfig:

@@ -101,6 +101,8 @@ class EpisodeRunner:
         self.tick = 0
         self.metrics: EpisodeMetrics | None = None
         self.out_dir = Path(start.runs_dir) / self.ep
+        self.setup_s = 0.0
+        self.loop_s: float | None = None
 
     # ------------------------------------------------------------------------------------------
     def stop(self, reason: str = "stopped by request") -> None:
@@ -130,7 +132,9 @@ class EpisodeRunner:
         try:
             self._setup()
             self._publish_status(self.status())
+            self.setup_s = time.monotonic() - t0
             self._loop()
+            self.loop_s = time.monotonic() - t0 - self.setup_s
             if self._stop.is_set():
                 self.state, reason = EpisodeState.stopped, self._stop_reason
             else:
@@ -144,7 +148,8 @@ class EpisodeRunner:
             self._teardown()
         summary = {}
         if self.metrics is not None:
-            summary = self.metrics.summary(wall_time_s=time.monotonic() - t0)
+            summary = self.metrics.summary(wall_time_s=time.monotonic() - t0, loop_s=self.loop_s)
+            summary["setup_s"] = self.setup_s
             summary["state"] = self.state.value
             summary["reason"] = reason
             summary["scenario"] = self.sc.name

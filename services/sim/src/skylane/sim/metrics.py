@@ -172,7 +172,9 @@ class EpisodeMetrics:
         for k, v in counts.items():
             self.outcomes[tier][k] += int(v)
 
-    def summary(self, *, wall_time_s: float | None = None) -> dict:
+    def summary(self, *, wall_time_s: float | None = None, loop_s: float | None = None) -> dict:
+        """The episode's metrics. ``real_time_factor`` = simulated s / wall s of the tick loop (``loop_s``,
+        episode set-up excluded); ``wall_time_s`` is the whole episode."""
         ticks = len(self.rows)
         ut = max(self.uav_ticks, 1)
         out = {
@@ -212,7 +214,8 @@ class EpisodeMetrics:
         }
         if wall_time_s is not None:
             out["wall_time_s"] = wall_time_s
-            out["real_time_factor"] = (ticks * self.tick_s) / wall_time_s if wall_time_s > 0 else None
+            loop = loop_s if loop_s else wall_time_s
+            out["real_time_factor"] = (ticks * self.tick_s) / loop if loop > 0 else None
         return _finite(out)
 
     def live(self) -> dict:

@@ -163,7 +163,7 @@ class DdqnLearner:
             torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=gen)))
             self.q = QNetwork(cfg.obs_dim, cfg.n_actions, cfg.hidden)
         self.q_target = copy.deepcopy(self.q)
-        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
+        self._opt: torch.optim.Adam | None = None
         self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim)
         self.train_mode = False
         self.env_steps = 0
@@ -171,6 +171,14 @@ class DdqnLearner:
         self._since_update = 0
         self.reward_sum = 0.0
         self.last_metrics: dict[str, float] = {}
+
+    @property
+    def opt(self) -> torch.optim.Adam:
+        """Built on the first update: an evaluating agent never needs it, and the first optimizer a
+        process builds imports torch's compiler stack (~2 s), which would land inside an episode."""
+        if self._opt is None:
+            self._opt = torch.optim.Adam(self.q.parameters(), lr=self.cfg.lr)
+        return self._opt
 
     # action selection -----------------------------------------------------------------------------
     @property
