@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import Iterator
 
@@ -38,3 +39,15 @@ def peer(router: Bus, router_endpoint: str) -> Iterator[Bus]:
         yield bus
     finally:
         bus.close()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under ``make test`` (SKYLANE_REQUIRE_LLM=1) a real-model test may not skip itself quietly."""
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.skipped and item.get_closest_marker("llm") and os.environ.get("SKYLANE_REQUIRE_LLM"):
+        rep.outcome = "failed"
+        rep.longrepr = (
+            f"an `llm` test skipped although SKYLANE_REQUIRE_LLM is set (run `make install-llm`): {rep.longrepr}"
+        )
