@@ -3,6 +3,7 @@ against a real memory-store process; batched insert throughput; recall of the ap
 
     .venv/bin/python bench/memory.py                    # 10k, 100k, 1M records (a few minutes)
     .venv/bin/python bench/memory.py --sizes 10000 --queries 200
+    .venv/bin/python bench/memory.py --sizes 10000 --hnsw-records 1000000   # HNSW at 1M
 
 Prints one JSON object. Embeddings have the UAV embedding's dimension (22), uniform in [-1, 1].
 """
@@ -107,6 +108,7 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=1000)
     ap.add_argument("--k", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--hnsw-records", type=int, default=100_000, help="pool size of the HNSW recall/latency run")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     queries = rng.uniform(-1, 1, size=(args.queries, UAV_EMBED_DIM)).astype(np.float32)
@@ -144,11 +146,15 @@ def main() -> None:
                 svc.stop()
             out["sizes"][str(n)] = res
         # Approximate index: only by explicit config; its recall against the exact answer.
-        n = min(100_000, max(args.sizes))
+        n = args.hnsw_records
         data = rng.uniform(-1, 1, size=(n, UAV_EMBED_DIM)).astype(np.float32)
         exact, approx = MemoryStore(":memory:"), MemoryStore(":memory:", IndexParams(kind=IndexKind.hnsw))
-        for s in (exact, approx):
-            s.insert("p", records(data))
+        build_s = {}
+        for name, s in (("flat", exact), ("hnsw", approx)):
+            t0 = time.perf_counter()
+            for i in range(0, n, 50_000):
+                s.insert("p", records(data[i : i + 50_000], i))
+            build_s[name] = round(time.perf_counter() - t0, 1)
         qs = queries[:200]
         hits = sum(
             len(
@@ -159,6 +165,7 @@ def main() -> None:
         )
         out["hnsw"] = {
             "records": n,
+            "insert_s": build_s,
             "recall_at_k": round(hits / (args.k * len(qs)), 4),
             "flat": pct(timed(lambda q: exact.query("p", q, args.k), qs)),
             "hnsw": pct(timed(lambda q: approx.query("p", q, args.k), qs)),

@@ -52,7 +52,7 @@ class IndexParams:
     hnsw_ef_construction: int = 80
     search_threads: int = 1
     """FAISS OpenMP threads. One query at a time gains nothing from more, and OpenMP spin-waiting on a
-    busy 2-core machine made a 10k-record query ~50× slower (0.44 ms → 25 ms). Applied on every call:
+    busy 2-core machine made queries many times slower. Applied on every call:
     ``omp_set_num_threads`` only affects the calling thread, and queries arrive on the bus's threads."""
 
 
