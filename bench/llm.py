@@ -48,6 +48,7 @@ def uav_run(cfg: LlmConfig, n_uavs: int, ticks: int, repeat_contexts: bool) -> d
         "fallback": s["fallback"],
         "cached": s["cached"],
         "cache_hit_rate": round(s["cache_hit_rate"], 3),
+        "errors": s["errors"],
     }
 
 
@@ -65,6 +66,7 @@ def haps_run(cfg: LlmConfig, n: int) -> dict:
         "valid": s["valid"],
         "retried": s["retried"],
         "fallback": s["fallback"],
+        "errors": s["errors"],
     }
 
 
