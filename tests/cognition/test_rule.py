@@ -2,33 +2,12 @@
 
 from __future__ import annotations
 
+from uav_builders import nb, obs
+
 from skylane.cognition.discretize import haps_features, uav_features
 from skylane.cognition.policy import HapsContext, OutcomeKind, ReflectionContext, UavContext
 from skylane.cognition.rule import RuleHapsPolicy, RuleUavPolicy
-from skylane.schemas import HapsActionKind, HapsMetaObservation, HapsUserState, Maneuver, Neighbour, UavObservation
-
-
-# The same builders as test_discretize.py (importlib import mode: test modules do not import each other).
-def obs(**kw) -> UavObservation:
-    base = dict(
-        episode_id="ep",
-        tick=0,
-        uav_id=0,
-        position_m=(100.0, 100.0, 150.0),
-        velocity_mps=(10.0, 0.0, 0.0),
-        euler_rad=(0.0, 0.0, 0.0),
-        angular_velocity_radps=(0.0, 0.0, 0.0),
-        rpm=(9000.0, 9000.0, 9000.0, 9000.0),
-        target_m=(900.0, 100.0, 150.0),
-        serving_node=2,
-        sinr_db=7.0,
-    )
-    base.update(kw)
-    return UavObservation(**base)
-
-
-def nb(rel, vel=(0.0, 0.0, 0.0), uid=1) -> Neighbour:
-    return Neighbour(uav_id=uid, rel_position_m=rel, rel_velocity_mps=vel)
+from skylane.schemas import HapsActionKind, HapsMetaObservation, HapsUserState, Maneuver
 
 
 def meta(load=120e6, users=((0, 30e6), (1, 10e6), (2, 80e6)), offloaded=(), cand=None) -> HapsMetaObservation:
