@@ -25,6 +25,14 @@ class Memory(Protocol):
         """The k nearest records by Euclidean distance, nearest first (fewer if the pool is smaller)."""
         ...
 
+    def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
+        """``query`` for each (pool, embedding, k), in order; the bus client sends them all at once."""
+        ...
+
+    def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
+        """``insert`` for each pool."""
+        ...
+
     def count(self, pool: str) -> int: ...
 
     def clear(self, pool: str) -> None: ...
@@ -78,6 +86,13 @@ class InProcessMemory:
             idx = idx[np.lexsort((idx, d2[idx]))]  # nearest first; ties by insertion order
             recs = self._recs[pool]
             return [MemoryHit(distance=float(np.sqrt(max(d2[i], 0.0))), record=recs[i]) for i in idx]
+
+    def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
+        return [self.query(pool, emb, k) for pool, emb, k in requests]
+
+    def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
+        for pool, recs in records.items():
+            self.insert(pool, recs)
 
     def count(self, pool: str) -> int:
         with self._lock:

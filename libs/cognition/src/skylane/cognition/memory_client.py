@@ -61,6 +61,32 @@ class BusMemory:
         req = MemoryQuery(pool=pool, embedding=emb, k=k, missing_ok=True)
         return self._q["query"].request(req, MemoryResult).hits
 
+    def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
+        """Several (pool, embedding, k) queries in flight at once: one round trip instead of one each."""
+        msgs = []
+        for pool, embedding, k in requests:
+            if k <= 0:
+                raise ValueError(f"k must be ≥ 1, got {k}")
+            emb = np.asarray(embedding, dtype=float).reshape(-1).tolist()
+            msgs.append((keys.memory("query"), MemoryQuery(pool=pool, embedding=emb, k=k, missing_ok=True)))
+        out = []
+        for reply in self.bus.request_many(msgs, MemoryResult, self.timeout_s):
+            if isinstance(reply, Exception):
+                raise reply
+            out.append(reply.hits)
+        return out
+
+    def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
+        """Records for several pools, all requests in flight at once."""
+        msgs = [
+            (keys.memory("insert"), MemoryInsert(pool=pool, records=recs[i : i + INSERT_CHUNK]))
+            for pool, recs in records.items()
+            for i in range(0, len(recs), INSERT_CHUNK)
+        ]
+        for reply in self.bus.request_many(msgs, MemoryInsertReply, self.timeout_s):
+            if isinstance(reply, Exception):
+                raise reply
+
     def count(self, pool: str) -> int:
         return self._q["count"].request(MemoryPoolRequest(pool=pool), MemoryPoolReply).count
 

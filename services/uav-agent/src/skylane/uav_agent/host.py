@@ -458,13 +458,14 @@ class AgentHost:
         self._insert(records)
 
     def _insert(self, records: dict[str, list[MemoryRecord]]) -> None:
-        for pool, recs in records.items():
-            try:
-                self.memory.insert(pool, recs)
-                self.totals["memory_inserts"] += len(recs)
-            except Exception as exc:  # memory is advisory: a dead store must not stop the UAVs
-                self.totals["memory_errors"] += 1
-                log.warning("memory insert failed", extra={"pool": pool, "error": str(exc)})
+        if not records:
+            return
+        try:
+            self.memory.insert_many(records)
+            self.totals["memory_inserts"] += sum(len(r) for r in records.values())
+        except Exception as exc:  # memory is advisory: a dead store must not stop the UAVs
+            self.totals["memory_errors"] += 1
+            log.warning("memory insert failed", extra={"pools": len(records), "error": str(exc)})
 
     # --- directives -----------------------------------------------------------------------------
     def _is_async(self, ep: _Episode) -> bool:
@@ -475,17 +476,18 @@ class AgentHost:
         feats = [uav_features(obs[j], ep.sc.sim) for j in refresh]
         self._close_epochs(ep, [int(rows[j]) for j in refresh], [features_text(f) for f in feats], k)
         out = []
-        use_mem = ep.sc.agents.memory
-        for j, f in zip(refresh, feats, strict=True):
+        embs = [uav_embedding(obs[j], ep.sc.sim) for j in refresh]
+        all_hits: list[list] = [[] for _ in refresh]
+        if ep.sc.agents.memory and refresh:
+            try:  # one round trip for the whole tick, not one per UAV
+                all_hits = self.memory.query_many(
+                    [(f"uav-{obs[j].uav_id}", e, ep.sc.agents.memory_k) for j, e in zip(refresh, embs, strict=True)]
+                )
+            except Exception as exc:
+                self.totals["memory_errors"] += 1
+                log.warning("memory query failed", extra={"uavs": len(refresh), "error": str(exc)})
+        for j, f, emb, hits in zip(refresh, feats, embs, all_hits, strict=True):
             o, i = obs[j], int(rows[j])
-            emb = uav_embedding(o, ep.sc.sim)
-            hits = []
-            if use_mem:
-                try:
-                    hits = self.memory.query(f"uav-{o.uav_id}", emb, ep.sc.agents.memory_k)
-                except Exception as exc:
-                    self.totals["memory_errors"] += 1
-                    log.warning("memory query failed", extra={"uav": o.uav_id, "error": str(exc)})
             ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i] = f, emb, k
             ep.ep_rsum[i], ep.ep_n[i], ep.ep_reflected[i] = 0.0, 0, False
             out.append((j, UavContext(agent_id=f"uav-{o.uav_id}", tick=k, observation=o, features=f, memories=hits)))
