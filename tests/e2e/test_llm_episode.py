@@ -41,8 +41,17 @@ def test_short_lockstep_episode_on_a_real_model(server, tmp_path):
             "name": "e2e-llm",
             "n_uavs": 3,
             "duration_s": 1.0,  # 20 ticks: LLM ticks 0 and 10 per UAV; HAPS tick 0
-            "agents": {**base.agents.model_dump(), "edge": llm, "llm_period_ticks": 10, "memory_fresh": True},
-            "haps": {**base.haps.model_dump(), "llm": llm, "period_ticks": 20},
+            # Lockstep waits for the model: generous deadlines, so a loaded 2-core machine (~4 s per
+            # constrained answer when idle) slows the test down instead of turning answers into fallbacks.
+            "agents": {
+                **base.agents.model_dump(),
+                "edge": llm,
+                "llm_period_ticks": 10,
+                "memory_fresh": True,
+                "llm_decision_deadline_s": 600.0,
+                "decision_deadline_s": 120.0,
+            },
+            "haps": {**base.haps.model_dump(), "llm": llm, "period_ticks": 20, "decision_deadline_s": 600.0},
         }
     )
     ep = "e2e-llm-ep"
