@@ -115,6 +115,8 @@ class MotionDecoder:
     """Flies n UAVs of one drone model; ``set_directive`` latches references, ``act`` returns RPMs (n, 4).
 
     ``no_fly_zones``: (centre x m, centre y m, radius m, height m) of each static cylinder to keep out of.
+    ``implementation``: "numba" (default, the compiled per-tick law in :mod:`.decoder_kernel`) or "numpy"
+    (the readable reference below; both give the same RPMs, tested).
     """
 
     def __init__(
@@ -125,6 +127,7 @@ class MotionDecoder:
         altitude_band_m: tuple[float, float] = (100.0, 300.0),
         gains: DecoderGains | None = None,
         no_fly_zones: list[tuple[float, float, float, float]] | None = None,
+        implementation: str = "numba",
     ) -> None:
         if n_uavs < 1:
             raise ValueError(f"n_uavs must be ≥ 1, got {n_uavs}")
@@ -162,7 +165,26 @@ class MotionDecoder:
         zones = np.asarray(no_fly_zones or [], dtype=float).reshape(-1, 4)
         self._zones = zones.copy()
         self._zones[:, 2] += g.geofence_margin_m
+        if implementation not in ("numba", "numpy"):
+            raise ValueError(f"implementation must be 'numba' or 'numpy', got {implementation!r}")
+        self.implementation = implementation
+        self._params = self._kernel_params()
         self.reset()
+
+    def _kernel_params(self) -> np.ndarray:
+        g, d = self.gains, self.drone
+        return np.array(
+            [
+                g.approach_m, g.lookahead_m, g.decel_mps2, g.pos_gain_xy_per_s, g.pos_gain_z_per_s,
+                g.max_descent_mps, g.max_climb_mps, self._glide_per_mps, self.band[0], self.band[1],
+                g.geofence_margin_m, g.geofence_lookahead_m, g.hold_speed_mps, g.slew_xy_mps2, g.slew_z_mps2,
+                g.vel_int_z_per_s2, g.int_limit_mps2, g.accel_feedforward, g.vel_gain_xy_per_s,
+                g.vel_gain_z_per_s, g.max_accel_xy_mps2, g.max_accel_z_mps2, d.mass_kg,
+                d.mass_kg * d.gravity_mps2, self._tan_tilt, self._f_min, self._f_max, self.tick_s,
+                self._inv_kf, d.rpm_min, d.rpm_max,
+            ],
+            dtype=float,
+        )  # fmt: skip
 
     @property
     def hover_rpm(self) -> float:
@@ -330,10 +352,24 @@ class MotionDecoder:
             self._warm = True
         if self.via_active.any():
             self._advance_vias(self._pos_est)
+        if self.implementation == "numba":
+            return self._act_compiled(euler, rates)
         v_cmd = self._guidance(self._pos_est)
         force = self._force_demand(self._vel_est, v_cmd)
         collective, torque = self._attitude(force, euler, rates)
         return self._mix(collective, torque)
+
+    def _act_compiled(self, euler: np.ndarray, rates: np.ndarray) -> np.ndarray:
+        from .decoder_kernel import control
+
+        out = np.empty((self.n, 4))
+        control(
+            self._pos_est, self._vel_est, euler, rates, self.goal_m, self.track_dir, self.alt_ref_m,
+            self.speed_mps, self.hold, self.altitude_only, self.lane_offset_m, self._extra_m, self._zones,
+            self._v_ref, self._int_z, self._acc_cmd, self._params, self._inertia, self._drag,
+            self._neg_k_angle, self._k_rate, self._mix_rp, self._mix_yaw, out,
+        )  # fmt: skip
+        return out
 
     def _guidance(self, pos: np.ndarray) -> np.ndarray:
         g = self.gains

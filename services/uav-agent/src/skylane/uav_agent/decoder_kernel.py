@@ -1,0 +1,208 @@
+"""The decoder's per-tick control law compiled with numba: the same arithmetic as the numpy stages of
+:class:`~skylane.uav_agent.decoder.MotionDecoder` (guidance, geofence safety net, velocity loop, attitude
+loop, mixer), one scalar loop over the UAVs instead of ~120 numpy calls on (n, …) arrays.
+
+For 30 UAVs the numpy path costs ~130 µs a tick, almost all per-call overhead; this kernel removes it.
+``tests/uav_agent/test_decoder_kernel.py`` checks both paths give the same RPMs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _clip(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+@njit(cache=True)
+def control(
+    pos: np.ndarray,  # (n, 3) filtered position
+    vel: np.ndarray,  # (n, 3) filtered velocity
+    euler: np.ndarray,  # (n, 3)
+    rates: np.ndarray,  # (n, 3)
+    goal: np.ndarray,  # (n, 3)
+    track_dir: np.ndarray,  # (n, 2)
+    alt_ref: np.ndarray,  # (n,)
+    speed_ref: np.ndarray,  # (n,)
+    hold: np.ndarray,  # (n,) bool
+    altitude_only: np.ndarray,  # (n,) bool
+    lane_offset: np.ndarray,  # (n,)
+    extra: np.ndarray,  # (n,)
+    zones: np.ndarray,  # (Z, 4) cx, cy, buffered radius, top
+    v_ref: np.ndarray,  # (n, 3) in/out
+    int_z: np.ndarray,  # (n,) in/out
+    acc_cmd: np.ndarray,  # (n, 3) out
+    p: np.ndarray,  # (31,) scalar parameters, see MotionDecoder._kernel_params
+    inertia: np.ndarray,  # (3,)
+    drag: np.ndarray,  # (3,)
+    k_angle: np.ndarray,  # (3,) negated angle gains
+    k_rate: np.ndarray,  # (3,)
+    mix_rp: np.ndarray,  # (2, 4)
+    mix_yaw: np.ndarray,  # (4,)
+    out: np.ndarray,  # (n, 4) RPMs
+) -> None:
+    (
+        approach,
+        lookahead,
+        decel,
+        pos_xy,
+        pos_z,
+        max_descent,
+        max_climb,
+        glide_per_mps,
+        band_lo,
+        band_hi,
+        geo_margin,
+        geo_lookahead,
+        hold_speed,
+        slew_xy,
+        slew_z,
+        vel_int_z,
+        int_limit,
+        accel_ff,
+        vel_gain_xy,
+        vel_gain_z,
+        max_acc_xy,
+        max_acc_z,
+        mass,
+        weight,
+        tan_tilt,
+        f_min,
+        f_max,
+    ) = (
+        p[0],
+        p[1],
+        p[2],
+        p[3],
+        p[4],
+        p[5],
+        p[6],
+        p[7],
+        p[8],
+        p[9],
+        p[10],
+        p[11],
+        p[12],
+        p[13],
+        p[14],
+        p[15],
+        p[16],
+        p[17],
+        p[18],
+        p[19],
+        p[20],
+        p[21],
+        p[22],
+        p[23],
+        p[24],
+        p[25],
+        p[26],
+    )
+    t, inv_kf, rpm_min, rpm_max = p[27], p[28], p[29], p[30]
+    n = pos.shape[0]
+    for i in range(n):
+        # 1. guidance
+        dx, dy = track_dir[i, 0], track_dir[i, 1]
+        gx, gy, gz = goal[i, 0], goal[i, 1], goal[i, 2]
+        rx, ry = pos[i, 0] - gx, pos[i, 1] - gy
+        dist_xy = math.hypot(rx, ry) + extra[i]
+        dz_lane = abs(alt_ref[i] - gz)
+        glide = max(approach, dz_lane * max(speed_ref[i], 1.0) * glide_per_mps)
+        blend = 0.0 if hold[i] else min(dist_xy / glide, 1.0)
+        if altitude_only[i]:
+            blend = 1.0
+        offset = lane_offset[i] * min(dist_xy / approach, 1.0)
+        along = min(rx * dx + ry * dy + lookahead, 0.0)
+        cx = along * dx - offset * dy - rx
+        cy = along * dy + offset * dx - ry
+        n_carrot = math.hypot(cx, cy)
+        spd = min(min(speed_ref[i], math.sqrt(2.0 * decel * dist_xy)), pos_xy * n_carrot)
+        scale = spd / max(n_carrot, 1e-6)
+        z_ref = _clip(gz + (alt_ref[i] - gz) * blend, band_lo, band_hi)
+        vcx, vcy = cx * scale, cy * scale
+        vcz = _clip(pos_z * (z_ref - pos[i, 2]), -max_descent, max_climb)
+        # geofence safety net: turn a command pointing into a buffered circle onto its tangent
+        if zones.shape[0] > 0:
+            sp = math.hypot(vcx, vcy)
+            vx, vy = vcx / max(sp, 1e-9), vcy / max(sp, 1e-9)
+            best, kbest, ux_b, uy_b, cross_b, ratio_b = math.inf, -1, 0.0, 0.0, 0.0, 0.0
+            for k in range(zones.shape[0]):
+                tx, ty = zones[k, 0] - pos[i, 0], zones[k, 1] - pos[i, 1]
+                rho = max(math.hypot(tx, ty), 1e-6)
+                r = zones[k, 2]
+                ux, uy = tx / rho, ty / rho
+                ahead = ux * vx + uy * vy
+                cross = ux * vy - uy * vx
+                miss = rho * abs(cross)
+                below_top = pos[i, 2] < zones[k, 3] + geo_margin
+                blocking = below_top and (rho < r or (ahead > 0 and miss < r and rho - r < geo_lookahead))
+                if blocking and rho - r < best:
+                    best, kbest, ux_b, uy_b, cross_b, ratio_b = rho - r, k, ux, uy, cross, r / rho
+            if kbest >= 0:
+                side = 1.0 if cross_b >= 0.0 else -1.0
+                turn = math.asin(ratio_b) if ratio_b < 1.0 else 0.5 * math.pi + 0.5 * min(ratio_b - 1.0, 1.0)
+                ang = math.atan2(uy_b, ux_b) - side * turn
+                s2 = max(sp, hold_speed)
+                vcx, vcy = s2 * math.cos(ang), s2 * math.sin(ang)
+        # 2. velocity loop → world force demand
+        s0, s1, s2_ = vcx - v_ref[i, 0], vcy - v_ref[i, 1], vcz - v_ref[i, 2]
+        f = min(1.0, (slew_xy * t) / max(math.hypot(s0, s1), 1e-9))
+        s0, s1 = s0 * f, s1 * f
+        s2_ = _clip(s2_, -slew_z * t, slew_z * t)
+        vr0, vr1, vr2 = v_ref[i, 0] + s0, v_ref[i, 1] + s1, v_ref[i, 2] + s2_
+        v_ref[i, 0], v_ref[i, 1], v_ref[i, 2] = vr0, vr1, vr2
+        e0, e1, e2 = vr0 - vel[i, 0], vr1 - vel[i, 1], vr2 - vel[i, 2]
+        iz = _clip(int_z[i] + (vel_int_z * t) * e2, -int_limit, int_limit)
+        int_z[i] = iz
+        ff = accel_ff / t
+        a0, a1, a2 = s0 * ff + e0 * vel_gain_xy, s1 * ff + e1 * vel_gain_xy, s2_ * ff + e2 * vel_gain_z
+        a2 += iz
+        f = min(1.0, max_acc_xy / max(math.hypot(a0, a1), 1e-9))
+        a0, a1 = a0 * f, a1 * f
+        a2 = _clip(a2, -max_acc_z, max_acc_z)
+        acc_cmd[i, 0], acc_cmd[i, 1], acc_cmd[i, 2] = a0, a1, a2
+        F0, F1 = mass * a0 + drag[0] * vel[i, 0], mass * a1 + drag[1] * vel[i, 1]
+        F2 = max(mass * a2 + drag[2] * vel[i, 2] + weight, 0.3 * weight)
+        f = min(1.0, (F2 * tan_tilt) / max(math.hypot(F0, F1), 1e-9))
+        F0, F1 = F0 * f, F1 * f
+        # 3. attitude loop
+        roll, pitch, yaw = euler[i, 0], euler[i, 1], euler[i, 2]
+        cyw, syw = math.cos(yaw), math.sin(yaw)
+        fx, fy, fz = cyw * F0 + syw * F1, cyw * F1 - syw * F0, F2
+        er = roll - math.atan2(-fy, math.hypot(fx, fz))
+        ep = pitch - math.atan2(fx, fz)
+        ey = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+        p_, q_, r_ = rates[i, 0], rates[i, 1], rates[i, 2]
+        u0 = er * k_angle[0] - p_ * k_rate[0]
+        u1 = ep * k_angle[1] - q_ * k_rate[1]
+        u2 = ey * k_angle[2] - r_ * k_rate[2]
+        jw0, jw1, jw2 = p_ * inertia[0], q_ * inertia[1], r_ * inertia[2]
+        t0 = inertia[0] * u0 + q_ * jw2 - r_ * jw1
+        t1 = inertia[1] * u1 + r_ * jw0 - p_ * jw2
+        t2 = inertia[2] * u2 + p_ * jw1 - q_ * jw0
+        along_z = math.cos(roll) * (fx * math.sin(pitch) + fz * math.cos(pitch)) - fy * math.sin(roll)
+        collective = max(along_z, 4.0 * f_min)
+        # 4. mixer with saturation priorities
+        d = np.empty(4)
+        hi, lo = -math.inf, math.inf
+        for j in range(4):
+            d[j] = t0 * mix_rp[0, j] + t1 * mix_rp[1, j]
+            hi, lo = max(hi, d[j]), min(lo, d[j])
+        shrink = min(1.0, (f_max - f_min) / max(hi - lo, 1e-12))
+        hi, lo = hi * shrink, lo * shrink
+        base = _clip(collective * 0.25, f_min - lo, f_max - hi)
+        lam = math.inf
+        for j in range(4):
+            d[j] = base + d[j] * shrink
+            dy_ = t2 * mix_yaw[j]
+            room = f_max - d[j] if dy_ > 0 else d[j] - f_min
+            lam = min(lam, room / max(abs(dy_), 1e-12))
+        lam = _clip(lam, 0.0, 1.0)
+        for j in range(4):
+            fj = _clip(d[j] + lam * (t2 * mix_yaw[j]), f_min, f_max)
+            out[i, j] = _clip(math.sqrt(fj * inv_kf), rpm_min, rpm_max)
