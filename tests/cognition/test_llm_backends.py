@@ -168,6 +168,12 @@ def test_haps_tier_offload_limited_to_haps_users(server):
     assert [b["properties"]["action"]["const"] for b in branches] == ["idle", "offload", "recall"]
 
 
+def test_haps_repeated_ids_are_collapsed(server):
+    server.default = ("ok", '{"action": "offload", "uav_ids": [5, 3, 5], "rationale": ""}')
+    out = make_haps_policy(cfg(server, model="qwen3.5:122b")).decide(haps_ctx())
+    assert out.kind is OutcomeKind.valid and out.value.uav_ids == [5, 3]
+
+
 def test_haps_semantic_check_falls_back_to_algorithm_1(server):
     server.default = ("ok", '{"action": "recall", "uav_ids": [4], "rationale": ""}')  # 4 was never offloaded
     ctx = haps_ctx()

@@ -123,7 +123,8 @@ def haps_spec(obs: HapsMetaObservation, rationale_max_chars: int = 80) -> Answer
             raise _validation(err) from None
         ids = set(dec.uav_ids)
         if len(ids) != len(dec.uav_ids):
-            raise AnswerError("uav_ids repeats a UAV")
+            # A grammar cannot forbid repeats in an array of enums; "offload [3, 3]" means "offload [3]".
+            dec = dec.model_copy(update={"uav_ids": list(dict.fromkeys(dec.uav_ids))})
         if dec.action is HapsActionKind.idle and ids:
             raise AnswerError("action 'idle' takes no uav_ids")
         if dec.action is HapsActionKind.offload and (not ids or not ids <= set(users)):
