@@ -170,6 +170,10 @@ class MotionDecoder:
         self.implementation = implementation
         self._params = self._kernel_params()
         self.reset()
+        if implementation == "numba":
+            # Load (or compile) the kernel now, at episode set-up, not on the first tick of the episode.
+            self._act_compiled(np.zeros((n_uavs, 3)), np.zeros((n_uavs, 3)))
+            self.reset()
 
     def _kernel_params(self) -> np.ndarray:
         g, d = self.gains, self.drone
