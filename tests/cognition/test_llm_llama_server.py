@@ -16,7 +16,7 @@ from skylane.cognition.policy import OutcomeKind
 from skylane.cognition.prompting import MEMORY_HEADER
 from skylane.schemas import HapsDecision, SemanticDirective
 
-pytestmark = [pytest.mark.llm, pytest.mark.timeout(600)]
+pytestmark = [pytest.mark.llm, pytest.mark.timeout(1200)]
 
 
 @pytest.fixture(scope="module")

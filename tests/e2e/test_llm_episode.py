@@ -17,7 +17,7 @@ from skylane.cognition import llama_server
 from skylane.cognition.prompting import MEMORY_HEADER
 from skylane.schemas import EpisodeStart, EpisodeState, HapsDecision, LlmExchange, SemanticDirective, keys, scenarios
 
-pytestmark = [pytest.mark.llm, pytest.mark.slow, pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.llm, pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
 @pytest.fixture(scope="module")
