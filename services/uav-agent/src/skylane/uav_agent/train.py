@@ -28,8 +28,9 @@ log = logging.getLogger("skylane.uav_agent.train")
 
 app = typer.Typer(help="Train the agents' learned parts.", no_args_is_help=True)
 
-#: Services an episode needs besides the runner (no memory-store: the hosts use in-process memory).
+#: Services an episode needs besides the runner (no memory-store: the agents keep their pools in-process).
 SERVICES = ("channel", "haps-meta", "uav-agent")
+IN_PROCESS_MEMORY = {"uav-agent": {"memory": "inprocess"}, "haps-meta": {"memory": "inprocess"}}
 
 METRICS = ("telecom_reward", "handover_probability", "avg_data_rate_mbps", "haps_capacity_violation_pct")
 
@@ -77,7 +78,7 @@ def train_ddqn(
 
     pool = DdqnPool(cfg, shared=True)
     out = TrainResult(config=cfg.to_dict())
-    with InProcessStack(services=SERVICES) as stack:
+    with InProcessStack(services=SERVICES, settings_overrides=IN_PROCESS_MEMORY) as stack:
         host = stack["uav-agent"].host
         host.ddqn = pool
         for e in range(episodes):
