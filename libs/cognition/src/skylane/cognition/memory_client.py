@@ -12,7 +12,7 @@ from enum import Enum
 
 import numpy as np
 
-from skylane.bus import Bus
+from skylane.bus import Bus, LiveSet, NoResponder
 from skylane.schemas import (
     MemoryHit,
     MemoryInsert,
@@ -40,9 +40,18 @@ class BusMemory:
         self._q = {
             op: bus.querier(keys.memory(op), timeout_s) for op in ("insert", "query", "count", "clear", "export")
         }
+        # Only ask when a memory-store is alive: a query with no responder issued from inside another
+        # query's handler (the agents' case) holds back that outer reply until its timeout (Zenoh 1.10).
+        self._stores = LiveSet(bus, keys.alive_all("memory-store")).start()
+        self._stores.wait_for(bool, 0.5)
+
+    def _require_store(self) -> None:
+        if not self._stores.snapshot():
+            raise NoResponder("no memory-store service is alive")
 
     def insert(self, pool: str, records: list[MemoryRecord]) -> int:
         """Append records (bulk: sent in chunks of ``INSERT_CHUNK``); return the pool's size after the insert."""
+        self._require_store()
         if not records:
             return self.count(pool)
         n = 0
@@ -55,6 +64,7 @@ class BusMemory:
 
     def query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
         """The k nearest records by Euclidean distance, nearest first (fewer if the pool is smaller)."""
+        self._require_store()
         if k <= 0:
             raise ValueError(f"k must be ≥ 1, got {k}")
         emb = np.asarray(embedding, dtype=float).reshape(-1).tolist()
@@ -63,6 +73,7 @@ class BusMemory:
 
     def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
         """Several (pool, embedding, k) queries in flight at once: one round trip instead of one each."""
+        self._require_store()
         msgs = []
         for pool, embedding, k in requests:
             if k <= 0:
@@ -78,6 +89,7 @@ class BusMemory:
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
         """Records for several pools, all requests in flight at once."""
+        self._require_store()
         msgs = [
             (keys.memory("insert"), MemoryInsert(pool=pool, records=recs[i : i + INSERT_CHUNK]))
             for pool, recs in records.items()
@@ -88,9 +100,11 @@ class BusMemory:
                 raise reply
 
     def count(self, pool: str) -> int:
+        self._require_store()
         return self._q["count"].request(MemoryPoolRequest(pool=pool), MemoryPoolReply).count
 
     def clear(self, pool: str) -> None:
+        self._require_store()
         self._q["clear"].request(MemoryPoolRequest(pool=pool), MemoryPoolReply)
 
     def export(self, pool: str, page: int = 1000) -> Iterator[MemoryRecord]:
