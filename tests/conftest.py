@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import os
 import socket
+import subprocess
 from collections.abc import Iterator
 
 import pytest
 
-from skylane.bus import Bus, BusMode, BusSettings
+from skylane.bus import Bus, BusMode, BusSettings, LiveSet
+from skylane.launcher import stop_process
+from skylane.schemas import keys
 
 
 def free_port() -> int:
@@ -51,3 +55,32 @@ def pytest_runtest_makereport(item, call):
         rep.longrepr = (
             f"an `llm` test skipped although SKYLANE_REQUIRE_LLM is set (run `make install-llm`): {rep.longrepr}"
         )
+
+
+@pytest.fixture
+def spawn_service(router: Bus, router_endpoint: str):
+    """Start a real service process on the test router and wait until its liveliness token is seen:
+    ``spawn_service([sys.executable, "-m", "skylane.haps_meta"], "haps-meta", "meta-a", env={...})``.
+    Every process it started is stopped (SIGTERM, then SIGKILL) at teardown."""
+    procs: list[subprocess.Popen] = []
+
+    def start(cmd: list[str], service: str, instance: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+        full_env = {
+            **os.environ,
+            "SKYLANE_BUS_CONNECT": json.dumps([router_endpoint]),
+            "SKYLANE_INSTANCE": instance,
+            "SKYLANE_LOG_LEVEL": "WARNING",
+            **(env or {}),
+        }
+        proc = subprocess.Popen(cmd, env=full_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        procs.append(proc)
+        live = LiveSet(router, keys.alive(service, instance)).start()
+        if not live.wait_for(bool, 30.0):
+            raise TimeoutError(f"{service}/{instance} never became live (exit code {proc.poll()})")
+        return proc
+
+    try:
+        yield start
+    finally:
+        for p in procs:
+            stop_process(p)

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import json
-import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -19,33 +16,14 @@ from skylane.schemas import EpisodeAck, EpisodeQuery, EpisodeStop, HealthQuery, 
 CHILD = Path(__file__).with_name("echo_service.py")
 
 
-def spawn_echo(endpoint: str, instance: str = "echo-0") -> subprocess.Popen:
-    env = {
-        **os.environ,
-        "SKYLANE_BUS_CONNECT": json.dumps([endpoint]),
-        "SKYLANE_INSTANCE": instance,
-        "SKYLANE_LOG_LEVEL": "WARNING",
-    }
-    return subprocess.Popen([sys.executable, str(CHILD)], env=env, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
-
-
-def wait_alive(bus: Bus, key: str, timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while key not in bus.alive(key, timeout_s=0.5):
-        assert time.monotonic() < deadline, f"{key} never became live"
-        time.sleep(0.05)
+@pytest.fixture
+def spawn_echo(spawn_service):
+    return lambda instance="echo-0": spawn_service([sys.executable, str(CHILD)], "echo", instance)
 
 
 @pytest.fixture
-def echo(router: Bus, router_endpoint: str):
-    proc = spawn_echo(router_endpoint)
-    try:
-        wait_alive(router, keys.alive("echo", "echo-0"))
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=5)
+def echo(spawn_echo):
+    return spawn_echo()
 
 
 def health(bus: Bus) -> HealthReport:
@@ -104,30 +82,21 @@ def test_pubsub_loses_nothing_and_survives_malformed_payloads(peer: Bus, echo) -
     assert "test/in" in (h.last_error or "")
 
 
-def test_liveliness_sees_kill_9_within_a_second(router: Bus, router_endpoint: str) -> None:
-    proc = spawn_echo(router_endpoint, "echo-k")
+def test_liveliness_sees_kill_9_within_a_second(router: Bus, spawn_echo) -> None:
+    proc = spawn_echo("echo-k")
     key = keys.alive("echo", "echo-k")
     left = threading.Event()
-    try:
-        wait_alive(router, key)
-        router.watch_liveliness(keys.alive_all("echo"), on_leave=lambda k: k == key and left.set())
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGKILL)
-        assert left.wait(1.0), "liveliness loss not seen within 1 s"
-        assert time.monotonic() - t0 < 1.0
-        assert key not in router.alive(keys.alive_all("echo"))
-    finally:
-        proc.kill()
-        proc.wait()
+    router.watch_liveliness(keys.alive_all("echo"), on_leave=lambda k: k == key and left.set())
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGKILL)
+    assert left.wait(1.0), "liveliness loss not seen within 1 s"
+    assert time.monotonic() - t0 < 1.0
+    assert key not in router.alive(keys.alive_all("echo"))
 
 
-def test_sigterm_stops_within_two_seconds(router: Bus, router_endpoint: str) -> None:
-    proc = spawn_echo(router_endpoint, "echo-t")
-    try:
-        wait_alive(router, keys.alive("echo", "echo-t"))
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=5) == 0
-        assert time.monotonic() - t0 < 2.0
-    finally:
-        proc.kill()
+def test_sigterm_stops_within_two_seconds(spawn_echo) -> None:
+    proc = spawn_echo("echo-t")
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=5) == 0
+    assert time.monotonic() - t0 < 2.0

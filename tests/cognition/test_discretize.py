@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from uav_builders import nb, obs
+from uav_builders import meta, nb, obs
 
 from skylane.cognition.discretize import (
     HAPS_EMBED_DIM,
@@ -22,8 +22,6 @@ from skylane.cognition.discretize import (
 from skylane.schemas import (
     HapsActionKind,
     HapsDirective,
-    HapsMetaObservation,
-    HapsUserState,
     Maneuver,
     SemanticDirective,
     SimConfig,
@@ -101,22 +99,6 @@ def test_uav_embedding_fixed_dim_and_distance_tracks_similarity():
     far = uav_embedding(obs(position_m=(600.0, 700.0, 280.0), neighbours=[nb((5.0, 0, 0))]))
     assert np.linalg.norm(a - near) < np.linalg.norm(a - far)
     assert np.all(np.abs(far) <= 2.0)
-
-
-def meta(load=120e6, users=((0, 30e6), (1, 10e6), (2, 80e6)), offloaded=(), cand=None) -> HapsMetaObservation:
-    return HapsMetaObservation(
-        episode_id="ep",
-        tick=100,
-        load_bps=load,
-        capacity_bps=100e6,
-        capacity_remaining_bps=100e6 - load,
-        haps_users=[HapsUserState(uav_id=i, distance_m=20000.0, weighted_rate_bps=r, rate_bps=r) for i, r in users],
-        distances_m=[20000.0] * 6,
-        offloaded=list(offloaded),
-        candidate_rates_bps=list(cand or []),
-        bs_loads=[1, 2, 0, 5],
-        n_uavs=6,
-    )
 
 
 def test_haps_features_and_embedding():

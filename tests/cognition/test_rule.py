@@ -2,28 +2,12 @@
 
 from __future__ import annotations
 
-from uav_builders import nb, obs
+from uav_builders import meta, nb, obs
 
 from skylane.cognition.discretize import haps_features, uav_features
 from skylane.cognition.policy import HapsContext, OutcomeKind, ReflectionContext, UavContext
 from skylane.cognition.rule import RuleHapsPolicy, RuleUavPolicy
-from skylane.schemas import HapsActionKind, HapsMetaObservation, HapsUserState, Maneuver
-
-
-def meta(load=120e6, users=((0, 30e6), (1, 10e6), (2, 80e6)), offloaded=(), cand=None) -> HapsMetaObservation:
-    return HapsMetaObservation(
-        episode_id="ep",
-        tick=100,
-        load_bps=load,
-        capacity_bps=100e6,
-        capacity_remaining_bps=100e6 - load,
-        haps_users=[HapsUserState(uav_id=i, distance_m=20000.0, weighted_rate_bps=r, rate_bps=r) for i, r in users],
-        distances_m=[20000.0] * 6,
-        offloaded=list(offloaded),
-        candidate_rates_bps=list(cand or []),
-        bs_loads=[1, 2, 0, 5],
-        n_uavs=6,
-    )
+from skylane.schemas import HapsActionKind, Maneuver
 
 
 def decide(o):

@@ -246,7 +246,7 @@ def test_stale_files_are_detected(tmp_path: Path) -> None:
 
 
 def test_key_catalogue_refuses_unsafe_segments() -> None:
-    assert keys.uav("ep-1", 3, "obs") == "skylane/ep/ep-1/uav/3/obs"
+    assert keys.host("ep-1", "h-0", "act") == "skylane/ep/ep-1/host/h-0/act"
     assert keys.episode_of(keys.net("ep-1")) == "ep-1"
     assert keys.parse_alive(keys.alive("sim", "sim-0")) == ("sim", "sim-0")
     for bad in ("a/b", "a*", "$x", ""):

@@ -2,13 +2,8 @@
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
@@ -32,28 +27,11 @@ INST = "meta-a"
 
 
 @pytest.fixture
-def meta_proc(router: Bus, router_endpoint: str):
-    env = {
-        **os.environ,
-        "SKYLANE_BUS_CONNECT": json.dumps([router_endpoint]),
-        "SKYLANE_INSTANCE": INST,
-        "SKYLANE_HAPS_META_MEMORY": "inprocess",  # this test runs no memory-store
-        "SKYLANE_LOG_LEVEL": "WARNING",
-    }
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "skylane.haps_meta"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+def meta_proc(spawn_service):
+    # this test runs no memory-store
+    return spawn_service(
+        [sys.executable, "-m", "skylane.haps_meta"], "haps-meta", INST, env={"SKYLANE_HAPS_META_MEMORY": "inprocess"}
     )
-    try:
-        key = keys.alive("haps-meta", INST)
-        deadline = time.monotonic() + 30
-        while key not in router.alive(key, 0.5):
-            assert time.monotonic() < deadline, "haps-meta never became live"
-            time.sleep(0.1)
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=10)
 
 
 def meta(tick: int, load: float, users, sum_wr: float, ho: int) -> HapsMetaObservation:

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from skylane.bus import Bus, BusMode, BusSettings
+from skylane.launcher import stop_process
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -76,13 +77,8 @@ class ServiceProcess:
         self.proc.wait(10)
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        if self.proc is not None:
+            stop_process(self.proc)
 
 
 @pytest.fixture

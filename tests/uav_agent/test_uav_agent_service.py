@@ -2,12 +2,7 @@
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
 import sys
-import time
 
 import pytest
 
@@ -31,32 +26,12 @@ from skylane.sim.drone import load_drone_model
 HOST = "host-a"
 
 
-def wait_alive(bus: Bus, key: str, timeout_s: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while key not in bus.alive(key, timeout_s=0.5):
-        assert time.monotonic() < deadline, f"{key} never became live"
-        time.sleep(0.1)
-
-
 @pytest.fixture
-def agent_proc(router: Bus, router_endpoint: str):
-    env = {
-        **os.environ,
-        "SKYLANE_BUS_CONNECT": json.dumps([router_endpoint]),
-        "SKYLANE_INSTANCE": HOST,
-        "SKYLANE_UAV_AGENT_MEMORY": "inprocess",  # this test runs no memory-store
-        "SKYLANE_LOG_LEVEL": "WARNING",
-    }
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "skylane.uav_agent"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+def agent_proc(spawn_service):
+    # this test runs no memory-store
+    return spawn_service(
+        [sys.executable, "-m", "skylane.uav_agent"], "uav-agent", HOST, env={"SKYLANE_UAV_AGENT_MEMORY": "inprocess"}
     )
-    try:
-        wait_alive(router, keys.alive("uav-agent", HOST))
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=10)
 
 
 def obs(uav: int, tick: int) -> UavObservation:

@@ -11,7 +11,6 @@ Layout::
     skylane/ep/<episode>/channel/<op>             queryables on the channel (reset, step, apply, info)
     skylane/ep/<episode>/haps/<op>                queryables on haps-meta (reset, decide)
     skylane/ep/<episode>/host/<host>/<op>         queryables on a uav-agent host (assign, act, reward)
-    skylane/ep/<episode>/uav/<id>/obs|action      real-time mode, per UAV
     skylane/ep/<episode>/events/<kind>            pub: reflections, LLM exchanges, handovers
     skylane/memory/<op>                           queryables on memory-store (insert, query, count, clear, export)
 
@@ -105,10 +104,6 @@ def host(ep: str, host_id: str, op: str) -> str:
 
 def host_any(host_id: str, op: str) -> str:
     return f"{ROOT}/ep/*/host/{_seg(host_id, 'host')}/{_seg(op, 'op')}"
-
-
-def uav(ep: str, uav_id: int, kind: str) -> str:
-    return f"{episode(ep)}/uav/{_seg(uav_id, 'uav id')}/{_seg(kind, 'kind')}"
 
 
 def events(ep: str, kind: str) -> str:

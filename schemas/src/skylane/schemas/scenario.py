@@ -46,6 +46,23 @@ class ScenarioConfig(Model):
             raise ValueError(f"sim.missions lists {len(self.sim.missions)} missions for n_uavs = {self.n_uavs}")
         return self
 
+    def episode_channel(self) -> ChannelConfig:
+        """The channel settings an episode of this scenario runs with.
+
+        One world: the channel's area is the sim's airspace. The paper's ablation "w/o meta-controller"
+        (``haps.enabled: false``) means greedy association, and nobody guards C_max; with the
+        meta-controller, ``haps_admission_control: null`` means its capacity policy is enforced at the
+        HAPS node between its decisions (docs/channel-model.md).
+        """
+        from .channel_config import AssociationMode
+
+        update: dict = {"area_m": self.sim.airspace_m[:2], "airspace_height_m": self.sim.airspace_m[2]}
+        if not self.haps.enabled:
+            update["association_mode"] = AssociationMode.greedy
+        if self.channel.haps_admission_control is None:
+            update["haps_admission_control"] = self.haps.enabled
+        return self.channel.model_copy(update=update)
+
     @property
     def n_ticks(self) -> int:
         return round(self.duration_s * self.sim.decision_hz)

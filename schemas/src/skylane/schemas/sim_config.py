@@ -52,7 +52,7 @@ class SimConfig(Model):
     spawn_margin_m: float = Field(
         default=150.0,
         ge=0,
-        description="Distance of the spawn/target boxes from the x edges; 150 m: 460-700 m missions (60 s at 14 m/s).",
+        description="Distance of the spawn/target boxes from the x edges; 150 m: missions of 480-743 m (seeds 0-49).",
     )
     spawn_depth_m: float = Field(
         default=120.0, gt=0, description="Along-corridor (x) depth of the origin box (west end) and target box (east)."

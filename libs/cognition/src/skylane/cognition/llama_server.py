@@ -18,6 +18,7 @@ from pathlib import Path
 
 import httpx
 
+from skylane.launcher import stop_process
 from skylane.schemas.agent_config import LlmConfig
 
 MODEL_ALIAS = "gemma3-270m"
@@ -100,13 +101,8 @@ class LlamaServer:
         raise TimeoutError(f"llama_cpp.server not ready within {timeout_s} s")
 
     def stop(self) -> None:
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+        if self.proc is not None:
+            stop_process(self.proc)
 
     def __enter__(self) -> LlamaServer:
         return self.start()

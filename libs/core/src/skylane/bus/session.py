@@ -39,9 +39,16 @@ log = logging.getLogger("skylane.bus")
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
 
+_ENCODINGS: dict[type, zenoh.Encoding] = {}
+
+
 def encoding_for(model: type[BaseModel] | BaseModel) -> zenoh.Encoding:
-    name = model.__name__ if isinstance(model, type) else type(model).__name__
-    return _JSON.with_schema(name)
+    """``application/json;<ModelName>``, built once per model class (this runs for every message)."""
+    cls = model if isinstance(model, type) else type(model)
+    enc = _ENCODINGS.get(cls)
+    if enc is None:
+        enc = _ENCODINGS[cls] = _JSON.with_schema(cls.__name__)
+    return enc
 
 
 def encode(msg: BaseModel) -> bytes:

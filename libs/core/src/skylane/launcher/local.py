@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from skylane.bus import Bus, BusMode, BusSettings
+from skylane.bus import Bus, BusMode, BusSettings, LiveSet
 from skylane.schemas import HealthQuery, HealthReport, keys
 
 log = logging.getLogger("skylane.launcher")
@@ -28,6 +28,18 @@ SERVICES: tuple[str, ...] = ("memory-store", "channel", "haps-meta", "uav-agent"
 
 def module_of(service: str) -> str:
     return f"skylane.{service.replace('-', '_')}"
+
+
+def stop_process(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """SIGTERM, wait up to ``grace_s``, then SIGKILL: a child that ignores the polite request still ends."""
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
 
 
 @dataclass
@@ -49,6 +61,7 @@ class Launcher:
     replicas: dict[str, int] = field(default_factory=dict)
     children: list[Child] = field(default_factory=list)
     bus: Bus | None = None
+    _live: LiveSet | None = None
 
     def __enter__(self) -> Launcher:
         self.start()
@@ -101,18 +114,20 @@ class Launcher:
     def wait_ready(self, timeout_s: float) -> None:
         """Block until every child's liveliness token is visible; fail fast if a child exits."""
         assert self.bus is not None
+        if self._live is None:
+            self._live = LiveSet(self.bus).start()
         deadline = time.monotonic() + timeout_s
         while True:
             for c in self.children:
                 if c.proc.poll() is not None:
                     tail = c.log_path.read_text(errors="replace")[-2000:]
                     raise RuntimeError(f"{c.instance} exited with code {c.proc.returncode} at start:\n{tail}")
-            missing = self.expected_tokens() - set(self.bus.alive(keys.alive_all(), timeout_s=0.5))
+            missing = self.expected_tokens() - set(self._live.snapshot())
             if not missing:
                 return
             if time.monotonic() > deadline:
                 raise TimeoutError(f"services not live after {timeout_s} s: {sorted(missing)}")
-            time.sleep(0.1)
+            self._live.wait_for(lambda ks: not (self.expected_tokens() - ks), 0.2)
 
     def health(self, timeout_s: float = 2.0) -> list[HealthReport]:
         assert self.bus is not None
@@ -138,6 +153,7 @@ class Launcher:
         if self.bus is not None:
             self.bus.close()
             self.bus = None
+            self._live = None
 
 
 def run_until_signal(launcher: Launcher, on_ready=None) -> int:

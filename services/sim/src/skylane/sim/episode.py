@@ -183,7 +183,7 @@ class EpisodeRunner:
         ch_timeout = 10.0
         self.info: ChannelInfo = self.bus.request(
             keys.channel(self.ep, "reset"),
-            ChannelReset(episode_id=self.ep, tick=0, n_uavs=sc.n_uavs, seed=sc.seed, config=self._channel_config()),
+            ChannelReset(episode_id=self.ep, tick=0, n_uavs=sc.n_uavs, seed=sc.seed, config=sc.episode_channel()),
             ChannelInfo,
             ch_timeout,
         )
@@ -203,26 +203,6 @@ class EpisodeRunner:
         self.pub_world = self.bus.publisher(keys.world(self.ep)) if self.publish_world else None
         self.pub_net = self.bus.publisher(keys.net(self.ep)) if self.publish_world else None
         self._end_reason = "duration reached"
-
-    def _channel_config(self):
-        """The channel settings of this episode.
-
-        The paper's ablation "w/o meta-controller" means greedy association: with no HAPS directives,
-        each UAV takes the best-rate node itself, and nothing guards the HAPS capacity.
-        """
-        from skylane.schemas.channel_config import AssociationMode
-
-        cfg = self.sc.channel
-        if not self.sc.haps.enabled and cfg.association_mode is not AssociationMode.greedy:
-            cfg = cfg.model_copy(update={"association_mode": AssociationMode.greedy})
-        if cfg.haps_admission_control is None:
-            # Between its 5 s decisions the meta-controller's capacity policy is enforced at the HAPS
-            # node: a Request HAPS that would push ℓ over C_max is refused (the paper: Request HAPS "is
-            # governed by" the meta-controller). Without a meta-controller nobody guards C_max.
-            cfg = cfg.model_copy(update={"haps_admission_control": self.sc.haps.enabled})
-        # One world: the channel checks positions against the sim's airspace, not a copy of its own.
-        x, y, z = self.sc.sim.airspace_m
-        return cfg.model_copy(update={"area_m": (x, y), "airspace_height_m": z})
 
     def _teardown(self) -> None:
         hosts = getattr(self, "hosts", None)

@@ -118,12 +118,6 @@ class SimService(Service):
             )
         raise ValueError(f"unknown episode {req.episode_id!r}")
 
-    def wait(self, episode_id: str, timeout_s: float | None = None) -> EpisodeResult | None:
-        t = self._threads.get(episode_id)
-        if t is not None:
-            t.join(timeout_s)
-        return self.results.get(episode_id)
-
 
 def main(argv: list[str] | None = None) -> int:
     return run_service(SimService, SimSettings, argv)

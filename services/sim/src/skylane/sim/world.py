@@ -71,6 +71,7 @@ class World:
         self.completed_mask = np.zeros(self.n_uavs, dtype=bool)
         self.crashed_mask = np.zeros(self.n_uavs, dtype=bool)
         self.last_events = StepEvents.empty(self.n_uavs)
+        self._state: KinematicState | None = None
 
     @property
     def sim_time_s(self) -> float:
@@ -98,6 +99,7 @@ class World:
         self.backend.step(clean, self.active)
         self.rpm = clean
         self.tick += 1
+        self._state = None
         events = self._check(per_uav)
         events.nan_count = nans
         self.clip_count += events.clip_count
@@ -155,6 +157,12 @@ class World:
 
     # -- views -------------------------------------------------------------------------------
     def state(self) -> KinematicState:
+        """The state after the last tick, read once per tick and shared by every view (do not mutate it)."""
+        if self._state is None:
+            self._state = self._read_state()
+        return self._state
+
+    def _read_state(self) -> KinematicState:
         pos, vel, quat, omega = self.backend.read_state()
         return KinematicState(
             positions_m=pos,
@@ -179,18 +187,23 @@ class World:
         """The WorldState message for the current tick (events are those of the last step)."""
         s = self.state()
         ev = self.last_events
+        pos, vel = s.positions_m.tolist(), s.velocities_mps.tolist()
+        eul, rates, rpm = s.euler_rad.tolist(), s.angular_velocity_radps.tolist(), s.rpm.tolist()
+        # Built without validation: every value comes from this process's own arrays, and this runs
+        # every tick (receivers validate what arrives anyway).
         uavs = [
-            UavKinematics(
-                position_m=tuple(s.positions_m[i]),
-                velocity_mps=tuple(s.velocities_mps[i]),
-                euler_rad=tuple(s.euler_rad[i]),
-                angular_velocity_radps=tuple(s.angular_velocity_radps[i]),
-                rpm=tuple(s.rpm[i]),
+            UavKinematics.model_construct(
+                position_m=tuple(pos[i]),
+                velocity_mps=tuple(vel[i]),
+                euler_rad=tuple(eul[i]),
+                angular_velocity_radps=tuple(rates[i]),
+                rpm=tuple(rpm[i]),
             )
             for i in range(self.n_uavs)
         ]
         tick = self.tick if tick is None else tick
-        return WorldState(
+        return WorldState.model_construct(
+            schema_version="1.0",
             episode_id=episode_id,
             tick=tick,
             sim_time_s=tick * self.config.tick_s,
