@@ -3,7 +3,7 @@
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
 from .liveliness import LiveSet
 from .session import Bus, Publisher, Querier, decode, encode
-from .settings import DEFAULT_ROUTER_ENDPOINT, BusMode, BusSettings
+from .settings import DEFAULT_ROUTER_ENDPOINT, BusMode, BusSettings, LocalDispatch
 from .stats import BusStats
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "BusStats",
     "InvalidReply",
     "LiveSet",
+    "LocalDispatch",
     "NoResponder",
     "Publisher",
     "Querier",

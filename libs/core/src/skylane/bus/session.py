@@ -12,13 +12,16 @@ Rules this module enforces, so services cannot get them wrong:
   and counted in :class:`BusStats` — the callback never sees it and the service keeps running;
 * a handler that raises is logged and counted; a queryable then answers with an error reply;
 * the session is closed on ``close()`` / context exit, which also undeclares every callback, so the
-  process (and pytest) can exit.
+  process (and pytest) can exit;
+* a request answered by a queryable of this same session skips the wire (:mod:`skylane.bus.local`):
+  same errors, same deadline, no encoding (``BusSettings.local_dispatch``).
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -28,7 +31,8 @@ from pydantic import BaseModel, ValidationError
 from skylane.schemas.network import ErrorReply
 
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
-from .settings import BusSettings
+from .local import LocalCaller, LocalQueryable, LocalRoutes, expect
+from .settings import BusSettings, LocalDispatch
 from .stats import BusStats
 
 M = TypeVar("M", bound=BaseModel)
@@ -87,7 +91,16 @@ class Publisher:
     def __init__(self, bus: Bus, key: str, pub: zenoh.Publisher) -> None:
         self._bus, self.key, self._pub = bus, key, pub
 
+    @property
+    def matching(self) -> bool:
+        """Whether any subscriber (here or across the network) listens now: a publisher of a per-tick
+        message asks before building it. Zenoh would not deliver to a subscriber it does not know yet
+        either, so skipping then loses nothing."""
+        return self._pub.matching_status.matching
+
     def put(self, msg: BaseModel) -> None:
+        if not self.matching:
+            return
         self._pub.put(encode(msg), encoding=encoding_for(msg))
         self._bus.stats.inc_out()
 
@@ -102,12 +115,32 @@ class Querier:
         self._bus, self.key, self._q, self.timeout_s = bus, key, querier, timeout_s
 
     def request(self, msg: BaseModel, reply_model: type[R]) -> R:
+        bus = self._bus
+        local = bus._local_for(self.key, msg)
+        bus.stats.inc_out()
+        if local is not None:
+            pending = bus._caller.submit(local, self.key, msg, self.timeout_s)
+            return bus._local_reply(self.key, pending, reply_model, self.timeout_s)
         replies = self._q.get(payload=encode(msg), encoding=encoding_for(msg))
-        self._bus.stats.inc_out()
-        return self._bus._first_reply(self.key, replies, reply_model, self.timeout_s)
+        return bus._first_reply(self.key, replies, reply_model, self.timeout_s)
 
     def undeclare(self) -> None:
         self._q.undeclare()
+
+
+class Queryable:
+    """A declared queryable; ``undeclare()`` removes it from the wire and from same-session delivery."""
+
+    def __init__(self, bus: Bus, zq: zenoh.Queryable, local: LocalQueryable) -> None:
+        self._bus, self._zq, self._local = bus, zq, local
+
+    def undeclare(self) -> None:
+        self._bus._routes.remove(self._local)
+        self._zq.undeclare()
+
+
+def _intersects(keyexpr: object, key: str) -> bool:
+    return keyexpr.intersects(zenoh.KeyExpr(key))  # type: ignore[attr-defined]
 
 
 class Bus:
@@ -120,6 +153,8 @@ class Bus:
         self._closed = False
         self._lock = threading.Lock()
         self._entities: list = []
+        self._routes = LocalRoutes(_intersects)
+        self._caller = LocalCaller(self.settings.local_dispatch.value)
         cfg = zenoh.Config.from_json5(self.settings.zenoh_json5())
         try:
             self._session = zenoh.open(cfg)
@@ -148,6 +183,7 @@ class Bus:
             except Exception:  # already gone with a dying session: nothing left to release
                 pass
         self._entities.clear()
+        self._caller.close()
         self._session.close()
 
     def zid(self) -> str:
@@ -201,15 +237,14 @@ class Bus:
         return self._keep(self._session.declare_subscriber(key, on_sample))
 
     # --- request / reply -----------------------------------------------------------------------
-    def queryable(
-        self, key: str, request_model: type[M], handler: Callable[[M, str], BaseModel | None]
-    ) -> zenoh.Queryable:
+    def queryable(self, key: str, request_model: type[M], handler: Callable[[M, str], BaseModel | None]) -> Queryable:
         """Serve requests on ``key``: ``handler(request, key)`` returns the reply model.
 
         An invalid request gets an error reply (``ErrorReply`` with code ``invalid_request``) and is
         counted as rejected; a handler that raises ``ValueError`` gets ``bad_request`` with its message;
         any other exception gets ``internal`` and is counted as an error. The service keeps running.
         """
+        run = self._runner(key, handler)
 
         def on_query(query: zenoh.Query) -> None:
             k = str(query.key_expr)
@@ -221,22 +256,59 @@ class Bus:
                 log.warning("rejected request", extra={"key": k, "error": str(exc)})
                 self._reply_error(query, "invalid_request", str(exc))
                 return
+            try:
+                reply = run(req, k)
+            except RemoteError as exc:
+                self._reply_error(query, exc.code, exc.detail)
+                return
+            if reply is not None:
+                query.reply(query.key_expr, encode(reply), encoding=encoding_for(reply))
+
+        zq = self._session.declare_queryable(key, on_query)
+        local = LocalQueryable(key, zenoh.KeyExpr(key), request_model, run)
+        if self.settings.local_dispatch is not LocalDispatch.off:
+            self._routes.add(local)
+        return self._keep(Queryable(self, zq, local))
+
+    def _runner(self, key: str, handler: Callable) -> Callable[[BaseModel, str], BaseModel | None]:
+        """The handler with the queryable's accounting; a refusal is raised as :class:`RemoteError`
+        (the wire path turns it into an error reply, the local path hands it to the caller)."""
+
+        def run(req: BaseModel, k: str) -> BaseModel | None:
             self.stats.inc_in()
             try:
                 reply = handler(req, k)
             except ValueError as exc:
-                self._reply_error(query, "bad_request", str(exc))
-                return
+                raise RemoteError(k, "bad_request", str(exc)[:2000]) from None
             except Exception as exc:
                 self.stats.error(f"queryable {key}", repr(exc))
                 log.exception("query handler failed", extra={"key": k})
-                self._reply_error(query, "internal", repr(exc))
-                return
+                raise RemoteError(k, "internal", repr(exc)[:2000]) from None
             if reply is not None:
-                query.reply(query.key_expr, encode(reply), encoding=encoding_for(reply))
                 self.stats.inc_out()
+            return reply
 
-        return self._keep(self._session.declare_queryable(key, on_query))
+        return run
+
+    def _local_for(self, key: str, msg: BaseModel | None) -> LocalQueryable | None:
+        """The queryable of this session that answers ``key``, if the request may skip the wire."""
+        if msg is None:
+            return None
+        q = self._routes.find(key)
+        if q is None or not isinstance(msg, q.model):
+            return None
+        return q
+
+    def _local_reply(self, key: str, pending, reply_model: type[R], wait_s: float, timeout_s: float | None = None) -> R:
+        reply = self._caller.wait(pending, key, wait_s, timeout_s or wait_s)
+        try:
+            out = expect(reply, reply_model, key)
+        except InvalidReply as exc:
+            self.stats.reject(key, f"reply: {exc}")
+            log.warning("rejected reply", extra={"key": key, "error": str(exc)})
+            raise
+        self.stats.inc_in()
+        return out  # type: ignore[return-value]
 
     def _reply_error(self, query: zenoh.Query, code: str, detail: str) -> None:
         err = ErrorReply(error=code, detail=detail[:2000])
@@ -262,9 +334,12 @@ class Bus:
         refused, with its reason) or :class:`InvalidReply`.
         """
         t = timeout_s or self.settings.query_timeout_s
+        self.stats.inc_out()
+        local = self._local_for(key, msg)
+        if local is not None:
+            return self._local_reply(key, self._caller.submit(local, key, msg, t), reply_model, t)
         kwargs = {"payload": encode(msg), "encoding": encoding_for(msg)} if msg is not None else {}
         replies = self._session.get(key, timeout=t, congestion_control=zenoh.CongestionControl.BLOCK, **kwargs)
-        self.stats.inc_out()
         return self._first_reply(key, replies, reply_model, t)
 
     def request_many(
@@ -276,24 +351,29 @@ class Bus:
         rather than the sum. Each element is the validated reply or the error it was, in request order.
         """
         t = timeout_s or self.settings.query_timeout_s
-        pending = [
-            (
-                key,
-                self._session.get(
+        pending = []
+        for key, msg in requests:
+            local = self._local_for(key, msg)
+            if local is not None:
+                pending.append((key, True, self._caller.submit(local, key, msg, t)))
+            else:
+                replies = self._session.get(
                     key,
                     payload=encode(msg),
                     encoding=encoding_for(msg),
                     timeout=t,
                     congestion_control=zenoh.CongestionControl.BLOCK,
-                ),
-            )
-            for key, msg in requests
-        ]
+                )
+                pending.append((key, False, replies))
         self.stats.inc_out(len(pending))
         out: list[R | BusError] = []
-        for key, replies in pending:
+        end = time.monotonic() + t  # one deadline for the lot, as the wire queries share theirs
+        for key, is_local, p in pending:
             try:
-                out.append(self._first_reply(key, replies, reply_model, t))
+                if is_local:
+                    out.append(self._local_reply(key, p, reply_model, max(end - time.monotonic(), 0.0), t))
+                else:
+                    out.append(self._first_reply(key, p, reply_model, t))
             except BusError as exc:
                 out.append(exc)
         return out

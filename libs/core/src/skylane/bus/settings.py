@@ -19,6 +19,14 @@ class BusMode(str, Enum):
     router = "router"
 
 
+class LocalDispatch(str, Enum):
+    """How a request answered inside the same session is run (skylane.bus.local)."""
+
+    inline = "inline"
+    worker = "worker"
+    off = "off"
+
+
 class BusSettings(BaseSettings):
     """Zenoh session settings. Environment: ``SKYLANE_BUS_MODE``, ``SKYLANE_BUS_CONNECT`` (JSON list or
     comma-separated), ``SKYLANE_BUS_LISTEN``, ``SKYLANE_BUS_CONFIG_FILE`` (a Zenoh JSON5 file, which then
@@ -35,6 +43,12 @@ class BusSettings(BaseSettings):
     config_file: Path | None = Field(default=None, description="Zenoh JSON5 config file; overrides the fields above.")
     lease_ms: int = Field(default=2000, ge=500, description="Link lease: how fast a frozen peer is declared dead.")
     query_timeout_s: float = Field(default=5.0, gt=0, description="Default timeout of a request.")
+    local_dispatch: LocalDispatch = Field(
+        default=LocalDispatch.inline,
+        description="A request answered by a queryable of the same session skips encoding and the wire "
+        "(skylane.bus.local): inline on the caller's thread, or on a worker thread (abandoned at the "
+        "deadline); off: every request goes through Zenoh, as between processes.",
+    )
 
     def zenoh_json5(self) -> str:
         """The session config as JSON5 text (JSON is valid JSON5)."""

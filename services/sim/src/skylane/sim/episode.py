@@ -301,7 +301,8 @@ class EpisodeRunner:
                 prev_haps_action = directive.action.value
             if self.pub_world is not None:
                 t = time.perf_counter()
-                self.pub_world.put(world.world_state(self.ep, k))
+                if self.pub_world.matching:  # nobody watching (a sweep): skip building it
+                    self.pub_world.put(world.world_state(self.ep, k))
                 self.pub_net.put(net)
                 m.add_latency("publish", time.perf_counter() - t)
             # 3. agents decide on their own partial observations

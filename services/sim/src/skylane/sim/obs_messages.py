@@ -33,35 +33,36 @@ def build_observations(
     if directive is not None and directive.action is not HapsActionKind.idle:
         named = dict.fromkeys(directive.uav_ids, directive.action.value)
     rewards = last_reward.tolist() if last_reward is not None else None
-    out = []
-    for i in range(n):
-        ns = o.neighbours[i]
-        neigh = [
-            Neighbour.model_construct(uav_id=int(j), rel_position_m=tuple(rp), rel_velocity_mps=tuple(rv))
-            for j, rp, rv in zip(ns.ids.tolist(), ns.rel_position_m.tolist(), ns.rel_velocity_mps.tolist(), strict=True)
-        ]
-        out.append(
-            UavObservation.model_construct(
-                schema_version="1.0",
-                episode_id=episode_id,
-                tick=tick,
-                uav_id=i,
-                position_m=tuple(pos[i]),
-                velocity_mps=tuple(vel[i]),
-                euler_rad=tuple(eul[i]),
-                angular_velocity_radps=tuple(rates[i]),
-                rpm=tuple(rpm[i]),
-                neighbours=neigh,
-                target_m=tuple(targets[i]),
-                serving_node=net.serving_node[i],
-                serving_distance_m=net.serving_distance_m[i],
-                sinr_db=net.sinr_db[i],
-                rate_bps=net.rate_bps[i],
-                weighted_rate_bps=net.weighted_rate_bps[i],
-                haps_directive=named.get(i),
-                last_reward=rewards[i] if rewards is not None else None,
-                llm_tick=llm_tick,
-                haps_tick=haps_tick,
-            )
+    cuts = o.nb_offsets.tolist()
+    rel_p, rel_v = o.nb_rel_position_m.tolist(), o.nb_rel_velocity_mps.tolist()
+    nb = [
+        Neighbour.model_construct(uav_id=j, rel_position_m=tuple(rp), rel_velocity_mps=tuple(rv))
+        for j, rp, rv in zip(o.nb_ids.tolist(), rel_p, rel_v, strict=True)
+    ]
+    serving, dist_m, sinr = net.serving_node, net.serving_distance_m, net.sinr_db
+    rate, wr = net.rate_bps, net.weighted_rate_bps
+    return [
+        UavObservation.model_construct(
+            schema_version="1.0",
+            episode_id=episode_id,
+            tick=tick,
+            uav_id=i,
+            position_m=tuple(pos[i]),
+            velocity_mps=tuple(vel[i]),
+            euler_rad=tuple(eul[i]),
+            angular_velocity_radps=tuple(rates[i]),
+            rpm=tuple(rpm[i]),
+            neighbours=nb[cuts[i] : cuts[i + 1]],
+            target_m=tuple(targets[i]),
+            serving_node=serving[i],
+            serving_distance_m=dist_m[i],
+            sinr_db=sinr[i],
+            rate_bps=rate[i],
+            weighted_rate_bps=wr[i],
+            haps_directive=named.get(i),
+            last_reward=rewards[i] if rewards is not None else None,
+            llm_tick=llm_tick,
+            haps_tick=haps_tick,
         )
-    return out
+        for i in range(n)
+    ]

@@ -32,14 +32,28 @@ class NeighbourSet:
 
 @dataclass
 class Observations:
-    """Noisy readings for all M UAVs: arrays (M, 3) / rpm (M, 4), neighbours one NeighbourSet per UAV."""
+    """Noisy readings for all M UAVs: arrays (M, 3) / rpm (M, 4); neighbours as flat arrays grouped by
+    observer: UAV i's are rows ``nb_offsets[i]:nb_offsets[i + 1]`` of ``nb_ids`` (P,), ``nb_rel_position_m``
+    (P, 3) and ``nb_rel_velocity_mps`` (P, 3) (flat, so a tick's messages are sliced from one ``tolist``)."""
 
     position_m: np.ndarray
     velocity_mps: np.ndarray
     euler_rad: np.ndarray
     angular_velocity_radps: np.ndarray
     rpm: np.ndarray
-    neighbours: list[NeighbourSet]
+    nb_offsets: np.ndarray
+    nb_ids: np.ndarray
+    nb_rel_position_m: np.ndarray
+    nb_rel_velocity_mps: np.ndarray
+
+    @property
+    def neighbours(self) -> list[NeighbourSet]:
+        """One NeighbourSet per UAV."""
+        o = self.nb_offsets
+        return [
+            NeighbourSet(self.nb_ids[a:b], self.nb_rel_position_m[a:b], self.nb_rel_velocity_mps[a:b])
+            for a, b in zip(o[:-1].tolist(), o[1:].tolist(), strict=True)
+        ]
 
     def message_fields(self, i: int) -> dict:
         """UAV i's kinematic fields of a ``UavObservation`` (the caller adds episode, tick, target, telecom)."""
@@ -70,11 +84,6 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
     rpm = np.maximum(state.rpm + rng.normal(0.0, config.rpm_noise_std, (m, 4)), 0.0)
     dist = pairwise_distances(state.positions_m, state.active)
     rows, cols = np.nonzero(dist < config.perception_radius_m)  # row-major: grouped by observer
-    rel_pos = pos[cols] - pos[rows]
-    rel_vel = vel[cols] - vel[rows]
-    cuts = np.cumsum(np.bincount(rows, minlength=m))[:-1]
-    neighbours = [
-        NeighbourSet(ids, rp, rv)
-        for ids, rp, rv in zip(np.split(cols, cuts), np.split(rel_pos, cuts), np.split(rel_vel, cuts), strict=True)
-    ]
-    return Observations(pos, vel, euler, rates, rpm, neighbours)
+    offsets = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=m), out=offsets[1:])
+    return Observations(pos, vel, euler, rates, rpm, offsets, cols, pos[cols] - pos[rows], vel[cols] - vel[rows])
