@@ -7,4 +7,4 @@ _HERE = str(Path(__file__).resolve().parent)
 if _HERE not in sys.path:
     sys.path.insert(0, _HERE)
 
-from memstore_helpers import client_bus, port, service_process  # noqa: E402, F401
+from memstore_helpers import client_bus, inproc, port, service_process  # noqa: E402, F401

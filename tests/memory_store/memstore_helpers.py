@@ -14,6 +14,7 @@ import pytest
 
 from skylane.bus import Bus, BusMode, BusSettings
 from skylane.launcher import stop_process
+from skylane.memory_store.service import MemoryStoreService, MemoryStoreSettings
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -87,3 +88,28 @@ def service_process(tmp_path: Path, port: int, client_bus: Bus):
     sp.start(client_bus)
     yield sp
     sp.stop()
+
+
+@pytest.fixture
+def inproc(tmp_path: Path, port: int, client_bus: Bus):
+    """The service on its own session in this process (the shared-session deployment)."""
+    with Bus(peer_settings(connect_port=port), name="memory-store") as bus:
+        svc = MemoryStoreService(bus, MemoryStoreSettings(db_path=tmp_path / "m.db", instance="t1"))
+        svc.start()
+        for _ in range(50):
+            if client_bus.alive("skylane/alive/memory-store/t1"):
+                break
+        yield svc
+        svc.stop()
+
+
+def recall_at_k(exact, approx, pool: str, queries, k: int) -> float:
+    """Share of the exact top-k (by observation text, unique per record) that the approximate store finds."""
+    found = sum(
+        len(
+            {h.record.observation for h in exact.query(pool, q, k)}
+            & {h.record.observation for h in approx.query(pool, q, k)}
+        )
+        for q in queries
+    )
+    return found / (k * len(queries))

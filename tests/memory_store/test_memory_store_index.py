@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from memstore_helpers import recall_at_k
 
 from skylane.cognition.memory import InProcessMemory
 from skylane.memory_store.store import IndexKind, IndexParams, MemoryStore, UnknownPool
@@ -100,11 +101,4 @@ def test_hnsw_only_by_config_and_recall_is_high(tmp_path):
     for s in (exact, approx):
         s.insert("p", recs(data))
     qs = rng.normal(size=(50, 16))
-    hit = sum(
-        len(
-            {h.record.observation for h in exact.query("p", q, 5)}
-            & {h.record.observation for h in approx.query("p", q, 5)}
-        )
-        for q in qs
-    )
-    assert hit / (5 * len(qs)) >= 0.9
+    assert recall_at_k(exact, approx, "p", qs, 5) >= 0.9

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from memstore_helpers import ServiceProcess, peer_settings
+from memstore_helpers import ServiceProcess
 
-from skylane.bus import Bus, RemoteError
+from skylane.bus import RemoteError
 from skylane.cognition.memory_client import INSERT_CHUNK, BusMemory
-from skylane.memory_store.service import MemoryStoreService, MemoryStoreSettings
 from skylane.schemas import HealthQuery, HealthReport, MemoryQuery, MemoryRecord, MemoryResult, keys
 
 
@@ -18,19 +17,6 @@ def recs(n: int, dim: int, seed: int = 0) -> list[MemoryRecord]:
         MemoryRecord(embedding=rng.random(dim).tolist(), observation=f"o{i}", action="cruise", reward=[1.0, 0, 0, 0])
         for i in range(n)
     ]
-
-
-@pytest.fixture
-def inproc(tmp_path, port, client_bus):
-    """The service on its own session in this process (the shared-session deployment)."""
-    with Bus(peer_settings(connect_port=port), name="memory-store") as bus:
-        svc = MemoryStoreService(bus, MemoryStoreSettings(db_path=tmp_path / "m.db", instance="t1"))
-        svc.start()
-        for _ in range(50):
-            if client_bus.alive("skylane/alive/memory-store/t1"):
-                break
-        yield svc
-        svc.stop()
 
 
 def test_bus_memory_roundtrip_and_bulk_insert(inproc, client_bus):

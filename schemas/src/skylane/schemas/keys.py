@@ -12,7 +12,8 @@ Layout::
     skylane/ep/<episode>/haps/<op>                queryables on haps-meta (reset, decide)
     skylane/ep/<episode>/host/<host>/<op>         queryables on a uav-agent host (assign, act, reward)
     skylane/ep/<episode>/events/<kind>            pub: reflections, LLM exchanges, handovers
-    skylane/memory/<op>                           queryables on memory-store (insert, query, count, clear, export)
+    skylane/memory/<op>                           queryables on memory-store (insert, insert_batch, query,
+                                                  query_batch, count, clear, export)
 
 Per-episode keys sit under ``skylane/ep/<episode>`` so episodes are isolated by prefix and a
 recorder can subscribe to ``skylane/ep/<episode>/**``.

@@ -12,7 +12,7 @@ from enum import Enum
 
 import numpy as np
 
-from skylane.bus import Bus, LiveSet, NoResponder
+from skylane.bus import Bus, LiveSet, NoResponder, RemoteError
 from skylane.schemas import (
     MemoryHit,
     MemoryInsert,
@@ -24,11 +24,21 @@ from skylane.schemas import (
     MemoryResult,
     keys,
 )
+from skylane.schemas.memory import (
+    MAX_BATCH_ITEMS,
+    MemoryInsertBatch,
+    MemoryInsertBatchReply,
+    MemoryInsertItem,
+    MemoryQueryBatch,
+    MemoryQueryItem,
+    MemoryResultBatch,
+)
 
 from .memory import InProcessMemory, Memory
 
 #: Records per insert request: bounds one message (~1 KiB per record) while keeping round trips few.
 INSERT_CHUNK = 500
+_OPS = ("insert", "insert_batch", "query", "query_batch", "count", "clear", "export")
 
 
 class BusMemory:
@@ -37,9 +47,7 @@ class BusMemory:
     def __init__(self, bus: Bus, timeout_s: float = 5.0) -> None:
         self.bus = bus
         self.timeout_s = timeout_s
-        self._q = {
-            op: bus.querier(keys.memory(op), timeout_s) for op in ("insert", "query", "count", "clear", "export")
-        }
+        self._q = {op: bus.querier(keys.memory(op), timeout_s) for op in _OPS}
         # Only ask when a memory-store is alive: a query with no responder issued from inside another
         # query's handler (the agents' case) holds back that outer reply until its timeout (Zenoh 1.10).
         self._stores = LiveSet(bus, keys.alive_all("memory-store")).start()
@@ -72,32 +80,39 @@ class BusMemory:
         return self._q["query"].request(req, MemoryResult).hits
 
     def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
-        """Several (pool, embedding, k) queries in flight at once: one round trip instead of one each."""
+        """Several (pool, embedding, k) queries in ONE request (``MemoryQueryBatch``), answers in order.
+
+        An item the store refuses (e.g. wrong dimension for its pool) raises its ``RemoteError``, as a single
+        ``query`` would; a malformed item (bad pool name) is refused by the store as a whole request.
+        """
         self._require_store()
-        msgs = []
+        items = []
         for pool, embedding, k in requests:
             if k <= 0:
                 raise ValueError(f"k must be ≥ 1, got {k}")
             emb = np.asarray(embedding, dtype=float).reshape(-1).tolist()
-            msgs.append((keys.memory("query"), MemoryQuery(pool=pool, embedding=emb, k=k, missing_ok=True)))
-        out = []
-        for reply in self.bus.request_many(msgs, MemoryResult, self.timeout_s):
-            if isinstance(reply, Exception):
-                raise reply
-            out.append(reply.hits)
+            items.append(MemoryQueryItem(pool=pool, embedding=emb, k=k, missing_ok=True))
+        key = keys.memory("query_batch")
+        out: list[list[MemoryHit]] = []
+        for i in range(0, len(items), MAX_BATCH_ITEMS):
+            reply = self._q["query_batch"].request(
+                MemoryQueryBatch(items=items[i : i + MAX_BATCH_ITEMS]), MemoryResultBatch
+            )
+            for j, res in enumerate(reply.results, start=i):
+                if res.error is not None:
+                    raise RemoteError(key, "bad_request", f"item {j} (pool {res.pool!r}): {res.error}")
+                out.append(res.hits)
         return out
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
-        """Records for several pools, all requests in flight at once."""
+        """Records for several pools in ONE request (``MemoryInsertBatch``, one transaction in the store).
+
+        More than ``INSERT_CHUNK`` records in all are sent as several such requests, one after the other
+        (each its own transaction), so one message stays bounded.
+        """
         self._require_store()
-        msgs = [
-            (keys.memory("insert"), MemoryInsert(pool=pool, records=recs[i : i + INSERT_CHUNK]))
-            for pool, recs in records.items()
-            for i in range(0, len(recs), INSERT_CHUNK)
-        ]
-        for reply in self.bus.request_many(msgs, MemoryInsertReply, self.timeout_s):
-            if isinstance(reply, Exception):
-                raise reply
+        for batch in _chunks(records, INSERT_CHUNK):
+            self._q["insert_batch"].request(MemoryInsertBatch(items=batch), MemoryInsertBatchReply)
 
     def count(self, pool: str) -> int:
         self._require_store()
@@ -117,6 +132,23 @@ class BusMemory:
             offset += len(recs)
             if not recs or offset >= reply.count:
                 return
+
+
+def _chunks(records: dict[str, list[MemoryRecord]], size: int) -> Iterator[list[MemoryInsertItem]]:
+    """The pools' records as batches of at most ``size`` records (a pool may span two batches)."""
+    batch: list[MemoryInsertItem] = []
+    room = size
+    for pool, recs in records.items():
+        i = 0
+        while i < len(recs):
+            take = recs[i : i + room]
+            batch.append(MemoryInsertItem(pool=pool, records=take))
+            i, room = i + len(take), room - len(take)
+            if room == 0 or len(batch) == MAX_BATCH_ITEMS:
+                yield batch
+                batch, room = [], size
+    if batch:
+        yield batch
 
 
 class MemoryBackend(str, Enum):

@@ -1,7 +1,10 @@
 """The memory-store service process: settings and bus wiring around :class:`MemoryStore`.
 
 Queryables (``skylane.schemas.keys.memory(op)``): ``insert`` (MemoryInsert → MemoryInsertReply),
-``query`` (MemoryQuery → MemoryResult), ``count`` / ``clear`` / ``export`` (MemoryPoolRequest →
+``query`` (MemoryQuery → MemoryResult), ``query_batch`` (MemoryQueryBatch → MemoryResultBatch: one
+reply for many pools; an item the store refuses carries its error, the others are answered),
+``insert_batch`` (MemoryInsertBatch → MemoryInsertBatchReply: one SQLite transaction for all its pools,
+refused whole if any item is bad), ``count`` / ``clear`` / ``export`` (MemoryPoolRequest →
 MemoryPoolReply). Bad input (wrong dimension, unknown pool, k out of range, invalid payload) gets an
 error reply that says what is wrong and is counted; the service keeps running.
 """
@@ -26,6 +29,14 @@ from skylane.schemas import (
     MemoryResult,
     keys,
 )
+from skylane.schemas.memory import (
+    MemoryInsertBatch,
+    MemoryInsertBatchReply,
+    MemoryInsertCount,
+    MemoryQueryBatch,
+    MemoryResultBatch,
+    MemoryResultItem,
+)
 
 from .store import IndexKind, IndexParams, MemoryStore
 
@@ -39,9 +50,25 @@ class MemoryStoreSettings(ServiceSettings):
         default=Path("runs/memory/memory.sqlite3"),
         description="SQLite file holding every pool (':memory:' for a throwaway store). Pools persist across episodes.",
     )
-    index: IndexKind = Field(default=IndexKind.flat, description="flat = exact top-K (default); hnsw = approximate.")
-    hnsw_m: int = Field(default=32, ge=4, le=128)
-    hnsw_ef_search: int = Field(default=64, ge=8, le=4096)
+    index: IndexKind = Field(
+        default=IndexKind.flat,
+        description="flat = exact top-K (default); ivf / hnsw = approximate (persisted beside the SQLite file).",
+    )
+    hnsw_m: int = Field(default=IndexParams.hnsw_m, ge=4, le=128, description="HNSW graph degree.")
+    hnsw_ef_search: int = Field(default=IndexParams.hnsw_ef_search, ge=8, le=4096, description="HNSW search breadth.")
+    ivf_nlist: int = Field(default=IndexParams.ivf_nlist, ge=1, le=65536, description="IVF cells (k-means centroids).")
+    ivf_nprobe: int = Field(default=IndexParams.ivf_nprobe, ge=1, le=65536, description="IVF cells scanned per query.")
+    ivf_train_records: int = Field(
+        default=IndexParams.ivf_train_records, ge=1, description="IVF: a pool stays exact below this many records."
+    )
+    cache_records: int = Field(
+        default=IndexParams.cache_records, ge=0, description="Decoded records kept in memory (LRU, all pools)."
+    )
+    checkpoint_records: int = Field(
+        default=IndexParams.checkpoint_records,
+        ge=0,
+        description="Persist an approximate index after this many records beyond its file (0: on stop only).",
+    )
     search_threads: int = Field(default=1, ge=1, le=64, description="FAISS OpenMP threads (process-wide).")
 
 
@@ -52,21 +79,29 @@ class MemoryStoreService(Service):
         super().__init__(bus, settings)
         self.cfg = settings
         self.store: MemoryStore | None = None
-        self._counts = {"insert": 0, "query": 0, "count": 0, "clear": 0, "export": 0}
+        self._counts = dict.fromkeys(("insert", "insert_batch", "query", "query_batch", "count", "clear", "export"), 0)
         self._lock = threading.Lock()
 
     def on_start(self) -> None:
+        c = self.cfg
         params = IndexParams(
-            kind=self.cfg.index,
-            hnsw_m=self.cfg.hnsw_m,
-            hnsw_ef_search=self.cfg.hnsw_ef_search,
-            search_threads=self.cfg.search_threads,
+            kind=c.index,
+            hnsw_m=c.hnsw_m,
+            hnsw_ef_search=c.hnsw_ef_search,
+            ivf_nlist=c.ivf_nlist,
+            ivf_nprobe=c.ivf_nprobe,
+            ivf_train_records=c.ivf_train_records,
+            search_threads=c.search_threads,
+            cache_records=c.cache_records,
+            checkpoint_records=c.checkpoint_records,
         )
         self.store = MemoryStore(self.cfg.db_path, params)
         log.info("memory store open", extra={"db_path": str(self.cfg.db_path), "pools": self.store.pools()})
         b = self.bus
         b.queryable(keys.memory("insert"), MemoryInsert, self._insert)
         b.queryable(keys.memory("query"), MemoryQuery, self._query)
+        b.queryable(keys.memory("insert_batch"), MemoryInsertBatch, self._insert_batch)
+        b.queryable(keys.memory("query_batch"), MemoryQueryBatch, self._query_batch)
         b.queryable(keys.memory("count"), MemoryPoolRequest, self._count)
         b.queryable(keys.memory("clear"), MemoryPoolRequest, self._clear)
         b.queryable(keys.memory("export"), MemoryPoolRequest, self._export)
@@ -90,6 +125,26 @@ class MemoryStoreService(Service):
         hits = self._tick("query").query(req.pool, req.embedding, req.k, missing_ok=req.missing_ok)
         return MemoryResult(pool=req.pool, hits=hits)
 
+    def _insert_batch(self, req: MemoryInsertBatch, _key: str) -> MemoryInsertBatchReply:
+        counts = self._tick("insert_batch").insert_many((it.pool, it.records) for it in req.items)
+        return MemoryInsertBatchReply(
+            items=[
+                MemoryInsertCount(pool=it.pool, inserted=len(it.records), count=n)
+                for it, n in zip(req.items, counts, strict=True)
+            ]
+        )
+
+    def _query_batch(self, req: MemoryQueryBatch, _key: str) -> MemoryResultBatch:
+        answers = self._tick("query_batch").query_many((q.pool, q.embedding, q.k, q.missing_ok) for q in req.items)
+        return MemoryResultBatch(
+            results=[
+                MemoryResultItem(pool=q.pool, error=str(a))
+                if isinstance(a, Exception)
+                else MemoryResultItem(pool=q.pool, hits=a)
+                for q, a in zip(req.items, answers, strict=True)
+            ]
+        )
+
     def _count(self, req: MemoryPoolRequest, _key: str) -> MemoryPoolReply:
         return MemoryPoolReply(pool=req.pool, count=self._tick("count").count(req.pool))
 
@@ -103,8 +158,17 @@ class MemoryStoreService(Service):
     def health_detail(self) -> dict:
         with self._lock:
             ops = dict(self._counts)
-        pools = self.store.pools() if self.store is not None else {}
-        return {"requests": ops, "pools": len(pools), "records": sum(pools.values()), "index": self.cfg.index.value}
+        store = self.store
+        pools = store.pools() if store is not None else {}
+        return {
+            "requests": ops,
+            "pools": len(pools),
+            "records": sum(pools.values()),
+            "index": self.cfg.index.value,
+            # how each pool's index came up at start (persisted file + appended tail, or rebuilt)
+            "opened": dict(store.opened) if store is not None else {},
+            "cache": store.cache_stats() if store is not None else {},
+        }
 
 
 def main(argv: list[str] | None = None) -> int:

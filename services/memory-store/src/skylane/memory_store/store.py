@@ -1,21 +1,32 @@
 """Durable episodic memory: records in SQLite (WAL), one FAISS index per pool kept in step.
 
 SQLite is the source of truth: a record exists once its insert transaction has committed (WAL with
-``synchronous=NORMAL`` survives a kill -9 of the process). The FAISS indexes are derived state, rebuilt
-from SQLite when the store opens and appended to after every committed insert. Position ``i`` in a pool's
-index is the record with ``seq = i`` in that pool, so a hit maps back to its row by primary key.
+``synchronous=NORMAL`` survives a kill -9 of the process). The FAISS indexes are derived state, appended to
+after every committed insert. Position ``i`` in a pool's index is the record with ``seq = i`` in that pool,
+so a hit maps back to its record by (pool, seq).
 
-Exact search (``IndexFlatL2``) is the default; HNSW is used only when asked for (``index="hnsw"``),
-with its recall measured by ``bench/memory.py``.
+Exact search (``IndexFlatL2``) is the default, and its index is rebuilt from SQLite at open (1.5 s at 1M
+records). The approximate indexes are used only when asked for (``index="ivf"`` or ``"hnsw"``, recall
+measured by ``bench/memory.py``); because they are slow to build (HNSW: minutes at 1M), they are persisted
+beside the SQLite file (``<db>.index/<pool>.faiss``) on close, on :meth:`MemoryStore.checkpoint`, and every
+``checkpoint_records`` inserts. At open a persisted index is loaded and the records SQLite holds beyond it
+(a kill -9 after inserts) are appended; a file that does not match SQLite is rebuilt and logged.
+
+Hits are decoded once: a bounded LRU cache holds :class:`MemoryRecord` per (pool, seq), filled from the
+records an insert already holds and lazily from SQLite on a miss.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+import os
 import re
 import sqlite3
 import threading
+from collections import OrderedDict
+from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
@@ -29,6 +40,8 @@ log = logging.getLogger("skylane.memory_store")
 
 _POOL = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 MAX_K = 100
+#: Version of the persisted index file layout (a JSON header line, then the FAISS serialization).
+_FILE_FORMAT = 1
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS pools (name TEXT PRIMARY KEY, dim INTEGER NOT NULL, n INTEGER NOT NULL);
@@ -40,8 +53,9 @@ CREATE TABLE IF NOT EXISTS records (
 
 
 class IndexKind(str, Enum):
-    flat = "flat"  # exact Euclidean top-K
-    hnsw = "hnsw"  # approximate; only by explicit config
+    flat = "flat"  # exact Euclidean top-K (the default)
+    ivf = "ivf"  # IVF-Flat, approximate; only by explicit config; pools below ivf_train_records stay flat
+    hnsw = "hnsw"  # HNSW, approximate; only by explicit config
 
 
 @dataclass(frozen=True)
@@ -50,105 +64,352 @@ class IndexParams:
     hnsw_m: int = 32
     hnsw_ef_search: int = 64
     hnsw_ef_construction: int = 80
+    ivf_nlist: int = 1024
+    """IVF: number of cells (k-means centroids) a pool's vectors are partitioned into."""
+    ivf_nprobe: int = 24
+    """IVF: cells scanned per query. A query costs ~nlist + N·nprobe/nlist distance computations;
+    recall rises with it (1.0 at nprobe = nlist). Chosen by measuring recall@5 at 1M (docs/memory.md)."""
+    ivf_train_records: int = 65_536
+    """IVF: a pool stays exact (flat) until it holds this many records, then k-means is trained once on its
+    first ``ivf_train_records`` vectors (64 per cell at nlist 1024; FAISS wants ≥ 39) and it becomes IVF."""
     search_threads: int = 1
     """FAISS OpenMP threads. One query at a time gains nothing from more, and OpenMP spin-waiting on a
     busy 2-core machine made queries many times slower. Applied on every call:
     ``omp_set_num_threads`` only affects the calling thread, and queries arrive on the bus's threads."""
+    cache_records: int = 100_000
+    """Decoded records kept in memory (LRU over all pools; ~1.7 KB each at dimension 22 with short texts, so
+    ~170 MB at the default: every record of 30 UAV pools of ~3k). A cached hit costs no SQLite read and no
+    JSON decoding; filling it costs ~6 µs per inserted record. 0 turns the cache off."""
+    checkpoint_records: int = 100_000
+    """Persist an approximate index once it holds this many records more than its file, bounding what a
+    restart after kill -9 has to append (HNSW adds ~4k records/s). 0: only on close / checkpoint()."""
+
+    def __post_init__(self) -> None:
+        if self.kind is IndexKind.ivf and self.ivf_train_records < self.ivf_nlist:
+            raise ValueError(f"ivf_train_records ({self.ivf_train_records}) must be ≥ ivf_nlist ({self.ivf_nlist})")
+        if min(self.ivf_nlist, self.ivf_nprobe, self.hnsw_m, self.hnsw_ef_search) < 1:
+            raise ValueError("index parameters must be ≥ 1")
 
 
 class UnknownPool(ValueError):
     pass
 
 
+@dataclass
+class _Pool:
+    index: faiss.Index
+    dim: int
+    persisted: int = 0  # records the index file on disk covers (0: no file)
+
+
+class _RecordCache:
+    """LRU of decoded records per (pool, seq). Not thread-safe: the store calls it under its lock."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self._d: OrderedDict[tuple[str, int], MemoryRecord] = OrderedDict()
+        self.hits = self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def get(self, key: tuple[str, int]) -> MemoryRecord | None:
+        rec = self._d.get(key)
+        if rec is None:
+            self.misses += 1
+        else:
+            self.hits += 1
+            self._d.move_to_end(key)
+        return rec
+
+    def put(self, key: tuple[str, int], rec: MemoryRecord) -> None:
+        if self.capacity <= 0:
+            return
+        self._d[key] = rec
+        self._d.move_to_end(key)
+        while len(self._d) > self.capacity:
+            self._d.popitem(last=False)
+
+    def drop_pool(self, pool: str) -> None:
+        for key in [k for k in self._d if k[0] == pool]:
+            del self._d[key]
+
+
 class MemoryStore:
     """Pools of :class:`MemoryRecord` with top-K Euclidean retrieval. Thread-safe.
 
-    ``path`` is a SQLite file (``":memory:"`` for a throwaway store).
+    ``path`` is a SQLite file (``":memory:"`` for a throwaway store, which persists no index either).
+    ``opened`` says, per pool, how its index was obtained at open (``source`` = ``file`` / ``rebuilt``,
+    ``file_records``, ``tail_records``): the service reports it in its health detail.
     """
 
     def __init__(self, path: str | Path, params: IndexParams | None = None) -> None:
         self.path = str(path)
         self.params = params or IndexParams()
+        self.index_dir: Path | None = None
         if self.path != ":memory:":
             Path(self.path).parent.mkdir(parents=True, exist_ok=True)
+            self.index_dir = Path(self.path + ".index")
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
         self._lock = threading.RLock()
-        self._index: dict[str, faiss.Index] = {}
-        self._dim: dict[str, int] = {}
-        self._rebuild()
+        self._pools: dict[str, _Pool] = {}
+        self._cache = _RecordCache(self.params.cache_records)
+        self._closed = False
+        self.opened: dict[str, dict] = {}
+        self._open_pools()
 
     # --- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
+        """Persist the approximate indexes, then close SQLite. Idempotent."""
         with self._lock:
-            self._db.close()
+            if self._closed:
+                return
+            try:
+                self.checkpoint()
+            finally:
+                self._closed = True
+                self._db.close()
 
-    def _new_index(self, dim: int) -> faiss.Index:
+    def checkpoint(self) -> list[str]:
+        """Write every approximate index that has records its file lacks; return those pools."""
+        with self._lock:
+            done = [name for name, p in self._pools.items() if self._persist(name, p)]
+            return done
+
+    def _open_pools(self) -> None:
+        """Every pool's index at open: the persisted file plus the tail SQLite holds beyond it, or a rebuild."""
+        with self._lock:
+            for name, dim, n in self._db.execute("SELECT name, dim, n FROM pools").fetchall():
+                p = self._load_persisted(name, dim, n)
+                if p is None:
+                    p = _Pool(self._build(dim, self._vectors(name, dim, 0, n)), dim)
+                    self.opened[name] = {"source": "rebuilt", "file_records": 0, "tail_records": n}
+                else:
+                    tail = n - p.index.ntotal
+                    if tail:
+                        self._add(p, self._vectors(name, dim, p.index.ntotal, n))
+                    self.opened[name] = {"source": "file", "file_records": p.persisted, "tail_records": tail}
+                self._pools[name] = p
+                self._persist(name, p)  # a rebuilt approximate index is slow to build: keep it for next time
+                log.info("pool loaded", extra={"pool": name, "count": n, "dim": dim, **self.opened[name]})
+
+    def _vectors(self, pool: str, dim: int, start: int, stop: int) -> np.ndarray:
+        out = np.empty((stop - start, dim), dtype=np.float32)
+        cur = self._db.execute(
+            "SELECT embedding FROM records WHERE pool = ? AND seq >= ? AND seq < ? ORDER BY seq", (pool, start, stop)
+        )
+        i = 0
+        while rows := cur.fetchmany(65536):
+            out[i : i + len(rows)] = np.frombuffer(b"".join(r[0] for r in rows), dtype=np.float32).reshape(-1, dim)
+            i += len(rows)
+        if i != len(out):
+            raise RuntimeError(f"pool {pool!r}: SQLite holds {start + i} records, its pools row says {stop}")
+        return out
+
+    # --- indexes -----------------------------------------------------------------------------
+    def _build(self, dim: int, vecs: np.ndarray) -> faiss.Index:
+        """A fresh index of the configured kind holding ``vecs`` (an IVF pool below its threshold: flat)."""
         p = self.params
+        faiss.omp_set_num_threads(p.search_threads)
         if p.kind is IndexKind.hnsw:
             idx = faiss.IndexHNSWFlat(dim, p.hnsw_m)
-            idx.hnsw.efSearch = p.hnsw_ef_search
             idx.hnsw.efConstruction = p.hnsw_ef_construction
-            return idx
-        return faiss.IndexFlatL2(dim)
+        elif p.kind is IndexKind.ivf and len(vecs) >= p.ivf_train_records:
+            # Trained on the first records, as when a growing pool crosses the threshold: the same index
+            # whether it was grown insert by insert or rebuilt from SQLite.
+            idx = faiss.IndexIVFFlat(faiss.IndexFlatL2(dim), dim, p.ivf_nlist, faiss.METRIC_L2)
+            idx.train(vecs[: p.ivf_train_records])
+        else:
+            idx = faiss.IndexFlatL2(dim)
+        self._configure(idx)
+        if len(vecs):
+            idx.add(vecs)
+        return idx
 
-    def _rebuild(self) -> None:
-        """Derive every pool's index from SQLite (at open: the committed records, nothing else)."""
-        with self._lock:
-            for name, dim, _n in self._db.execute("SELECT name, dim, n FROM pools").fetchall():
-                idx = self._new_index(dim)
-                cur = self._db.execute("SELECT embedding FROM records WHERE pool = ? ORDER BY seq", (name,))
-                while rows := cur.fetchmany(65536):
-                    idx.add(np.frombuffer(b"".join(r[0] for r in rows), dtype=np.float32).reshape(-1, dim))
-                self._index[name], self._dim[name] = idx, dim
-                log.info("pool loaded", extra={"pool": name, "count": idx.ntotal, "dim": dim})
+    def _configure(self, idx: faiss.Index) -> None:
+        """Search-time knobs (not part of a persisted file's identity: they may change between runs)."""
+        if isinstance(idx, faiss.IndexHNSW):
+            idx.hnsw.efSearch = self.params.hnsw_ef_search
+        elif isinstance(idx, faiss.IndexIVF):
+            idx.nprobe = self.params.ivf_nprobe
+
+    def _add(self, p: _Pool, vecs: np.ndarray) -> None:
+        faiss.omp_set_num_threads(self.params.search_threads)
+        if (
+            self.params.kind is IndexKind.ivf
+            and isinstance(p.index, faiss.IndexFlat)
+            and p.index.ntotal + len(vecs) >= self.params.ivf_train_records
+        ):
+            # The pool crosses the IVF threshold: convert once, from the vectors the flat index holds.
+            held = p.index.reconstruct_n(0, p.index.ntotal) if p.index.ntotal else np.empty((0, p.dim), np.float32)
+            p.index = self._build(p.dim, np.concatenate([held, vecs]))
+            log.info("pool converted to IVF", extra={"count": p.index.ntotal, "nlist": self.params.ivf_nlist})
+        else:
+            p.index.add(vecs)
+
+    def _approximate(self, idx: faiss.Index) -> bool:
+        return not isinstance(idx, faiss.IndexFlat)
+
+    def _identity(self, dim: int) -> dict:
+        """What a persisted index must match to be reused (build-time parameters only)."""
+        p = self.params
+        build = {"hnsw_m": p.hnsw_m} if p.kind is IndexKind.hnsw else {"nlist": p.ivf_nlist}
+        return {"format": _FILE_FORMAT, "kind": p.kind.value, "dim": dim, **build}
+
+    def _fingerprint(self, pool: str, count: int) -> str:
+        """Hash of the first and last covered embeddings: a file left from a pool that was cleared and
+        refilled (or from another database) does not match the records SQLite holds now."""
+        rows = self._db.execute(
+            "SELECT embedding FROM records WHERE pool = ? AND seq IN (0, ?) ORDER BY seq", (pool, count - 1)
+        ).fetchall()
+        return hashlib.sha256(b"".join(r[0] for r in rows)).hexdigest()[:32]
+
+    def _index_file(self, pool: str) -> Path | None:
+        return None if self.index_dir is None else self.index_dir / f"{pool}.faiss"
+
+    def _persist(self, pool: str, p: _Pool) -> bool:
+        path = self._index_file(pool)
+        n = p.index.ntotal
+        if path is None or not self._approximate(p.index) or n == p.persisted:
+            return False
+        header = {**self._identity(p.dim), "count": n, "fingerprint": self._fingerprint(pool, n)}
+        blob = faiss.serialize_index(p.index)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".faiss.tmp")
+        with open(tmp, "wb") as f:
+            f.write(json.dumps(header).encode() + b"\n")
+            f.write(blob.tobytes())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)  # atomic: a kill during the write leaves the previous file intact
+        p.persisted = n
+        log.info("index persisted", extra={"pool": pool, "count": n, "bytes": blob.nbytes})
+        return True
+
+    def _load_persisted(self, pool: str, dim: int, n: int) -> _Pool | None:
+        path = self._index_file(pool)
+        if path is None or self.params.kind is IndexKind.flat or not path.exists():
+            return None
+        try:
+            raw = path.read_bytes()
+            head, _, body = raw.partition(b"\n")
+            header = json.loads(head)
+            want = self._identity(dim)
+            if {k: header.get(k) for k in want} != want:
+                raise ValueError(f"built as {header}, configured as {want}")
+            count = int(header["count"])
+            if not 0 < count <= n:
+                raise ValueError(f"covers {count} records, SQLite holds {n}")
+            if header["fingerprint"] != self._fingerprint(pool, count):
+                raise ValueError("its records are not the ones SQLite holds")
+            idx = faiss.deserialize_index(np.frombuffer(body, dtype=np.uint8))
+            if idx.ntotal != count or idx.d != dim:
+                raise ValueError(f"index holds {idx.ntotal} vectors of dimension {idx.d}")
+        except Exception as exc:  # unreadable or stale: SQLite has everything, rebuild from it
+            why = {"pool": pool, "file": str(path), "why": repr(exc)}
+            log.warning("persisted index not used; rebuilding", extra=why)
+            return None
+        self._configure(idx)
+        return _Pool(idx, dim, persisted=count)
 
     # --- operations --------------------------------------------------------------------------
     def pools(self) -> dict[str, int]:
         with self._lock:
-            return {name: idx.ntotal for name, idx in self._index.items()}
+            return {name: p.index.ntotal for name, p in self._pools.items()}
+
+    def index_kinds(self) -> dict[str, str]:
+        """Pool → the index it uses now (``IndexIVFFlat``, ``IndexFlatL2``, ...)."""
+        with self._lock:
+            return {name: type(p.index).__name__ for name, p in self._pools.items()}
+
+    def cache_stats(self) -> dict[str, int]:
+        with self._lock:
+            c = self._cache
+            return {"records": len(c), "capacity": c.capacity, "hits": c.hits, "misses": c.misses}
 
     def count(self, pool: str) -> int:
         _check_pool(pool)
         with self._lock:
-            idx = self._index.get(pool)
-            return 0 if idx is None else idx.ntotal
+            p = self._pools.get(pool)
+            return 0 if p is None else p.index.ntotal
 
     def insert(self, pool: str, records: list[MemoryRecord]) -> int:
         """Append ``records`` in one transaction; return the pool's size after it."""
-        _check_pool(pool)
-        if not records:
-            return self.count(pool)
-        vecs = np.asarray([r.embedding for r in records], dtype=np.float32)
-        if vecs.ndim != 2:
-            raise ValueError("every embedding of one insert must have the same dimension")
-        dim = vecs.shape[1]
-        payloads = [r.model_dump_json(exclude={"embedding"}) for r in records]
+        return self.insert_many([(pool, records)])[0]
+
+    def insert_many(self, batch: Iterable[tuple[str, list[MemoryRecord]]]) -> list[int]:
+        """Append records to several pools in ONE transaction: all of them or none.
+
+        Every item is checked (pool name, one dimension per pool, within the batch too) before anything
+        is written, so a bad item refuses the whole batch with a ``ValueError`` naming it. Returns each
+        item's pool size after the batch, in order.
+        """
+        items = [(pool, records) for pool, records in batch]
+        prepared = []
+        for i, (pool, records) in enumerate(items):
+            where = f"item {i} (pool {pool!r})" if len(items) > 1 else f"pool {pool!r}"
+            _check_pool(pool)
+            vecs = np.asarray([r.embedding for r in records], dtype=np.float32) if records else None
+            if vecs is not None and vecs.ndim != 2:
+                raise ValueError(f"{where}: every embedding of one insert must have the same dimension")
+            prepared.append((pool, records, vecs, where))
         with self._lock:
-            known = self._dim.get(pool)
-            if known is not None and known != dim:
-                raise ValueError(f"pool {pool!r} holds embeddings of dimension {known}, got {dim}")
-            idx = self._index.get(pool) or self._new_index(dim)
-            n0 = idx.ntotal
-            rows = [(pool, n0 + i, vecs[i].tobytes(), payloads[i]) for i in range(len(records))]
-            db = self._db
-            db.execute("BEGIN IMMEDIATE")
-            try:
-                db.executemany("INSERT INTO records (pool, seq, embedding, payload) VALUES (?, ?, ?, ?)", rows)
-                db.execute(
-                    "INSERT INTO pools (name, dim, n) VALUES (?, ?, ?) ON CONFLICT(name) DO UPDATE SET n = excluded.n",
-                    (pool, dim, n0 + len(rows)),
-                )
-                db.execute("COMMIT")
-            except BaseException:
-                db.execute("ROLLBACK")
-                raise
-            faiss.omp_set_num_threads(self.params.search_threads)
-            idx.add(vecs)
-            self._index[pool], self._dim[pool] = idx, dim
-            return idx.ntotal
+            dims = {name: p.dim for name, p in self._pools.items()}
+            size = {name: p.index.ntotal for name, p in self._pools.items()}
+            rows, spans = [], []  # spans: (pool, first seq, vectors, records) to apply after the commit
+            for pool, records, vecs, where in prepared:
+                if vecs is None:
+                    continue
+                dim = vecs.shape[1]
+                known = dims.setdefault(pool, dim)
+                if known != dim:
+                    raise ValueError(f"{where} holds embeddings of dimension {known}, got {dim}")
+                n0 = size.get(pool, 0)
+                payloads = [r.model_dump_json(exclude={"embedding"}) for r in records]
+                rows += [(pool, n0 + j, vecs[j].tobytes(), payloads[j]) for j in range(len(records))]
+                spans.append((pool, n0, vecs, records))
+                size[pool] = n0 + len(records)
+            if rows:
+                self._commit(rows, {pool: (dims[pool], size[pool]) for pool, *_ in spans})
+            for pool, n0, vecs, records in spans:
+                p = self._pools.get(pool)
+                if p is None:
+                    p = self._pools[pool] = _Pool(self._build(vecs.shape[1], vecs[:0]), vecs.shape[1])
+                self._add(p, vecs)
+                self._cache_inserted(pool, n0, vecs, records)
+            for pool in {s[0] for s in spans}:
+                p = self._pools[pool]
+                if self._approximate(p.index) and (
+                    p.persisted == 0  # just converted to IVF: keep the training
+                    or 0 < self.params.checkpoint_records <= p.index.ntotal - p.persisted
+                ):
+                    self._persist(pool, p)
+            return [size.get(pool, 0) for pool, *_ in prepared]
+
+    def _commit(self, rows: list[tuple], pools: dict[str, tuple[int, int]]) -> None:
+        db = self._db
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            db.executemany("INSERT INTO records (pool, seq, embedding, payload) VALUES (?, ?, ?, ?)", rows)
+            db.executemany(
+                "INSERT INTO pools (name, dim, n) VALUES (?, ?, ?) ON CONFLICT(name) DO UPDATE SET n = excluded.n",
+                [(pool, dim, n) for pool, (dim, n) in pools.items()],
+            )
+            db.execute("COMMIT")
+        except BaseException:
+            db.execute("ROLLBACK")
+            raise
+
+    def _cache_inserted(self, pool: str, n0: int, vecs: np.ndarray, records: list[MemoryRecord]) -> None:
+        # A hit returns the stored float32 embedding (what a record read back from SQLite has), so the
+        # cached copy carries it; only the newest ``capacity`` records of a bulk insert would survive anyway.
+        first = max(0, len(records) - self._cache.capacity)
+        for j in range(first, len(records)):
+            rec = records[j].model_copy(update={"embedding": vecs[j].tolist()})
+            self._cache.put((pool, n0 + j), rec)
 
     def query(
         self, pool: str, embedding: list[float] | np.ndarray, k: int, missing_ok: bool = False
@@ -161,63 +422,77 @@ class MemoryStore:
         if not np.isfinite(q).all():
             raise ValueError("embedding holds a non-finite value")
         with self._lock:
-            idx = self._index.get(pool)
-            if idx is None:
+            p = self._pools.get(pool)
+            if p is None:
                 if missing_ok:
                     return []
-                raise UnknownPool(f"unknown pool {pool!r} (known: {sorted(self._index)[:20]})")
-            if q.shape[1] != self._dim[pool]:
-                raise ValueError(f"pool {pool!r} holds embeddings of dimension {self._dim[pool]}, got {q.shape[1]}")
-            if idx.ntotal == 0:
+                raise UnknownPool(f"unknown pool {pool!r} (known: {sorted(self._pools)[:20]})")
+            if q.shape[1] != p.dim:
+                raise ValueError(f"pool {pool!r} holds embeddings of dimension {p.dim}, got {q.shape[1]}")
+            if p.index.ntotal == 0:
                 return []
             faiss.omp_set_num_threads(self.params.search_threads)
-            d2, ids = idx.search(q, min(k, idx.ntotal))
-            found = [(float(d), int(i)) for d, i in zip(d2[0], ids[0], strict=True) if i >= 0]
-            return self._hits(pool, q[0], found)
+            _, ids = p.index.search(q, min(k, p.index.ntotal))
+            return self._hits(pool, q[0], [int(i) for i in ids[0] if i >= 0])
 
-    def _hits(self, pool: str, q: np.ndarray, found: list[tuple[float, int]]) -> list[MemoryHit]:
-        if not found:
+    def query_many(
+        self, requests: Iterable[tuple[str, list[float] | np.ndarray, int, bool]]
+    ) -> list[list[MemoryHit] | ValueError]:
+        """``query`` for each (pool, embedding, k, missing_ok), in order. An item the store refuses
+        (unknown pool, wrong dimension, bad K) is its ``ValueError`` in the answer; the others are answered."""
+        out: list[list[MemoryHit] | ValueError] = []
+        with self._lock:  # one acquisition for the batch: the items do not interleave with inserts
+            for pool, embedding, k, missing_ok in requests:
+                try:
+                    out.append(self.query(pool, embedding, k, missing_ok=missing_ok))
+                except ValueError as exc:
+                    out.append(exc)
+        return out
+
+    def _hits(self, pool: str, q: np.ndarray, seqs: list[int]) -> list[MemoryHit]:
+        if not seqs:
             return []
-        seqs = [i for _, i in found]
-        marks = ",".join("?" * len(seqs))
-        rows = self._db.execute(
-            f"SELECT seq, embedding, payload FROM records WHERE pool = ? AND seq IN ({marks})", (pool, *seqs)
-        ).fetchall()
-        by_seq = {seq: (emb, payload) for seq, emb, payload in rows}
-        hits = []
-        for _, seq in found:
-            emb, payload = by_seq[seq]
-            vec = np.frombuffer(emb, dtype=np.float32)
-            # Exact distance from the stored vector (FAISS returns squared float32 distances).
-            dist = float(np.linalg.norm(vec - q))
-            rec = MemoryRecord.model_validate({**json.loads(payload), "embedding": vec.tolist()})
-            hits.append((dist, seq, rec))
-        hits.sort(key=lambda h: (h[0], h[1]))  # nearest first; ties by insertion order
-        return [MemoryHit(distance=d, record=r) for d, _, r in hits]
+        recs = {seq: self._cache.get((pool, seq)) for seq in seqs}
+        missing = [seq for seq, r in recs.items() if r is None]
+        if missing:
+            marks = ",".join("?" * len(missing))
+            rows = self._db.execute(
+                f"SELECT seq, embedding, payload FROM records WHERE pool = ? AND seq IN ({marks})", (pool, *missing)
+            ).fetchall()
+            for seq, emb, payload in rows:
+                recs[seq] = rec = _decode(emb, payload)
+                self._cache.put((pool, seq), rec)
+        # Exact distances from the stored float32 vectors (FAISS gives squared float32 distances, and an
+        # approximate index may give its own approximation): the same numbers for every index kind.
+        vecs = np.asarray([recs[s].embedding for s in seqs], dtype=np.float32)
+        dist = np.linalg.norm(vecs - q, axis=1)
+        order = sorted(range(len(seqs)), key=lambda j: (dist[j], seqs[j]))  # nearest first; ties by insertion
+        return [MemoryHit(distance=float(dist[j]), record=recs[seqs[j]]) for j in order]
 
     def export(self, pool: str, offset: int = 0, limit: int = 1000) -> tuple[int, list[MemoryRecord]]:
         """(pool size, records[offset : offset + limit]) in insertion order."""
         _check_pool(pool)
         with self._lock:
-            if pool not in self._index:
-                raise UnknownPool(f"unknown pool {pool!r} (known: {sorted(self._index)[:20]})")
+            if pool not in self._pools:
+                raise UnknownPool(f"unknown pool {pool!r} (known: {sorted(self._pools)[:20]})")
             rows = self._db.execute(
                 "SELECT embedding, payload FROM records WHERE pool = ? AND seq >= ? ORDER BY seq LIMIT ?",
                 (pool, offset, limit),
             ).fetchall()
-            n = self._index[pool].ntotal
-        recs = [
-            MemoryRecord.model_validate({**json.loads(p), "embedding": np.frombuffer(e, dtype=np.float32).tolist()})
-            for e, p in rows
-        ]
-        return n, recs
+            n = self._pools[pool].index.ntotal
+        return n, [_decode(e, p) for e, p in rows]
 
     def clear(self, pool: str) -> int:
-        """Drop a pool (its records and index); return how many records it held. Unknown pools: 0."""
+        """Drop a pool (its records, index, index file and cached records); return how many records it held."""
         _check_pool(pool)
         with self._lock:
-            idx = self._index.pop(pool, None)
-            self._dim.pop(pool, None)
+            # The file goes first: a crash after it but before the commit costs a rebuild, never a stale index.
+            path = self._index_file(pool)
+            if path is not None:
+                path.unlink(missing_ok=True)
+            p = self._pools.pop(pool, None)
+            self.opened.pop(pool, None)
+            self._cache.drop_pool(pool)
             db = self._db
             db.execute("BEGIN IMMEDIATE")
             try:
@@ -227,7 +502,13 @@ class MemoryStore:
             except BaseException:
                 db.execute("ROLLBACK")
                 raise
-            return 0 if idx is None else idx.ntotal
+            return 0 if p is None else p.index.ntotal
+
+
+def _decode(embedding: bytes, payload: str) -> MemoryRecord:
+    return MemoryRecord.model_validate(
+        {**json.loads(payload), "embedding": np.frombuffer(embedding, dtype=np.float32).tolist()}
+    )
 
 
 def _check_pool(pool: str) -> None:
