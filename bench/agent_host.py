@@ -45,7 +45,7 @@ def batches(n: int, ticks: int, rng: np.random.Generator) -> list[ObservationBat
             for i in range(n)
         ]
         hints = [TeleHints(best_sinr_db_per_bs=list(rng.normal(2, 4, 4)), node_loads=[8, 7, 8, 7, 0])] * n
-        out.append(ObservationBatch(episode_id="bench", tick=k, observations=obs, tele_hints=hints))
+        out.append(ObservationBatch.of(obs, hints, tick=k))
     return out
 
 

@@ -166,7 +166,7 @@ def main() -> None:
                     raise RuntimeError("bench child did not come up")
                 time.sleep(0.05)
             one = observation(3)
-            batch = ObservationBatch(episode_id="bench", tick=0, observations=[observation(i) for i in range(30)])
+            batch = ObservationBatch.of([observation(i) for i in range(30)])
             result = {
                 "bench": "bus",
                 "transport": "zenoh peer↔router, TCP loopback, two processes, pydantic validation on both sides",

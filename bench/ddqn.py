@@ -1,4 +1,5 @@
-"""DDQN cost per call: action selection for a host's UAVs and one gradient step, with 1 vs N torch threads.
+"""DDQN cost per call: action selection for a host's UAVs and one gradient step, with 1 vs N torch threads,
+and the acting forward pass in torch vs numpy (what ``q_values`` uses) side by side.
 
 Prints JSON. ``python bench/ddqn.py [--n-uav 30] [--steps 200]``. Threads are compared side by side in
 one run (torch.set_num_threads is process-wide, so each setting runs in turn on the same learner).
@@ -44,7 +45,21 @@ def main() -> None:
         for _ in range(args.steps):
             ln.act(states, mask)
         act = (time.perf_counter() - t) / args.steps
-        out["by_threads"][str(threads)] = {"update_ms": upd * 1e3, "act_ms": act * 1e3}
+        t = time.perf_counter()
+        for _ in range(args.steps):
+            ln.q_values_torch(states)
+        fwd_torch = (time.perf_counter() - t) / args.steps
+        t = time.perf_counter()
+        for _ in range(args.steps):
+            ln.q_values(states)
+        fwd_numpy = (time.perf_counter() - t) / args.steps
+        out["by_threads"][str(threads)] = {
+            "update_ms": upd * 1e3,
+            "act_ms": act * 1e3,
+            "forward_torch_ms": fwd_torch * 1e3,
+            "forward_numpy_ms": fwd_numpy * 1e3,
+            "forward_ratio_torch_over_numpy": fwd_torch / fwd_numpy,
+        }
     one, many = out["by_threads"]["1"], out["by_threads"][str(max(1, os.cpu_count() or 1))]
     out["update_ratio_many_over_one"] = many["update_ms"] / one["update_ms"]
     print(json.dumps(out, indent=2))

@@ -5,9 +5,9 @@
 (a) every tier in its own OS process over Zenoh (the launcher's topology), (b) every tier in this process
 on one Zenoh session (the in-process stack). Same scenario and seed in both, so the work is identical.
 Prints JSON: simulated seconds per wall second (× real time) of the tick loop, the ratio (b)/(a), and
-the per-tick time split by tier (mean ms per tick: channel step, agents' decisions, HAPS, physics,
-observation assembly, publishing). Process start-up and episode set-up (resets, host assignment, model loading) are
-excluded from × real time and reported as setup_s.
+the per-tick time split by tier (median per call, and mean ms per tick: channel step, agents' decisions,
+HAPS, physics, observation assembly, publishing, and the rest of the loop). Process start-up and episode
+set-up (resets, host assignment, model loading) are excluded from × real time and reported as setup_s.
 """
 
 from __future__ import annotations
@@ -34,14 +34,20 @@ def scenario(n: int, duration_s: float, backend: str) -> ScenarioConfig:
 
 
 def split(metrics: dict, ticks: int) -> dict:
+    """Per tier: median and p95 of one call, and its mean cost per tick over the episode (tiers that run on
+    some ticks only, like the HAPS, are amortised); ``other`` is the loop's time outside every tier."""
+    loop_ms = metrics["sim_time_s"] / metrics["real_time_factor"] * 1e3 / ticks
     out = {}
     for tier, lat in metrics["latency_s"].items():
         if lat["n"]:
-            # mean per tick over the episode: tiers that run on some ticks only (HAPS) are amortised
-            total = lat["p50"] * lat["n"] if tier == "haps" else None
-            out[tier] = {"p50_ms": round(lat["p50"] * 1e3, 3), "p95_ms": round(lat["p95"] * 1e3, 3), "calls": lat["n"]}
-            if total is not None:
-                out[tier]["amortised_ms_per_tick"] = round(total / ticks * 1e3, 3)
+            out[tier] = {
+                "p50_ms": round(lat["p50"] * 1e3, 3),
+                "p95_ms": round(lat["p95"] * 1e3, 3),
+                "per_tick_ms": round(lat["total"] / ticks * 1e3, 3),
+                "calls": lat["n"],
+            }
+    out["other"] = {"per_tick_ms": round(loop_ms - sum(v["per_tick_ms"] for v in out.values()), 3)}
+    out["loop"] = {"per_tick_ms": round(loop_ms, 3)}
     return out
 
 

@@ -22,8 +22,19 @@ def spawn_echo(spawn_service):
 
 
 @pytest.fixture
-def echo(spawn_echo):
-    return spawn_echo()
+def echo(spawn_echo, peer: Bus):
+    proc = spawn_echo()
+    # The router sees the token first; this peer learns of the queryables a moment later (under load,
+    # after the fixture returned): wait until it can reach one, so the tests start from a known state.
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            peer.request(keys.health("echo", "echo-0"), HealthQuery(), HealthReport, 1.0)
+            return proc
+        except NoResponder:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 def health(bus: Bus) -> HealthReport:

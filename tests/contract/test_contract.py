@@ -39,6 +39,26 @@ DRONE = {
     "ground_effect_coeff": 11.37,
 }
 OBS = {**EPT, "uav_id": 3, **KIN, "target_m": [900.0, 100.0, 200.0], "serving_node": -1, "sinr_db": 8.5}
+BATCH = {
+    **EPT,
+    "uav_ids": [3, 4],
+    **{k: [v, v] for k, v in KIN.items()},
+    "target_m": [[900.0, 100.0, 200.0], [900.0, 140.0, 200.0]],
+    "neighbour_offsets": [0, 1, 2],
+    "neighbour_ids": [4, 3],
+    "neighbour_rel_position_m": [[0.0, 40.0, 0.0], [0.0, -40.0, 0.0]],
+    "neighbour_rel_velocity_mps": [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+    "serving_node": [-1, None],
+    "serving_distance_m": [20000.0, None],
+    "sinr_db": [8.5, None],
+    "rate_bps": [1.2e7, None],
+    "weighted_rate_bps": [6e6, None],
+    "haps_directive": ["offload", None],
+    "llm_tick": True,
+    "best_sinr_db_per_bs": [[1.0, 2.0, 3.0, 4.0], [0.5, 0.1, -3.0, 2.0]],
+    "haps_sinr_db": [8.5, 7.9],
+    "node_loads": [1, 0, 0, 0, 1],
+}
 META = {
     **EPT,
     "load_bps": 9.2e7,
@@ -77,7 +97,13 @@ HEALTH = {
 }
 
 EXAMPLES: dict[str, dict] = {
-    "ActionBatch": {**EPT, "actions": [{**EPT, "uav_id": 3, "rpm": KIN["rpm"], "tele": {"kind": "stay"}}]},
+    "ActionBatch": {
+        **EPT,
+        "uav_ids": [3, 4],
+        "rpm": [KIN["rpm"], KIN["rpm"]],
+        "tele": [{"kind": "stay"}, {"kind": "handover", "target_bs": 1}],
+        "directives": [{"uav_id": 4, "directive": {"maneuver": "climb", "altitude_change_m": 10.0}}],
+    },
     "AgentAssignment": {
         **EPT,
         "host_id": "uav-agent-0",
@@ -126,12 +152,23 @@ EXAMPLES: dict[str, dict] = {
     },
     "MemoryInsert": {"pool": "uav-3", "records": [REC]},
     "MemoryInsertReply": {"pool": "uav-3", "inserted": 1, "count": 42},
+    "MemoryInsertBatch": {"items": [{"pool": "uav-3", "records": [REC]}, {"pool": "uav-4", "records": [REC, REC]}]},
+    "MemoryInsertBatchReply": {"items": [{"pool": "uav-3", "inserted": 1, "count": 42}]},
+    "MemoryQueryBatch": {
+        "items": [{"pool": "uav-3", "embedding": [0.1, 0.2, 0.3]}, {"pool": "haps", "embedding": [0.5]}]
+    },
+    "MemoryResultBatch": {
+        "results": [
+            {"pool": "uav-3", "hits": [{"distance": 0.4, "record": REC}]},
+            {"pool": "haps", "error": "pool 'haps' holds embeddings of dimension 12, got 1"},
+        ]
+    },
     "MemoryPoolReply": {"pool": "uav-3", "count": 42},
     "MemoryPoolRequest": {"pool": "haps"},
     "MemoryQuery": {"pool": "uav-3", "embedding": [0.1, 0.2, 0.3], "k": 5},
     "MemoryResult": {"pool": "uav-3", "hits": [{"distance": 0.4, "record": REC}]},
     "NetworkState": NET,
-    "ObservationBatch": {**EPT, "observations": [OBS]},
+    "ObservationBatch": BATCH,
     "Reflection": {
         **EPT,
         "tier": "uav",
@@ -157,6 +194,7 @@ EXAMPLES: dict[str, dict] = {
 
 #: One malformed variant per model kind that must be refused by both pydantic and the JSON Schema.
 MALFORMED: list[tuple[str, dict]] = [
+    ("ObservationBatch", {**BATCH, "position_m": [[1.0, 2.0], [1.0, 2.0, 3.0]]}),  # a 2-vector
     ("UavObservation", {**OBS, "position_m": [1.0, 2.0]}),  # wrong length
     ("UavObservation", {**OBS, "tick": -1}),  # negative tick
     ("UavObservation", {**OBS, "extra_field": 1}),  # unknown field
@@ -171,6 +209,8 @@ MALFORMED: list[tuple[str, dict]] = [
 
 #: Semantic rules a JSON Schema cannot express; pydantic refuses them (clients see an error reply).
 PYDANTIC_ONLY: list[tuple[str, dict]] = [
+    ("ObservationBatch", {**BATCH, "sinr_db": [8.5]}),  # a column one row short
+    ("ObservationBatch", {**BATCH, "neighbour_offsets": [0, 2, 1]}),  # offsets must rise
     ("TeleAction", {"kind": "handover"}),  # HO needs a target BS
     ("HapsDirective", {**EPT, "action": "idle", "uav_ids": [1]}),
     ("ScenarioConfig", {"duration_s": 0.07}),  # not a whole number of 0.05 s ticks

@@ -125,3 +125,24 @@ def test_seeded_init_is_deterministic_and_independent_of_global_rng():
     torch.manual_seed(999)
     b = DdqnLearner(cfg).q_values(x)
     np.testing.assert_array_equal(a, b)
+
+
+def test_numpy_action_values_follow_the_network_through_updates_and_loads(tmp_path):
+    """Acting reads the parameters through numpy views: equal to torch's forward before and after
+    optimizer steps, and after loading a checkpoint into the learner."""
+    cfg = DdqnConfig(obs_dim=6, n_actions=4, hidden=(16, 8), learning_starts=0, batch_size=8, seed=3)
+    ln = DdqnLearner(cfg)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(32, 6)).astype(np.float32)
+    np.testing.assert_allclose(ln.q_values(x), ln.q_values_torch(x), rtol=1e-5, atol=1e-6)
+    ln.replay.add(x, rng.integers(0, 4, 32), rng.normal(size=32).astype(np.float32), x, np.zeros(32, np.float32))
+    before = ln.q_values(x).copy()
+    for _ in range(5):
+        ln.update()
+    after = ln.q_values(x)
+    assert not np.allclose(before, after)  # the views saw the in-place optimizer steps
+    np.testing.assert_allclose(after, ln.q_values_torch(x), rtol=1e-5, atol=1e-6)
+    other = DdqnLearner(DdqnConfig(obs_dim=6, n_actions=4, hidden=(16, 8), seed=9))
+    other.q_values(x)  # build its cache, then overwrite its parameters
+    other.q.load_state_dict(ln.q.state_dict())
+    np.testing.assert_allclose(other.q_values(x), after, rtol=1e-5, atol=1e-6)

@@ -91,9 +91,7 @@ def make_host(**kw) -> AgentHost:
 
 
 def batch(obs, hints=None, tick=None) -> ObservationBatch:
-    return ObservationBatch(
-        episode_id="ep1", tick=obs[0].tick if tick is None else tick, observations=obs, tele_hints=hints
-    )
+    return ObservationBatch.of(obs, hints, tick=obs[0].tick if tick is None else tick)
 
 
 def test_first_tick_gives_directives_rpms_and_outcome_counts():
@@ -361,7 +359,7 @@ def test_two_hosts_fed_the_same_batches_answer_identically():
                 out.model_dump(
                     exclude={
                         "decision_latency_s": True,
-                        "actions": {"__all__": {"decision_latency_s"}},
+                        "directives": {"__all__": {"decision_latency_s"}},
                         "reflections": True,
                     }
                 )

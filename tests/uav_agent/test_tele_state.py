@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from skylane.schemas import TeleKind, UavObservation
+from skylane.schemas import ObservationBatch, TeleKind, UavObservation
 from skylane.schemas.agent import TeleHints
 from skylane.uav_agent.tele_state import action_mask, decode_actions, n_tele_actions, tele_state_dim, tele_states
 
 
-def obs(node, sinr=10.0) -> UavObservation:
+def obs(node, sinr=10.0, uav=0) -> UavObservation:
     return UavObservation(
         episode_id="e",
         tick=0,
-        uav_id=0,
+        uav_id=uav,
         position_m=(500.0, 250.0, 150.0),
         velocity_mps=(20.0, 0.0, 0.0),
         euler_rad=(0.0, 0.0, 0.0),
@@ -28,12 +28,11 @@ def obs(node, sinr=10.0) -> UavObservation:
 
 def test_layout_one_hot_hints_and_flags():
     b = 4
-    o = [obs(2), obs(-1), obs(None)]
+    o = [obs(2, uav=0), obs(-1, uav=1), obs(None, uav=2)]
     hints = [TeleHints(best_sinr_db_per_bs=[30.0, -10.0, 10.0, 0.0], haps_sinr_db=10.0, node_loads=[5, 0, 0, 0, 1])] * 3
     s = tele_states(
-        o,
+        ObservationBatch.of(o, hints),
         np.full((3, 4), 5000.0),
-        hints,
         np.array([False, False, True]),
         n_bs=b,
         rpm_max=10000.0,
@@ -51,13 +50,20 @@ def test_layout_one_hot_hints_and_flags():
     assert s[0, base + 4] == 0.5 and s[0, base + 5] == 1.0 and s[0, base + 9] == 0.2
     assert s[:, -2].tolist() == [0, 0, 1] and s[:, -1].tolist() == [1, 1, 1]
     no_hints = tele_states(
-        o, np.zeros((3, 4)), None, np.zeros(3, bool), n_bs=b, rpm_max=1.0, airspace_m=(1.0, 1.0, 1.0), quota_per_node=5
+        ObservationBatch.of(o),
+        np.zeros((3, 4)),
+        np.zeros(3, bool),
+        n_bs=b,
+        rpm_max=1.0,
+        airspace_m=(1.0, 1.0, 1.0),
+        quota_per_node=5,
     )
     assert no_hints[:, -1].sum() == 0
 
 
 def test_mask_and_decode():
-    m = action_mask([obs(1), obs(-1), obs(None)], np.array([False, False, True]), 4)
+    batch = ObservationBatch.of([obs(1, uav=0), obs(-1, uav=1), obs(None, uav=2)])
+    m = action_mask(batch, np.array([False, False, True]), 4)
     assert m.shape == (3, n_tele_actions(4))
     assert m[0].tolist() == [True, True, False, True, True, True]  # no HO to its own BS 1
     assert m[1].tolist() == [True] * 5 + [False]  # on the HAPS: no request

@@ -70,7 +70,7 @@ def test_assign_act_end_and_bad_input_over_the_bus(peer: Bus, agent_proc) -> Non
     for k in range(3):
         out = peer.request(
             keys.host("ep-s", HOST, "act"),
-            ObservationBatch(episode_id="ep-s", tick=k, observations=[obs(0, k), obs(1, k)]),
+            ObservationBatch.of([obs(0, k), obs(1, k)]),
             ActionBatch,
             10.0,
         )
@@ -81,7 +81,7 @@ def test_assign_act_end_and_bad_input_over_the_bus(peer: Bus, agent_proc) -> Non
     with pytest.raises(RemoteError) as e:
         peer.request(
             keys.host("ep-s", HOST, "act"),
-            ObservationBatch(episode_id="ep-s", tick=3, observations=[obs(5, 3)]),
+            ObservationBatch.of([obs(5, 3)]),
             ActionBatch,
             5.0,
         )
@@ -89,12 +89,12 @@ def test_assign_act_end_and_bad_input_over_the_bus(peer: Bus, agent_proc) -> Non
     with pytest.raises(RemoteError) as e:
         peer.request(
             keys.host("other", HOST, "act"),
-            ObservationBatch(episode_id="ep-s", tick=3, observations=[obs(0, 3)]),
+            ObservationBatch.of([obs(0, 3)]),
             ActionBatch,
             5.0,
         )
     assert e.value.code == "bad_request" and "key of episode 'other'" in e.value.detail
-    bad = ObservationBatch.model_construct(episode_id="ep-s", tick=-4, observations=[], schema_version="1.0")
+    bad = ObservationBatch.of([obs(0, 3)]).model_copy(update={"tick": -4})  # unvalidated, as a foreign client
     with pytest.raises(RemoteError) as e:
         peer.request(keys.host("ep-s", HOST, "act"), bad, ActionBatch, 5.0)
     assert e.value.code == "invalid_request" and "tick" in e.value.detail
@@ -106,7 +106,7 @@ def test_assign_act_end_and_bad_input_over_the_bus(peer: Bus, agent_proc) -> Non
     # still serving after all that, then the end
     ok = peer.request(
         keys.host("ep-s", HOST, "act"),
-        ObservationBatch(episode_id="ep-s", tick=3, observations=[obs(0, 3)]),
+        ObservationBatch.of([obs(0, 3)]),
         ActionBatch,
         5.0,
     )

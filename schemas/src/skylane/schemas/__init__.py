@@ -4,12 +4,14 @@ from . import keys
 from .agent import (
     ActionBatch,
     AgentAssignment,
+    DirectiveChange,
     LlmExchange,
     Maneuver,
     ObservationBatch,
     Reflection,
     RewardVector,
     SemanticDirective,
+    TeleHints,
     UavAction,
 )
 from .agent_config import AgentConfig, BackendKind, HapsConfig, LlmConfig, RewardConfig, TeleSelector

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 from enum import Enum
+from itertools import pairwise
+from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from .base import Model, TickMessage, UavId, Vec3, Vec4
+from .base import Model, NodeId, TickMessage, UavId, Vec3, Vec4
 from .network import TeleAction
 from .scenario import ScenarioConfig
-from .world import DroneModel, UavObservation
+from .world import DroneModel, Neighbour, UavObservation
 
 
 class Maneuver(str, Enum):
@@ -58,7 +60,9 @@ class UavAction(TickMessage):
     rpm: Vec4
     tele: TeleAction = Field(default_factory=TeleAction)
     directive: SemanticDirective | None = Field(default=None, description="Set when the directive was refreshed.")
-    directive_source: str = Field(default="rule", description="rule / ollama / openai / fallback.")
+    directive_source: str = Field(
+        default="", description="rule / ollama / openai / fallback when the directive was refreshed."
+    )
     decision_latency_s: float = Field(default=0.0, ge=0)
 
 
@@ -108,26 +112,252 @@ class TeleHints(Model):
     node_loads: list[int] = Field(default_factory=list, description="(B+1,) UAVs per node: BSs 0..B-1, then HAPS.")
 
 
-class ObservationBatch(TickMessage):
-    """Lockstep: one request per agent host per tick carrying the observations of its UAVs."""
+#: One row of a column of 3- or 4-vectors. Lists rather than tuples so that columns built straight from
+#: ``ndarray.tolist()`` serialize as they are.
+Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Row4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
-    observations: list[UavObservation]
-    tele_hints: list[TeleHints] | None = Field(
-        default=None, description="One per observation, same order (None: the selector sees only the serving link)."
+
+class ObservationBatch(TickMessage):
+    """Lockstep: one request per agent host per tick with the partial observations of its UAVs, as columns.
+
+    Row j of every per-UAV column belongs to UAV ``uav_ids[j]``, and together the rows carry exactly what
+    that UAV's :class:`UavObservation` holds (``observation(j)`` builds it) plus its modem's measurements
+    (:class:`TeleHints`). Columns rather than one object per UAV: the sim fills them from its arrays and
+    the host reads them back as arrays, and at M = 30 building, encoding and validating 30 nested
+    objects per tick was the largest single cost of the loop (docs/benchmarks.md, closed loop).
+    """
+
+    uav_ids: list[UavId]
+    position_m: list[Row3]
+    velocity_mps: list[Row3]
+    euler_rad: list[Row3]
+    angular_velocity_radps: list[Row3]
+    rpm: list[Row4]
+    target_m: list[Row3] = Field(description="Each UAV's mission destination.")
+    neighbour_offsets: list[int] = Field(
+        description="(n+1,): UAV j's neighbours are entries neighbour_offsets[j]:neighbour_offsets[j+1] "
+        "of the neighbour_* columns."
+    )
+    neighbour_ids: list[UavId] = Field(default_factory=list)
+    neighbour_rel_position_m: list[Row3] = Field(default_factory=list, description="Neighbour − observer.")
+    neighbour_rel_velocity_mps: list[Row3] = Field(default_factory=list)
+    serving_node: list[NodeId | None] = Field(description="None = outage (no node could take it).")
+    serving_distance_m: list[Annotated[float, Field(ge=0)] | None]
+    sinr_db: list[float | None]
+    rate_bps: list[Annotated[float, Field(ge=0)] | None]
+    weighted_rate_bps: list[Annotated[float, Field(ge=0)] | None]
+    haps_directive: list[Literal["offload", "recall"] | None] | None = Field(
+        default=None, description="Per UAV: the HAPS directive of this HAPS tick if it names the UAV (None: none)."
+    )
+    last_reward: list[list[float]] | None = Field(
+        default=None, description="Per UAV: reward vector of the previous tick [R_tran, R_tele, -C_safe, -C_HO]."
+    )
+    llm_tick: bool = Field(default=False, description="True when the semantic directives must be refreshed now.")
+    haps_tick: bool = False
+    best_sinr_db_per_bs: list[list[float]] | None = Field(
+        default=None, description="Per UAV (B,): TeleHints.best_sinr_db_per_bs (None: no hints in this batch)."
+    )
+    haps_sinr_db: list[float | None] | None = Field(default=None, description="Per UAV: TeleHints.haps_sinr_db.")
+    node_loads: list[int] | None = Field(
+        default=None, description="(B+1,) UAVs per node as broadcast to every UAV: BSs 0..B-1, then HAPS."
     )
 
+    @property
+    def n(self) -> int:
+        return len(self.uav_ids)
+
+    @property
+    def observations(self) -> list[UavObservation]:
+        """Every row as a :class:`UavObservation` (for clients and tests; the host reads the columns)."""
+        return [self.observation(j) for j in range(self.n)]
+
+    @property
+    def has_hints(self) -> bool:
+        return self.best_sinr_db_per_bs is not None
+
     @model_validator(mode="after")
-    def _hints_align(self) -> ObservationBatch:
-        if self.tele_hints is not None and len(self.tele_hints) != len(self.observations):
-            raise ValueError(f"tele_hints has {len(self.tele_hints)} entries for {len(self.observations)} observations")
+    def _columns_align(self) -> ObservationBatch:
+        n = len(self.uav_ids)
+        if len(set(self.uav_ids)) != n:
+            raise ValueError("a UAV appears twice in the observation batch")
+        per_uav = [
+            "position_m",
+            "velocity_mps",
+            "euler_rad",
+            "angular_velocity_radps",
+            "rpm",
+            "target_m",
+            "serving_node",
+            "serving_distance_m",
+            "sinr_db",
+            "rate_bps",
+            "weighted_rate_bps",
+            "haps_directive",
+            "last_reward",
+            "best_sinr_db_per_bs",
+            "haps_sinr_db",
+        ]
+        for name in per_uav:
+            col = getattr(self, name)
+            if col is not None and len(col) != n:
+                raise ValueError(f"{name} has {len(col)} rows for {n} UAVs")
+        off = self.neighbour_offsets
+        p = len(self.neighbour_ids)
+        if len(off) != n + 1 or off[0] != 0 or off[-1] != p or any(b < a for a, b in pairwise(off)):
+            raise ValueError(f"neighbour_offsets must rise from 0 to {p} in {n + 1} entries")
+        if len(self.neighbour_rel_position_m) != p or len(self.neighbour_rel_velocity_mps) != p:
+            raise ValueError(f"neighbour columns must all have {p} rows")
+        if (self.haps_sinr_db is None) != (self.best_sinr_db_per_bs is None):
+            raise ValueError("best_sinr_db_per_bs and haps_sinr_db come together (the modem's hints)")
         return self
+
+    def observation(self, j: int) -> UavObservation:
+        """Row j as the UAV's own :class:`UavObservation` (what its policy and memory see)."""
+        a, b = self.neighbour_offsets[j], self.neighbour_offsets[j + 1]
+        neighbours = [
+            Neighbour.model_construct(uav_id=i, rel_position_m=tuple(p), rel_velocity_mps=tuple(v))
+            for i, p, v in zip(
+                self.neighbour_ids[a:b],
+                self.neighbour_rel_position_m[a:b],
+                self.neighbour_rel_velocity_mps[a:b],
+                strict=True,
+            )
+        ]
+        return UavObservation.model_construct(
+            schema_version=self.schema_version,
+            episode_id=self.episode_id,
+            tick=self.tick,
+            uav_id=self.uav_ids[j],
+            position_m=tuple(self.position_m[j]),
+            velocity_mps=tuple(self.velocity_mps[j]),
+            euler_rad=tuple(self.euler_rad[j]),
+            angular_velocity_radps=tuple(self.angular_velocity_radps[j]),
+            rpm=tuple(self.rpm[j]),
+            neighbours=neighbours,
+            target_m=tuple(self.target_m[j]),
+            serving_node=self.serving_node[j],
+            serving_distance_m=self.serving_distance_m[j],
+            sinr_db=self.sinr_db[j],
+            rate_bps=self.rate_bps[j],
+            weighted_rate_bps=self.weighted_rate_bps[j],
+            haps_directive=self.haps_directive[j] if self.haps_directive is not None else None,
+            last_reward=self.last_reward[j] if self.last_reward is not None else None,
+            llm_tick=self.llm_tick,
+            haps_tick=self.haps_tick,
+        )
+
+    def hints(self, j: int) -> TeleHints | None:
+        if self.best_sinr_db_per_bs is None or self.haps_sinr_db is None:
+            return None
+        return TeleHints(
+            best_sinr_db_per_bs=self.best_sinr_db_per_bs[j],
+            haps_sinr_db=self.haps_sinr_db[j],
+            node_loads=self.node_loads or [],
+        )
+
+    @classmethod
+    def of(cls, observations: list[UavObservation], hints: list[TeleHints] | None = None, **fields) -> ObservationBatch:
+        """The batch of these observations (one tick of one episode), validated: for clients and tests."""
+        if not observations:
+            raise ValueError("an observation batch needs at least one observation")
+        o0 = observations[0]
+        if hints is not None and len(hints) != len(observations):
+            raise ValueError(f"{len(hints)} tele hints for {len(observations)} observations")
+        offsets = [0]
+        for o in observations:
+            offsets.append(offsets[-1] + len(o.neighbours))
+        nbs = [nb for o in observations for nb in o.neighbours]
+
+        def col(name: str) -> list:
+            return [getattr(o, name) for o in observations]
+
+        def opt(name: str) -> list | None:
+            c = col(name)
+            return None if all(v is None for v in c) else c
+
+        data = {
+            "episode_id": o0.episode_id,
+            "tick": o0.tick,
+            "uav_ids": col("uav_id"),
+            **{
+                k: col(k)
+                for k in (
+                    "position_m",
+                    "velocity_mps",
+                    "euler_rad",
+                    "angular_velocity_radps",
+                    "rpm",
+                    "target_m",
+                    "serving_node",
+                    "serving_distance_m",
+                    "sinr_db",
+                    "rate_bps",
+                    "weighted_rate_bps",
+                )
+            },
+            "neighbour_offsets": offsets,
+            "neighbour_ids": [nb.uav_id for nb in nbs],
+            "neighbour_rel_position_m": [nb.rel_position_m for nb in nbs],
+            "neighbour_rel_velocity_mps": [nb.rel_velocity_mps for nb in nbs],
+            "haps_directive": opt("haps_directive"),
+            "last_reward": opt("last_reward"),
+            "llm_tick": any(o.llm_tick for o in observations),
+            "haps_tick": any(o.haps_tick for o in observations),
+        }
+        if hints is not None:
+            data["best_sinr_db_per_bs"] = [h.best_sinr_db_per_bs for h in hints]
+            data["haps_sinr_db"] = [h.haps_sinr_db for h in hints]
+            data["node_loads"] = hints[0].node_loads
+        return cls.model_validate({**data, **fields})
+
+
+class DirectiveChange(Model):
+    """A UAV whose semantic directive was refreshed this tick, and by what."""
+
+    uav_id: UavId
+    directive: SemanticDirective
+    source: str = Field(default="rule", description="rule / ollama / openai / fallback.")
+    decision_latency_s: float = Field(default=0.0, ge=0)
 
 
 class ActionBatch(TickMessage):
-    actions: list[UavAction]
+    """A host's answer to an :class:`ObservationBatch`: a^m_t = [a_mot, a_tele] per UAV, as columns."""
+
+    uav_ids: list[UavId]
+    rpm: list[Row4] = Field(description="Per UAV: the four rotor RPMs of the motion decoder G.")
+    tele: list[TeleAction] = Field(description="Per UAV: the tele action.")
+    directives: list[DirectiveChange] = Field(default_factory=list, description="Directives refreshed this tick.")
     reflections: list[Reflection] = Field(default_factory=list)
     exchanges: list[LlmExchange] = Field(default_factory=list)
     outcomes: dict[str, int] = Field(
         default_factory=dict, description="Directives decided in this batch by outcome kind (rule/valid/fallback/...)."
     )
     decision_latency_s: float = Field(default=0.0, ge=0, description="Wall time the host spent on this batch.")
+
+    @model_validator(mode="after")
+    def _columns_align(self) -> ActionBatch:
+        n = len(self.uav_ids)
+        if len(self.rpm) != n or len(self.tele) != n:
+            raise ValueError(f"rpm has {len(self.rpm)} and tele {len(self.tele)} rows for {n} UAVs")
+        return self
+
+    @property
+    def actions(self) -> list[UavAction]:
+        """Every row as a :class:`UavAction` (for clients and tests; the sim reads the columns)."""
+        return [self.action(j) for j in range(len(self.uav_ids))]
+
+    def action(self, j: int) -> UavAction:
+        """Row j as one :class:`UavAction`."""
+        u = self.uav_ids[j]
+        d = next((c for c in self.directives if c.uav_id == u), None)
+        return UavAction(
+            episode_id=self.episode_id,
+            tick=self.tick,
+            uav_id=u,
+            rpm=tuple(self.rpm[j]),
+            tele=self.tele[j],
+            directive=d.directive if d else None,
+            directive_source=d.source if d else "",
+            decision_latency_s=d.decision_latency_s if d else 0.0,
+        )

@@ -44,16 +44,14 @@ from skylane.schemas import (
     HapsDirective,
     HapsMetaObservation,
     NetworkState,
-    ObservationBatch,
     TeleAction,
     TickRequest,
     keys,
 )
-from skylane.schemas.agent import TeleHints
 
 from .hosts import HostPool, host_live_set
 from .metrics import EpisodeMetrics
-from .obs_messages import build_observations
+from .obs_messages import TickObservations
 from .rewards import collided_mask, uav_rewards
 from .world import World
 
@@ -313,9 +311,7 @@ class EpisodeRunner:
             llm_tick = k % sc.agents.llm_period_ticks == 0
             haps_tick = sc.haps.enabled and k % sc.haps.period_ticks == 0
             t = time.perf_counter()
-            obs = build_observations(world, self.obs_rng, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick)
-            hints = self._tele_hints(net)
-            m.add_latency("observe", time.perf_counter() - t)
+            obs = TickObservations(world, self.obs_rng, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick)
             rpm = last_rpm.copy() if realtime else np.full((n, 4), hover)
             tele: list[TeleAction] = [TeleAction() for _ in range(n)]
             answered = np.zeros(n, dtype=bool)
@@ -327,18 +323,8 @@ class EpisodeRunner:
                 deadline = sc.agents.decision_deadline_s
             hosts = [(h, [i for i in u if active[i]]) for h, u in self.hosts.assignment.items()]
             hosts = [(h, u) for h, u in hosts if u]
-            reqs = [
-                (
-                    keys.host(self.ep, h, "act"),
-                    ObservationBatch(
-                        episode_id=self.ep,
-                        tick=k,
-                        observations=[obs[i] for i in u],
-                        tele_hints=[hints[i] for i in u] if hints else None,
-                    ),
-                )
-                for h, u in hosts
-            ]
+            reqs = [(keys.host(self.ep, h, "act"), obs.batch(u)) for h, u in hosts]
+            m.add_latency("observe", time.perf_counter() - t)
             t = time.perf_counter()
             replies = self.bus.request_many(reqs, ActionBatch, deadline)
             m.add_latency("agents", time.perf_counter() - t)
@@ -395,30 +381,17 @@ class EpisodeRunner:
             net = self.q_apply.request(directive, NetworkState)
         return directive, net
 
-    def _tele_hints(self, net: NetworkState) -> list[TeleHints] | None:
-        if net.best_sinr_db_per_bs is None:
-            return None
-        haps = getattr(net, "haps_sinr_db", None)
-        return [
-            TeleHints.model_construct(
-                best_sinr_db_per_bs=row,
-                haps_sinr_db=haps[i] if haps is not None else None,
-                node_loads=net.loads,
-            )
-            for i, row in enumerate(net.best_sinr_db_per_bs)
-        ]
-
     def _take_actions(
         self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: list, answered: np.ndarray
     ) -> None:
         m = self.metrics
-        for a in batch.actions:
-            if a.uav_id not in allowed:
-                m.events.append(f"tick {batch.tick}: host answered for UAV {a.uav_id} it does not fly; ignored")
+        for u, r, a in zip(batch.uav_ids, batch.rpm, batch.tele, strict=True):
+            if u not in allowed:
+                m.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
                 continue
-            rpm[a.uav_id] = a.rpm
-            tele[a.uav_id] = a.tele
-            answered[a.uav_id] = True
+            rpm[u] = r
+            tele[u] = a
+            answered[u] = True
         m.add_outcomes("uav", batch.outcomes)
         for r in batch.reflections:
             m.reflections[r.tier] += 1

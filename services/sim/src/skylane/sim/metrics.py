@@ -207,7 +207,13 @@ class EpisodeMetrics:
             "reflections": dict(self.reflections),
             "decision_outcomes": {tier: dict(c) for tier, c in self.outcomes.items()},
             "latency_s": {
-                tier: {"p50": _pct(v, 50), "p95": _pct(v, 95), "max": max(v) if v else None, "n": len(v)}
+                tier: {
+                    "p50": _pct(v, 50),
+                    "p95": _pct(v, 95),
+                    "max": max(v) if v else None,
+                    "total": float(sum(v)),
+                    "n": len(v),
+                }
                 for tier, v in self.latency_s.items()
             },
             "events": list(self.events),

@@ -1,68 +1,112 @@
 """Assembling each UAV's partial observation o^m_t from the world (noisy kinematics, neighbours) and the
-network state (serving node, distance, SINR, rates), plus its last reward and the HAPS directive naming it.
+network state (serving node, distance, SINR, rates), plus its last reward, the HAPS directive naming it
+and its modem's measurements, as the columns of one :class:`ObservationBatch` per agent host.
 
-Messages are built with ``model_construct`` from values this process computed itself: validation would
-cost ~1 ms per tick at M = 30 and adds nothing for data that never came from outside.
+Batches are built with ``model_construct`` from values this process computed itself (validation would
+add nothing for data that never came from outside; receivers over the wire validate what arrives).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from skylane.schemas import HapsActionKind, HapsDirective, Neighbour, NetworkState, UavObservation
+from skylane.schemas import HapsActionKind, HapsDirective, NetworkState, ObservationBatch
+
+#: Columns with one row per UAV, sliced per host.
+_PER_UAV = (
+    "position_m",
+    "velocity_mps",
+    "euler_rad",
+    "angular_velocity_radps",
+    "rpm",
+    "target_m",
+    "serving_node",
+    "serving_distance_m",
+    "sinr_db",
+    "rate_bps",
+    "weighted_rate_bps",
+)
+_OPTIONAL = ("haps_directive", "last_reward", "best_sinr_db_per_bs", "haps_sinr_db")
 
 
-def build_observations(
-    world,
-    rng: np.random.Generator,
-    episode_id: str,
-    tick: int,
-    net: NetworkState,
-    last_reward: np.ndarray | None,
-    directive: HapsDirective | None,
-    llm_tick: bool,
-    haps_tick: bool,
-) -> list[UavObservation]:
-    """One observation per UAV (index = UAV id)."""
-    o = world.observe(rng)
-    n = len(o.position_m)
-    pos, vel = o.position_m.tolist(), o.velocity_mps.tolist()
-    eul, rates, rpm = o.euler_rad.tolist(), o.angular_velocity_radps.tolist(), o.rpm.tolist()
-    targets = np.asarray(world.targets_m).tolist()
-    named: dict[int, str] = {}
-    if directive is not None and directive.action is not HapsActionKind.idle:
-        named = dict.fromkeys(directive.uav_ids, directive.action.value)
-    rewards = last_reward.tolist() if last_reward is not None else None
-    cuts = o.nb_offsets.tolist()
-    rel_p, rel_v = o.nb_rel_position_m.tolist(), o.nb_rel_velocity_mps.tolist()
-    nb = [
-        Neighbour.model_construct(uav_id=j, rel_position_m=tuple(rp), rel_velocity_mps=tuple(rv))
-        for j, rp, rv in zip(o.nb_ids.tolist(), rel_p, rel_v, strict=True)
-    ]
-    serving, dist_m, sinr = net.serving_node, net.serving_distance_m, net.sinr_db
-    rate, wr = net.rate_bps, net.weighted_rate_bps
-    return [
-        UavObservation.model_construct(
+class TickObservations:
+    """Every UAV's observation of one tick as full-M columns; :meth:`batch` cuts out one host's rows."""
+
+    def __init__(
+        self,
+        world,
+        rng: np.random.Generator,
+        episode_id: str,
+        tick: int,
+        net: NetworkState,
+        last_reward: np.ndarray | None,
+        directive: HapsDirective | None,
+        llm_tick: bool,
+        haps_tick: bool,
+    ) -> None:
+        o = world.observe(rng)
+        m = len(o.position_m)
+        self.episode_id, self.tick, self.m = episode_id, tick, m
+        self.llm_tick, self.haps_tick = llm_tick, haps_tick
+        cols: dict[str, list | None] = {
+            "position_m": o.position_m.tolist(),
+            "velocity_mps": o.velocity_mps.tolist(),
+            "euler_rad": o.euler_rad.tolist(),
+            "angular_velocity_radps": o.angular_velocity_radps.tolist(),
+            "rpm": o.rpm.tolist(),
+            "target_m": np.asarray(world.targets_m).tolist(),
+            "serving_node": net.serving_node,
+            "serving_distance_m": net.serving_distance_m,
+            "sinr_db": net.sinr_db,
+            "rate_bps": net.rate_bps,
+            "weighted_rate_bps": net.weighted_rate_bps,
+            "last_reward": last_reward.tolist() if last_reward is not None else None,
+            "haps_directive": None,
+            "best_sinr_db_per_bs": net.best_sinr_db_per_bs,
+            "haps_sinr_db": None,
+        }
+        if directive is not None and directive.action is not HapsActionKind.idle and directive.uav_ids:
+            named = dict.fromkeys(directive.uav_ids, directive.action.value)
+            cols["haps_directive"] = [named.get(i) for i in range(m)]
+        if net.best_sinr_db_per_bs is not None:
+            haps = getattr(net, "haps_sinr_db", None)
+            cols["haps_sinr_db"] = list(haps) if haps is not None else [None] * m
+        self.cols = cols
+        self.node_loads = net.loads if net.best_sinr_db_per_bs is not None else None
+        self.nb_offsets = o.nb_offsets.tolist()
+        self.nb_ids = o.nb_ids.tolist()
+        self.nb_rel_p = o.nb_rel_position_m.tolist()
+        self.nb_rel_v = o.nb_rel_velocity_mps.tolist()
+
+    def batch(self, rows: list[int]) -> ObservationBatch:
+        """The ObservationBatch of UAVs ``rows`` (in that order)."""
+        c, off = self.cols, self.nb_offsets
+        whole = len(rows) == self.m and rows == list(range(self.m))
+        out: dict = {}
+        for name in _PER_UAV + _OPTIONAL:
+            col = c[name]
+            out[name] = col if col is None or whole else [col[i] for i in rows]
+        if whole:
+            offsets, ids, rel_p, rel_v = off, self.nb_ids, self.nb_rel_p, self.nb_rel_v
+        else:
+            offsets, ids, rel_p, rel_v = [0], [], [], []
+            for i in rows:
+                a, b = off[i], off[i + 1]
+                ids += self.nb_ids[a:b]
+                rel_p += self.nb_rel_p[a:b]
+                rel_v += self.nb_rel_v[a:b]
+                offsets.append(len(ids))
+        return ObservationBatch.model_construct(
             schema_version="1.0",
-            episode_id=episode_id,
-            tick=tick,
-            uav_id=i,
-            position_m=tuple(pos[i]),
-            velocity_mps=tuple(vel[i]),
-            euler_rad=tuple(eul[i]),
-            angular_velocity_radps=tuple(rates[i]),
-            rpm=tuple(rpm[i]),
-            neighbours=nb[cuts[i] : cuts[i + 1]],
-            target_m=tuple(targets[i]),
-            serving_node=serving[i],
-            serving_distance_m=dist_m[i],
-            sinr_db=sinr[i],
-            rate_bps=rate[i],
-            weighted_rate_bps=wr[i],
-            haps_directive=named.get(i),
-            last_reward=rewards[i] if rewards is not None else None,
-            llm_tick=llm_tick,
-            haps_tick=haps_tick,
+            episode_id=self.episode_id,
+            tick=self.tick,
+            uav_ids=list(rows),
+            neighbour_offsets=offsets,
+            neighbour_ids=ids,
+            neighbour_rel_position_m=rel_p,
+            neighbour_rel_velocity_mps=rel_v,
+            llm_tick=self.llm_tick,
+            haps_tick=self.haps_tick,
+            node_loads=self.node_loads,
+            **out,
         )
-        for i in range(n)
-    ]

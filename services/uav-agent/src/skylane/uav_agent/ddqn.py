@@ -163,6 +163,8 @@ class DdqnLearner:
             torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=gen)))
             self.q = QNetwork(cfg.obs_dim, cfg.n_actions, cfg.hidden)
         self.q_target = copy.deepcopy(self.q)
+        self._np_key: tuple = ()
+        self._np_layers: list[tuple[np.ndarray, np.ndarray]] = []
         self._opt: torch.optim.Adam | None = None
         self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim)
         self.train_mode = False
@@ -186,9 +188,34 @@ class DdqnLearner:
         return linear_epsilon(self.env_steps, self.cfg) if self.train_mode else self.cfg.eps_eval
 
     def q_values(self, states: np.ndarray) -> np.ndarray:
-        """(n, obs_dim) → (n, n_actions) online action values."""
+        """(n, obs_dim) → (n, n_actions) online action values.
+
+        Acting runs the MLP in numpy on views of the online network's parameters: for 30 rows torch's
+        per-op dispatch outweighs the three small matmuls (``bench/ddqn.py``: torch/numpy 1.4× with one
+        torch thread, 6.5× with two on this 2-core machine).
+        The views share memory with the parameters, so optimizer steps and ``load_state_dict`` (both in
+        place) are seen at once; the cache is rebuilt only if a parameter tensor is replaced."""
+        layers = self._numpy_layers()
+        x = np.asarray(states, dtype=np.float32)
+        last = len(layers) - 1
+        for i, (w, b) in enumerate(layers):
+            x = x @ w.T + b
+            if i < last:
+                np.maximum(x, 0.0, out=x)
+        return x
+
+    def q_values_torch(self, states: np.ndarray) -> np.ndarray:
+        """The same action values through torch (the reference ``q_values`` is checked against)."""
         with torch.no_grad():
             return self.q(torch.as_tensor(states, dtype=torch.float32)).numpy()
+
+    def _numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        linears = [m for m in self.q.net if isinstance(m, nn.Linear)]
+        key = tuple(p.data_ptr() for m in linears for p in (m.weight, m.bias))
+        if self._np_key != key:
+            self._np_layers = [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in linears]
+            self._np_key = key
+        return self._np_layers
 
     def act(self, states: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """ε-greedy actions (n,) int64 for states (n, obs_dim); mask (n, n_actions) bool of allowed actions."""

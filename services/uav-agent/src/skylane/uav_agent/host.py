@@ -35,6 +35,7 @@ from skylane.cognition.rule import RuleUavPolicy
 from skylane.schemas import (
     ActionBatch,
     AgentAssignment,
+    DirectiveChange,
     EpisodeAck,
     EpisodeMode,
     EpisodeStop,
@@ -257,36 +258,38 @@ class AgentHost:
 
     # -------------------------------------------------------------------------------------------
     def act(self, batch: ObservationBatch) -> ActionBatch:
-        """RPMs + tele action for every observation in the batch (Algorithm 2, one tick)."""
+        """RPMs + tele action for every UAV in the batch (Algorithm 2, one tick)."""
         t0 = time.perf_counter()
         with self._lock:
             ep = self._episodes.get(batch.episode_id)
         if ep is None:
             raise ValueError(f"episode {batch.episode_id!r} has no UAVs on host {self.host_id!r} (assign first)")
-        obs = batch.observations
         try:
-            rows = np.asarray([ep.row[o.uav_id] for o in obs], dtype=np.int64)
+            rows = np.asarray([ep.row[u] for u in batch.uav_ids], dtype=np.int64)
         except KeyError as exc:
             raise ValueError(
                 f"UAV {exc.args[0]} is not assigned to host {self.host_id!r} in episode {ep.id!r}"
             ) from None
-        if len(set(rows.tolist())) != len(rows):
-            raise ValueError("a UAV appears twice in the observation batch")
         with ep.lock:
             return self._act(ep, batch, rows, t0)
 
     def _act(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, t0: float) -> ActionBatch:
-        obs, k = batch.observations, batch.tick
-        ep.kin[rows] = [(*o.position_m, *o.velocity_mps, *o.euler_rad, *o.angular_velocity_radps) for o in obs]
-        for j, o in enumerate(obs):
-            if o.haps_directive == "offload":
-                ep.offloaded[rows[j]] = True
-            elif o.haps_directive == "recall":
-                ep.offloaded[rows[j]] = False
+        k, n = batch.tick, batch.n
+        ep.kin[rows, 0:3] = batch.position_m
+        ep.kin[rows, 3:6] = batch.velocity_mps
+        ep.kin[rows, 6:9] = batch.euler_rad
+        ep.kin[rows, 9:12] = batch.angular_velocity_radps
+        if batch.haps_directive is not None:
+            for j, d in enumerate(batch.haps_directive):
+                if d is not None:
+                    ep.offloaded[rows[j]] = d == "offload"
         reflections, exchanges, outcomes = [], [], Counter()
-        j_r, r = self._book_rewards(ep, obs, rows, k, reflections, exchanges)
+        j_r, r = self._book_rewards(ep, batch, rows, k, reflections, exchanges)
         # directives: on LLM/HAPS ticks, and for any UAV that has none yet
-        refresh = [j for j, o in enumerate(obs) if o.llm_tick or o.haps_tick or ep.directive[rows[j]] is None]
+        if batch.llm_tick or batch.haps_tick:
+            refresh = list(range(n))
+        else:
+            refresh = [j for j in range(n) if ep.directive[rows[j]] is None]
         new_dir: dict[int, Outcome[SemanticDirective]] = {}
         if ep.future is not None and ep.future.done():
             new_dir.update(self._apply_async(ep, exchanges, outcomes))
@@ -294,14 +297,14 @@ class AgentHost:
             # Until the first model answer lands, a UAV flies the rule directive (never an empty one).
             first = [j for j in refresh if ep.directive[rows[j]] is None]
             if first:
-                ctx0 = self._contexts(ep, obs, rows, first, k)
+                ctx0 = self._contexts(ep, batch, rows, first, k)
                 new_dir.update(self._apply(ep, ctx0, ep.rule.decide([x for _, x in ctx0]), exchanges, outcomes, k))
         if refresh:
             if self._is_async(ep) and ep.future is None:
-                ctx = self._contexts(ep, obs, rows, refresh, k)
+                ctx = self._contexts(ep, batch, rows, refresh, k)
                 ep.future = self._pool.submit(lambda c=ctx: (c, ep.policy.decide([x for _, x in c])))
             elif not self._is_async(ep):
-                ctx = self._contexts(ep, obs, rows, refresh, k)
+                ctx = self._contexts(ep, batch, rows, refresh, k)
                 results = ep.policy.decide([x for _, x in ctx])
                 new_dir.update(self._apply(ep, ctx, results, exchanges, outcomes, k))
         # every tick: G → RPMs, then the tele selector on (o, a_mot)
@@ -309,66 +312,54 @@ class AgentHost:
             ep.decoder.act(ep.kin[:, 0:3], ep.kin[:, 3:6], ep.kin[:, 6:9], ep.kin[:, 9:12]), dtype=np.float64
         )
         rpm = rpm_all[rows]
+        offloaded = ep.offloaded[rows]
         states = tele_states(
-            obs,
+            batch,
             rpm,
-            batch.tele_hints,
-            ep.offloaded[rows],
+            offloaded,
             n_bs=ep.n_bs,
             rpm_max=ep.drone.rpm_max,
             airspace_m=ep.sc.sim.airspace_m,
             quota_per_node=ep.sc.channel.quota_per_node,
         )
-        mask = action_mask(obs, ep.offloaded[rows], ep.n_bs)
-        uav_ids = [o.uav_id for o in obs]
-        actions = ep.selector.select(uav_ids, states, mask, obs, batch.tele_hints, ep.offloaded[rows])
+        mask = action_mask(batch, offloaded, ep.n_bs)
+        actions = ep.selector.select(batch.uav_ids, states, mask, batch, offloaded)
         if ep.ddqn is not None and ep.sc.agents.ddqn_train:
-            self._learn(ep, obs, rows, j_r, r, states, k)
+            self._learn(ep, batch, rows, j_r, r, states, k)
             ep.pend_s[rows], ep.pend_a[rows], ep.pend_tick[rows] = states, actions, k
-        # Validating plain dicts in one go is ~2× faster than model_construct per action (30 UAVs).
-        rpm_rows = rpm.tolist()
-        acts = actions.tolist()
-        label = ep.policy.label
-        out = []
-        for j, o in enumerate(obs):
-            res = new_dir.get(j)
-            out.append(
-                {
-                    "episode_id": ep.id,
-                    "tick": k,
-                    "uav_id": o.uav_id,
-                    "rpm": rpm_rows[j],
-                    "tele": ep.table[acts[j]],
-                    "directive": res.value if res else None,
-                    "directive_source": _source(res) if res else label,
-                    "decision_latency_s": res.latency_s if res else 0.0,
-                }
+        directives = [
+            DirectiveChange(
+                uav_id=batch.uav_ids[j], directive=res.value, source=_source(res), decision_latency_s=res.latency_s
             )
+            for j, res in new_dir.items()
+        ]
         self.totals["ticks"] += 1
-        return ActionBatch.model_validate(
-            {
-                "episode_id": ep.id,
-                "tick": k,
-                "actions": out,
-                "reflections": reflections,
-                "exchanges": exchanges,
-                "outcomes": dict(outcomes),
-                "decision_latency_s": time.perf_counter() - t0,
-            }
+        # Built without validation: every value is this host's own (receivers over the wire validate).
+        return ActionBatch.model_construct(
+            episode_id=ep.id,
+            tick=k,
+            uav_ids=list(batch.uav_ids),
+            rpm=rpm.tolist(),
+            tele=[ep.table[a] for a in actions.tolist()],
+            directives=directives,
+            reflections=reflections,
+            exchanges=exchanges,
+            outcomes=dict(outcomes),
+            decision_latency_s=time.perf_counter() - t0,
         )
 
     # --- rewards, reflection, memory -------------------------------------------------------------
-    def _book_rewards(self, ep: _Episode, obs, rows: np.ndarray, k: int, reflections, exchanges):
-        """Book obs.last_reward (tick k−1) into the epochs; reflect where w·R < ρ_thresh.
+    def _book_rewards(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, k: int, reflections, exchanges):
+        """Book the batch's last_reward (tick k−1) into the epochs; reflect where w·R < ρ_thresh.
 
         Returns (batch indices that carried a reward (n_r,), their reward vectors (n_r, 4)).
         """
-        j_have = np.asarray([j for j, o in enumerate(obs) if o.last_reward is not None], dtype=np.int64)
-        if len(j_have) == 0:
-            return j_have, np.zeros((0, 4))
-        r = np.asarray([obs[j].last_reward for j in j_have], dtype=np.float64).reshape(len(j_have), -1)[:, :4]
-        rr = rows[j_have]
-        open_ep = np.asarray([ep.ep_feat[i] is not None for i in rr], dtype=bool)
+        if batch.last_reward is None or batch.n == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 4))
+        j_have = np.arange(batch.n)
+        r = np.asarray(batch.last_reward, dtype=np.float64).reshape(batch.n, -1)[:, :4]
+        rr = rows
+        open_ep = np.asarray([ep.ep_feat[i] is not None for i in rr.tolist()], dtype=bool)
         ep.ep_rsum[rr[open_ep]] += r[open_ep]
         ep.ep_n[rr[open_ep]] += 1
         scalar = r @ ep.w
@@ -376,7 +367,7 @@ class AgentHost:
         if len(bad):
             records: dict[str, list[MemoryRecord]] = {}
             for b in bad.tolist():
-                i, o = int(rr[b]), obs[int(j_have[b])]
+                i, o = int(rr[b]), batch.observation(b)
                 ctx = ReflectionContext(
                     tier="uav",
                     agent_id=f"uav-{o.uav_id}",
@@ -416,7 +407,9 @@ class AgentHost:
             self.totals["reflections"] += len(bad)
         return j_have, r
 
-    def _learn(self, ep: _Episode, obs, rows, j_r: np.ndarray, r: np.ndarray, states: np.ndarray, k: int) -> None:
+    def _learn(
+        self, ep: _Episode, batch: ObservationBatch, rows, j_r: np.ndarray, r: np.ndarray, states: np.ndarray, k: int
+    ) -> None:
         """Complete (s_{k−1}, a_{k−1}, r_{k−1}, s_k) for the UAVs that acted last tick; train the DDQN.
 
         No observation is terminal for the tele task (a UAV that leaves simply stops sending), so
@@ -430,7 +423,7 @@ class AgentHost:
         if len(j_r) == 0:
             return
         reward = (r[ok] @ ep.w_tele).astype(np.float32)
-        ids = [obs[j].uav_id for j in j_r.tolist()]
+        ids = [batch.uav_ids[j] for j in j_r.tolist()]
         for learner, g in ep.ddqn.groups(ids):
             learner.observe(
                 ep.pend_s[rr[g]], ep.pend_a[rr[g]], reward[g], states[j_r[g]], np.zeros(len(g), dtype=np.float32)
@@ -471,8 +464,11 @@ class AgentHost:
     def _is_async(self, ep: _Episode) -> bool:
         return ep.sc.mode == EpisodeMode.realtime and ep.policy.label != "rule"
 
-    def _contexts(self, ep: _Episode, obs, rows, refresh: list[int], k: int) -> list[tuple[int, UavContext]]:
+    def _contexts(
+        self, ep: _Episode, batch: ObservationBatch, rows, refresh: list[int], k: int
+    ) -> list[tuple[int, UavContext]]:
         """(batch index, UavContext) for the refreshing UAVs; closes their previous epoch first."""
+        obs = {j: batch.observation(j) for j in refresh}
         feats = [uav_features(obs[j], ep.sc.sim) for j in refresh]
         self._close_epochs(ep, [int(rows[j]) for j in refresh], [features_text(f) for f in feats], k)
         out = []

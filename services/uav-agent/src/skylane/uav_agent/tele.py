@@ -6,23 +6,17 @@ from typing import Protocol
 
 import numpy as np
 
-from skylane.schemas import HAPS_NODE_ID, UavObservation
-from skylane.schemas.agent import TeleHints
+from skylane.schemas import HAPS_NODE_ID, ObservationBatch
 
 from .ddqn import DdqnPool
+from .tele_state import hint_sinr, serving_nodes
 
 
 class TeleSelector(Protocol):
     label: str
 
     def select(
-        self,
-        uav_ids: list[int],
-        states: np.ndarray,
-        mask: np.ndarray,
-        observations: list[UavObservation],
-        hints: list[TeleHints] | None,
-        offloaded: np.ndarray,
+        self, uav_ids: list[int], states: np.ndarray, mask: np.ndarray, batch: ObservationBatch, offloaded: np.ndarray
     ) -> np.ndarray:
         """Action indices (n,) for states (n, d) with allowed-action mask (n, 2+B)."""
         ...
@@ -33,7 +27,7 @@ class StaySelector:
 
     label = "stay"
 
-    def select(self, uav_ids, states, mask, observations, hints, offloaded) -> np.ndarray:
+    def select(self, uav_ids, states, mask, batch, offloaded) -> np.ndarray:
         return np.zeros(len(uav_ids), dtype=np.int64)
 
 
@@ -46,21 +40,18 @@ class GreedySelector:
     def __init__(self, n_bs: int, hysteresis_db: float = 3.0) -> None:
         self.n_bs, self.hysteresis_db = n_bs, hysteresis_db
 
-    def select(self, uav_ids, states, mask, observations, hints, offloaded) -> np.ndarray:
+    def select(self, uav_ids, states, mask, batch: ObservationBatch, offloaded) -> np.ndarray:
         n, b = len(uav_ids), self.n_bs
-        if hints is None or n == 0:
+        if not batch.has_hints or n == 0:
             return np.zeros(n, dtype=np.int64)
         cand = np.full((n, b + 1), -np.inf)
-        for i, h in enumerate(hints):
-            k = min(len(h.best_sinr_db_per_bs), b)
-            cand[i, :k] = h.best_sinr_db_per_bs[:k]
-            if h.haps_sinr_db is not None:
-                cand[i, b] = h.haps_sinr_db
+        cand[:, :b] = hint_sinr(batch, b, pad=-np.inf)
+        haps = np.array(batch.haps_sinr_db, dtype=np.float64)
+        cand[:, b] = np.where(np.isnan(haps), -np.inf, haps)
         cand[np.asarray(offloaded, dtype=bool), b] = -np.inf
-        serving = np.asarray(
-            [-np.inf if o.sinr_db is None or o.serving_node is None else o.sinr_db for o in observations]
-        )
-        node = np.asarray([-2 if o.serving_node is None else o.serving_node for o in observations])
+        node = serving_nodes(batch)
+        sinr = np.array(batch.sinr_db, dtype=np.float64)
+        serving = np.where(np.isnan(sinr) | (node == -2), -np.inf, sinr)
         best = cand.argmax(axis=1)
         best_val = cand[np.arange(n), best]
         on_best = np.where(best == b, node == HAPS_NODE_ID, node == best)
@@ -77,7 +68,7 @@ class DdqnSelector:
     def __init__(self, pool: DdqnPool) -> None:
         self.pool = pool
 
-    def select(self, uav_ids, states, mask, observations, hints, offloaded) -> np.ndarray:
+    def select(self, uav_ids, states, mask, batch, offloaded) -> np.ndarray:
         out = np.zeros(len(uav_ids), dtype=np.int64)
         for learner, rows in self.pool.groups(uav_ids):
             out[rows] = learner.act(states[rows], mask[rows])

@@ -26,8 +26,7 @@ import math
 
 import numpy as np
 
-from skylane.schemas import HAPS_NODE_ID, TeleAction, TeleKind, UavObservation
-from skylane.schemas.agent import TeleHints
+from skylane.schemas import HAPS_NODE_ID, ObservationBatch, TeleAction, TeleKind
 
 RATE_SCALE_BPS = 50e6
 
@@ -44,10 +43,20 @@ def _sinr_scale(x: np.ndarray) -> np.ndarray:
     return np.clip((x + 10.0) / 40.0, 0.0, 1.0)
 
 
+def _column(values: list, fill: float) -> np.ndarray:
+    """A per-UAV column of optional numbers as float64, None → ``fill``."""
+    a = np.array(values, dtype=np.float64)  # None becomes NaN
+    return np.where(np.isnan(a), fill, a)
+
+
+def serving_nodes(batch: ObservationBatch) -> np.ndarray:
+    """(n,) int64 serving node per UAV: BS index, HAPS_NODE_ID, or −2 in outage."""
+    return _column(batch.serving_node, -2.0).astype(np.int64)
+
+
 def tele_states(
-    observations: list[UavObservation],
+    batch: ObservationBatch,
     rpm: np.ndarray,
-    hints: list[TeleHints] | None,
     offloaded: np.ndarray,
     *,
     n_bs: int,
@@ -55,49 +64,41 @@ def tele_states(
     airspace_m: tuple[float, float, float],
     quota_per_node: int,
 ) -> np.ndarray:
-    """(n, tele_state_dim(n_bs)) float32 for n observations; rpm (n, 4); offloaded (n,) bool."""
-    n = len(observations)
+    """(n, tele_state_dim(n_bs)) float32 for the n UAVs of the batch; rpm (n, 4); offloaded (n,) bool."""
+    n = batch.n
     out = np.zeros((n, tele_state_dim(n_bs)), dtype=np.float32)
     if n == 0:
         return out
-    kin = np.asarray(
-        [(*o.position_m, *o.velocity_mps, *o.euler_rad, *o.angular_velocity_radps) for o in observations],
-        dtype=np.float64,
-    )
-    out[:, 0:3] = kin[:, 0:3] / np.asarray(airspace_m)
-    out[:, 3:6] = kin[:, 3:6] / 20.0
-    out[:, 6:9] = kin[:, 6:9] / (math.pi / 4)
-    out[:, 9:12] = kin[:, 9:12] / 5.0
+    out[:, 0:3] = np.asarray(batch.position_m, dtype=np.float64) / np.asarray(airspace_m)
+    out[:, 3:6] = np.asarray(batch.velocity_mps, dtype=np.float64) / 20.0
+    out[:, 6:9] = np.asarray(batch.euler_rad, dtype=np.float64) / (math.pi / 4)
+    out[:, 9:12] = np.asarray(batch.angular_velocity_radps, dtype=np.float64) / 5.0
     out[:, 12:16] = np.asarray(rpm, dtype=np.float64) / rpm_max
-    link = np.asarray(
-        [
-            (
-                np.nan if o.sinr_db is None else o.sinr_db,
-                o.rate_bps or 0.0,
-                o.weighted_rate_bps or 0.0,
-                -2 if o.serving_node is None else o.serving_node,
-            )
-            for o in observations
-        ],
-        dtype=np.float64,
-    )
-    out[:, 16] = np.where(np.isnan(link[:, 0]), 0.0, _sinr_scale(np.nan_to_num(link[:, 0])))
-    out[:, 17:19] = link[:, 1:3] / RATE_SCALE_BPS
-    node = link[:, 3].astype(np.int64)
+    sinr = np.array(batch.sinr_db, dtype=np.float64)
+    out[:, 16] = np.where(np.isnan(sinr), 0.0, _sinr_scale(np.nan_to_num(sinr)))
+    out[:, 17] = _column(batch.rate_bps, 0.0) / RATE_SCALE_BPS
+    out[:, 18] = _column(batch.weighted_rate_bps, 0.0) / RATE_SCALE_BPS
+    node = serving_nodes(batch)
     # one-hot column: BS b → b, HAPS → B, outage → B+1
     col = np.where(node == HAPS_NODE_ID, n_bs, np.where(node < 0, n_bs + 1, np.minimum(node, n_bs + 1)))
     out[np.arange(n), 19 + col] = 1.0
     base = 19 + n_bs + 2
-    if hints is not None:
-        sinr = np.asarray([_fit(h.best_sinr_db_per_bs, n_bs, -40.0) for h in hints], dtype=np.float64)
-        haps = np.asarray([-40.0 if h.haps_sinr_db is None else h.haps_sinr_db for h in hints], dtype=np.float64)
-        loads = np.asarray([_fit(h.node_loads, n_bs + 1, 0.0) for h in hints], dtype=np.float64)
-        out[:, base : base + n_bs] = _sinr_scale(sinr)
-        out[:, base + n_bs] = _sinr_scale(haps)
+    if batch.has_hints:
+        out[:, base : base + n_bs] = _sinr_scale(hint_sinr(batch, n_bs))
+        out[:, base + n_bs] = _sinr_scale(_column(batch.haps_sinr_db, -40.0))
+        loads = np.asarray(_fit(batch.node_loads or [], n_bs + 1, 0.0), dtype=np.float64)
         out[:, base + n_bs + 1 : base + 2 * n_bs + 2] = loads / quota_per_node
         out[:, -1] = 1.0
     out[:, -2] = np.asarray(offloaded, dtype=np.float32)
     return out
+
+
+def hint_sinr(batch: ObservationBatch, n_bs: int, pad: float = -40.0) -> np.ndarray:
+    """(n, B) best SINR per BS from the batch's hints, cut or padded with ``pad`` dB to B columns."""
+    rows = batch.best_sinr_db_per_bs or []
+    if all(len(r) == n_bs for r in rows):
+        return np.asarray(rows, dtype=np.float64).reshape(len(rows), n_bs)
+    return np.asarray([_fit(r, n_bs, pad) for r in rows], dtype=np.float64).reshape(len(rows), n_bs)
 
 
 def _fit(values: list, n: int, pad: float) -> list:
@@ -106,11 +107,10 @@ def _fit(values: list, n: int, pad: float) -> list:
     return v + [pad] * (n - len(v))
 
 
-def action_mask(observations: list[UavObservation], offloaded: np.ndarray, n_bs: int) -> np.ndarray:
+def action_mask(batch: ObservationBatch, offloaded: np.ndarray, n_bs: int) -> np.ndarray:
     """(n, 2+B) bool: no 'handover' to the serving BS, no 'request HAPS' while on it or while offloaded."""
-    n = len(observations)
-    mask = np.ones((n, n_tele_actions(n_bs)), dtype=bool)
-    node = np.asarray([-2 if o.serving_node is None else o.serving_node for o in observations], dtype=np.int64)
+    mask = np.ones((batch.n, n_tele_actions(n_bs)), dtype=bool)
+    node = serving_nodes(batch)
     on_bs = (node >= 0) & (node < n_bs)
     mask[np.flatnonzero(on_bs), 1 + node[on_bs]] = False
     mask[:, n_bs + 1] &= (node != HAPS_NODE_ID) & ~np.asarray(offloaded, dtype=bool)
