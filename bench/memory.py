@@ -1,11 +1,17 @@
 """Memory benchmark: top-5 retrieval latency (p50/p99) per pool size, in-process and through the bus
-against a real memory-store process; batched insert throughput; recall of the approximate index.
+against a real memory-store process, for the exact index (the default) and the approximate ones (IVF,
+HNSW); recall@5 of the approximate answers against the exact ones; index build and reopen times
+(persisted file vs rebuild from SQLite); a batched query of 30 pools in one request (an LLM tick); insert
+throughput.
 
-    .venv/bin/python bench/memory.py                    # 10k, 100k, 1M records (a few minutes)
-    .venv/bin/python bench/memory.py --sizes 10000 --queries 200
-    .venv/bin/python bench/memory.py --sizes 10000 --hnsw-records 1000000   # HNSW at 1M
+    .venv/bin/python bench/memory.py                       # 10k, 100k, 1M records (~10 min on 2 cores)
+    .venv/bin/python bench/memory.py --out runs/bench/memory.json
+    .venv/bin/python bench/memory.py --sizes 10000 --queries 200 --batch-pool-records 1000
+    .venv/bin/python bench/memory.py --sizes 1000000 --nprobe-sweep 16 32 64 96 128   # choose nprobe
 
-Prints one JSON object. Embeddings have the UAV embedding's dimension (22), uniform in [-1, 1].
+Prints one JSON object (also written to --out if given). Embeddings have the UAV embedding's dimension
+(22), uniform in [-1, 1] (a hard case for an approximate index: no structure to exploit). Load average
+(1 min) is recorded per section: the figures are only as quiet as the machine.
 """
 
 from __future__ import annotations
@@ -18,6 +24,8 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +35,10 @@ from skylane.cognition.discretize import UAV_EMBED_DIM
 from skylane.cognition.memory import InProcessMemory
 from skylane.cognition.memory_client import BusMemory
 from skylane.memory_store.store import IndexKind, IndexParams, MemoryStore
-from skylane.schemas import MemoryRecord
+from skylane.schemas import MemoryQuery, MemoryRecord, MemoryResult, keys
 
 REPO = Path(__file__).resolve().parents[1]
+POOL = "uav-0"
 
 
 def records(vecs: np.ndarray, start: int = 0) -> list[MemoryRecord]:
@@ -49,7 +58,7 @@ def pct(xs: list[float]) -> dict[str, float]:
     return {"p50_ms": round(float(np.percentile(a, 50)), 3), "p99_ms": round(float(np.percentile(a, 99)), 3)}
 
 
-def timed(fn, queries: np.ndarray) -> list[float]:
+def timed(fn, queries) -> list[float]:
     out = []
     for q in queries:
         t0 = time.perf_counter()
@@ -58,12 +67,25 @@ def timed(fn, queries: np.ndarray) -> list[float]:
     return out
 
 
-def fill(store: MemoryStore, pool: str, n: int, rng: np.random.Generator, batch: int = 20_000) -> float:
+def load() -> float:
+    return round(os.getloadavg()[0], 2)
+
+
+def recall(exact: MemoryStore, approx: MemoryStore, queries: np.ndarray, k: int) -> float:
+    found = sum(
+        len(
+            {h.record.observation for h in exact.query(POOL, q, k)}
+            & {h.record.observation for h in approx.query(POOL, q, k)}
+        )
+        for q in queries
+    )
+    return round(found / (k * len(queries)), 4)
+
+
+def opened(path: Path, params: IndexParams) -> tuple[MemoryStore, float]:
     t0 = time.perf_counter()
-    for i in range(0, n, batch):
-        vecs = rng.uniform(-1, 1, size=(min(batch, n - i), UAV_EMBED_DIM)).astype(np.float32)
-        store.insert(pool, records(vecs, i))
-    return n / (time.perf_counter() - t0)
+    store = MemoryStore(path, params)
+    return store, round(time.perf_counter() - t0, 2)
 
 
 def free_port() -> int:
@@ -73,104 +95,264 @@ def free_port() -> int:
 
 
 class ServiceProcess:
-    def __init__(self, db: Path, port: int, index: str = "flat") -> None:
+    """``python -m skylane.memory_store`` with the store's parameters, on the bench's bus."""
+
+    def __init__(self, db: Path, port: int, params: IndexParams) -> None:
+        self.instance = f"bench-{port}-{time.monotonic_ns()}"
         env = {
             **os.environ,
             "SKYLANE_MEMORY_STORE_DB_PATH": str(db),
-            "SKYLANE_MEMORY_STORE_INDEX": index,
+            "SKYLANE_MEMORY_STORE_INDEX": params.kind.value,
+            "SKYLANE_MEMORY_STORE_IVF_NLIST": str(params.ivf_nlist),
+            "SKYLANE_MEMORY_STORE_IVF_NPROBE": str(params.ivf_nprobe),
+            "SKYLANE_MEMORY_STORE_IVF_TRAIN_RECORDS": str(params.ivf_train_records),
+            "SKYLANE_MEMORY_STORE_HNSW_M": str(params.hnsw_m),
+            "SKYLANE_MEMORY_STORE_HNSW_EF_SEARCH": str(params.hnsw_ef_search),
+            "SKYLANE_STOP_TIMEOUT_S": "60",  # persisting a 1M-record HNSW index takes longer than the default
             "SKYLANE_BUS_MODE": "peer",
             "SKYLANE_BUS_CONNECT": f'["tcp/127.0.0.1:{port}"]',
             "SKYLANE_BUS_LISTEN": '["tcp/127.0.0.1:0"]',
-            "SKYLANE_INSTANCE": f"bench-{port}",
+            "SKYLANE_INSTANCE": self.instance,
             "SKYLANE_LOG_LEVEL": "WARNING",
         }
-        self.instance = f"bench-{port}"
         self.proc = subprocess.Popen([sys.executable, "-m", "skylane.memory_store"], env=env, cwd=REPO)
 
-    def wait(self, bus: Bus, timeout_s: float = 300.0) -> float:
+    def wait(self, bus: Bus, timeout_s: float = 900.0) -> float:
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < timeout_s:
-            if bus.alive(f"skylane/alive/memory-store/{self.instance}", timeout_s=0.5):
-                return time.perf_counter() - t0
+            if bus.alive(keys.alive("memory-store", self.instance), timeout_s=0.5):
+                return round(time.perf_counter() - t0, 2)
             if self.proc.poll() is not None:
                 raise RuntimeError("memory-store exited")
-            time.sleep(0.1)
+            time.sleep(0.05)
         raise TimeoutError("memory-store did not come up")
 
     def stop(self) -> None:
         self.proc.terminate()
-        self.proc.wait(30)
+        self.proc.wait(120)
+
+
+def passes(query, queries: np.ndarray) -> dict:
+    """Two passes over the same queries: the first decodes its hits from SQLite unless they are cached
+    already, the second finds them all in the cache (what a store that holds the hit records answers)."""
+    query(queries[0])  # warm the route / the code paths
+    first = pct(timed(query, queries))
+    return {"first_pass": first, "repeat_pass": pct(timed(query, queries)), "load_1min": load()}
+
+
+def through_bus(mem: BusMemory, queries: np.ndarray, k: int) -> dict:
+    return passes(lambda q: mem.query(POOL, q, k), queries)
+
+
+def bus_fill(mem: BusMemory, n: int, rng: np.random.Generator, batch: int = 20_000) -> float:
+    """Fill the pool through the service (BusMemory.insert: requests of INSERT_CHUNK records)."""
+    t0 = time.perf_counter()
+    for i in range(0, n, batch):
+        mem.insert(POOL, records(rng.uniform(-1, 1, size=(min(batch, n - i), UAV_EMBED_DIM)).astype(np.float32), i))
+    return n / (time.perf_counter() - t0)
+
+
+def bus_inserts(mem: BusMemory, rng: np.random.Generator) -> dict:
+    batch = records(rng.uniform(-1, 1, size=(5_000, UAV_EMBED_DIM)).astype(np.float32))
+    out = {}
+    # An LLM tick's insert: 30 pools, a few records each, in one insert_batch request (one transaction).
+    ticks = [{f"bench-tick-{u}": batch[100 * t + 3 * u : 100 * t + 3 * u + 3] for u in range(30)} for t in range(50)]
+    t0 = time.perf_counter()
+    for tick in ticks:
+        mem.insert_many(tick)
+    out["insert_many_30_pools_x3_records_per_s"] = round(90 * len(ticks) / (time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    for r in batch[:300]:
+        mem.insert("bench-insert-1", [r])
+    out["single_records_per_s"] = round(300 / (time.perf_counter() - t0))
+    return out
+
+
+def approximate(kind: IndexKind, n: int, db: Path, exact: MemoryStore, args, bus: Bus, port: int) -> dict:
+    """Build (rebuild from SQLite at open, file written), reopen from the file, latency, recall, service."""
+    base = IndexParams(kind=kind, ivf_nlist=args.ivf_nlist, hnsw_m=args.hnsw_m)
+    params = replace(base, ivf_nprobe=args.ivf_nprobe) if kind is IndexKind.ivf else base
+    index_file = Path(str(db) + ".index") / f"{POOL}.faiss"
+    index_file.unlink(missing_ok=True)
+    store, build_s = opened(db, params)  # no file: built from SQLite (and written)
+    res: dict = {"index": store.index_kinds()[POOL], "build_at_open_s": build_s, "load_1min": load()}
+    if res["index"] == "IndexFlatL2":  # an IVF pool below its training threshold is exact
+        store.close()
+        return res
+    res["file_mb"] = round(index_file.stat().st_size / 1e6, 1)
+    qs = args.q[: args.recall_queries]
+    res["recall_at_k"] = recall(exact, store, qs, args.k)
+    res["in_process_store"] = passes(lambda q: store.query(POOL, q, args.k), args.q)
+    t0 = time.perf_counter()
+    store.close()  # nothing new: no write
+    store, res["reopen_persisted_s"] = opened(db, params)
+    res["close_s"] = round(time.perf_counter() - t0 - res["reopen_persisted_s"], 2)
+    assert store.opened[POOL]["source"] == "file", store.opened
+    store.close()
+    if kind is IndexKind.ivf and args.nprobe_sweep:
+        res["nprobe_sweep"] = {}
+        for nprobe in args.nprobe_sweep:
+            s = MemoryStore(db, replace(params, ivf_nprobe=nprobe))
+            res["nprobe_sweep"][str(nprobe)] = {
+                "recall_at_k": recall(exact, s, qs, args.k),
+                **pct(timed(lambda q, s=s: s.query(POOL, q, args.k), args.q)),
+            }
+            s.close()
+    svc = ServiceProcess(db, port, params)
+    try:
+        res["service_start_s"] = svc.wait(bus)  # the persisted index, loaded; nothing cached yet
+        res["through_bus"] = through_bus(BusMemory(bus, timeout_s=30.0), args.q, args.k)
+    finally:
+        svc.stop()
+    store = MemoryStore(db, params)  # what a checkpoint (or a stop) costs: the whole file is rewritten
+    store.insert(POOL, records(rng_of(args).uniform(-1, 1, size=(10, UAV_EMBED_DIM)).astype(np.float32), n))
+    t0 = time.perf_counter()
+    store.checkpoint()
+    res["checkpoint_s"] = round(time.perf_counter() - t0, 2)
+    store.close()
+    return res
+
+
+def rng_of(args) -> np.random.Generator:
+    return np.random.default_rng(args.seed + 1)
+
+
+def cache_cost(tmp: str, n: int, rng: np.random.Generator) -> dict:
+    """What the hit cache costs: in-process insert rate with it on and off, and its memory per record."""
+    recs = records(rng.uniform(-1, 1, size=(n, UAV_EMBED_DIM)).astype(np.float32))
+
+    def insert_all(store: MemoryStore, part: list[MemoryRecord]) -> float:
+        t0 = time.perf_counter()
+        for i in range(0, len(part), 5_000):
+            store.insert(POOL, part[i : i + 5_000])
+        return len(part) / (time.perf_counter() - t0)
+
+    out: dict = {"records": n}
+    for name, cap in (("off", 0), ("on", IndexParams.cache_records)):
+        store = MemoryStore(Path(tmp) / f"cache-{name}.sqlite3", IndexParams(cache_records=cap))
+        out[f"insert_records_per_s_cache_{name}"] = round(insert_all(store, recs))
+        store.close()
+    store = MemoryStore(Path(tmp) / "cache-mem.sqlite3")
+    tracemalloc.start()  # traced separately: tracing slows the allocations it counts
+    insert_all(store, recs[: n // 5])
+    out["cache_bytes_per_record"] = round(tracemalloc.get_traced_memory()[0] / (n // 5))
+    tracemalloc.stop()
+    store.close()
+    return out
+
+
+def batched_query(tmp: str, args, bus: Bus, port: int, rng: np.random.Generator) -> dict:
+    """30 UAV pools, one query each per tick: one query_batch request vs 30 requests in flight vs in turn."""
+    db = Path(tmp) / "batch.sqlite3"
+    store = MemoryStore(db)
+    pools = [f"uav-{u}" for u in range(30)]
+    store.insert_many(
+        (p, records(rng.uniform(-1, 1, size=(args.batch_pool_records, UAV_EMBED_DIM)).astype(np.float32)))
+        for p in pools
+    )
+    ticks = [rng.uniform(-1, 1, size=(30, UAV_EMBED_DIM)).astype(np.float32) for _ in range(args.batch_ticks)]
+    res: dict = {"pools": 30, "records_per_pool": args.batch_pool_records, "ticks": len(ticks)}
+    res["in_process_store"] = pct(  # cached: the records were inserted by this store
+        timed(lambda t: store.query_many([(p, e, args.k, True) for p, e in zip(pools, t, strict=True)]), ticks)
+    )
+    store.close()
+    svc = ServiceProcess(db, port, IndexParams())
+    try:
+        svc.wait(bus)
+        mem = BusMemory(bus, timeout_s=30.0)
+
+        def many(t: np.ndarray) -> None:
+            mem.query_many([(p, e, args.k) for p, e in zip(pools, t, strict=True)])
+
+        def in_flight(t: np.ndarray) -> None:  # what query_many did before the batch message
+            msgs = [
+                (keys.memory("query"), MemoryQuery(pool=p, embedding=e.tolist(), k=args.k, missing_ok=True))
+                for p, e in zip(pools, t, strict=True)
+            ]
+            for r in bus.request_many(msgs, MemoryResult, 30.0):
+                if isinstance(r, Exception):
+                    raise r
+
+        res["query_batch_first_pass"] = pct(timed(many, ticks))  # hits decoded from SQLite (cache empty)
+        # the same ticks again: every hit cached, so the three ways differ only in how they ask
+        res["query_batch_one_request"] = pct(timed(many, ticks))
+        res["thirty_requests_in_flight"] = pct(timed(in_flight, ticks))
+        res["thirty_requests_in_turn"] = pct(
+            timed(lambda t: [mem.query(p, e, args.k) for p, e in zip(pools, t, strict=True)], ticks[:50])
+        )
+        res["load_1min"] = load()
+    finally:
+        svc.stop()
+    return res
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     ap.add_argument("--queries", type=int, default=1000)
+    ap.add_argument("--recall-queries", type=int, default=300, help="queries for recall@k (exact at 1M: ~20 ms each)")
     ap.add_argument("--k", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--hnsw-records", type=int, default=100_000, help="pool size of the HNSW recall/latency run")
+    ap.add_argument("--ivf-nlist", type=int, default=IndexParams.ivf_nlist)
+    ap.add_argument("--ivf-nprobe", type=int, default=IndexParams.ivf_nprobe)
+    ap.add_argument("--nprobe-sweep", type=int, nargs="*", default=[], help="IVF nprobe values: recall and latency")
+    ap.add_argument("--hnsw-m", type=int, default=IndexParams.hnsw_m)
+    ap.add_argument("--hnsw-max", type=int, default=100_000, help="largest pool built as HNSW (264 s at 1M)")
+    ap.add_argument("--batch-pool-records", type=int, default=10_000)
+    ap.add_argument("--batch-ticks", type=int, default=200)
+    ap.add_argument("--cache-records", type=int, default=50_000, help="records of the cache-cost measurement")
+    ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    queries = rng.uniform(-1, 1, size=(args.queries, UAV_EMBED_DIM)).astype(np.float32)
-    out: dict = {"dim": UAV_EMBED_DIM, "k": args.k, "queries": args.queries, "sizes": {}}
+    args.q = rng.uniform(-1, 1, size=(args.queries, UAV_EMBED_DIM)).astype(np.float32)
+    out: dict = {"dim": UAV_EMBED_DIM, "k": args.k, "queries": args.queries, "cpus": os.cpu_count()}
+    out["load_1min_start"] = load()
+    out["ivf"] = {"nlist": args.ivf_nlist, "nprobe": args.ivf_nprobe, "train_records": IndexParams.ivf_train_records}
+    out["sizes"] = {}
     port = free_port()
     settings = BusSettings(mode=BusMode.peer, listen=[f"tcp/127.0.0.1:{port}"], connect=[], query_timeout_s=30.0)
     with tempfile.TemporaryDirectory() as tmp, Bus(settings, name="bench-client") as bus:
         for n in args.sizes:
             db = Path(tmp) / f"mem-{n}.sqlite3"
-            store = MemoryStore(db)
-            fill_rate = fill(store, "uav-0", n, rng)
-            res: dict = {"fill_records_per_s": round(fill_rate)}
-            res["in_process_store"] = pct(timed(lambda q, s=store: s.query("uav-0", q, args.k), queries))
+            res: dict = {"flat": {}}
+            svc = ServiceProcess(db, port, IndexParams())
+            try:  # filled through the service: its cache holds the newest records, as in a long run
+                svc.wait(bus)
+                mem = BusMemory(bus, timeout_s=30.0)
+                res["bus_fill_records_per_s"] = round(bus_fill(mem, n, rng))
+                res["flat"]["through_bus_after_fill"] = through_bus(mem, args.q, args.k)
+                res["bus_insert"] = bus_inserts(mem, rng)
+            finally:
+                svc.stop()
+            svc = ServiceProcess(db, port, IndexParams())
+            try:  # restarted: index rebuilt from SQLite, cache empty
+                res["flat"]["service_start_s"] = svc.wait(bus)
+                res["flat"]["through_bus_after_restart"] = through_bus(BusMemory(bus, timeout_s=30.0), args.q, args.k)
+            finally:
+                svc.stop()
+            store, res["flat"]["open_s"] = opened(db, IndexParams())
+            res["flat"]["in_process_store"] = passes(lambda q, s=store: s.query(POOL, q, args.k), args.q)
             store.close()
             if n <= 100_000:  # the numpy reference (InProcessMemory) at the smaller sizes
                 ref = InProcessMemory()
-                vecs = np.random.default_rng(args.seed).uniform(-1, 1, size=(n, UAV_EMBED_DIM)).astype(np.float32)
-                ref.insert("p", records(vecs))
-                res["in_process_numpy"] = pct(timed(lambda q, r=ref: r.query("p", q, args.k), queries))
-            svc = ServiceProcess(db, port)
-            try:
-                res["service_start_s"] = round(svc.wait(bus), 2)  # includes rebuilding the index from SQLite
-                mem = BusMemory(bus, timeout_s=30.0)
-                mem.query("uav-0", queries[0], args.k)  # warm the route
-                res["through_bus"] = pct(timed(lambda q, m=mem: m.query("uav-0", q, args.k), queries))
-                batch = records(rng.uniform(-1, 1, size=(10_000, UAV_EMBED_DIM)).astype(np.float32))
-                t0 = time.perf_counter()
-                mem.insert("bench-insert", batch)
-                res["bus_insert_batched_records_per_s"] = round(len(batch) / (time.perf_counter() - t0))
-                t0 = time.perf_counter()
-                for r in batch[:300]:
-                    mem.insert("bench-insert-1", [r])
-                res["bus_insert_single_records_per_s"] = round(300 / (time.perf_counter() - t0))
-            finally:
-                svc.stop()
+                ref.insert("p", records(rng.uniform(-1, 1, size=(n, UAV_EMBED_DIM)).astype(np.float32)))
+                res["in_process_numpy"] = pct(timed(lambda q, r=ref: r.query("p", q, args.k), args.q))
+            exact = MemoryStore(db)
+            for kind in (IndexKind.ivf, IndexKind.hnsw):
+                if kind is IndexKind.hnsw and n > args.hnsw_max:
+                    continue
+                res[kind.value] = approximate(kind, n, db, exact, args, bus, port)
+            exact.close()
             out["sizes"][str(n)] = res
-        # Approximate index: only by explicit config; its recall against the exact answer.
-        n = args.hnsw_records
-        data = rng.uniform(-1, 1, size=(n, UAV_EMBED_DIM)).astype(np.float32)
-        exact, approx = MemoryStore(":memory:"), MemoryStore(":memory:", IndexParams(kind=IndexKind.hnsw))
-        build_s = {}
-        for name, s in (("flat", exact), ("hnsw", approx)):
-            t0 = time.perf_counter()
-            for i in range(0, n, 50_000):
-                s.insert("p", records(data[i : i + 50_000], i))
-            build_s[name] = round(time.perf_counter() - t0, 1)
-        qs = queries[:200]
-        hits = sum(
-            len(
-                {h.record.observation for h in exact.query("p", q, args.k)}
-                & {h.record.observation for h in approx.query("p", q, args.k)}
-            )
-            for q in qs
-        )
-        out["hnsw"] = {
-            "records": n,
-            "insert_s": build_s,
-            "recall_at_k": round(hits / (args.k * len(qs)), 4),
-            "flat": pct(timed(lambda q: exact.query("p", q, args.k), qs)),
-            "hnsw": pct(timed(lambda q: approx.query("p", q, args.k), qs)),
-        }
-    print(json.dumps(out, indent=2))
+            print(json.dumps({str(n): res}), file=sys.stderr, flush=True)  # progress: a 1M run takes minutes
+        out["cache_cost"] = cache_cost(tmp, args.cache_records, rng)
+        if args.batch_ticks:
+            out["batched_query"] = batched_query(tmp, args, bus, port, rng)
+    out["load_1min_end"] = load()
+    text = json.dumps(out, indent=2)
+    if args.out:
+        args.out.write_text(text + "\n")
+    print(text)
 
 
 if __name__ == "__main__":

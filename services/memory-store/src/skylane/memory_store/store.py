@@ -5,7 +5,7 @@ SQLite is the source of truth: a record exists once its insert transaction has c
 after every committed insert. Position ``i`` in a pool's index is the record with ``seq = i`` in that pool,
 so a hit maps back to its record by (pool, seq).
 
-Exact search (``IndexFlatL2``) is the default, and its index is rebuilt from SQLite at open (1.5 s at 1M
+Exact search (``IndexFlatL2``) is the default, and its index is rebuilt from SQLite at open (~1 s at 1M
 records). The approximate indexes are used only when asked for (``index="ivf"`` or ``"hnsw"``, recall
 measured by ``bench/memory.py``); because they are slow to build (HNSW: minutes at 1M), they are persisted
 beside the SQLite file (``<db>.index/<pool>.faiss``) on close, on :meth:`MemoryStore.checkpoint`, and every
@@ -66,7 +66,7 @@ class IndexParams:
     hnsw_ef_construction: int = 80
     ivf_nlist: int = 1024
     """IVF: number of cells (k-means centroids) a pool's vectors are partitioned into."""
-    ivf_nprobe: int = 24
+    ivf_nprobe: int = 96
     """IVF: cells scanned per query. A query costs ~nlist + N·nprobe/nlist distance computations;
     recall rises with it (1.0 at nprobe = nlist). Chosen by measuring recall@5 at 1M (docs/memory.md)."""
     ivf_train_records: int = 65_536
