@@ -33,6 +33,10 @@ def scenario(n: int, duration_s: float, backend: str) -> ScenarioConfig:
     return ScenarioConfig.model_validate(data)
 
 
+#: Tiers measured inside another tier.
+NESTED = {"agents_compute"}
+
+
 def split(metrics: dict, ticks: int) -> dict:
     """Per tier: median and p95 of one call, and its mean cost per tick over the episode (tiers that run on
     some ticks only, like the HAPS, are amortised); ``other`` is the loop's time outside every tier."""
@@ -46,7 +50,9 @@ def split(metrics: dict, ticks: int) -> dict:
                 "per_tick_ms": round(lat["total"] / ticks * 1e3, 3),
                 "calls": lat["n"],
             }
-    out["other"] = {"per_tick_ms": round(loop_ms - sum(v["per_tick_ms"] for v in out.values()), 3)}
+    # agents_compute is the hosts' own share of agents (the rest is transport): not added twice
+    spent = sum(v["per_tick_ms"] for k, v in out.items() if k not in NESTED)
+    out["other"] = {"per_tick_ms": round(loop_ms - spent, 3)}
     out["loop"] = {"per_tick_ms": round(loop_ms, 3)}
     return out
 

@@ -23,7 +23,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Generic, TypeVar
 
 import zenoh
 from pydantic import BaseModel, ValidationError
@@ -115,14 +115,19 @@ class Querier:
         self._bus, self.key, self._q, self.timeout_s = bus, key, querier, timeout_s
 
     def request(self, msg: BaseModel, reply_model: type[R]) -> R:
+        return self.send(msg, reply_model).one()
+
+    def send(self, msg: BaseModel, reply_model: type[R]) -> PendingReplies[R]:
+        """Send now, take the reply later with :meth:`PendingReplies.one`."""
         bus = self._bus
         local = bus._local_for(self.key, msg)
         bus.stats.inc_out()
+        end = time.monotonic() + self.timeout_s
         if local is not None:
-            pending = bus._caller.submit(local, self.key, msg, self.timeout_s)
-            return bus._local_reply(self.key, pending, reply_model, self.timeout_s)
-        replies = self._q.get(payload=encode(msg), encoding=encoding_for(msg))
-        return bus._first_reply(self.key, replies, reply_model, self.timeout_s)
+            p = (self.key, True, bus._caller.submit(local, self.key, msg, self.timeout_s))
+        else:
+            p = (self.key, False, self._q.get(payload=encode(msg), encoding=encoding_for(msg)))
+        return PendingReplies(bus, [p], reply_model, self.timeout_s, end)
 
     def undeclare(self) -> None:
         self._q.undeclare()
@@ -137,6 +142,34 @@ class Queryable:
     def undeclare(self) -> None:
         self._bus._routes.remove(self._local)
         self._zq.undeclare()
+
+
+class PendingReplies(Generic[R]):
+    """Requests in flight (:meth:`Bus.send_many`); :meth:`collect` waits for them, once."""
+
+    def __init__(self, bus: Bus, pending: list, reply_model: type[R], timeout_s: float, end: float) -> None:
+        self._bus, self._pending, self._model, self._t, self._end = bus, pending, reply_model, timeout_s, end
+
+    def collect(self) -> list[R | BusError]:
+        """Each reply validated, or the error it was, in request order."""
+        bus, out = self._bus, []
+        for key, is_local, p in self._pending:
+            try:
+                if is_local:
+                    out.append(bus._local_reply(key, p, self._model, max(self._end - time.monotonic(), 0.0), self._t))
+                else:
+                    out.append(bus._first_reply(key, p, self._model, self._t))
+            except BusError as exc:
+                out.append(exc)
+        self._pending = []
+        return out
+
+    def one(self) -> R:
+        """The reply of a single request; its error is raised."""
+        (r,) = self.collect()
+        if isinstance(r, BusError):
+            raise r
+        return r
 
 
 def _intersects(keyexpr: object, key: str) -> bool:
@@ -350,7 +383,15 @@ class Bus:
         All queries are in flight together, so N responders answer in about the time of the slowest one
         rather than the sum. Each element is the validated reply or the error it was, in request order.
         """
+        return self.send_many(requests, reply_model, timeout_s).collect()
+
+    def send_many(
+        self, requests: list[tuple[str, BaseModel]], reply_model: type[R], timeout_s: float | None = None
+    ) -> PendingReplies[R]:
+        """``request_many`` in two halves: send now, :meth:`PendingReplies.collect` later, so the caller
+        can do work of its own while the responders think (the sim's bookkeeping of the last tick)."""
         t = timeout_s or self.settings.query_timeout_s
+        end = time.monotonic() + t  # one deadline for the lot, as the wire queries share theirs
         pending = []
         for key, msg in requests:
             local = self._local_for(key, msg)
@@ -366,17 +407,7 @@ class Bus:
                 )
                 pending.append((key, False, replies))
         self.stats.inc_out(len(pending))
-        out: list[R | BusError] = []
-        end = time.monotonic() + t  # one deadline for the lot, as the wire queries share theirs
-        for key, is_local, p in pending:
-            try:
-                if is_local:
-                    out.append(self._local_reply(key, p, reply_model, max(end - time.monotonic(), 0.0), t))
-                else:
-                    out.append(self._first_reply(key, p, reply_model, t))
-            except BusError as exc:
-                out.append(exc)
-        return out
+        return PendingReplies(self, pending, reply_model, t, end)
 
     def request_all(
         self, key: str, msg: BaseModel | None, reply_model: type[R], timeout_s: float | None = None

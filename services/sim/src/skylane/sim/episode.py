@@ -74,6 +74,19 @@ class EpisodeResult:
     out_dir: Path | None
 
 
+@dataclass
+class _Pending:
+    """A tick that has flown, waiting for the next network state to complete its reward and metrics row."""
+
+    tick: int
+    active: np.ndarray
+    step: object  # the world's StepEvents
+    terms: tuple
+    fallbacks: int
+    misses: int
+    directive: HapsDirective | None
+
+
 class EpisodeRunner:
     """Runs one episode to its end. ``run()`` blocks; ``stop()`` may be called from any thread."""
 
@@ -230,133 +243,159 @@ class EpisodeRunner:
         sc, world, m = self.sc, self.world, self.metrics
         assert m is not None
         n = sc.n_uavs
-        tick_s = sc.sim.tick_s
         hover = float(world.hover_rpm)
-        last_rpm = np.full((n, 4), hover)
+        self._last_rpm = np.full((n, 4), hover)
+        self._misses = dict.fromkeys(self.hosts.assignment, 0)
         tele_prev: list[TeleAction] | None = None
+        prev: _Pending | None = None  # tick k−1, waiting for the network state of k to complete its reward
         prev_reward: np.ndarray | None = None
-        prev_step = None  # StepEvents of tick k−1
-        prev_terms = None
-        prev_fallbacks = prev_misses = 0
-        prev_haps_action = ""
-        misses = dict.fromkeys(self.hosts.assignment, 0)
         realtime = sc.mode is EpisodeMode.realtime
-        wall0 = time.monotonic()
-        n_ticks = sc.n_ticks
-        for k in range(n_ticks + 1):
+        self._wall0 = time.monotonic()
+        for k in range(sc.n_ticks + 1):
             if self._stop.is_set():
                 raise EpisodeStopped()
             self.tick = k
             st = world.state()
             active = np.asarray(st.active, dtype=bool)
-            # 1. network state for k (associations decided at k−1)
+            # 1. network state for k (associations decided at k−1); the UAVs' own sensing meanwhile
             t = time.perf_counter()
-            net = self.q_step.request(
-                ChannelStepRequest(
-                    episode_id=self.ep,
-                    tick=k,
-                    positions_m=st.positions_m.tolist(),
-                    tele_actions=tele_prev,
-                    active=active.tolist(),
-                ),
-                NetworkState,
+            req = ChannelStepRequest(
+                episode_id=self.ep,
+                tick=k,
+                positions_m=st.positions_m.tolist(),
+                tele_actions=tele_prev,
+                active=active.tolist(),
             )
-            m.add_latency("channel", time.perf_counter() - t)
-            # reward of k−1 completes now
-            if k > 0:
-                prev_reward = self._rewards(prev_terms, prev_step, net)
-                m.record_tick(
-                    tick=k - 1,
-                    rewards=prev_reward,
-                    active=self._active_prev,
-                    rate_bps=np.asarray(net.rate_bps),
-                    wr_bps=np.asarray(net.weighted_rate_bps),
-                    handover=np.asarray(net.handover),
-                    pairs=prev_step.collisions,
-                    haps_users=net.loads[-1] if net.loads else 0,
-                    haps_load_bps=net.haps_load_bps,
-                    outage=len(net.outage),
-                    denials=net.denials,
-                    no_fly=prev_step.no_fly_entries,
-                    out_of_airspace=prev_step.out_of_airspace,
-                    ground=prev_step.ground_contacts,
-                    completed=prev_step.completed,
-                    fallback_actions=prev_fallbacks,
-                    deadline_misses=prev_misses,
-                    haps_action=prev_haps_action,
-                )
-                if k % sc.sim.decision_hz == 0:
-                    self._publish_status(self.status())
-            if k == n_ticks or not active.any():
+            pending_net = self.q_step.send(req, NetworkState)
+            t_sent = time.perf_counter()
+            sensed = world.observe(self.obs_rng)
+            t_sensed = time.perf_counter()
+            net_k = pending_net.one()
+            m.add_latency("channel", (t_sent - t) + (time.perf_counter() - t_sensed))
+            m.add_latency("observe", t_sensed - t_sent)
+            # the reward of k−1 completes now: its WR and handover flags are those of k
+            if prev is not None:
+                prev_reward = self._rewards(prev.terms, prev.step, net_k)
+            if k == sc.n_ticks or not active.any():
+                if prev is not None:
+                    self._record(prev, prev_reward, net_k)
                 if not active.any():
                     self._end_reason = "every UAV finished or left the airspace"
                 break
             # 2. HAPS tick: directive applied before any UAV decides
             directive: HapsDirective | None = None
-            prev_haps_action = ""
-            if sc.haps.enabled and k % sc.haps.period_ticks == 0:
-                directive, net = self._haps_tick(k, net)
-                prev_haps_action = directive.action.value
-            if self.pub_world is not None:
-                t = time.perf_counter()
-                if self.pub_world.matching:  # nobody watching (a sweep): skip building it
-                    self.pub_world.put(world.world_state(self.ep, k))
-                self.pub_net.put(net)
-                m.add_latency("publish", time.perf_counter() - t)
-            # 3. agents decide on their own partial observations
-            lost = self.hosts.take_lost()
-            if lost or self.hosts.orphans:
-                self.hosts.handle_loss(lost, k)
-                misses = {h: misses.get(h, 0) for h in self.hosts.assignment}
-            llm_tick = k % sc.agents.llm_period_ticks == 0
+            net = net_k
             haps_tick = sc.haps.enabled and k % sc.haps.period_ticks == 0
+            if haps_tick:
+                directive, net = self._haps_tick(k, net_k)
+            # 3. agents decide on their own partial observations; the sim books tick k−1 while they think
             t = time.perf_counter()
-            obs = TickObservations(world, self.obs_rng, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick)
-            rpm = last_rpm.copy() if realtime else np.full((n, 4), hover)
-            tele: list[TeleAction] = [TeleAction() for _ in range(n)]
-            answered = np.zeros(n, dtype=bool)
-            if realtime:
-                deadline = max(0.001, wall0 + (k + 1) * tick_s / sc.speed_factor - time.monotonic())
-            elif llm_tick or haps_tick:
-                deadline = sc.agents.llm_decision_deadline_s
-            else:
-                deadline = sc.agents.decision_deadline_s
-            hosts = [(h, [i for i in u if active[i]]) for h, u in self.hosts.assignment.items()]
-            hosts = [(h, u) for h, u in hosts if u]
-            reqs = [(keys.host(self.ep, h, "act"), obs.batch(u)) for h, u in hosts]
-            m.add_latency("observe", time.perf_counter() - t)
+            llm_tick = k % sc.agents.llm_period_ticks == 0
+            obs = TickObservations(
+                sensed, world.targets_m, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick
+            )
+            m.add_latency("observe", time.perf_counter() - t, accumulate=True)
             t = time.perf_counter()
-            replies = self.bus.request_many(reqs, ActionBatch, deadline)
-            m.add_latency("agents", time.perf_counter() - t)
-            n_miss = 0
-            for (h, u), rep in zip(hosts, replies, strict=True):
-                if isinstance(rep, BusError):
-                    if isinstance(rep, InvalidReply):
-                        m.rejected_replies += 1
-                        m.events.append(f"tick {k}: malformed actions from host {h} rejected: {str(rep)[:200]}")
-                    n_miss += 1
-                    misses[h] = misses.get(h, 0) + 1
-                    log.warning("host missed its deadline", extra={"episode": self.ep, "tick": k, "host": h})
-                    if misses[h] >= MAX_MISSES and not realtime:
-                        self.hosts.fail_host(h, k, str(rep))
-                    continue
-                misses[h] = 0
-                self._take_actions(rep, set(u), rpm, tele, answered)
-            fallbacks = int((~answered & active).sum())
-            last_rpm = rpm
+            hosts, pending = self._ask_hosts(k, obs, active, llm_tick or haps_tick, realtime)
+            t_asked = time.perf_counter()
+            if prev is not None:
+                self._record(prev, prev_reward, net_k)
+                if k % sc.sim.decision_hz == 0:
+                    self._publish_status(self.status())
+            self._publish(k, net)
+            t_booked = time.perf_counter()
+            rpm, tele, fallbacks, n_miss = self._collect_actions(k, hosts, pending, active, hover, realtime)
+            m.add_latency("agents", (t_asked - t) + (time.perf_counter() - t_booked))
             # 4. physics for one slot
-            self._active_prev = active
             t = time.perf_counter()
             step = world.step(rpm)
-            prev_step, prev_terms = step, world.transport_terms()
+            prev = _Pending(k, active, step, world.transport_terms(), fallbacks, n_miss, directive)
             m.add_latency("physics", time.perf_counter() - t)
-            prev_fallbacks, prev_misses = fallbacks, n_miss
             tele_prev = tele
             if realtime:
-                sleep = wall0 + (k + 1) * tick_s / sc.speed_factor - time.monotonic()
+                sleep = self._wall0 + (k + 1) * sc.sim.tick_s / sc.speed_factor - time.monotonic()
                 if sleep > 0:
                     self._stop.wait(sleep)
         m.rpm_clips = int(getattr(world, "clip_count", 0))
+
+    def _ask_hosts(self, k: int, obs: TickObservations, active: np.ndarray, slow_tick: bool, realtime: bool):
+        """Send every live host its UAVs' observation batch; (hosts with their UAVs, replies in flight)."""
+        sc = self.sc
+        lost = self.hosts.take_lost()
+        if lost or self.hosts.orphans:
+            self.hosts.handle_loss(lost, k)
+            self._misses = {h: self._misses.get(h, 0) for h in self.hosts.assignment}
+        if realtime:
+            deadline = max(0.001, self._wall0 + (k + 1) * sc.sim.tick_s / sc.speed_factor - time.monotonic())
+        elif slow_tick:
+            deadline = sc.agents.llm_decision_deadline_s
+        else:
+            deadline = sc.agents.decision_deadline_s
+        hosts = [(h, [i for i in u if active[i]]) for h, u in self.hosts.assignment.items()]
+        hosts = [(h, u) for h, u in hosts if u]
+        reqs = [(keys.host(self.ep, h, "act"), obs.batch(u)) for h, u in hosts]
+        return hosts, self.bus.send_many(reqs, ActionBatch, deadline)
+
+    def _collect_actions(self, k: int, hosts, pending, active: np.ndarray, hover: float, realtime: bool):
+        """The hosts' answers as (rpm (M, 4), tele actions, UAVs flown on the fallback, hosts that missed)."""
+        m, n = self.metrics, self.sc.n_uavs
+        rpm = self._last_rpm.copy() if realtime else np.full((n, 4), hover)
+        tele: list[TeleAction] = [TeleAction() for _ in range(n)]
+        answered = np.zeros(n, dtype=bool)
+        n_miss = 0
+        replies = pending.collect()
+        # The hosts' own time on the batch (the slowest, as they run in parallel): agents − this = transport.
+        m.add_latency(
+            "agents_compute", max((r.decision_latency_s for r in replies if not isinstance(r, BusError)), default=0.0)
+        )
+        for (h, u), rep in zip(hosts, replies, strict=True):
+            if isinstance(rep, BusError):
+                if isinstance(rep, InvalidReply):
+                    m.rejected_replies += 1
+                    m.events.append(f"tick {k}: malformed actions from host {h} rejected: {str(rep)[:200]}")
+                n_miss += 1
+                self._misses[h] = self._misses.get(h, 0) + 1
+                log.warning("host missed its deadline", extra={"episode": self.ep, "tick": k, "host": h})
+                if self._misses[h] >= MAX_MISSES and not realtime:
+                    self.hosts.fail_host(h, k, str(rep))
+                continue
+            self._misses[h] = 0
+            self._take_actions(rep, set(u), rpm, tele, answered)
+        self._last_rpm = rpm
+        return rpm, tele, int((~answered & active).sum()), n_miss
+
+    def _record(self, prev: _Pending, reward: np.ndarray, net: NetworkState) -> None:
+        """Tick ``prev.tick`` into the metrics, with the network state that completed its reward."""
+        s = prev.step
+        self.metrics.record_tick(
+            tick=prev.tick,
+            rewards=reward,
+            active=prev.active,
+            rate_bps=np.asarray(net.rate_bps),
+            wr_bps=np.asarray(net.weighted_rate_bps),
+            handover=np.asarray(net.handover),
+            pairs=s.collisions,
+            haps_users=net.loads[-1] if net.loads else 0,
+            haps_load_bps=net.haps_load_bps,
+            outage=len(net.outage),
+            denials=net.denials,
+            no_fly=s.no_fly_entries,
+            out_of_airspace=s.out_of_airspace,
+            ground=s.ground_contacts,
+            completed=s.completed,
+            fallback_actions=prev.fallbacks,
+            deadline_misses=prev.misses,
+            haps_action=prev.directive.action.value if prev.directive is not None else "",
+        )
+
+    def _publish(self, k: int, net: NetworkState) -> None:
+        if self.pub_world is None:
+            return
+        t = time.perf_counter()
+        if self.pub_world.matching:  # nobody watching (a sweep): skip building it
+            self.pub_world.put(self.world.world_state(self.ep, k))
+        self.pub_net.put(net)
+        self.metrics.add_latency("publish", time.perf_counter() - t)
 
     # ------------------------------------------------------------------------------------------
     def _haps_tick(self, k: int, net: NetworkState) -> tuple[HapsDirective, NetworkState]:

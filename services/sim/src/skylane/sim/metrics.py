@@ -165,8 +165,12 @@ class EpisodeMetrics:
             }
         )
 
-    def add_latency(self, tier: str, seconds: float) -> None:
-        self.latency_s[tier].append(seconds)
+    def add_latency(self, tier: str, seconds: float, accumulate: bool = False) -> None:
+        """One call of ``tier``; ``accumulate`` adds to the tier's last call (a tier done in two parts)."""
+        if accumulate and self.latency_s[tier]:
+            self.latency_s[tier][-1] += seconds
+        else:
+            self.latency_s[tier].append(seconds)
 
     def add_outcomes(self, tier: str, counts: dict[str, int]) -> None:
         for k, v in counts.items():

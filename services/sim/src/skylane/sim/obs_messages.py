@@ -12,6 +12,8 @@ import numpy as np
 
 from skylane.schemas import HapsActionKind, HapsDirective, NetworkState, ObservationBatch
 
+from .observation import Observations
+
 #: Columns with one row per UAV, sliced per host.
 _PER_UAV = (
     "position_m",
@@ -34,17 +36,18 @@ class TickObservations:
 
     def __init__(
         self,
-        world,
-        rng: np.random.Generator,
+        sensed: Observations,
+        targets_m: np.ndarray,
         episode_id: str,
         tick: int,
         net: NetworkState,
         last_reward: np.ndarray | None,
         directive: HapsDirective | None,
         llm_tick: bool,
-        haps_tick: bool,
+        haps_tick: bool = False,
     ) -> None:
-        o = world.observe(rng)
+        """``sensed``: the UAVs' noisy readings of this tick (``World.observe``)."""
+        o = sensed
         m = len(o.position_m)
         self.episode_id, self.tick, self.m = episode_id, tick, m
         self.llm_tick, self.haps_tick = llm_tick, haps_tick
@@ -54,7 +57,7 @@ class TickObservations:
             "euler_rad": o.euler_rad.tolist(),
             "angular_velocity_radps": o.angular_velocity_radps.tolist(),
             "rpm": o.rpm.tolist(),
-            "target_m": np.asarray(world.targets_m).tolist(),
+            "target_m": np.asarray(targets_m).tolist(),
             "serving_node": net.serving_node,
             "serving_distance_m": net.serving_distance_m,
             "sinr_db": net.sinr_db,
