@@ -277,3 +277,21 @@ def test_low_uavs_lose_more_than_corridor_uavs_in_average_mode():
     model = ChannelModel(cfg, 2, seed=0)
     st = model.step(np.array([[800.0, 0.0, 30.0], [800.0, 0.0, 150.0]]))
     assert st.best_sinr_db_per_bs[0, 0] < st.best_sinr_db_per_bs[1, 0]
+
+
+def test_network_state_message_is_what_validation_gives():
+    """to_message skips validation for speed: its message must equal the validated one, warning-free."""
+    import warnings
+
+    from skylane.schemas import NetworkState
+
+    ch = ChannelModel(CFG, n_uavs=12, seed=4)
+    pos = corridor(12, seed=4)
+    ch.step(pos)
+    arrays = ch.step(pos, [TeleAction(kind=TeleKind.request_haps)] + [TeleAction()] * 11)
+    msg = arrays.to_message("e", 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a wrong type would warn while serializing
+        raw = msg.model_dump_json()
+    assert NetworkState.model_validate_json(raw) == NetworkState.model_validate(msg.model_dump())
+    assert NetworkState.model_validate_json(raw).model_dump() == msg.model_dump()

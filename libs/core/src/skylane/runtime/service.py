@@ -13,6 +13,7 @@ deployment used for fast sweeps and benchmarks).
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import re
@@ -197,6 +198,9 @@ def run_service(
     try:
         svc = build(bus, settings) if build else service_cls(bus, settings)
         svc.start()
+        # What exists now (the libraries' objects above all) lives as long as the process: keep it out of
+        # the collector's full passes, each of which would otherwise stall whatever tick it lands in.
+        gc.freeze()
         while not stop.wait(0.5):
             pass
     finally:

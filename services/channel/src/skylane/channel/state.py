@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from skylane.schemas.base import HAPS_NODE_ID
+from skylane.schemas.base import HAPS_NODE_ID, SCHEMA_VERSION
 from skylane.schemas.haps import HapsMetaObservation, HapsUserState
 from skylane.schemas.network import Denial, DenialReason, NetworkState
 
@@ -58,7 +58,10 @@ class NetworkArrays:
         dist = self.serving_distance_m.tolist()
         sinr = self.sinr_db.tolist()
         ok = served.tolist()
-        return NetworkState(
+        # Built without validation: every value is this tick's own arrays (receivers over the wire validate,
+        # and tests/channel check it is what validation would give); this runs every tick.
+        return NetworkState.model_construct(
+            schema_version=SCHEMA_VERSION,
             episode_id=episode_id,
             tick=tick,
             serving_node=[n if s else None for n, s in zip(ids, ok, strict=True)],
@@ -69,12 +72,12 @@ class NetworkArrays:
             handover=self.handover.tolist(),
             handover_count=self.handover_count.tolist(),
             loads=self.loads.tolist(),
-            haps_load_bps=self.haps_load_bps,
-            haps_capacity_bps=self.haps_capacity_bps,
+            haps_load_bps=float(self.haps_load_bps),
+            haps_capacity_bps=float(self.haps_capacity_bps),
             offloaded=np.flatnonzero(self.offloaded).tolist(),
             denials=[Denial(uav_id=u, requested=self._node_id(n), reason=r) for u, n, r in self.denials],
             outage=np.flatnonzero(self.outage).tolist(),
-            over_quota=self.over_quota,
+            over_quota=int(self.over_quota),
             serving_sector=[x if x >= 0 else None for x in sec],
             best_sinr_db_per_bs=self.best_sinr_db_per_bs.tolist(),
             haps_sinr_db=self.haps_sinr_db.tolist() if self.haps_sinr_db is not None else None,

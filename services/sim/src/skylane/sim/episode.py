@@ -19,6 +19,7 @@ containers, or services sharing one session.
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -214,8 +215,12 @@ class EpisodeRunner:
         self.pub_world = self.bus.publisher(keys.world(self.ep)) if self.publish_world else None
         self.pub_net = self.bus.publisher(keys.net(self.ep)) if self.publish_world else None
         self._end_reason = "duration reached"
+        # Everything alive now lives at least as long as the episode: keep it out of the collector's full
+        # passes (one over the libraries' objects stalls the tick it lands in by a large fraction of a second).
+        gc.freeze()
 
     def _teardown(self) -> None:
+        gc.unfreeze()  # what the episode held may go now
         hosts = getattr(self, "hosts", None)
         if hosts is None:
             return

@@ -253,7 +253,10 @@ class MotionDecoder:
             return
         target = target.copy()
         target[2] = np.clip(target[2], lo, hi)
-        if self.hold[i] or not np.allclose(self.target_goal_m[i], target):
+        # np.allclose's rule (|a − b| ≤ atol + rtol·|b|) in plain Python: on three floats ~15× cheaper than the call
+        goal = self.target_goal_m[i].tolist()
+        same = all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(goal, target.tolist(), strict=True))
+        if self.hold[i] or not same:
             self._latch_goal(i, target, pos)
             self.lane_offset_m[i] = 0.0
         self.hold[i] = False
