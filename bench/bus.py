@@ -5,7 +5,8 @@
 Both sides validate every message with its pydantic model, as the services do. Prints JSON:
 round-trip latency (median, p99, µs) for one UavObservation and for a 30-UAV ObservationBatch, by
 pub/sub ping-pong and by query/reply; 30 separate observations published and all received (the per-tick
-fan-out of a 30-UAV episode); one-way throughput (messages/s, congestion control BLOCK).
+fan-out of a 30-UAV episode); one-way throughput (messages/s, congestion control BLOCK); and a request
+answered inside the caller's own session by local_dispatch mode (inline / worker / off).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import time
 
 import numpy as np
 
-from skylane.bus import Bus, BusMode, BusSettings
+from skylane.bus import Bus, BusMode, BusSettings, LocalDispatch
 from skylane.schemas import EpisodeAck, EpisodeStop, ObservationBatch, UavObservation
 
 
@@ -146,6 +147,19 @@ def throughput(bus: Bus, n: int) -> dict:
     return {"messages": n, "seconds": round(dt, 3), "msgs_per_s": round(n / dt), "received": int(ack.detail)}
 
 
+def same_session(batch: ObservationBatch, n: int) -> dict:
+    """A request whose queryable is on the caller's own session (the in-process stack), by local_dispatch
+    mode side by side: inline (the default), worker thread, off (through Zenoh inside the session)."""
+    out = {}
+    for mode in LocalDispatch:
+        with Bus(BusSettings(mode=BusMode.peer, listen=[], connect=[], local_dispatch=mode)) as bus:
+            bus.queryable("bench/local", ObservationBatch, lambda m, _k: m)
+            out[mode.value] = queries(bus, "bench/local", ObservationBatch, batch, n)
+    out["off_over_inline"] = round(out["off"]["median_us"] / out["inline"]["median_us"], 1)
+    out["worker_over_inline"] = round(out["worker"]["median_us"] / out["inline"]["median_us"], 1)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=2000, help="round trips per measurement")
@@ -179,6 +193,7 @@ def main() -> None:
                 "query_rtt_batch30": queries(bus, "bench/q-batch", ObservationBatch, batch, args.n // 4),
                 "fanout30_separate_observations": fanout30(bus, args.n),
                 "one_way_throughput_observation": throughput(bus, 20000),
+                "same_session_request_batch30": same_session(batch, args.n // 4),
                 "cpus": os.cpu_count(),
             }
         finally:
