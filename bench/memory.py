@@ -219,7 +219,8 @@ def rng_of(args) -> np.random.Generator:
 
 def cache_cost(tmp: str, n: int, rng: np.random.Generator) -> dict:
     """What the hit cache costs: in-process insert rate with it on and off, and its memory per record."""
-    recs = records(rng.uniform(-1, 1, size=(n, UAV_EMBED_DIM)).astype(np.float32))
+    vecs = rng.uniform(-1, 1, size=(n, UAV_EMBED_DIM)).astype(np.float32)
+    recs = records(vecs)
 
     def insert_all(store: MemoryStore, part: list[MemoryRecord]) -> float:
         t0 = time.perf_counter()
@@ -234,8 +235,10 @@ def cache_cost(tmp: str, n: int, rng: np.random.Generator) -> dict:
         store.close()
     store = MemoryStore(Path(tmp) / "cache-mem.sqlite3")
     tracemalloc.start()  # traced separately: tracing slows the allocations it counts
-    insert_all(store, recs[: n // 5])
-    out["cache_bytes_per_record"] = round(tracemalloc.get_traced_memory()[0] / (n // 5))
+    part = records(vecs[: n // 5])  # made inside the trace: the cache is what keeps them alive
+    insert_all(store, part)
+    del part
+    out["retained_bytes_per_cached_record"] = round(tracemalloc.get_traced_memory()[0] / (n // 5))
     tracemalloc.stop()
     store.close()
     return out

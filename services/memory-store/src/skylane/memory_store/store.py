@@ -76,10 +76,10 @@ class IndexParams:
     """FAISS OpenMP threads. One query at a time gains nothing from more, and OpenMP spin-waiting on a
     busy 2-core machine made queries many times slower. Applied on every call:
     ``omp_set_num_threads`` only affects the calling thread, and queries arrive on the bus's threads."""
-    cache_records: int = 100_000
-    """Decoded records kept in memory (LRU over all pools; ~1.7 KB each at dimension 22 with short texts, so
-    ~170 MB at the default: every record of 30 UAV pools of ~3k). A cached hit costs no SQLite read and no
-    JSON decoding; filling it costs ~6 µs per inserted record. 0 turns the cache off."""
+    cache_records: int = 200_000
+    """Records kept in memory (LRU over all pools; ~2 KB each at dimension 22 with short texts, so ~400 MB
+    at the default: 30 UAV pools of ~6.6k records each). A cached hit costs no SQLite read and no JSON
+    decoding; inserts fill it at ~no cost (bench/memory.py measures both). 0: off."""
     checkpoint_records: int = 100_000
     """Persist an approximate index once it holds this many records more than its file, bounding what a
     restart after kill -9 has to append (HNSW adds ~4k records/s). 0: only on close / checkpoint()."""
@@ -103,11 +103,16 @@ class _Pool:
 
 
 class _RecordCache:
-    """LRU of decoded records per (pool, seq). Not thread-safe: the store calls it under its lock."""
+    """LRU of decoded records per (pool, seq). Not thread-safe: the store calls it under its lock.
+
+    An inserted record is kept as (record, stored float32 vector) and becomes the record a hit returns
+    (the stored vector as its embedding, as when read back from SQLite) on its first hit: inserting
+    stays cheap, and only records that are hit pay for the copy.
+    """
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
-        self._d: OrderedDict[tuple[str, int], MemoryRecord] = OrderedDict()
+        self._d: OrderedDict[tuple[str, int], MemoryRecord | tuple[MemoryRecord, np.ndarray]] = OrderedDict()
         self.hits = self.misses = 0
 
     def __len__(self) -> int:
@@ -117,12 +122,14 @@ class _RecordCache:
         rec = self._d.get(key)
         if rec is None:
             self.misses += 1
-        else:
-            self.hits += 1
-            self._d.move_to_end(key)
+            return None
+        self.hits += 1
+        if isinstance(rec, tuple):
+            rec = self._d[key] = rec[0].model_copy(update={"embedding": rec[1].tolist()})
+        self._d.move_to_end(key)
         return rec
 
-    def put(self, key: tuple[str, int], rec: MemoryRecord) -> None:
+    def put(self, key: tuple[str, int], rec: MemoryRecord | tuple[MemoryRecord, np.ndarray]) -> None:
         if self.capacity <= 0:
             return
         self._d[key] = rec
@@ -404,12 +411,9 @@ class MemoryStore:
             raise
 
     def _cache_inserted(self, pool: str, n0: int, vecs: np.ndarray, records: list[MemoryRecord]) -> None:
-        # A hit returns the stored float32 embedding (what a record read back from SQLite has), so the
-        # cached copy carries it; only the newest ``capacity`` records of a bulk insert would survive anyway.
-        first = max(0, len(records) - self._cache.capacity)
-        for j in range(first, len(records)):
-            rec = records[j].model_copy(update={"embedding": vecs[j].tolist()})
-            self._cache.put((pool, n0 + j), rec)
+        # Only the newest ``capacity`` records of a bulk insert would survive anyway.
+        for j in range(max(0, len(records) - self._cache.capacity), len(records)):
+            self._cache.put((pool, n0 + j), (records[j], vecs[j]))
 
     def query(
         self, pool: str, embedding: list[float] | np.ndarray, k: int, missing_ok: bool = False
