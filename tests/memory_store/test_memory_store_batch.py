@@ -3,6 +3,8 @@ errors of a query batch, all-or-nothing insert batches, and an IVF service resta
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from memstore_helpers import ServiceProcess
@@ -56,7 +58,10 @@ def test_query_batch_answers_good_items_and_reports_bad_ones(inproc, client_bus)
         MemoryQueryItem(pool="haps", embedding=[0.1] * 3, k=2),  # wrong dimension
         MemoryQueryItem(pool="ghost", embedding=[0.1] * 4, k=2),  # unknown, not missing_ok
     ]
-    reply = client_bus.request(keys.memory("query_batch"), MemoryQueryBatch(items=items), MemoryResultBatch)
+    t0 = time.monotonic()
+    reply = client_bus.request(keys.memory("query_batch"), MemoryQueryBatch(items=items), MemoryResultBatch, 10.0)
+    # An item's error once kept the handler's query alive until a GC run: the reply came at the timeout.
+    assert time.monotonic() - t0 < 3.0
     ok, dim, ghost = reply.results
     assert len(ok.hits) == 2 and ok.error is None
     assert dim.hits == [] and "dimension 4, got 3" in dim.error

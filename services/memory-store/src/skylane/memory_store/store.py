@@ -450,7 +450,10 @@ class MemoryStore:
                 try:
                     out.append(self.query(pool, embedding, k, missing_ok=missing_ok))
                 except ValueError as exc:
-                    out.append(exc)
+                    # Without its traceback: that chain of frames reaches the bus handler's zenoh Query (via
+                    # a cycle through ``out``), which then lived until a GC run, and the requester's get
+                    # returned only at its timeout (measured: 5 s for a batch with one refused item).
+                    out.append(exc.with_traceback(None))
         return out
 
     def _hits(self, pool: str, q: np.ndarray, seqs: list[int]) -> list[MemoryHit]:
