@@ -2,7 +2,7 @@
 
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
 from .liveliness import LiveSet
-from .session import Bus, Publisher, Querier, decode, encode
+from .session import Bus, PendingReplies, Publisher, Querier, decode, encode
 from .settings import DEFAULT_ROUTER_ENDPOINT, BusMode, BusSettings, LocalDispatch
 from .stats import BusStats
 
@@ -17,6 +17,7 @@ __all__ = [
     "LiveSet",
     "LocalDispatch",
     "NoResponder",
+    "PendingReplies",
     "Publisher",
     "Querier",
     "RemoteError",
