@@ -118,6 +118,24 @@ Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Row4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 
 
+#: ObservationBatch's columns with one row per UAV (named as the UavObservation field they hold), and
+#: those that may be absent as a whole.
+OBSERVATION_COLUMNS: tuple[str, ...] = (
+    "position_m",
+    "velocity_mps",
+    "euler_rad",
+    "angular_velocity_radps",
+    "rpm",
+    "target_m",
+    "serving_node",
+    "serving_distance_m",
+    "sinr_db",
+    "rate_bps",
+    "weighted_rate_bps",
+)
+OPTIONAL_OBSERVATION_COLUMNS: tuple[str, ...] = ("haps_directive", "last_reward", "best_sinr_db_per_bs", "haps_sinr_db")
+
+
 class ObservationBatch(TickMessage):
     """Lockstep: one request per agent host per tick with the partial observations of its UAVs, as columns.
 
@@ -181,24 +199,7 @@ class ObservationBatch(TickMessage):
         n = len(self.uav_ids)
         if len(set(self.uav_ids)) != n:
             raise ValueError("a UAV appears twice in the observation batch")
-        per_uav = [
-            "position_m",
-            "velocity_mps",
-            "euler_rad",
-            "angular_velocity_radps",
-            "rpm",
-            "target_m",
-            "serving_node",
-            "serving_distance_m",
-            "sinr_db",
-            "rate_bps",
-            "weighted_rate_bps",
-            "haps_directive",
-            "last_reward",
-            "best_sinr_db_per_bs",
-            "haps_sinr_db",
-        ]
-        for name in per_uav:
+        for name in OBSERVATION_COLUMNS + OPTIONAL_OBSERVATION_COLUMNS:
             col = getattr(self, name)
             if col is not None and len(col) != n:
                 raise ValueError(f"{name} has {len(col)} rows for {n} UAVs")
@@ -280,22 +281,7 @@ class ObservationBatch(TickMessage):
             "episode_id": o0.episode_id,
             "tick": o0.tick,
             "uav_ids": col("uav_id"),
-            **{
-                k: col(k)
-                for k in (
-                    "position_m",
-                    "velocity_mps",
-                    "euler_rad",
-                    "angular_velocity_radps",
-                    "rpm",
-                    "target_m",
-                    "serving_node",
-                    "serving_distance_m",
-                    "sinr_db",
-                    "rate_bps",
-                    "weighted_rate_bps",
-                )
-            },
+            **{k: col(k) for k in OBSERVATION_COLUMNS},
             "neighbour_offsets": offsets,
             "neighbour_ids": [nb.uav_id for nb in nbs],
             "neighbour_rel_position_m": [nb.rel_position_m for nb in nbs],

@@ -11,24 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from skylane.schemas import HapsActionKind, HapsDirective, NetworkState, ObservationBatch
+from skylane.schemas.agent import OBSERVATION_COLUMNS, OPTIONAL_OBSERVATION_COLUMNS
 
 from .observation import Observations
-
-#: Columns with one row per UAV, sliced per host.
-_PER_UAV = (
-    "position_m",
-    "velocity_mps",
-    "euler_rad",
-    "angular_velocity_radps",
-    "rpm",
-    "target_m",
-    "serving_node",
-    "serving_distance_m",
-    "sinr_db",
-    "rate_bps",
-    "weighted_rate_bps",
-)
-_OPTIONAL = ("haps_directive", "last_reward", "best_sinr_db_per_bs", "haps_sinr_db")
 
 
 class TickObservations:
@@ -86,7 +71,7 @@ class TickObservations:
         c, off = self.cols, self.nb_offsets
         whole = len(rows) == self.m and rows == list(range(self.m))
         out: dict = {}
-        for name in _PER_UAV + _OPTIONAL:
+        for name in OBSERVATION_COLUMNS + OPTIONAL_OBSERVATION_COLUMNS:
             col = c[name]
             out[name] = col if col is None or whole else [col[i] for i in rows]
         if whole:
