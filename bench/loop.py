@@ -87,8 +87,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for backend in backends:
             sc = scenario(args.n_uavs, args.duration_s, backend)
-            a = run_processes(sc, Path(tmp) / f"a-{backend}")
+            # (b) first: the processes of (a) leave this process's Zenoh runtime and caches warm with
+            # their traffic, which measurably slowed a (b) that ran right after them.
             b = run_inprocess(sc, Path(tmp) / f"b-{backend}")
+            a = run_processes(sc, Path(tmp) / f"a-{backend}")
             timing = ("wall_time_s", "setup_s", "real_time_factor", "latency_s", "events")
             same = {k: v for k, v in a.items() if k not in timing}
             same_b = {k: v for k, v in b.items() if k not in timing}
