@@ -191,8 +191,8 @@ class DdqnLearner:
         """(n, obs_dim) → (n, n_actions) online action values.
 
         Acting runs the MLP in numpy on views of the online network's parameters: for 30 rows torch's
-        per-op dispatch outweighs the three small matmuls (``bench/ddqn.py``: torch/numpy 1.4× with one
-        torch thread, 6.5× with two on this 2-core machine).
+        per-op dispatch outweighs the three small matmuls (``bench/ddqn.py``: torch/numpy 1.1–1.4× with one
+        torch thread, up to 6.5× with two on this loaded 2-core machine).
         The views share memory with the parameters, so optimizer steps and ``load_state_dict`` (both in
         place) are seen at once; the cache is rebuilt only if a parameter tensor is replaced."""
         layers = self._numpy_layers()
