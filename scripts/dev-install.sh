@@ -7,6 +7,8 @@ PY=${PYTHON:-python3.11}
 command -v "$PY" >/dev/null || PY=python3
 VENV=.venv
 PKGS=(schemas libs/core libs/cognition services/sim services/channel services/uav-agent services/haps-meta services/memory-store services/gateway)
+# Optional extras the tests need, per package: uav-agent[env] = PettingZoo for skylane.uav_agent.env (tests/env).
+declare -A EXTRAS=([services/uav-agent]=env)
 
 stamp_now() { cat requirements-dev.txt scripts/dev-install.sh "${PKGS[@]/%//pyproject.toml}" | sha256sum | cut -d' ' -f1; }
 
@@ -20,7 +22,7 @@ echo "==> installing Skylane into $VENV"
 # would pull multi-GB CUDA builds.
 "$VENV/bin/python" -m pip install -q "torch==2.13.0"
 args=()
-for p in "${PKGS[@]}"; do args+=(-e "$p"); done
+for p in "${PKGS[@]}"; do args+=(-e "$p${EXTRAS[$p]:+[${EXTRAS[$p]}]}"); done
 "$VENV/bin/python" -m pip install -q -r requirements-dev.txt "${args[@]}"
 stamp_now > "$VENV/.skylane-stamp"
 echo "==> done"

@@ -3,7 +3,7 @@
 Per episode the host keeps, for its UAVs (rows, in assignment order):
 
 * a :class:`~skylane.uav_agent.decoder.MotionDecoder` G for all rows (directive → 4 RPMs, every tick);
-* the tele selector (ddqn | greedy | stay, AgentConfig.tele_selector) on s = f(o, a_mot, hints);
+* the tele selector (ddqn | greedy | stay | external, AgentConfig.tele_selector) on s = f(o, a_mot, hints);
 * the edge policy (rule / LLM backends) asked on LLM ticks and HAPS ticks with T(o) and the top-K
   memories of pool ``uav-<id>``;
 * the current *directive epoch* of each UAV (T(o), φ(o), directive, reward sum) for memory and reflection.
@@ -48,7 +48,7 @@ from skylane.schemas import (
 )
 
 from .ddqn import DdqnConfig, DdqnPool
-from .tele import DdqnSelector, GreedySelector, StaySelector
+from .tele import DdqnSelector, ExternalSelector, GreedySelector, StaySelector
 from .tele_state import action_mask, action_table, n_tele_actions, tele_state_dim, tele_states
 
 log = logging.getLogger("skylane.uav_agent.host")
@@ -167,6 +167,9 @@ class AgentHost:
         self.host_id = host_id
         self.memory: Memory = memory if memory is not None else InProcessMemory()
         self.ddqn = ddqn
+        #: Set by an RL environment in this process (skylane.uav_agent.env): episodes with
+        #: agents.tele_selector = external take their tele actions from it; None refuses such episodes.
+        self.external: ExternalSelector | None = None
         self.checkpoint_dir = Path(checkpoint_dir)
         self._decoder_factory = decoder_factory or _default_decoder
         self._policy_factory = policy_factory or _default_policy
@@ -182,6 +185,13 @@ class AgentHost:
             return StaySelector(), None
         if kind is TeleSelector.greedy:
             return GreedySelector(n_bs), None
+        if kind is TeleSelector.external:
+            if self.external is None:
+                raise ValueError(
+                    "agents.tele_selector=external needs an RL environment attached to this host "
+                    "(skylane.uav_agent.env.SkylaneParallelEnv); a host without one cannot fly the episode"
+                )
+            return self.external, None
         pool = self.ddqn
         if pool is None:
             path = resolve_checkpoint(sc.agents.ddqn_checkpoint)

@@ -1,7 +1,11 @@
-"""Tele selectors: which a_tele each UAV takes this tick (AgentConfig.tele_selector = ddqn | greedy | stay)."""
+"""Tele selectors: which a_tele each UAV takes this tick (AgentConfig.tele_selector = ddqn | greedy | stay |
+external)."""
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -73,3 +77,69 @@ class DdqnSelector:
         for learner, rows in self.pool.groups(uav_ids):
             out[rows] = learner.act(states[rows], mask[rows])
         return out
+
+
+@dataclass(frozen=True)
+class TeleRequest:
+    """One tick's tele decision, handed from the thread inside ``AgentHost.act`` to whoever decides.
+
+    ``states``: (n, tele_state_dim(B)) float32; ``mask``: (n, 2+B) bool; rows follow ``batch.uav_ids``."""
+
+    batch: ObservationBatch
+    states: np.ndarray
+    mask: np.ndarray
+
+
+class ExternalSelector:
+    """The actions come from outside the host (an RL environment's ``step()``, skylane.uav_agent.env).
+
+    ``select`` hands a :class:`TeleRequest` to ``deliver`` and blocks until :meth:`answer` gives that tick's
+    actions: the episode runner's thread is inside ``AgentHost.act`` meanwhile, so the closed loop waits for
+    the decision exactly as it waits for a DDQN forward. Only the episode named by :meth:`open` is served;
+    any other batch, and every tick after :meth:`release` or after an answer took longer than ``timeout_s``
+    (``expired``), gets 'stay' at once, so a stopped or abandoned episode can always run to its end.
+    """
+
+    label = "external"
+
+    def __init__(self, deliver: Callable[[TeleRequest], None], timeout_s: float) -> None:
+        self.deliver, self.timeout_s = deliver, timeout_s
+        self._cv = threading.Condition()
+        self._episode: str | None = None
+        self._pending: int | None = None  # the tick whose answer select() waits for
+        self._answer: np.ndarray | None = None
+        self.expired = False
+
+    def open(self, episode_id: str) -> None:
+        """Serve ``episode_id`` from now on."""
+        with self._cv:
+            self._episode, self._pending, self._answer, self.expired = episode_id, None, None, False
+
+    def release(self) -> None:
+        """Stop serving: a select() waiting now, and every later one, returns 'stay'."""
+        with self._cv:
+            self._episode = None
+            self._cv.notify_all()
+
+    def answer(self, tick: int, actions: np.ndarray) -> None:
+        """The actions (n,) int64 for the request of ``tick``; RuntimeError when none is waiting for them."""
+        with self._cv:
+            if self._pending != tick:
+                raise RuntimeError(f"no tele decision pending for tick {tick} (pending: {self._pending})")
+            self._answer = np.asarray(actions, dtype=np.int64)
+            self._cv.notify_all()
+
+    def select(self, uav_ids, states, mask, batch: ObservationBatch, offloaded) -> np.ndarray:
+        stay = np.zeros(len(uav_ids), dtype=np.int64)
+        with self._cv:
+            if batch.episode_id != self._episode or self.expired:
+                return stay
+            self._pending, self._answer = batch.tick, None
+        self.deliver(TeleRequest(batch, states, mask))
+        with self._cv:
+            served = batch.episode_id
+            got = self._cv.wait_for(lambda: self._answer is not None or self._episode != served, self.timeout_s)
+            actions, self._pending, self._answer = self._answer, None, None
+            if not got:
+                self.expired = True
+        return stay if actions is None else actions
