@@ -161,11 +161,11 @@ def test_constructor_refusals():
 
 def test_a_step_later_than_the_timeout_abandons_the_episode(tmp_path):
     env = SkylaneParallelEnv(
-        overrides={"n_uavs": 2, "duration_s": 1.0}, config=EnvConfig(step_timeout_s=0.2, runs_dir=tmp_path)
+        overrides={"n_uavs": 2, "duration_s": 1.0}, config=EnvConfig(step_timeout_s=0.5, runs_dir=tmp_path)
     )
     try:
         env.reset(seed=5)
-        time.sleep(0.4)
+        time.sleep(0.8)
         with pytest.raises(RuntimeError, match="step_timeout_s"):
             env.step(dict.fromkeys(env.agents, 0))
         obs, _ = env.reset(seed=5)  # a new episode works
