@@ -110,6 +110,8 @@ def test_collisions_are_counted_when_two_uavs_are_steered_at_each_other(stack: L
     assert st.metrics["collision_events"] >= 1
     assert st.metrics["collision_rate"] == 1.0
     assert st.metrics["separation_violations"] >= 1
+    # the crash penalty reaches the agents although the UAVs stop flying with it: they reflect on it
+    assert st.metrics["reflections"].get("uav", 0) >= 1
 
 
 @pytest.mark.parametrize("stack", [2], indirect=True)

@@ -20,7 +20,7 @@ from skylane.schemas import (
     TeleSelector,
     UavObservation,
 )
-from skylane.schemas.agent import TeleHints
+from skylane.schemas.agent import OBSERVATION_COLUMNS, TeleHints
 from skylane.sim.drone import hover_rpm, load_drone_model
 from skylane.uav_agent.ddqn import DdqnConfig, DdqnPool
 from skylane.uav_agent.host import AgentHost
@@ -131,6 +131,40 @@ def test_bad_reward_reflects_once_per_epoch_and_goes_to_memory():
     assert host.memory.count("uav-0") == 1 and host.memory.count("uav-1") == 1
     rec = host.memory.query("uav-1", np.zeros(22), 1)[0].record
     assert rec.correction == "" and rec.reward == pytest.approx(ok)
+
+
+def test_a_uav_that_stopped_flying_still_gets_its_last_reward():
+    """A crash deactivates the UAV: its penalty arrives as a final reward (no observation, no action)."""
+    host = make_host()
+    host.assign(assignment(scenario()))
+    host.act(batch([observation(0, 0, llm=True), observation(1, 0, llm=True)]))
+    crash = [0.1, 1.0, -100.0, 0.0]
+    # uav-0 crashed after tick 0: tick 1's batch has uav-1's observation and uav-0's final reward
+    out = host.act(
+        batch([observation(1, 1, reward=[0.1, 1.0, 0.0, 0.0])]).model_copy(
+            update={"final_uav_ids": [0], "final_rewards": [crash]}
+        )
+    )
+    assert out.uav_ids == [1] and [r.agent_id for r in out.reflections] == ["uav-0"]
+    hit = host.memory.query("uav-0", np.zeros(22), 1)[0].record
+    assert hit.reward == crash and hit.next_observation == ""  # no o' for a UAV that stopped
+    # the episode's end: a batch with no observations, only the last rewards
+    end = ObservationBatch.of([observation(1, 2)]).model_copy(
+        update={
+            "uav_ids": [],
+            **{c: [] for c in OBSERVATION_COLUMNS},
+            "neighbour_offsets": [0],
+            "final_uav_ids": [1],
+            "final_rewards": [crash],
+        }
+    )
+    end = ObservationBatch.model_validate(end.model_dump())
+    out = host.act(end)
+    assert out.uav_ids == [] and out.rpm == [] and [r.agent_id for r in out.reflections] == ["uav-1"]
+    with pytest.raises(ValueError, match="final UAV 7 is not assigned"):
+        host.act(end.model_copy(update={"final_uav_ids": [7]}))
+    with pytest.raises(ValueError, match="cannot also have an observation"):
+        ObservationBatch.of([observation(1, 3)], final_uav_ids=[1], final_rewards=[crash])
 
 
 def test_memory_retrieval_feeds_the_policy_and_the_ablation_turns_it_off():

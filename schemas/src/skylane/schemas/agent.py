@@ -180,6 +180,15 @@ class ObservationBatch(TickMessage):
     node_loads: list[int] | None = Field(
         default=None, description="(B+1,) UAVs per node as broadcast to every UAV: BSs 0..B-1, then HAPS."
     )
+    final_uav_ids: list[UavId] = Field(
+        default_factory=list,
+        description="UAVs of this host that stopped flying after the previous tick (mission complete, crash, "
+        "left the airspace, or the episode's end): no observation and no action for them, only the reward of "
+        "their last tick in final_rewards. At the end of an episode a batch may carry only these.",
+    )
+    final_rewards: list[list[float]] = Field(
+        default_factory=list, description="Per final UAV: the reward vector of its last tick, as last_reward."
+    )
 
     @property
     def n(self) -> int:
@@ -211,6 +220,10 @@ class ObservationBatch(TickMessage):
             raise ValueError(f"neighbour columns must all have {p} rows")
         if (self.haps_sinr_db is None) != (self.best_sinr_db_per_bs is None):
             raise ValueError("best_sinr_db_per_bs and haps_sinr_db come together (the modem's hints)")
+        if len(self.final_rewards) != len(self.final_uav_ids):
+            raise ValueError(f"{len(self.final_rewards)} final rewards for {len(self.final_uav_ids)} final UAVs")
+        if set(self.final_uav_ids) & set(self.uav_ids):
+            raise ValueError("a final UAV cannot also have an observation in the same batch")
         return self
 
     def observation(self, j: int) -> UavObservation:

@@ -281,9 +281,14 @@ class EpisodeRunner:
             # the reward of k−1 completes now: its WR and handover flags are those of k
             if prev is not None:
                 prev_reward = self._rewards(prev.terms, prev.step, net_k)
+            # UAVs that stopped flying after k−1 get that tick's reward all the same (a crash's penalty
+            # included): in their host's next batch, or in a last one when the episode ends now
+            stopped = prev.active & ~active if prev is not None else np.zeros(n, dtype=bool)
             if k == sc.n_ticks or not active.any():
                 if prev is not None:
                     self._record(prev, prev_reward, net_k)
+                    last = TickObservations(sensed, world.targets_m, self.ep, k, net_k, prev_reward, None, False)
+                    self._send_finals(last, prev.active)
                 if not active.any():
                     self._end_reason = "every UAV finished or left the airspace"
                 break
@@ -301,7 +306,7 @@ class EpisodeRunner:
             )
             m.add_latency("observe", time.perf_counter() - t, accumulate=True)
             t = time.perf_counter()
-            hosts, pending = self._ask_hosts(k, obs, active, llm_tick or haps_tick, realtime)
+            hosts, pending = self._ask_hosts(k, obs, active, stopped, llm_tick or haps_tick, realtime)
             t_asked = time.perf_counter()
             if prev is not None:
                 self._record(prev, prev_reward, net_k)
@@ -323,8 +328,11 @@ class EpisodeRunner:
                     self._stop.wait(sleep)
         m.rpm_clips = int(getattr(world, "clip_count", 0))
 
-    def _ask_hosts(self, k: int, obs: TickObservations, active: np.ndarray, slow_tick: bool, realtime: bool):
-        """Send every live host its UAVs' observation batch; (hosts with their UAVs, replies in flight)."""
+    def _ask_hosts(
+        self, k: int, obs: TickObservations, active: np.ndarray, stopped: np.ndarray, slow_tick: bool, realtime: bool
+    ):
+        """Send every live host its UAVs' observation batch (with the last rewards of its UAVs in ``stopped``);
+        (hosts with their flying UAVs, replies in flight)."""
         sc = self.sc
         lost = self.hosts.take_lost()
         if lost or self.hosts.orphans:
@@ -336,10 +344,24 @@ class EpisodeRunner:
             deadline = sc.agents.llm_decision_deadline_s
         else:
             deadline = sc.agents.decision_deadline_s
-        hosts = [(h, [i for i in u if active[i]]) for h, u in self.hosts.assignment.items()]
-        hosts = [(h, u) for h, u in hosts if u]
-        reqs = [(keys.host(self.ep, h, "act"), obs.batch(u)) for h, u in hosts]
-        return hosts, self.bus.send_many(reqs, ActionBatch, deadline)
+        plan = [
+            (h, [i for i in u if active[i]], [i for i in u if stopped[i]]) for h, u in self.hosts.assignment.items()
+        ]
+        plan = [(h, u, f) for h, u, f in plan if u or f]
+        reqs = [(keys.host(self.ep, h, "act"), obs.batch(u, f)) for h, u, f in plan]
+        return [(h, u) for h, u, _ in plan], self.bus.send_many(reqs, ActionBatch, deadline)
+
+    def _send_finals(self, obs: TickObservations, stopped: np.ndarray) -> None:
+        """At the episode's end: every host gets the last rewards of its UAVs that flew the last tick."""
+        plan = [(h, [i for i in u if stopped[i]]) for h, u in self.hosts.assignment.items()]
+        reqs = [(keys.host(self.ep, h, "act"), obs.batch([], f)) for h, f in plan if f]
+        replies = self.bus.request_many(reqs, ActionBatch, self.sc.agents.decision_deadline_s)
+        n = self.sc.n_uavs
+        for (key, _), r in zip(reqs, replies, strict=True):
+            if isinstance(r, BusError):
+                log.warning("a host missed the last rewards", extra={"episode": self.ep, "key": key, "error": str(r)})
+            else:  # no actions in it; its reflections and exchanges count like any other
+                self._take_actions(r, set(), np.zeros((n, 4)), [None] * n, np.zeros(n, dtype=bool))
 
     def _collect_actions(self, k: int, hosts, pending, active: np.ndarray, hover: float, realtime: bool):
         """The hosts' answers as (rpm (M, 4), tele actions, UAVs flown on the fallback, hosts that missed)."""

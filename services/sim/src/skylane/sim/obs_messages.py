@@ -66,8 +66,9 @@ class TickObservations:
         self.nb_rel_p = o.nb_rel_position_m.tolist()
         self.nb_rel_v = o.nb_rel_velocity_mps.tolist()
 
-    def batch(self, rows: list[int]) -> ObservationBatch:
-        """The ObservationBatch of UAVs ``rows`` (in that order)."""
+    def batch(self, rows: list[int], finals: list[int] | None = None) -> ObservationBatch:
+        """The ObservationBatch of UAVs ``rows`` (in that order), and the last rewards of ``finals``: UAVs
+        that stopped flying after the previous tick (their row of ``last_reward``)."""
         c, off = self.cols, self.nb_offsets
         whole = len(rows) == self.m and rows == list(range(self.m))
         out: dict = {}
@@ -84,6 +85,7 @@ class TickObservations:
                 rel_p += self.nb_rel_p[a:b]
                 rel_v += self.nb_rel_v[a:b]
                 offsets.append(len(ids))
+        fin = list(finals or []) if c["last_reward"] is not None else []
         return ObservationBatch.model_construct(
             schema_version="1.0",
             episode_id=self.episode_id,
@@ -96,5 +98,7 @@ class TickObservations:
             llm_tick=self.llm_tick,
             haps_tick=self.haps_tick,
             node_loads=self.node_loads,
+            final_uav_ids=fin,
+            final_rewards=[c["last_reward"][i] for i in fin],
             **out,
         )

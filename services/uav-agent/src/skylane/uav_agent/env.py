@@ -226,8 +226,8 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
         obs = {a: self._last_obs[a] for a in agents}
         rewards = dict.fromkeys(agents, 0.0)
         terms, truncs = dict.fromkeys(agents, False), dict.fromkeys(agents, False)
-        # Without a next batch a UAV's last reward never reaches the host (the runner sends batches to
-        # active UAVs only, and none after the last tick): 0 here, flagged, the rest of the episode is exact.
+        # A UAV that stops flying mid-episode gets its last reward with the next batch (final_rewards); at
+        # the episode's end the last rewards go to the host only (no decision is asked for): 0 here, flagged.
         infos = {a: {"tick": req.batch.tick + 1, "reward_vector": zero, "reward_missing": True} for a in agents}
         if isinstance(event, EpisodeStatus):
             self._episode_over(event)
@@ -241,10 +241,15 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
             return obs, rewards, terms, truncs, infos
         row = {f"uav-{u}": j for j, u in enumerate(event.batch.uav_ids)}
         r = np.asarray(event.batch.last_reward or [], dtype=np.float64).reshape(event.batch.n, -1)[:, :4]
+        final = {f"uav-{u}": fr for u, fr in zip(event.batch.final_uav_ids, event.batch.final_rewards, strict=True)}
         for a in agents:
             j = row.get(a)
             if j is None:  # inactive now: its mission completed, or it crashed / left the airspace
                 terms[a] = True
+                if a in final:  # its last tick's reward (a crash's penalty included) came with this batch
+                    vec = np.asarray(final[a], dtype=np.float64)[:4]
+                    rewards[a] = float(vec @ self.reward_weights)
+                    infos[a] = {**infos[a], "reward_vector": vec.astype(np.float32), "reward_missing": False}
                 continue
             obs[a] = event.states[j].copy()
             rewards[a] = float(r[j] @ self.reward_weights) if len(r) else 0.0

@@ -285,6 +285,19 @@ class AgentHost:
 
     def _act(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, t0: float) -> ActionBatch:
         k, n = batch.tick, batch.n
+        if n == 0:  # only the last rewards of UAVs that stopped flying: nothing to decide
+            reflections, exchanges = [], []
+            self._book_rewards(ep, batch, rows, k, reflections, exchanges)
+            return ActionBatch(
+                episode_id=ep.id,
+                tick=k,
+                uav_ids=[],
+                rpm=[],
+                tele=[],
+                reflections=reflections,
+                exchanges=exchanges,
+                decision_latency_s=time.perf_counter() - t0,
+            )
         ep.kin[rows, 0:3] = batch.position_m
         ep.kin[rows, 3:6] = batch.velocity_mps
         ep.kin[rows, 6:9] = batch.euler_rad
@@ -295,6 +308,7 @@ class AgentHost:
                     ep.offloaded[rows[j]] = d == "offload"
         reflections, exchanges, outcomes = [], [], Counter()
         j_r, r = self._book_rewards(ep, batch, rows, k, reflections, exchanges)
+
         # directives: on LLM/HAPS ticks, and for any UAV that has none yet
         if batch.llm_tick or batch.haps_tick:
             refresh = list(range(n))
@@ -360,62 +374,75 @@ class AgentHost:
 
     # --- rewards, reflection, memory -------------------------------------------------------------
     def _book_rewards(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, k: int, reflections, exchanges):
-        """Book the batch's last_reward (tick k−1) into the epochs; reflect where w·R < ρ_thresh.
+        """Book the batch's last_reward (tick k−1) into the epochs, and the last rewards of its final UAVs;
+        reflect where w·R < ρ_thresh.
 
         Returns (batch indices that carried a reward (n_r,), their reward vectors (n_r, 4)).
         """
+        if batch.final_uav_ids:
+            try:
+                final_rows = np.asarray([ep.row[u] for u in batch.final_uav_ids], dtype=np.int64)
+            except KeyError as exc:
+                raise ValueError(f"final UAV {exc.args[0]} is not assigned to host {self.host_id!r}") from None
+            r_f = np.asarray(batch.final_rewards, dtype=np.float64).reshape(len(final_rows), -1)[:, :4]
+            # A UAV that stopped flying has no next observation: o' stays empty in its memory record.
+            self._book(ep, final_rows, r_f, batch.final_uav_ids, lambda b: None, k, reflections, exchanges)
         if batch.last_reward is None or batch.n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 4))
-        j_have = np.arange(batch.n)
         r = np.asarray(batch.last_reward, dtype=np.float64).reshape(batch.n, -1)[:, :4]
-        rr = rows
+        self._book(ep, rows, r, batch.uav_ids, batch.observation, k, reflections, exchanges)
+        return np.arange(batch.n), r
+
+    def _book(self, ep: _Episode, rr: np.ndarray, r: np.ndarray, uav_ids, observation, k: int, reflections, exchanges):
+        """Add reward vectors r (n, 4) of rows rr to their epochs; reflect (once per epoch) where w·R < ρ_thresh.
+        ``observation(b)``: the b-th UAV's observation now (o' of its memory record), or None."""
         open_ep = np.asarray([ep.ep_feat[i] is not None for i in rr.tolist()], dtype=bool)
         ep.ep_rsum[rr[open_ep]] += r[open_ep]
         ep.ep_n[rr[open_ep]] += 1
         scalar = r @ ep.w
         bad = np.flatnonzero((scalar < ep.sc.rewards.rho_thresh) & open_ep & ~ep.ep_reflected[rr])
-        if len(bad):
-            records: dict[str, list[MemoryRecord]] = {}
-            for b in bad.tolist():
-                i, o = int(rr[b]), batch.observation(b)
-                ctx = ReflectionContext(
+        if not len(bad):
+            return
+        records: dict[str, list[MemoryRecord]] = {}
+        for b in bad.tolist():
+            i, uav, o = int(rr[b]), uav_ids[b], observation(b)
+            ctx = ReflectionContext(
+                tier="uav",
+                agent_id=f"uav-{uav}",
+                tick=max(k - 1, 0),
+                features=ep.ep_feat[i],
+                action=ep.ep_action[i],
+                reward=r[b].tolist(),
+                scalar_reward=float(scalar[b]),
+            )
+            note = ep.policy.reflect(ctx)
+            ep.ep_reflected[i] = True
+            reflections.append(
+                Reflection(
+                    episode_id=ep.id,
+                    tick=ctx.tick,
                     tier="uav",
-                    agent_id=f"uav-{o.uav_id}",
-                    tick=max(k - 1, 0),
-                    features=ep.ep_feat[i],
+                    agent_id=ctx.agent_id,
+                    scalar_reward=ctx.scalar_reward,
+                    note=note.value[:600],
+                    source=_source(note),
+                )
+            )
+            self._log_exchange(ep, note, ctx.agent_id, ctx.tick, exchanges)
+            records.setdefault(f"uav-{uav}", []).append(
+                MemoryRecord(
+                    embedding=ep.ep_emb[i].tolist(),
+                    observation=features_text(ep.ep_feat[i]),
                     action=ep.ep_action[i],
                     reward=r[b].tolist(),
-                    scalar_reward=float(scalar[b]),
+                    next_observation=features_text(uav_features(o, ep.sc.sim)) if o is not None else "",
+                    correction=note.value[:600],
+                    episode_id=ep.id,
+                    tick=ctx.tick,
                 )
-                note = ep.policy.reflect(ctx)
-                ep.ep_reflected[i] = True
-                reflections.append(
-                    Reflection(
-                        episode_id=ep.id,
-                        tick=ctx.tick,
-                        tier="uav",
-                        agent_id=ctx.agent_id,
-                        scalar_reward=ctx.scalar_reward,
-                        note=note.value[:600],
-                        source=_source(note),
-                    )
-                )
-                self._log_exchange(ep, note, ctx.agent_id, ctx.tick, exchanges)
-                records.setdefault(f"uav-{o.uav_id}", []).append(
-                    MemoryRecord(
-                        embedding=ep.ep_emb[i].tolist(),
-                        observation=features_text(ep.ep_feat[i]),
-                        action=ep.ep_action[i],
-                        reward=r[b].tolist(),
-                        next_observation=features_text(uav_features(o, ep.sc.sim)),
-                        correction=note.value[:600],
-                        episode_id=ep.id,
-                        tick=ctx.tick,
-                    )
-                )
-            self._insert(records)
-            self.totals["reflections"] += len(bad)
-        return j_have, r
+            )
+        self._insert(records)
+        self.totals["reflections"] += len(bad)
 
     def _learn(
         self, ep: _Episode, batch: ObservationBatch, rows, j_r: np.ndarray, r: np.ndarray, states: np.ndarray, k: int
