@@ -1,6 +1,6 @@
 """Closed-loop benchmark: a full lockstep episode, rule backends, two deployments side by side.
 
-    .venv/bin/python bench/loop.py [--n-uavs 30] [--duration-s 30] [--backend pybullet|vectorized|both]
+    .venv/bin/python bench/loop.py [--n-uavs 30] [--duration-s 30] [--backend pybullet|vectorized|both] [--repeats 3]
 
 (a) every tier in its own OS process over Zenoh (the launcher's topology), (b) every tier in this process
 on one Zenoh session (the in-process stack). Same scenario and seed in both, so the work is identical.
@@ -81,29 +81,46 @@ def main() -> None:
     ap.add_argument("--n-uavs", type=int, default=30)
     ap.add_argument("--duration-s", type=float, default=30.0)
     ap.add_argument("--backend", default="both", choices=["pybullet", "vectorized", "both"])
+    ap.add_argument(
+        "--repeats", type=int, default=1, help="episodes per deployment; the median one is reported, with the range"
+    )
     args = ap.parse_args()
     backends = ["pybullet", "vectorized"] if args.backend == "both" else [args.backend]
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for backend in backends:
             sc = scenario(args.n_uavs, args.duration_s, backend)
-            # (b) first: the processes of (a) leave this process's Zenoh runtime and caches warm with
-            # their traffic, which measurably slowed a (b) that ran right after them.
-            b = run_inprocess(sc, Path(tmp) / f"b-{backend}")
-            a = run_processes(sc, Path(tmp) / f"a-{backend}")
+            runs_a, runs_b = [], []
+            for rep in range(args.repeats):
+                # (b) first: the processes of (a) leave this process's Zenoh runtime and caches warm with
+                # their traffic, which measurably slowed a (b) that ran right after them.
+                runs_b.append(run_inprocess(sc, Path(tmp) / f"b-{backend}-{rep}"))
+                runs_a.append(run_processes(sc, Path(tmp) / f"a-{backend}-{rep}"))
+            a, b = median_run(runs_a), median_run(runs_b)
             timing = ("wall_time_s", "setup_s", "real_time_factor", "latency_s", "events")
-            same = {k: v for k, v in a.items() if k not in timing}
-            same_b = {k: v for k, v in b.items() if k not in timing}
+            same = all(
+                {k: v for k, v in r.items() if k not in timing} == {k: v for k, v in a.items() if k not in timing}
+                for r in runs_a + runs_b
+            )
             results.append(
                 {
                     "physics": backend,
                     "n_uavs": args.n_uavs,
                     "sim_time_s": a["sim_time_s"],
+                    "repeats": args.repeats,
                     "a_processes_x_real_time": round(a["real_time_factor"], 2),
                     "b_one_process_x_real_time": round(b["real_time_factor"], 2),
+                    "a_range": [
+                        round(min(r["real_time_factor"] for r in runs_a), 2),
+                        round(max(r["real_time_factor"] for r in runs_a), 2),
+                    ],
+                    "b_range": [
+                        round(min(r["real_time_factor"] for r in runs_b), 2),
+                        round(max(r["real_time_factor"] for r in runs_b), 2),
+                    ],
                     "ratio_b_over_a": round(b["real_time_factor"] / a["real_time_factor"], 2),
                     "setup_s": {"a": round(a["setup_s"], 2), "b": round(b["setup_s"], 2)},
-                    "identical_metrics": same == same_b,
+                    "identical_metrics": same,  # every run of both deployments: the same metrics
                     "a_split": split(a, a["ticks"]),
                     "b_split": split(b, b["ticks"]),
                 }
@@ -113,6 +130,11 @@ def main() -> None:
             {"bench": "loop", "cpus": os.cpu_count(), "load_avg_1m": os.getloadavg()[0], "results": results}, indent=2
         )
     )
+
+
+def median_run(runs: list[dict]) -> dict:
+    """The run with the median × real time (the lower middle one for an even count)."""
+    return sorted(runs, key=lambda r: r["real_time_factor"])[(len(runs) - 1) // 2]
 
 
 if __name__ == "__main__":
