@@ -128,8 +128,8 @@ def test_completed_mission_terminates_once():
             for a in alive:
                 if terms[a] or truncs[a]:
                     ended[a] = k
-                    # a mid-episode stop carries its last reward; the episode's end has none to give
-                    assert infos[a]["reward_missing"] == bool(truncs[a])
+                    # the last tick's reward arrives with the stop, mid-episode or at the end
+                    assert not infos[a]["reward_missing"] and infos[a]["reward_vector"].shape == (4,)
             assert all(a not in env.agents for a in ended)
         assert terms == {"uav-1": False} and truncs == {"uav-1": True}
         assert 0 < ended["uav-0"] < env.scenario.n_ticks

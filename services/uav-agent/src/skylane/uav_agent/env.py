@@ -221,13 +221,18 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
                 "runner flew the rest of the episode on 'stay'; call reset() (or raise EnvConfig.step_timeout_s)"
             ) from None
         event = self._next_event(self._tick_timeout_s, f"the observation after tick {req.batch.tick}")
+        last: dict[str, list[float]] = {}
+        if isinstance(event, TeleRequest) and event.batch.n == 0:  # the episode's end: its last rewards first
+            b = event.batch
+            last = {f"uav-{u}": fr for u, fr in zip(b.final_uav_ids, b.final_rewards, strict=True)}
+            event = self._next_event(self._tick_timeout_s, f"the final status after tick {req.batch.tick}")
         agents = self.agents
         zero = np.zeros(4, dtype=np.float32)
         obs = {a: self._last_obs[a] for a in agents}
         rewards = dict.fromkeys(agents, 0.0)
         terms, truncs = dict.fromkeys(agents, False), dict.fromkeys(agents, False)
-        # A UAV that stops flying mid-episode gets its last reward with the next batch (final_rewards); at
-        # the episode's end the last rewards go to the host only (no decision is asked for): 0 here, flagged.
+        # A UAV that stops flying gets its last tick's reward with the next batch (final_rewards), or at the
+        # episode's end with a batch of only those; a reward still missing (a stop from outside) is 0, flagged.
         infos = {a: {"tick": req.batch.tick + 1, "reward_vector": zero, "reward_missing": True} for a in agents}
         if isinstance(event, EpisodeStatus):
             self._episode_over(event)
@@ -237,6 +242,11 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
             # stop from outside = truncation.
             done = terms if event.state is EpisodeState.completed and event.tick < self.scenario.n_ticks else truncs
             done.update(dict.fromkeys(agents, True))
+            for a in agents:
+                if a in last:
+                    vec = np.asarray(last[a], dtype=np.float64)[:4]
+                    rewards[a] = float(vec @ self.reward_weights)
+                    infos[a] = {**infos[a], "reward_vector": vec.astype(np.float32), "reward_missing": False}
             self.agents = []
             return obs, rewards, terms, truncs, infos
         row = {f"uav-{u}": j for j, u in enumerate(event.batch.uav_ids)}

@@ -288,6 +288,9 @@ class AgentHost:
         if n == 0:  # only the last rewards of UAVs that stopped flying: nothing to decide
             reflections, exchanges = [], []
             self._book_rewards(ep, batch, rows, k, reflections, exchanges)
+            hook = getattr(ep.selector, "finals", None)  # a selector that reports rewards outward (the env)
+            if hook is not None and batch.final_uav_ids:
+                hook(batch)
             return ActionBatch(
                 episode_id=ep.id,
                 tick=k,

@@ -129,6 +129,14 @@ class ExternalSelector:
             self._answer = np.asarray(actions, dtype=np.int64)
             self._cv.notify_all()
 
+    def finals(self, batch: ObservationBatch) -> None:
+        """A batch with only the last rewards of UAVs that stopped flying (the episode's end): handed on
+        as a request with no rows, answered by nobody (there is nothing to decide)."""
+        with self._cv:
+            if batch.episode_id != self._episode or self.expired:
+                return
+        self.deliver(TeleRequest(batch, np.zeros((0, 0), dtype=np.float32), np.zeros((0, 0), dtype=bool)))
+
     def select(self, uav_ids, states, mask, batch: ObservationBatch, offloaded) -> np.ndarray:
         stay = np.zeros(len(uav_ids), dtype=np.int64)
         with self._cv:
