@@ -13,10 +13,12 @@ set-up (resets, host assignment, model loading) are excluded from × real time a
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import socket
 import tempfile
+import time
 from pathlib import Path
 
 from skylane.cli.episodes import run_over_bus
@@ -71,9 +73,21 @@ def run_processes(sc: ScenarioConfig, runs: Path) -> dict:
 
 def run_inprocess(sc: ScenarioConfig, runs: Path) -> dict:
     over = {"memory-store": {"db_path": str(runs / "mem-inproc.sqlite")}}
+    full = []  # wall time of each full (generation 2) collection while the episode runs in this process
+
+    def on_gc(phase: str, info: dict) -> None:
+        if info["generation"] == 2:
+            full.append(time.perf_counter() if phase == "start" else time.perf_counter() - full.pop())
+
     with InProcessStack(settings_overrides=over) as stack:
-        st = run_over_bus(stack.bus, EpisodeStart(episode_id="bench-inproc", scenario=sc, runs_dir=str(runs)), False)
-    return st.metrics
+        gc.callbacks.append(on_gc)
+        try:
+            st = run_over_bus(
+                stack.bus, EpisodeStart(episode_id="bench-inproc", scenario=sc, runs_dir=str(runs)), False
+            )
+        finally:
+            gc.callbacks.remove(on_gc)
+    return {**st.metrics, "gc_full_collections": {"n": len(full), "total_ms": round(sum(full) * 1e3, 1)}}
 
 
 def main() -> None:
@@ -97,7 +111,7 @@ def main() -> None:
                 runs_b.append(run_inprocess(sc, Path(tmp) / f"b-{backend}-{rep}"))
                 runs_a.append(run_processes(sc, Path(tmp) / f"a-{backend}-{rep}"))
             a, b = median_run(runs_a), median_run(runs_b)
-            timing = ("wall_time_s", "setup_s", "real_time_factor", "latency_s", "events")
+            timing = ("wall_time_s", "setup_s", "real_time_factor", "latency_s", "events", "gc_full_collections")
             same = all(
                 {k: v for k, v in r.items() if k not in timing} == {k: v for k, v in a.items() if k not in timing}
                 for r in runs_a + runs_b
@@ -121,6 +135,7 @@ def main() -> None:
                     "ratio_b_over_a": round(b["real_time_factor"] / a["real_time_factor"], 2),
                     "setup_s": {"a": round(a["setup_s"], 2), "b": round(b["setup_s"], 2)},
                     "identical_metrics": same,  # every run of both deployments: the same metrics
+                    "b_gc_full_collections": b["gc_full_collections"],
                     "a_split": split(a, a["ticks"]),
                     "b_split": split(b, b["ticks"]),
                 }

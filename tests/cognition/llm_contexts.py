@@ -2,28 +2,23 @@
 
 from __future__ import annotations
 
+from uav_builders import nb, obs
+
 from skylane.cognition.discretize import features_text, haps_features, uav_features
 from skylane.cognition.policy import HapsContext, ReflectionContext, UavContext
 from skylane.schemas import HapsMetaObservation, HapsUserState, MemoryHit, MemoryRecord, UavObservation
 
 
 def uav_obs(uav_id: int = 0, x_m: float = 10.0, neighbour_m: float | None = 12.0) -> UavObservation:
-    nbs = (
-        []
-        if neighbour_m is None
-        else [{"uav_id": 9, "rel_position_m": (neighbour_m, 0, 0), "rel_velocity_mps": (-3, 0, 0)}]
-    )
-    return UavObservation(
+    nbs = [] if neighbour_m is None else [nb((neighbour_m, 0, 0), vel=(-3, 0, 0), uid=9)]
+    return obs(
         episode_id="ep-test",
         tick=20,
         uav_id=uav_id,
         position_m=(x_m, 20.0, 110.0),
         velocity_mps=(8.0, 0, 0),
-        euler_rad=(0, 0, 0),
-        angular_velocity_radps=(0, 0, 0),
         rpm=(1, 1, 1, 1),
         target_m=(900.0, 20.0, 110.0),
-        serving_node=2,
         sinr_db=3.2,
         rate_bps=4.2e6,
         neighbours=nbs,

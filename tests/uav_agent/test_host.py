@@ -90,6 +90,11 @@ def make_host(**kw) -> AgentHost:
     return AgentHost("h1", InProcessMemory(), **kw)
 
 
+def small_ddqn(**kw) -> DdqnConfig:
+    """A learner for N_BS that starts updating almost at once (train-mode tests)."""
+    return DdqnConfig(obs_dim=tele_state_dim(N_BS), n_actions=n_tele_actions(N_BS), train_frequency=1, seed=0, **kw)
+
+
 def batch(obs, hints=None, tick=None) -> ObservationBatch:
     return ObservationBatch.of(obs, hints, tick=obs[0].tick if tick is None else tick)
 
@@ -201,15 +206,7 @@ def test_greedy_selector_hands_over_to_a_clearly_better_bs_and_respects_offload(
 
 
 def test_ddqn_train_mode_fills_replay_and_learns_from_last_reward():
-    cfg = DdqnConfig(
-        obs_dim=tele_state_dim(N_BS),
-        n_actions=n_tele_actions(N_BS),
-        learning_starts=8,
-        batch_size=4,
-        train_frequency=1,
-        seed=0,
-    )
-    pool = DdqnPool(cfg)
+    pool = DdqnPool(small_ddqn(learning_starts=8, batch_size=4))
     pool.set_train(True)
     host = make_host(ddqn=pool)
     host.assign(assignment(scenario(tele_selector=TeleSelector.ddqn, ddqn_train=True)))
@@ -349,15 +346,7 @@ def test_default_scenario_loads_the_committed_checkpoint():
 
 
 def test_per_uav_ddqn_parameters_learn_separately():
-    cfg = DdqnConfig(
-        obs_dim=tele_state_dim(N_BS),
-        n_actions=n_tele_actions(N_BS),
-        learning_starts=4,
-        batch_size=2,
-        train_frequency=1,
-        seed=0,
-    )
-    pool = DdqnPool(cfg, shared=False)
+    pool = DdqnPool(small_ddqn(learning_starts=4, batch_size=2), shared=False)
     pool.set_train(True)
     host = make_host(ddqn=pool)
     host.assign(assignment(scenario(tele_selector=TeleSelector.ddqn, ddqn_train=True, ddqn_shared=False)))

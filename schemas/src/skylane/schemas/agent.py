@@ -344,12 +344,13 @@ class ActionBatch(TickMessage):
     @property
     def actions(self) -> list[UavAction]:
         """Every row as a :class:`UavAction` (for clients and tests; the sim reads the columns)."""
-        return [self.action(j) for j in range(len(self.uav_ids))]
+        changed = {c.uav_id: c for c in self.directives}
+        return [self.action(j, changed) for j in range(len(self.uav_ids))]
 
-    def action(self, j: int) -> UavAction:
-        """Row j as one :class:`UavAction`."""
+    def action(self, j: int, changed: dict[int, DirectiveChange] | None = None) -> UavAction:
+        """Row j as one :class:`UavAction` (``changed``: the directives by UAV, if the caller has them)."""
         u = self.uav_ids[j]
-        d = next((c for c in self.directives if c.uav_id == u), None)
+        d = (changed if changed is not None else {c.uav_id: c for c in self.directives}).get(u)
         return UavAction(
             episode_id=self.episode_id,
             tick=self.tick,

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 from pydantic import BaseModel
 
-from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
+from .errors import BusError, InvalidReply, NoResponder, RequestTimeout
 
 #: Request keys remembered with their local queryable (or with none); cleared beyond this.
 _ROUTE_CACHE = 4096
@@ -94,8 +94,8 @@ _MISS = object()
 class LocalCaller:
     """Runs local handlers, inline (default) or on worker threads, with the caller's deadline.
 
-    ``inline``: the handler runs on the caller's thread (3 µs of overhead against ~130 µs for a thread
-    handoff on this machine, ``bench/bus.py``); a reply that took longer than the request's timeout is
+    ``inline``: the handler runs on the caller's thread (a 30-UAV batch request: 3–5 µs, against ~90 µs
+    on a worker thread, ``bench/bus.py``); a reply that took longer than the request's timeout is
     thrown away and the caller gets :class:`RequestTimeout`, as it would have from the wire. Requests
     of one ``request_many`` then run one after the other, each judged by its own duration, so a slow
     responder is late exactly when it would be late in parallel. What inline cannot do is abandon a
@@ -170,4 +170,4 @@ def expect(reply: BaseModel, model: type[BaseModel], key: str) -> BaseModel:
     raise InvalidReply(f"{key}: expected schema {model.__name__}, got {type(reply).__name__}")
 
 
-__all__ = ["LocalCaller", "LocalQueryable", "LocalRoutes", "RemoteError", "expect"]
+__all__ = ["LocalCaller", "LocalQueryable", "LocalRoutes", "expect"]

@@ -208,6 +208,7 @@ class EpisodeRunner:
             if not ack.accepted:
                 raise RuntimeError(f"haps-meta refused the episode: {ack.detail}")
         targets = [tuple(map(float, t)) for t in self.world.targets_m]
+        self._targets = np.asarray(self.world.targets_m, dtype=float).tolist()  # fixed for the episode
         self.hosts = HostPool(self.bus, self.ep, sc, self.world.drone, targets, self.n_bs)
         self.hosts.start(self.live or host_live_set(self.bus))
         self.metrics = EpisodeMetrics(sc.n_uavs, sc.sim.tick_s, self.info.haps_capacity_bps)
@@ -216,7 +217,7 @@ class EpisodeRunner:
         self.pub_net = self.bus.publisher(keys.net(self.ep)) if self.publish_world else None
         self._end_reason = "duration reached"
         # Everything alive now lives at least as long as the episode: keep it out of the collector's full
-        # passes (one over the libraries' objects stalls the tick it lands in by a large fraction of a second).
+        # passes, each of which would stall the tick it lands in (bench/loop.py counts them).
         gc.freeze()
 
     def _teardown(self) -> None:
@@ -287,7 +288,7 @@ class EpisodeRunner:
             if k == sc.n_ticks or not active.any():
                 if prev is not None:
                     self._record(prev, prev_reward, net_k)
-                    last = TickObservations(sensed, world.targets_m, self.ep, k, net_k, prev_reward, None, False)
+                    last = TickObservations(sensed, self._targets, self.ep, k, net_k, prev_reward, None, False)
                     self._send_finals(last, prev.active)
                 if not active.any():
                     self._end_reason = "every UAV finished or left the airspace"
@@ -301,9 +302,7 @@ class EpisodeRunner:
             # 3. agents decide on their own partial observations; the sim books tick k−1 while they think
             t = time.perf_counter()
             llm_tick = k % sc.agents.llm_period_ticks == 0
-            obs = TickObservations(
-                sensed, world.targets_m, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick
-            )
+            obs = TickObservations(sensed, self._targets, self.ep, k, net, prev_reward, directive, llm_tick, haps_tick)
             m.add_latency("observe", time.perf_counter() - t, accumulate=True)
             t = time.perf_counter()
             hosts, pending = self._ask_hosts(k, obs, active, stopped, llm_tick or haps_tick, realtime)
@@ -356,12 +355,11 @@ class EpisodeRunner:
         plan = [(h, [i for i in u if stopped[i]]) for h, u in self.hosts.assignment.items()]
         reqs = [(keys.host(self.ep, h, "act"), obs.batch([], f)) for h, f in plan if f]
         replies = self.bus.request_many(reqs, ActionBatch, self.sc.agents.decision_deadline_s)
-        n = self.sc.n_uavs
         for (key, _), r in zip(reqs, replies, strict=True):
             if isinstance(r, BusError):
                 log.warning("a host missed the last rewards", extra={"episode": self.ep, "key": key, "error": str(r)})
             else:  # no actions in it; its reflections and exchanges count like any other
-                self._take_actions(r, set(), np.zeros((n, 4)), [None] * n, np.zeros(n, dtype=bool))
+                self._take_reports(r)
 
     def _collect_actions(self, k: int, hosts, pending, active: np.ndarray, hover: float, realtime: bool):
         """The hosts' answers as (rpm (M, 4), tele actions, UAVs flown on the fallback, hosts that missed)."""
@@ -458,6 +456,11 @@ class EpisodeRunner:
             rpm[u] = r
             tele[u] = a
             answered[u] = True
+        self._take_reports(batch)
+
+    def _take_reports(self, batch: ActionBatch) -> None:
+        """What a host reports besides its actions: directive outcomes, reflections, LLM exchanges."""
+        m = self.metrics
         m.add_outcomes("uav", batch.outcomes)
         for r in batch.reflections:
             m.reflections[r.tier] += 1

@@ -22,7 +22,7 @@ class TickObservations:
     def __init__(
         self,
         sensed: Observations,
-        targets_m: np.ndarray,
+        targets_m: list[list[float]],
         episode_id: str,
         tick: int,
         net: NetworkState,
@@ -31,7 +31,7 @@ class TickObservations:
         llm_tick: bool,
         haps_tick: bool = False,
     ) -> None:
-        """``sensed``: the UAVs' noisy readings of this tick (``World.observe``)."""
+        """``sensed``: the UAVs' noisy readings of this tick (``World.observe``); ``targets_m``: (M, 3) as lists."""
         o = sensed
         m = len(o.position_m)
         self.episode_id, self.tick, self.m = episode_id, tick, m
@@ -42,7 +42,7 @@ class TickObservations:
             "euler_rad": o.euler_rad.tolist(),
             "angular_velocity_radps": o.angular_velocity_radps.tolist(),
             "rpm": o.rpm.tolist(),
-            "target_m": np.asarray(targets_m).tolist(),
+            "target_m": targets_m,
             "serving_node": net.serving_node,
             "serving_distance_m": net.serving_distance_m,
             "sinr_db": net.sinr_db,
