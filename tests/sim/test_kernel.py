@@ -90,6 +90,22 @@ def test_tick_checks_equal_the_numpy_safety_functions() -> None:
     assert len(pairs) > 0 and (flags & NO_FLY).any() and (flags & OUTSIDE).any()
 
 
+def test_neighbour_lists_equal_the_numpy_distance_matrix() -> None:
+    from skylane.sim.kernel import neighbour_lists
+
+    rng = np.random.default_rng(11)
+    for m, radius in [(1, 50.0), (2, 50.0), (30, 120.0), (60, 250.0), (45, 1e-6)]:
+        pos = rng.uniform([0, 0, 100], [1000, 1000, 300], (m, 3))
+        if m > 10:
+            pos[3:9] = pos[3] + rng.normal(0, 40, (6, 3))  # a cluster: many neighbours
+        active = rng.random(m) > 0.2
+        offsets, ids = neighbour_lists(pos, active, radius)
+        rows, cols = np.nonzero(safety.pairwise_distances(pos, active) < radius)
+        np.testing.assert_array_equal(ids, cols)
+        np.testing.assert_array_equal(offsets, np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=m))]))
+        assert (m < 30 or radius < 1) or len(ids) > 0
+
+
 def test_euler_matches_pybullet_convention() -> None:
     import pybullet as p
 

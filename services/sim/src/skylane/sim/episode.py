@@ -60,6 +60,8 @@ log = logging.getLogger("skylane.sim.episode")
 
 #: Consecutive missed deadlines after which a host is treated as dead and its UAVs reassigned.
 MAX_MISSES = 3
+#: The default tele action (stay), shared by every UAV a host did not answer for.
+STAY = TeleAction()
 
 
 class EpisodeStopped(Exception):
@@ -265,10 +267,13 @@ class EpisodeRunner:
             active = np.asarray(st.active, dtype=bool)
             # 1. network state for k (associations decided at k−1); the UAVs' own sensing meanwhile
             t = time.perf_counter()
-            req = ChannelStepRequest(
+            # Built without validation: the positions are this process's own finite arrays and the tele
+            # actions came validated from the hosts; the channel checks them against its airspace anyway.
+            req = ChannelStepRequest.model_construct(
+                schema_version="1.0",
                 episode_id=self.ep,
                 tick=k,
-                positions_m=st.positions_m.tolist(),
+                positions_m=list(map(tuple, st.positions_m.tolist())),
                 tele_actions=tele_prev,
                 active=active.tolist(),
             )
@@ -343,9 +348,8 @@ class EpisodeRunner:
             deadline = sc.agents.llm_decision_deadline_s
         else:
             deadline = sc.agents.decision_deadline_s
-        plan = [
-            (h, [i for i in u if active[i]], [i for i in u if stopped[i]]) for h, u in self.hosts.assignment.items()
-        ]
+        act, stop = active.tolist(), stopped.tolist()
+        plan = [(h, [i for i in u if act[i]], [i for i in u if stop[i]]) for h, u in self.hosts.assignment.items()]
         plan = [(h, u, f) for h, u, f in plan if u or f]
         reqs = [(keys.host(self.ep, h, "act"), obs.batch(u, f)) for h, u, f in plan]
         return [(h, u) for h, u, _ in plan], self.bus.send_many(reqs, ActionBatch, deadline)
@@ -365,7 +369,7 @@ class EpisodeRunner:
         """The hosts' answers as (rpm (M, 4), tele actions, UAVs flown on the fallback, hosts that missed)."""
         m, n = self.metrics, self.sc.n_uavs
         rpm = self._last_rpm.copy() if realtime else np.full((n, 4), hover)
-        tele: list[TeleAction] = [TeleAction() for _ in range(n)]
+        tele: list[TeleAction] = [STAY] * n  # one shared message: tele actions are never mutated
         answered = np.zeros(n, dtype=bool)
         n_miss = 0
         replies = pending.collect()

@@ -212,3 +212,40 @@ def tick_checks(
         if t0 * t0 + t1 * t1 + t2 * t2 < target_r * target_r:
             flags[i] |= REACHED
     return flags, min_sep, pairs
+
+
+@njit(cache=True, fastmath=False)
+def neighbour_lists(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each active UAV's active neighbours closer than ``radius`` (M, 3 positions): (offsets (M+1,), ids (P,)).
+
+    UAV i's neighbours are ``ids[offsets[i]:offsets[i + 1]]`` in ascending order: the row-major
+    ``np.nonzero(safety.pairwise_distances(pos, active) < radius)`` (tested equal), without the (M, M) arrays.
+    """
+    m = pos.shape[0]
+    offsets = np.zeros(m + 1, dtype=np.int64)
+    near = np.zeros((m, m), dtype=np.bool_)
+    for i in range(m):
+        if not active[i]:
+            continue
+        for j in range(i + 1, m):
+            if not active[j]:
+                continue
+            e0 = pos[i, 0] - pos[j, 0]
+            e1 = pos[i, 1] - pos[j, 1]
+            e2 = pos[i, 2] - pos[j, 2]
+            if math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) < radius:
+                near[i, j] = near[j, i] = True
+    for i in range(m):
+        c = 0
+        for j in range(m):
+            if near[i, j]:
+                c += 1
+        offsets[i + 1] = offsets[i] + c
+    ids = np.empty(offsets[m], dtype=np.int64)
+    n = 0
+    for i in range(m):
+        for j in range(m):
+            if near[i, j]:
+                ids[n] = j
+                n += 1
+    return offsets, ids

@@ -17,7 +17,7 @@ import numpy as np
 
 from skylane.schemas import Neighbour, SimConfig
 
-from .safety import pairwise_distances
+from .kernel import neighbour_lists
 from .state import KinematicState
 
 
@@ -82,8 +82,6 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
     euler[:, 2] = np.angle(np.exp(1j * euler[:, 2]))
     rates = state.angular_velocity_radps + rng.normal(0.0, config.rate_noise_std_radps, (m, 3))
     rpm = np.maximum(state.rpm + rng.normal(0.0, config.rpm_noise_std, (m, 4)), 0.0)
-    dist = pairwise_distances(state.positions_m, state.active)
-    rows, cols = np.nonzero(dist < config.perception_radius_m)  # row-major: grouped by observer
-    offsets = np.zeros(m + 1, dtype=np.int64)
-    np.cumsum(np.bincount(rows, minlength=m), out=offsets[1:])
+    offsets, cols = neighbour_lists(state.positions_m, state.active, config.perception_radius_m)
+    rows = np.repeat(np.arange(m), np.diff(offsets))  # grouped by observer
     return Observations(pos, vel, euler, rates, rpm, offsets, cols, pos[cols] - pos[rows], vel[cols] - vel[rows])

@@ -49,7 +49,7 @@ from skylane.schemas import (
 
 from .ddqn import DdqnConfig, DdqnPool
 from .tele import DdqnSelector, ExternalSelector, GreedySelector, StaySelector
-from .tele_state import action_mask, action_table, n_tele_actions, tele_state_dim, tele_states
+from .tele_state import action_mask, action_table, kinematics_array, n_tele_actions, tele_state_dim, tele_states
 
 log = logging.getLogger("skylane.uav_agent.host")
 
@@ -301,10 +301,8 @@ class AgentHost:
                 exchanges=exchanges,
                 decision_latency_s=time.perf_counter() - t0,
             )
-        ep.kin[rows, 0:3] = batch.position_m
-        ep.kin[rows, 3:6] = batch.velocity_mps
-        ep.kin[rows, 6:9] = batch.euler_rad
-        ep.kin[rows, 9:12] = batch.angular_velocity_radps
+        kin = kinematics_array(batch)
+        ep.kin[rows] = kin
         if batch.haps_directive is not None:
             for j, d in enumerate(batch.haps_directive):
                 if d is not None:
@@ -348,6 +346,7 @@ class AgentHost:
             rpm_max=ep.drone.rpm_max,
             airspace_m=ep.sc.sim.airspace_m,
             quota_per_node=ep.sc.channel.quota_per_node,
+            kinematics=kin,
         )
         mask = action_mask(batch, offloaded, ep.n_bs)
         actions = ep.selector.select(batch.uav_ids, states, mask, batch, offloaded)

@@ -40,7 +40,8 @@ def n_tele_actions(n_bs: int) -> int:
 
 
 def _sinr_scale(x: np.ndarray) -> np.ndarray:
-    return np.clip((x + 10.0) / 40.0, 0.0, 1.0)
+    """clip((x + 10) / 40, 0, 1), with NaN (no link, no reading) → 0: fmax/fmin skip NaN, np.clip costs 3 µs."""
+    return np.fmin(np.fmax((x + 10.0) / 40.0, 0.0), 1.0)
 
 
 def _column(values: list, fill: float) -> np.ndarray:
@@ -54,6 +55,17 @@ def serving_nodes(batch: ObservationBatch) -> np.ndarray:
     return _column(batch.serving_node, -2.0).astype(np.int64)
 
 
+def _kinematic_scale(airspace_m: tuple[float, float, float]) -> np.ndarray:
+    """Row 0..11 divisors: position / airspace extent, velocity / 20 m/s, attitude / (π/4), rates / 5 rad/s."""
+    return np.concatenate([np.asarray(airspace_m, dtype=np.float64), [20.0] * 3, [math.pi / 4] * 3, [5.0] * 3])
+
+
+def kinematics_array(batch: ObservationBatch) -> np.ndarray:
+    """(n, 12) float64: position, velocity, attitude, body rates per row (one conversion of four columns)."""
+    kin = np.array([batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps])
+    return kin.transpose(1, 0, 2).reshape(batch.n, 12)
+
+
 def tele_states(
     batch: ObservationBatch,
     rpm: np.ndarray,
@@ -63,21 +75,23 @@ def tele_states(
     rpm_max: float,
     airspace_m: tuple[float, float, float],
     quota_per_node: int,
+    kinematics: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(n, tele_state_dim(n_bs)) float32 for the n UAVs of the batch; rpm (n, 4); offloaded (n,) bool."""
+    """(n, tele_state_dim(n_bs)) float32 for the n UAVs of the batch; rpm (n, 4); offloaded (n,) bool.
+
+    ``kinematics``: the batch's position, velocity, attitude and body rates as (n, 12) float64, when the
+    caller has converted them already (the host has); None converts them from the batch."""
     n = batch.n
     out = np.zeros((n, tele_state_dim(n_bs)), dtype=np.float32)
     if n == 0:
         return out
-    out[:, 0:3] = np.asarray(batch.position_m, dtype=np.float64) / np.asarray(airspace_m)
-    out[:, 3:6] = np.asarray(batch.velocity_mps, dtype=np.float64) / 20.0
-    out[:, 6:9] = np.asarray(batch.euler_rad, dtype=np.float64) / (math.pi / 4)
-    out[:, 9:12] = np.asarray(batch.angular_velocity_radps, dtype=np.float64) / 5.0
+    if kinematics is None:
+        kinematics = kinematics_array(batch)
+    out[:, 0:12] = kinematics / _kinematic_scale(airspace_m)
     out[:, 12:16] = np.asarray(rpm, dtype=np.float64) / rpm_max
-    sinr = np.array(batch.sinr_db, dtype=np.float64)
-    out[:, 16] = np.where(np.isnan(sinr), 0.0, _sinr_scale(np.nan_to_num(sinr)))
-    out[:, 17] = _column(batch.rate_bps, 0.0) / RATE_SCALE_BPS
-    out[:, 18] = _column(batch.weighted_rate_bps, 0.0) / RATE_SCALE_BPS
+    out[:, 16] = _sinr_scale(np.array(batch.sinr_db, dtype=np.float64))
+    rates = np.array([batch.rate_bps, batch.weighted_rate_bps], dtype=np.float64).T
+    out[:, 17:19] = np.nan_to_num(rates) / RATE_SCALE_BPS
     node = serving_nodes(batch)
     # one-hot column: BS b → b, HAPS → B, outage → B+1
     col = np.where(node == HAPS_NODE_ID, n_bs, np.where(node < 0, n_bs + 1, np.minimum(node, n_bs + 1)))
@@ -85,11 +99,11 @@ def tele_states(
     base = 19 + n_bs + 2
     if batch.has_hints:
         out[:, base : base + n_bs] = _sinr_scale(hint_sinr(batch, n_bs))
-        out[:, base + n_bs] = _sinr_scale(_column(batch.haps_sinr_db, -40.0))
+        out[:, base + n_bs] = _sinr_scale(np.array(batch.haps_sinr_db, dtype=np.float64))  # None → 0 as −40 dB
         loads = np.asarray(_fit(batch.node_loads or [], n_bs + 1, 0.0), dtype=np.float64)
         out[:, base + n_bs + 1 : base + 2 * n_bs + 2] = loads / quota_per_node
         out[:, -1] = 1.0
-    out[:, -2] = np.asarray(offloaded, dtype=np.float32)
+    out[:, -2] = offloaded
     return out
 
 
