@@ -122,3 +122,26 @@ def test_text_helpers():
         HapsDirective(episode_id="e", tick=0, action=HapsActionKind.offload, uav_ids=[7, 3])
     ) == ("offload [3, 7]")
     assert features_text({"a": "x", "b": "y"}) == "a=x; b=y"
+
+
+def test_a_batch_of_uavs_discretizes_as_each_uav_alone():
+    """T(·) and φ(·) of several UAVs at once (rows of an ObservationBatch, any order) equal each UAV's own."""
+    from skylane.cognition.discretize import UavArrays, closest_neighbour, uav_embeddings, uav_features_many
+    from skylane.schemas import ObservationBatch
+
+    os_ = [
+        obs(uav_id=0),
+        obs(uav_id=1, neighbours=[nb((30.0, 5.0, 0.0), (-3.0, 0, 0), 2), nb((8.0, 0, 1.0), (0, 0, 0), 3)]),
+        obs(uav_id=2, serving_node=None, sinr_db=None, haps_directive="offload", position_m=(50.0, 60.0, 90.0)),
+        obs(uav_id=3, serving_node=-1, velocity_mps=(0.2, 0, 0), neighbours=[nb((0, 0, -12.0), uid=4)] * 2),
+        obs(uav_id=4, target_m=(100.0, 100.0, 150.0), haps_directive="recall", euler_rad=(0.1, -0.2, 3.0)),
+    ]
+    batch = ObservationBatch.of(os_, None)
+    for rows in ([0, 1, 2, 3, 4], [3, 1], [4]):
+        a = UavArrays.of_batch(batch, rows)
+        assert uav_features_many(a) == [uav_features(os_[j]) for j in rows]
+        np.testing.assert_array_equal(uav_embeddings(a), np.stack([uav_embedding(os_[j]) for j in rows]))
+    # the closest of two neighbours, and the first of two at the same distance
+    rel, d, _ = closest_neighbour(os_[1])
+    assert tuple(rel) == (8.0, 0.0, 1.0) and abs(d - np.hypot(8.0, 1.0)) < 1e-12
+    assert closest_neighbour(os_[0]) is None

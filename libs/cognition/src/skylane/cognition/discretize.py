@@ -27,6 +27,7 @@ perception radius); none without neighbours.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -35,6 +36,7 @@ from skylane.schemas import (
     HapsDecision,
     HapsDirective,
     HapsMetaObservation,
+    ObservationBatch,
     SemanticDirective,
     SimConfig,
     TeleAction,
@@ -99,17 +101,118 @@ def signal_band(sinr_db: float | None) -> str:
     return _band(sinr_db, (0.0, 5.0, 15.0), ("weak", "fair", "good", "strong"))
 
 
+@dataclass(frozen=True)
+class UavArrays:
+    """The numbers T(·) and φ(·) read, for n UAVs at once: (n, 3) position, velocity, attitude and target;
+    sinr_db (n,) with NaN for none; serving (n,) int (HAPS_NODE_ID for the HAPS, NO_NODE for none);
+    haps_directive per UAV; neighbours flat as in ObservationBatch (UAV j's rows ``offsets[j]:offsets[j+1]``)."""
+
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    euler_rad: np.ndarray
+    target_m: np.ndarray
+    sinr_db: np.ndarray
+    serving: np.ndarray
+    haps_directive: list[str | None]
+    nb_offsets: np.ndarray
+    nb_rel_position_m: np.ndarray
+    nb_rel_velocity_mps: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.serving)
+
+    @classmethod
+    def of_batch(cls, batch: ObservationBatch, rows: list[int], kinematics: np.ndarray | None = None) -> UavArrays:
+        """Rows ``rows`` of a batch. ``kinematics``: its (n_batch, 12) position|velocity|attitude|rates, if
+        the caller has converted them already."""
+        if kinematics is None:
+            kinematics = np.array([batch.position_m, batch.velocity_mps, batch.euler_rad]).transpose(1, 0, 2)
+            kinematics = kinematics.reshape(batch.n, 9)
+        kin = kinematics[rows]
+        off = batch.neighbour_offsets
+        sel = [i for j in rows for i in range(off[j], off[j + 1])]
+        counts = [off[j + 1] - off[j] for j in rows]
+        return cls(
+            position_m=kin[:, 0:3],
+            velocity_mps=kin[:, 3:6],
+            euler_rad=kin[:, 6:9],
+            target_m=np.array([batch.target_m[j] for j in rows], dtype=np.float64).reshape(len(rows), 3),
+            sinr_db=np.array([batch.sinr_db[j] for j in rows], dtype=np.float64),
+            serving=np.array([_node(batch.serving_node[j]) for j in rows], dtype=np.int64),
+            haps_directive=[batch.haps_directive[j] for j in rows]
+            if batch.haps_directive is not None
+            else [None] * len(rows),
+            nb_offsets=np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64),
+            nb_rel_position_m=np.array([batch.neighbour_rel_position_m[i] for i in sel], dtype=np.float64).reshape(
+                -1, 3
+            ),
+            nb_rel_velocity_mps=np.array([batch.neighbour_rel_velocity_mps[i] for i in sel], dtype=np.float64).reshape(
+                -1, 3
+            ),
+        )
+
+    @classmethod
+    def of_observations(cls, observations: list[UavObservation]) -> UavArrays:
+        nbs = [nb for o in observations for nb in o.neighbours]
+        return cls(
+            position_m=np.array([o.position_m for o in observations], dtype=np.float64).reshape(-1, 3),
+            velocity_mps=np.array([o.velocity_mps for o in observations], dtype=np.float64).reshape(-1, 3),
+            euler_rad=np.array([o.euler_rad for o in observations], dtype=np.float64).reshape(-1, 3),
+            target_m=np.array([o.target_m for o in observations], dtype=np.float64).reshape(-1, 3),
+            sinr_db=np.array([o.sinr_db for o in observations], dtype=np.float64),
+            serving=np.array([_node(o.serving_node) for o in observations], dtype=np.int64),
+            haps_directive=[o.haps_directive for o in observations],
+            nb_offsets=np.concatenate([[0], np.cumsum([len(o.neighbours) for o in observations])]).astype(np.int64),
+            nb_rel_position_m=np.array([nb.rel_position_m for nb in nbs], dtype=np.float64).reshape(-1, 3),
+            nb_rel_velocity_mps=np.array([nb.rel_velocity_mps for nb in nbs], dtype=np.float64).reshape(-1, 3),
+        )
+
+
+#: ``UavArrays.serving`` of a UAV in outage (no serving node).
+NO_NODE = -2
+
+
+def _node(node: int | None) -> int:
+    return NO_NODE if node is None else node
+
+
+@dataclass(frozen=True)
+class ClosestNeighbours:
+    """Per UAV: has (n,) bool, rel_position_m (n, 3) (0 without one), distance_m (n,), closing_mps (n,)."""
+
+    has: np.ndarray
+    rel_position_m: np.ndarray
+    distance_m: np.ndarray
+    closing_mps: np.ndarray
+
+
+def closest_neighbours(a: UavArrays) -> ClosestNeighbours:
+    """The nearest neighbour of every UAV (the first on ties), its distance and closing speed −(r·v)/|r|."""
+    n, off = a.n, a.nb_offsets
+    counts = np.diff(off)
+    has = counts > 0
+    rel = np.zeros((n, 3))
+    dist = np.full(n, np.inf)
+    closing = np.zeros(n)
+    if has.any():
+        d_all = np.linalg.norm(a.nb_rel_position_m, axis=1)
+        seg = np.repeat(np.arange(n), counts)
+        first = np.lexsort((d_all, seg))[off[:-1][has]]  # stable: the lowest index among equal distances
+        rel[has] = a.nb_rel_position_m[first]
+        dist[has] = d_all[first]
+        dot = np.einsum("ij,ij->i", a.nb_rel_position_m[first], a.nb_rel_velocity_mps[first])
+        d = dist[has]
+        closing[has] = np.where(d > 1e-9, -dot / np.where(d > 1e-9, d, 1.0), 0.0)
+    return ClosestNeighbours(has, rel, dist, closing)
+
+
 def closest_neighbour(obs: UavObservation) -> tuple[np.ndarray, float, float] | None:
     """(rel_position_m (3,), distance_m, closing_speed_mps) of the nearest neighbour, or None."""
-    if not obs.neighbours:
+    c = closest_neighbours(UavArrays.of_observations([obs]))
+    if not c.has[0]:
         return None
-    rel = np.asarray([n.rel_position_m for n in obs.neighbours], dtype=np.float64)
-    vel = np.asarray([n.rel_velocity_mps for n in obs.neighbours], dtype=np.float64)
-    dist = np.linalg.norm(rel, axis=1)
-    i = int(np.argmin(dist))
-    d = float(dist[i])
-    closing = float(-(rel[i] @ vel[i]) / d) if d > 1e-9 else 0.0
-    return rel[i], d, closing
+    return c.rel_position_m[0], float(c.distance_m[0]), float(c.closing_mps[0])
 
 
 def risk_level(distance_m: float | None, closing_mps: float, d_safe_m: float) -> str:
@@ -127,99 +230,131 @@ def risk_level(distance_m: float | None, closing_mps: float, d_safe_m: float) ->
     return "low"
 
 
-def _track_dir(obs: UavObservation) -> np.ndarray:
-    """Unit horizontal direction toward the target (x axis when on top of it)."""
-    d = np.asarray(obs.target_m, dtype=np.float64)[:2] - np.asarray(obs.position_m, dtype=np.float64)[:2]
-    n = np.linalg.norm(d)
-    return d / n if n > 1e-6 else np.array([1.0, 0.0])
+def _track_dirs(a: UavArrays) -> np.ndarray:
+    """(n, 2) unit horizontal directions toward the targets (the x axis when on top of one)."""
+    d = a.target_m[:, :2] - a.position_m[:, :2]
+    norm = np.linalg.norm(d, axis=1)
+    ok = norm > 1e-6
+    out = np.tile([1.0, 0.0], (a.n, 1))
+    out[ok] = d[ok] / norm[ok, None]
+    return out
 
 
-def threat_bearing(rel_m: np.ndarray, track_xy: np.ndarray) -> str:
-    """Where a neighbour at rel_m (3,) sits relative to the track: the dominant of six directions."""
-    fwd = float(rel_m[:2] @ track_xy)
-    left = float(rel_m[0] * -track_xy[1] + rel_m[1] * track_xy[0])
-    up = float(rel_m[2])
-    axis = int(np.argmax(np.abs([fwd, left, up])))
-    if axis == 0:
+def _bearing(fwd: float, left: float, up: float) -> str:
+    """The dominant of six directions (the first of equal magnitudes, as argmax)."""
+    af, al, au = abs(fwd), abs(left), abs(up)
+    if af >= al and af >= au:
         return "ahead" if fwd >= 0 else "behind"
-    if axis == 1:
+    if al >= au:
         return "left" if left >= 0 else "right"
     return "above" if up >= 0 else "below"
 
 
+def threat_bearing(rel_m: np.ndarray, track_xy: np.ndarray) -> str:
+    """Where a neighbour at rel_m (3,) sits relative to the track: the dominant of six directions."""
+    return _bearing(
+        float(rel_m[:2] @ track_xy), float(rel_m[0] * -track_xy[1] + rel_m[1] * track_xy[0]), float(rel_m[2])
+    )
+
+
 def serving_label(node: int | None) -> str:
-    if node is None:
+    if node is None or node == NO_NODE:
         return "none"
     return "haps" if node == HAPS_NODE_ID else f"bs{node}"
 
 
-def uav_features(obs: UavObservation, sim: SimConfig | None = None) -> dict[str, str]:
-    """T(o^m): the categorical features of one UAV observation (see the module docstring)."""
+def uav_features_many(a: UavArrays, sim: SimConfig | None = None) -> list[dict[str, str]]:
+    """T(o^m) of n UAVs (see the module docstring): the numbers for all at once, then one dict per UAV."""
     sim = sim or _SIM
-    pos = np.asarray(obs.position_m, dtype=np.float64)
-    to_target = np.asarray(obs.target_m, dtype=np.float64) - pos
-    dist = float(np.linalg.norm(to_target))
-    vel = np.asarray(obs.velocity_mps, dtype=np.float64)
-    speed = float(np.linalg.norm(vel))
-    if speed < 1.0:
-        heading = "stationary"
-    else:
-        heading = "on_track" if dist > 1e-6 and float(vel @ to_target) / (speed * dist) > 0.8 else "off_track"
-    nb = closest_neighbour(obs)
+    to_target = a.target_m - a.position_m
+    dist = np.linalg.norm(to_target, axis=1)
+    speed = np.linalg.norm(a.velocity_mps, axis=1)
+    along = np.einsum("ij,ij->i", a.velocity_mps, to_target) / np.maximum(speed * dist, 1e-300)
+    on_track = (dist > 1e-6) & (along > 0.8)
+    nb = closest_neighbours(a)
+    track = _track_dirs(a)
+    rel = nb.rel_position_m
+    fwd = np.einsum("ij,ij->i", rel[:, :2], track)
+    left = rel[:, 0] * -track[:, 1] + rel[:, 1] * track[:, 0]
     lo, hi = sim.altitude_band_m
-    z = pos[2]
-    if z < lo:
-        altitude = "below_band"
-    elif z > hi:
-        altitude = "above_band"
-    else:
-        altitude = _band((z - lo) / (hi - lo), (1 / 3, 2 / 3), ("low", "mid", "high"))
-    n_nb = len(obs.neighbours)
-    return {
-        "signal": signal_band(obs.sinr_db),
-        "risk": risk_level(nb[1] if nb else None, nb[2] if nb else 0.0, sim.d_safe_m),
-        "threat": threat_bearing(nb[0], _track_dir(obs)) if nb else "none",
-        "traffic": "sparse" if n_nb <= 1 else ("moderate" if n_nb <= 3 else "dense"),
-        "progress": "arrived" if dist < sim.target_radius_m else _band(dist, (100.0, 400.0), ("near", "mid", "far")),
-        "heading": heading,
-        "altitude": altitude,
-        "serving": serving_label(obs.serving_node),
-        "haps_directive": obs.haps_directive or "none",
-    }
+    counts = np.diff(a.nb_offsets).tolist()
+    sinr = [None if math.isnan(x) else x for x in a.sinr_db.tolist()]
+    out = []
+    for d, v, ot, z, has, nd, nc, f, le, up, cnt, sv, node, hd in zip(
+        dist.tolist(),
+        speed.tolist(),
+        on_track.tolist(),
+        a.position_m[:, 2].tolist(),
+        nb.has.tolist(),
+        nb.distance_m.tolist(),
+        nb.closing_mps.tolist(),
+        fwd.tolist(),
+        left.tolist(),
+        rel[:, 2].tolist(),
+        counts,
+        sinr,
+        a.serving.tolist(),
+        a.haps_directive,
+        strict=True,
+    ):
+        if z < lo:
+            altitude = "below_band"
+        elif z > hi:
+            altitude = "above_band"
+        else:
+            altitude = _band((z - lo) / (hi - lo), (1 / 3, 2 / 3), ("low", "mid", "high"))
+        out.append(
+            {
+                "signal": signal_band(sv),
+                "risk": risk_level(nd if has else None, nc, sim.d_safe_m),
+                "threat": _bearing(f, le, up) if has else "none",
+                "traffic": "sparse" if cnt <= 1 else ("moderate" if cnt <= 3 else "dense"),
+                "progress": "arrived" if d < sim.target_radius_m else _band(d, (100.0, 400.0), ("near", "mid", "far")),
+                "heading": "stationary" if v < 1.0 else ("on_track" if ot else "off_track"),
+                "altitude": altitude,
+                "serving": serving_label(node),
+                "haps_directive": hd or "none",
+            }
+        )
+    return out
+
+
+def uav_features(obs: UavObservation, sim: SimConfig | None = None) -> dict[str, str]:
+    """T(o^m) of one UAV observation (see the module docstring)."""
+    return uav_features_many(UavArrays.of_observations([obs]), sim)[0]
+
+
+def uav_embeddings(a: UavArrays, sim: SimConfig | None = None) -> np.ndarray:
+    """φ(o^m) of n UAVs: (n, UAV_EMBED_DIM) float32, components named in UAV_EMBED_NAMES, each roughly in
+    [−1, 1]."""
+    sim = sim or _SIM
+    diag = float(np.linalg.norm(sim.airspace_m))
+    to_target = (a.target_m - a.position_m) / diag
+    lo, hi = sim.altitude_band_m
+    nb = closest_neighbours(a)
+    node = a.serving
+    out = np.empty((a.n, UAV_EMBED_DIM), dtype=np.float64)
+    out[:, 0:3] = to_target
+    out[:, 3] = np.linalg.norm(to_target, axis=1)
+    out[:, 4:7] = a.velocity_mps / 20.0
+    out[:, 7] = (a.position_m[:, 2] - lo) / (hi - lo)
+    out[:, 8:11] = nb.rel_position_m / sim.perception_radius_m  # zeros without a neighbour
+    out[:, 11] = nb.closing_mps / 20.0
+    out[:, 12] = np.diff(a.nb_offsets) / 10.0
+    out[:, 13] = np.fmin(np.fmax((a.sinr_db + 10.0) / 40.0, 0.0), 1.0)  # NaN (outage) → 0
+    out[:, 14] = node == NO_NODE
+    out[:, 15] = node == HAPS_NODE_ID
+    out[:, 16] = (node != NO_NODE) & (node != HAPS_NODE_ID)
+    out[:, 17] = [d == "offload" for d in a.haps_directive]
+    out[:, 18] = [d == "recall" for d in a.haps_directive]
+    out[:, 19:21] = a.euler_rad[:, 0:2] / (math.pi / 4)
+    out[:, 21] = a.euler_rad[:, 2] / math.pi
+    return out.astype(np.float32)
 
 
 def uav_embedding(obs: UavObservation, sim: SimConfig | None = None) -> np.ndarray:
-    """φ(o^m): (UAV_EMBED_DIM,) float32, components named in UAV_EMBED_NAMES, each roughly in [−1, 1]."""
-    sim = sim or _SIM
-    diag = float(np.linalg.norm(sim.airspace_m))
-    pos = np.asarray(obs.position_m, dtype=np.float64)
-    to_target = (np.asarray(obs.target_m, dtype=np.float64) - pos) / diag
-    lo, hi = sim.altitude_band_m
-    nb = closest_neighbour(obs)
-    nb_rel = nb[0] / sim.perception_radius_m if nb else np.zeros(3)
-    closing = nb[2] / 20.0 if nb else 0.0
-    sinr = 0.0 if obs.sinr_db is None else min(max((obs.sinr_db + 10.0) / 40.0, 0.0), 1.0)
-    node = obs.serving_node
-    roll, pitch, yaw = obs.euler_rad
-    vec = [
-        *to_target,
-        float(np.linalg.norm(to_target)),
-        *(np.asarray(obs.velocity_mps, dtype=np.float64) / 20.0),
-        (pos[2] - lo) / (hi - lo),
-        *nb_rel,
-        closing,
-        len(obs.neighbours) / 10.0,
-        sinr,
-        float(node is None),
-        float(node == HAPS_NODE_ID),
-        float(node is not None and node != HAPS_NODE_ID),
-        float(obs.haps_directive == "offload"),
-        float(obs.haps_directive == "recall"),
-        roll / (math.pi / 4),
-        pitch / (math.pi / 4),
-        yaw / math.pi,
-    ]
-    return np.asarray(vec, dtype=np.float32)
+    """φ(o^m) of one UAV observation: (UAV_EMBED_DIM,) float32."""
+    return uav_embeddings(UavArrays.of_observations([obs]), sim)[0]
 
 
 def haps_features(meta: HapsMetaObservation) -> dict[str, str]:

@@ -28,7 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from skylane.cognition.discretize import describe_uav_action, features_text, uav_embedding, uav_features
+from skylane.cognition.discretize import (
+    UavArrays,
+    describe_uav_action,
+    features_text,
+    uav_embeddings,
+    uav_features,
+    uav_features_many,
+)
 from skylane.cognition.memory import InProcessMemory, Memory
 from skylane.cognition.policy import Outcome, OutcomeKind, ReflectionContext, UavContext, UavPolicy
 from skylane.cognition.rule import RuleUavPolicy
@@ -322,14 +329,14 @@ class AgentHost:
             # Until the first model answer lands, a UAV flies the rule directive (never an empty one).
             first = [j for j in refresh if ep.directive[rows[j]] is None]
             if first:
-                ctx0 = self._contexts(ep, batch, rows, first, k)
+                ctx0 = self._contexts(ep, batch, rows, first, k, kin)
                 new_dir.update(self._apply(ep, ctx0, ep.rule.decide([x for _, x in ctx0]), exchanges, outcomes, k))
         if refresh:
             if self._is_async(ep) and ep.future is None:
-                ctx = self._contexts(ep, batch, rows, refresh, k)
+                ctx = self._contexts(ep, batch, rows, refresh, k, kin)
                 ep.future = self._pool.submit(lambda c=ctx: (c, ep.policy.decide([x for _, x in c])))
             elif not self._is_async(ep):
-                ctx = self._contexts(ep, batch, rows, refresh, k)
+                ctx = self._contexts(ep, batch, rows, refresh, k, kin)
                 results = ep.policy.decide([x for _, x in ctx])
                 new_dir.update(self._apply(ep, ctx, results, exchanges, outcomes, k))
         # every tick: G → RPMs, then the tele selector on (o, a_mot)
@@ -504,14 +511,16 @@ class AgentHost:
         return ep.sc.mode == EpisodeMode.realtime and ep.policy.label != "rule"
 
     def _contexts(
-        self, ep: _Episode, batch: ObservationBatch, rows, refresh: list[int], k: int
+        self, ep: _Episode, batch: ObservationBatch, rows, refresh: list[int], k: int, kin: np.ndarray
     ) -> list[tuple[int, UavContext]]:
-        """(batch index, UavContext) for the refreshing UAVs; closes their previous epoch first."""
+        """(batch index, UavContext) for the refreshing UAVs; closes their previous epoch first.
+        ``kin``: the batch's kinematics (n, 12), converted once per tick."""
         obs = {j: batch.observation(j) for j in refresh}
-        feats = [uav_features(obs[j], ep.sc.sim) for j in refresh]
+        arrays = UavArrays.of_batch(batch, refresh, kin)
+        feats = uav_features_many(arrays, ep.sc.sim)
         self._close_epochs(ep, [int(rows[j]) for j in refresh], [features_text(f) for f in feats], k)
         out = []
-        embs = [uav_embedding(obs[j], ep.sc.sim) for j in refresh]
+        embs = list(uav_embeddings(arrays, ep.sc.sim))
         all_hits: list[list] = [[] for _ in refresh]
         if ep.sc.agents.memory and refresh:
             try:  # one round trip for the whole tick, not one per UAV
