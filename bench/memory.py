@@ -176,7 +176,7 @@ def approximate(kind: IndexKind, n: int, db: Path, exact: MemoryStore, args, bus
     index_file.unlink(missing_ok=True)
     store, build_s = opened(db, params)  # no file: built from SQLite (and written)
     res: dict = {"index": store.index_kinds()[POOL], "build_at_open_s": build_s, "load_1min": load()}
-    if res["index"] == "IndexFlatL2":  # an IVF pool below its training threshold is exact
+    if res["index"] == "ExactIndex":  # an IVF pool below its training threshold is exact
         store.close()
         return res
     res["file_mb"] = round(index_file.stat().st_size / 1e6, 1)

@@ -109,7 +109,7 @@ def test_ivf_converts_at_the_threshold_and_recall_is_high(tmp_path):
     approx = MemoryStore(tmp_path / "ivf.db", IndexParams(**{**IVF.__dict__, "ivf_nprobe": 8}))
     exact = MemoryStore(":memory:")
     approx.insert("p", recs(data[:639]))
-    assert approx.index_kinds() == {"p": "IndexFlatL2"}  # below the threshold: exact
+    assert approx.index_kinds() == {"p": "ExactIndex"}  # below the threshold: exact
     assert not (tmp_path / "ivf.db.index" / "p.faiss").exists()
     approx.insert("p", recs(data[639:700], start=639))  # crosses it
     assert approx.index_kinds() == {"p": "IndexIVFFlat"}

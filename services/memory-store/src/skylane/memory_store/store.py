@@ -5,8 +5,9 @@ SQLite is the source of truth: a record exists once its insert transaction has c
 after every committed insert. Position ``i`` in a pool's index is the record with ``seq = i`` in that pool,
 so a hit maps back to its record by (pool, seq).
 
-Exact search (``IndexFlatL2``) is the default, and its index is rebuilt from SQLite at open (~1 s at 1M
-records). The approximate indexes are used only when asked for (``index="ivf"`` or ``"hnsw"``, recall
+Exact search (:class:`~skylane.memory_store.exact.ExactIndex`: a float16 scan for candidates, an
+exact re-rank of every candidate the scan's error bound cannot rule out) is the default, and its index is
+rebuilt from SQLite at open. The approximate indexes are used only when asked for (``index="ivf"`` or ``"hnsw"``, recall
 measured by ``bench/memory.py``); because they are slow to build (HNSW: minutes at 1M), they are persisted
 beside the SQLite file (``<db>.index/<pool>.faiss``) on close, on :meth:`MemoryStore.checkpoint`, and every
 ``checkpoint_records`` inserts. At open a persisted index is loaded and the records SQLite holds beyond it
@@ -36,6 +37,8 @@ import numpy as np
 
 from skylane.schemas import MemoryHit, MemoryRecord
 
+from .exact import ExactIndex, distances
+
 log = logging.getLogger("skylane.memory_store")
 
 _POOL = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -53,7 +56,7 @@ CREATE TABLE IF NOT EXISTS records (
 
 
 class IndexKind(str, Enum):
-    flat = "flat"  # exact Euclidean top-K (the default)
+    flat = "flat"  # exact Euclidean top-K (the default; ExactIndex)
     ivf = "ivf"  # IVF-Flat, approximate; only by explicit config; pools below ivf_train_records stay flat
     hnsw = "hnsw"  # HNSW, approximate; only by explicit config
 
@@ -97,7 +100,7 @@ class UnknownPool(ValueError):
 
 @dataclass
 class _Pool:
-    index: faiss.Index
+    index: ExactIndex | faiss.Index
     dim: int
     persisted: int = 0  # records the index file on disk covers (0: no file)
 
@@ -217,7 +220,7 @@ class MemoryStore:
         return out
 
     # --- indexes -----------------------------------------------------------------------------
-    def _build(self, dim: int, vecs: np.ndarray) -> faiss.Index:
+    def _build(self, dim: int, vecs: np.ndarray) -> ExactIndex | faiss.Index:
         """A fresh index of the configured kind holding ``vecs`` (an IVF pool below its threshold: flat)."""
         p = self.params
         faiss.omp_set_num_threads(p.search_threads)
@@ -230,35 +233,36 @@ class MemoryStore:
             idx = faiss.IndexIVFFlat(faiss.IndexFlatL2(dim), dim, p.ivf_nlist, faiss.METRIC_L2)
             idx.train(vecs[: p.ivf_train_records])
         else:
-            idx = faiss.IndexFlatL2(dim)
+            idx = ExactIndex(dim)
         self._configure(idx)
         if len(vecs):
             idx.add(vecs)
         return idx
 
-    def _configure(self, idx: faiss.Index) -> None:
+    def _configure(self, idx: ExactIndex | faiss.Index) -> None:
         """Search-time knobs (not part of a persisted file's identity: they may change between runs)."""
         if isinstance(idx, faiss.IndexHNSW):
             idx.hnsw.efSearch = self.params.hnsw_ef_search
         elif isinstance(idx, faiss.IndexIVF):
             idx.nprobe = self.params.ivf_nprobe
+            if idx.direct_map.no():  # hits' exact distances need the stored vectors back (reconstruct)
+                idx.make_direct_map()
 
     def _add(self, p: _Pool, vecs: np.ndarray) -> None:
         faiss.omp_set_num_threads(self.params.search_threads)
         if (
             self.params.kind is IndexKind.ivf
-            and isinstance(p.index, faiss.IndexFlat)
+            and isinstance(p.index, ExactIndex)
             and p.index.ntotal + len(vecs) >= self.params.ivf_train_records
         ):
-            # The pool crosses the IVF threshold: convert once, from the vectors the flat index holds.
-            held = p.index.reconstruct_n(0, p.index.ntotal) if p.index.ntotal else np.empty((0, p.dim), np.float32)
-            p.index = self._build(p.dim, np.concatenate([held, vecs]))
+            # The pool crosses the IVF threshold: convert once, from the vectors the exact index holds.
+            p.index = self._build(p.dim, np.concatenate([p.index.vectors, vecs]))
             log.info("pool converted to IVF", extra={"count": p.index.ntotal, "nlist": self.params.ivf_nlist})
         else:
             p.index.add(vecs)
 
-    def _approximate(self, idx: faiss.Index) -> bool:
-        return not isinstance(idx, faiss.IndexFlat)
+    def _approximate(self, idx: ExactIndex | faiss.Index) -> bool:
+        return not isinstance(idx, ExactIndex)
 
     def _identity(self, dim: int) -> dict:
         """What a persisted index must match to be reused (build-time parameters only)."""
@@ -328,7 +332,7 @@ class MemoryStore:
             return {name: p.index.ntotal for name, p in self._pools.items()}
 
     def index_kinds(self) -> dict[str, str]:
-        """Pool → the index it uses now (``IndexIVFFlat``, ``IndexFlatL2``, ...)."""
+        """Pool → the index it uses now (``ExactIndex``, ``IndexIVFFlat``, ``IndexHNSWFlat``)."""
         with self._lock:
             return {name: type(p.index).__name__ for name, p in self._pools.items()}
 
@@ -436,8 +440,18 @@ class MemoryStore:
             if p.index.ntotal == 0:
                 return []
             faiss.omp_set_num_threads(self.params.search_threads)
-            _, ids = p.index.search(q, min(k, p.index.ntotal))
-            return self._hits(pool, q[0], [int(i) for i in ids[0] if i >= 0])
+            idx = p.index
+            if isinstance(idx, ExactIndex):
+                seqs, dist = idx.search(q, k)
+            else:
+                _, ids = idx.search(q, min(k, idx.ntotal))
+                found = ids[0][ids[0] >= 0]
+                # Exact distances from the stored float32 vectors, ranked as the exact index ranks them
+                # (an approximate index gives its own approximation of the distances)
+                dist = distances(idx.reconstruct_batch(found), q)
+                order = np.lexsort((found, dist))
+                seqs, dist = found[order], dist[order]
+            return self._hits(pool, seqs.tolist(), dist.tolist())
 
     def query_many(
         self, requests: Iterable[tuple[str, list[float] | np.ndarray, int, bool]]
@@ -456,7 +470,8 @@ class MemoryStore:
                     out.append(exc.with_traceback(None))
         return out
 
-    def _hits(self, pool: str, q: np.ndarray, seqs: list[int]) -> list[MemoryHit]:
+    def _hits(self, pool: str, seqs: list[int], dist: list[float]) -> list[MemoryHit]:
+        """The hits of ``seqs`` (nearest first) at distances ``dist``, their records from the cache or SQLite."""
         if not seqs:
             return []
         recs = {seq: self._cache.get((pool, seq)) for seq in seqs}
@@ -469,12 +484,7 @@ class MemoryStore:
             for seq, emb, payload in rows:
                 recs[seq] = rec = _decode(emb, payload)
                 self._cache.put((pool, seq), rec)
-        # Exact distances from the stored float32 vectors (FAISS gives squared float32 distances, and an
-        # approximate index may give its own approximation): the same numbers for every index kind.
-        vecs = np.asarray([recs[s].embedding for s in seqs], dtype=np.float32)
-        dist = np.linalg.norm(vecs - q, axis=1)
-        order = sorted(range(len(seqs)), key=lambda j: (dist[j], seqs[j]))  # nearest first; ties by insertion
-        return [MemoryHit(distance=float(dist[j]), record=recs[seqs[j]]) for j in order]
+        return [MemoryHit(distance=d, record=recs[s]) for s, d in zip(seqs, dist, strict=True)]
 
     def export(self, pool: str, offset: int = 0, limit: int = 1000) -> tuple[int, list[MemoryRecord]]:
         """(pool size, records[offset : offset + limit]) in insertion order."""
