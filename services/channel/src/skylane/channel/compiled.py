@@ -1,0 +1,399 @@
+"""Everything of the channel that numba compiles: each formula once, as a scalar function, the ufuncs of the
+array API built from them, and the per-tick link kernel that composes them.
+
+One module on purpose: numba's on-disk cache (``cache=True``) is invalidated only by changes to the file
+that defines the cached function, not to the functions it calls from other files (a documented
+limitation), so a kernel here calling formulas elsewhere could keep running an edited formula's old code.
+
+- TR 36.777 Annex B / TR 38.901 large-scale loss: ``los_probability_scalar``, ``path_loss_los_scalar``,
+  ``path_loss_nlos_scalar``, ``shadow_sigma_*_scalar``, ``fspl_db_scalar`` (described in :mod:`.pathloss`).
+- TR 38.901 Table 7.3-1 element and the vertical ULA: ``*_attenuation_scalar``,
+  ``element_gain_from_attenuation``, ``array_gain_*`` (described in :mod:`.antenna`).
+- :func:`links_kernel`: every UAV × BS × sector link of one tick (called by :class:`.links.LinkCalculator`).
+
+``code`` arguments are the scenario's :data:`SCENARIO_CODE`. The ``_*_u`` ufuncs are what the array API of
+:mod:`.pathloss` and :mod:`.antenna` calls; they broadcast like any numpy ufunc.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numba import njit, vectorize
+
+from skylane.schemas.channel_config import AerialScenario
+
+C_MPS = 299_792_458.0
+
+UMA, UMI, RMA = 0, 1, 2
+#: The scenario as the integer the compiled functions take.
+SCENARIO_CODE = {AerialScenario.uma_av: UMA, AerialScenario.umi_av: UMI, AerialScenario.rma_av: RMA}
+
+_F8 = "float64(float64, float64)"
+_PL_SIG = "float64(float64, float64, float64, float64, float64, int64)"
+
+
+def lazy_ufunc(signature: str) -> Callable[[Callable], Callable]:
+    """Decorator: ``fn`` as a numba ufunc of ``signature``, compiled (or loaded from numba's cache) at first call.
+
+    Eager ``@vectorize`` loads every ufunc from the cache at import (~40 ms each, ~0.6 s for the channel's);
+    only tests, surveys and benches call the array API, the per-tick kernel calls the scalar functions.
+    """
+
+    def decorate(fn: Callable) -> Callable:
+        build = functools.cache(lambda: vectorize([signature], cache=True)(fn))
+
+        @functools.wraps(fn)
+        def call(*args):
+            return build()(*args)
+
+        return call
+
+    return decorate
+
+
+# --- large-scale loss (TR 36.777 Annex B; TR 38.901 below the aerial band) ---
+
+
+@njit(cache=True)
+def _los_prob_formula(d2d: float, d1: float, p1: float) -> float:
+    """1 if d2D ≤ d1, else d1/d2D + exp(−d2D/p1)·(1 − d1/d2D)."""
+    if d2d <= d1:
+        return 1.0
+    ratio = d1 / d2d
+    return ratio + math.exp(-d2d / p1) * (1.0 - ratio)
+
+
+@njit(cache=True)
+def los_probability_scalar(d2d_m: float, h_m: float, code: int) -> float:
+    """P_LoS(d2D, h) in [0, 1] (TR 36.777 Table B-1; TR 38.901 Table 7.4.2-1 below the aerial band)."""
+    h = max(h_m, 1.5)
+    d2d = max(d2d_m, 1e-3)
+    if code == UMA:
+        if h <= 22.5:  # TR 38.901 UMa, 1.5 m ≤ h ≤ 22.5 m
+            if d2d <= 18.0:
+                return 1.0
+            c_h = 0.0 if h <= 13.0 else ((h - 13.0) / 10.0) ** 1.5
+            base = _los_prob_formula(d2d, 18.0, 63.0)
+            return min(base * (1.0 + c_h * 1.25 * (d2d / 100.0) ** 3 * math.exp(-d2d / 150.0)), 1.0)
+        if h > 100.0:
+            return 1.0
+        logh = math.log10(h)
+        return _los_prob_formula(d2d, max(460.0 * logh - 700.0, 18.0), max(4300.0 * logh - 3800.0, 1e-3))
+    if code == UMI:
+        if h <= 22.5:
+            return _los_prob_formula(d2d, 18.0, 36.0)  # TR 38.901 UMi street canyon
+        lh = math.log10(min(h, 300.0))
+        return _los_prob_formula(d2d, max(294.05 * lh - 432.94, 18.0), 233.98 * lh - 0.95)
+    # RMa-AV
+    if h <= 10.0:
+        return 1.0 if d2d <= 10.0 else math.exp(-(d2d - 10.0) / 1000.0)  # TR 38.901 RMa
+    if h > 40.0:
+        return 1.0
+    logh = math.log10(h)
+    return _los_prob_formula(d2d, max(1350.8 * logh - 1602.0, 18.0), max(15021.0 * logh - 16053.0, 1000.0))
+
+
+@njit(cache=True)
+def fspl_db_scalar(d3d_m: float, fc_ghz: float) -> float:
+    """Free-space path loss 20·log10(4π·d·f/c) in dB (= 32.45 + 20 log fc[GHz] + 20 log d[m])."""
+    return 20.0 * math.log10(4.0 * math.pi * d3d_m * fc_ghz * 1e9 / C_MPS)
+
+
+@njit(cache=True)
+def _breakpoint_los(d2d, logd, h, fc_ghz, h_bs, a, slope1, slope2, bp_coeff):
+    """TR 38.901 UMa/UMi LoS with the breakpoint d'BP = 4·h'BS·h'UT·fc/c (h_E = 1 m)."""
+    d_bp = 4.0 * (h_bs - 1.0) * max(h - 1.0, 0.1) * fc_ghz * 1e9 / C_MPS
+    if d2d <= d_bp:
+        return a + slope1 * logd + 20.0 * math.log10(fc_ghz)
+    return a + slope2 * logd + 20.0 * math.log10(fc_ghz) - bp_coeff * math.log10(d_bp**2 + (h_bs - h) ** 2)
+
+
+@njit(cache=True)
+def path_loss_los_scalar(d2d_m: float, d3d_m: float, h_m: float, fc_ghz: float, h_bs_m: float, code: int) -> float:
+    """PL_LoS in dB (TR 36.777 Table B-2; TR 38.901 Table 7.4.1-1 below the aerial band)."""
+    h = max(h_m, 1.5)
+    logd = math.log10(max(d3d_m, 1.0))
+    logf = math.log10(fc_ghz)
+    if code == UMA:
+        if h <= 22.5:
+            return _breakpoint_los(d2d_m, logd, h, fc_ghz, h_bs_m, 28.0, 22.0, 40.0, 9.0)
+        return 28.0 + 22.0 * logd + 20.0 * logf
+    if code == UMI:
+        if h <= 22.5:
+            return _breakpoint_los(d2d_m, logd, h, fc_ghz, h_bs_m, 32.4, 21.0, 40.0, 9.5)
+        fs = fspl_db_scalar(max(d3d_m, 1.0), fc_ghz)
+        return max(fs, 30.9 + (22.25 - 0.5 * math.log10(h)) * logd + 20.0 * logf)
+    # RMa-AV; below 10 m the formulas are evaluated at 10 m.
+    lh = math.log10(max(h, 10.0))
+    return max(23.9 - 1.8 * lh, 20.0) * logd + 20.0 * math.log10(40.0 * math.pi * fc_ghz / 3.0)
+
+
+@njit(cache=True)
+def path_loss_nlos_scalar(pl_los_db: float, d3d_m: float, h_m: float, fc_ghz: float, code: int) -> float:
+    """PL_NLoS in dB, given this link's PL_LoS (the UMi, RMa and terrestrial forms are max(LoS, ·))."""
+    h = max(h_m, 1.5)
+    logd = math.log10(max(d3d_m, 1.0))
+    logf = math.log10(fc_ghz)
+    if code == UMA:
+        if h <= 22.5:
+            return max(pl_los_db, 13.54 + 39.08 * logd + 20.0 * logf - 0.6 * (h - 1.5))
+        # No max() with LoS here: the TR's UMa-AV NLoS has none.
+        return -17.5 + (46.0 - 7.0 * math.log10(h)) * logd + 20.0 * math.log10(40.0 * math.pi * fc_ghz / 3.0)
+    if code == UMI:
+        if h <= 22.5:
+            return max(pl_los_db, 22.4 + 35.3 * logd + 21.3 * logf - 0.3 * (h - 1.5))
+        return max(pl_los_db, 32.4 + (43.2 - 7.6 * math.log10(h)) * logd + 20.0 * logf)
+    lh = math.log10(max(h, 10.0))
+    return max(pl_los_db, -12.0 + (35.0 - 5.3 * lh) * logd + 20.0 * math.log10(40.0 * math.pi * fc_ghz / 3.0))
+
+
+@njit(cache=True)
+def shadow_sigma_los_scalar(h_m: float, code: int) -> float:
+    """σ_LoS of log-normal shadow fading in dB (TR 36.777 Table B-2; TR 38.901 below the band)."""
+    h = max(h_m, 1.5)
+    if code == UMA:
+        return 4.0 if h <= 22.5 else 4.64 * math.exp(-0.0066 * h)
+    if code == UMI:
+        return 4.0 if h <= 22.5 else max(5.0 * math.exp(-0.01 * h), 2.0)
+    return 4.0 if h <= 10.0 else 4.2 * math.exp(-0.0046 * h)
+
+
+@njit(cache=True)
+def shadow_sigma_nlos_scalar(h_m: float, code: int) -> float:
+    """σ_NLoS of log-normal shadow fading in dB."""
+    h = max(h_m, 1.5)
+    if code == UMA:
+        return 6.0
+    if code == UMI:
+        return 7.82 if h <= 22.5 else 8.0
+    return 8.0 if h <= 10.0 else 6.0
+
+
+# --- BS antenna (TR 38.901 Table 7.3-1) and the vertical ULA ---
+
+
+@njit(cache=True)
+def wrap_deg_scalar(angle_deg: float) -> float:
+    """Angle wrapped to [−180°, 180°) (floored modulo, as Python and numpy define %)."""
+    return (angle_deg + 180.0) % 360.0 - 180.0
+
+
+@njit(cache=True)
+def horizontal_attenuation_scalar(azimuth_off_deg: float, beamwidth_deg: float, cap_db: float) -> float:
+    """min{12·(φ''/φ_3dB)², A_m} ≥ 0 (the negated A_H of TR 38.901); φ'' relative to the sector boresight."""
+    return min(12.0 * (azimuth_off_deg / beamwidth_deg) ** 2, cap_db)
+
+
+@njit(cache=True)
+def vertical_attenuation_scalar(elevation_deg: float, beamwidth_deg: float, sla_db: float) -> float:
+    """min{12·((θ'' − 90°)/θ_3dB)², SLA_V} ≥ 0 (the negated A_V), element boresight at the horizon."""
+    return min(12.0 * (elevation_deg / beamwidth_deg) ** 2, sla_db)
+
+
+@njit(cache=True)
+def element_gain_from_attenuation(v_att_db: float, h_att_db: float, peak_dbi: float, cap_db: float) -> float:
+    """G_E,max − min{−(A_V + A_H), A_m} in dBi: the standard form (the paper's eq. 3 has the sign wrong)."""
+    return peak_dbi - min(v_att_db + h_att_db, cap_db)
+
+
+@njit(cache=True)
+def array_gain_scalar(sin_elevation: float, n_elements: int, spacing_wavelengths: float, sin_tilt: float) -> float:
+    """sin²(Nψ/2) / (N·sin²(ψ/2)), ψ = 2π(d_V/λ)(sin ζ + sin β): the ULA's linear power gain, N at ζ = −β."""
+    half_psi = math.pi * spacing_wavelengths * (sin_elevation + sin_tilt)
+    s = math.sin(half_psi)
+    den = n_elements * (s * s)
+    if den <= 1e-12:  # at ψ → 0 (and the grating lobes) the ratio tends to N; the guard avoids 0/0 there
+        return float(n_elements)
+    num = math.sin(n_elements * half_psi)
+    return (num * num) / den
+
+
+@njit(cache=True)
+def array_gain_db_scalar(
+    sin_elevation: float, n_elements: int, spacing_wavelengths: float, sin_tilt: float, floor: float
+) -> float:
+    """:func:`array_gain_scalar` in dB, floored at ``floor`` (linear) so that exact nulls stay finite."""
+    return 10.0 * math.log10(max(array_gain_scalar(sin_elevation, n_elements, spacing_wavelengths, sin_tilt), floor))
+
+
+# --- the array API's ufuncs ---
+
+
+@lazy_ufunc("float64(float64, float64, int64)")
+def _los_probability_u(d2d, h, code):
+    return los_probability_scalar(d2d, h, code)
+
+
+@lazy_ufunc(_F8)
+def _fspl_u(d, fc):
+    return fspl_db_scalar(d, fc)
+
+
+@lazy_ufunc(_PL_SIG)
+def _pl_los_u(d2d, d3d, h, fc, h_bs, code):
+    return path_loss_los_scalar(d2d, d3d, h, fc, h_bs, code)
+
+
+@lazy_ufunc(_PL_SIG)
+def _pl_nlos_u(d2d, d3d, h, fc, h_bs, code):
+    return path_loss_nlos_scalar(path_loss_los_scalar(d2d, d3d, h, fc, h_bs, code), d3d, h, fc, code)
+
+
+@lazy_ufunc("float64(float64, int64)")
+def _sigma_los_u(h, code):
+    return shadow_sigma_los_scalar(h, code)
+
+
+@lazy_ufunc("float64(float64, int64)")
+def _sigma_nlos_u(h, code):
+    return shadow_sigma_nlos_scalar(h, code)
+
+
+@lazy_ufunc("float64(float64)")
+def _wrap_u(angle_deg):
+    return wrap_deg_scalar(angle_deg)
+
+
+@lazy_ufunc("float64(float64, float64, float64)")
+def _h_att_u(azimuth_off_deg, beamwidth_deg, cap_db):
+    return horizontal_attenuation_scalar(azimuth_off_deg, beamwidth_deg, cap_db)
+
+
+@lazy_ufunc("float64(float64, float64, float64)")
+def _v_att_u(elevation_deg, beamwidth_deg, sla_db):
+    return vertical_attenuation_scalar(elevation_deg, beamwidth_deg, sla_db)
+
+
+@lazy_ufunc("float64(float64, float64, float64, float64, float64, float64)")
+def _element_gain_u(elevation_deg, azimuth_off_deg, peak_dbi, beamwidth_deg, cap_db, sla_db):
+    return element_gain_from_attenuation(
+        vertical_attenuation_scalar(elevation_deg, beamwidth_deg, sla_db),
+        horizontal_attenuation_scalar(azimuth_off_deg, beamwidth_deg, cap_db),
+        peak_dbi,
+        cap_db,
+    )
+
+
+@lazy_ufunc("float64(float64, int64, float64, float64, float64)")
+def _array_gain_u(sin_elevation, n_elements, spacing_wavelengths, sin_tilt, floor):
+    return array_gain_db_scalar(sin_elevation, n_elements, spacing_wavelengths, sin_tilt, floor)
+
+
+# --- the per-tick kernel ---
+
+
+@njit(cache=True)
+def link_geometry_scalar(ux: float, uy: float, uz: float, bx: float, by: float, bz: float):
+    """(d2D, d3D, Δz, elevation°, azimuth°) of one UAV↔BS link: Δz is the UAV's height above the BS antenna,
+    the elevation that of the UAV seen from the BS (positive upward), the azimuth from +x in (−180°, 180°]."""
+    dx = ux - bx
+    dy = uy - by
+    dz = uz - bz
+    d2d = math.hypot(dx, dy)
+    return d2d, math.hypot(d2d, dz), dz, math.degrees(math.atan2(dz, d2d)), math.degrees(math.atan2(dy, dx))
+
+
+#: Indices into :func:`links_kernel`'s packed float parameters (one array: each argument costs dispatch time).
+(
+    P_TX,
+    P_PEAK,
+    P_BW,
+    P_CAP,
+    P_SLA,
+    P_FC,
+    P_HBS,
+    P_SPACING,
+    P_SIN_TILT,
+    P_FLOOR,
+    P_NOISE,
+    P_BS_BW,
+    P_HAPS_CONST,
+    P_HAPS_FC,
+) = range(14)
+N_LINK_PARAMS = 14
+
+
+@njit(cache=True)
+def links_kernel(pos, bs, sector_az, color, haps, fading, los_u, shadow_z, par, flags):
+    """pos (M, 3), bs (B, 3), sector_az (S,), color (B,) carrier of each BS, haps (3,), fading (M,),
+    los_u (M, B), shadow_z (M, B) (read only when shadowing is on), par: packed floats (see the P_TX… indices),
+    flags: scenario code, N elements, LoS drawn (1) or averaged (0), per-BS (1) or all-sector (0)
+    interference, shadowing on (1)."""
+    m_n, b_n, s_n = pos.shape[0], bs.shape[0], sector_az.shape[0]
+    code, n_el, draw, per_bs, shadow = flags[0], flags[1], flags[2] == 1, flags[3] == 1, flags[4] == 1
+    tx, peak, bw, cap, sla = par[P_TX], par[P_PEAK], par[P_BW], par[P_CAP], par[P_SLA]
+    d3d_out = np.empty((m_n, b_n))
+    sinr = np.empty((m_n, b_n))
+    sinr_db = np.empty((m_n, b_n))
+    rate = np.empty((m_n, b_n))
+    best = np.empty((m_n, b_n), dtype=np.int64)
+    los_out = np.empty((m_n, b_n), dtype=np.bool_)
+    d_h = np.empty(m_n)
+    snr_hz = np.empty(m_n)
+    p_mw = np.empty(b_n)  # serving-sector power of each BS at this UAV
+    p_tot = np.empty(b_n)  # all sectors of each BS together (all-sector interference)
+    for m in range(m_n):
+        ux, uy, h = pos[m, 0], pos[m, 1], pos[m, 2]
+        for b in range(b_n):
+            d2d, d3d, dz, elev, az = link_geometry_scalar(ux, uy, h, bs[b, 0], bs[b, 1], bs[b, 2])
+            d3d_out[m, b] = d3d
+            v_att = vertical_attenuation_scalar(elev, bw, sla)
+            arr_db = array_gain_db_scalar(dz / d3d, n_el, par[P_SPACING], par[P_SIN_TILT], par[P_FLOOR])
+            p = los_probability_scalar(d2d, h, code)
+            pl_los = path_loss_los_scalar(d2d, d3d, h, par[P_FC], par[P_HBS], code)
+            if p >= 1.0:  # certain LoS (UMa-AV above 100 m: the whole corridor): no NLoS term needed
+                los = True
+                pl = pl_los
+                weight = 1.0
+            else:
+                pl_nlos = path_loss_nlos_scalar(pl_los, d3d, h, par[P_FC], code)
+                if draw:
+                    los = los_u[m, b] < p
+                    weight = 1.0 if los else 0.0
+                    pl = pl_los if los else pl_nlos
+                else:
+                    los = p >= 0.5
+                    weight = p
+                    pl = p * pl_los + (1.0 - p) * pl_nlos
+            if shadow:
+                s_los = shadow_sigma_los_scalar(h, code)
+                sigma = s_los if weight == 1.0 else weight * s_los + (1.0 - weight) * shadow_sigma_nlos_scalar(h, code)
+                pl = pl + sigma * shadow_z[m, b]
+            los_out[m, b] = los
+            common_db = tx + arr_db - pl  # the sector-independent part
+            # The best sector is the one closest in azimuth (the total attenuation is monotone in |φ|).
+            best_s = 0
+            best_off = 1e300
+            tot = 0.0
+            for s in range(s_n):
+                off = abs(wrap_deg_scalar(az - sector_az[s]))
+                if off < best_off:
+                    best_off = off
+                    best_s = s
+                if not per_bs:
+                    gain = element_gain_from_attenuation(v_att, horizontal_attenuation_scalar(off, bw, cap), peak, cap)
+                    tot += 10.0 ** ((common_db + gain) / 10.0)
+            best[m, b] = best_s
+            gain = element_gain_from_attenuation(v_att, horizontal_attenuation_scalar(best_off, bw, cap), peak, cap)
+            p_mw[b] = 10.0 ** ((common_db + gain) / 10.0)
+            p_tot[b] = tot
+        for b in range(b_n):
+            # Co-channel BSs other than b: their serving sector (per BS, eq. 7) or all their sectors; with
+            # all sectors, b's own other sectors too.
+            interf = 0.0 if per_bs else max(p_tot[b] - p_mw[b], 0.0)
+            for b2 in range(b_n):
+                if b2 != b and color[b2] == color[b]:
+                    interf += p_mw[b2] if per_bs else p_tot[b2]
+            x = p_mw[b] / (par[P_NOISE] + interf)
+            sinr[m, b] = x
+            sinr_db[m, b] = 10.0 * math.log10(x)
+            rate[m, b] = par[P_BS_BW] * math.log2(1.0 + x)
+        hx, hy, hz = ux - haps[0], uy - haps[1], h - haps[2]
+        d = math.sqrt(hx * hx + hy * hy + hz * hz)
+        d_h[m] = d
+        snr_hz[m] = 10.0 ** ((par[P_HAPS_CONST] - fspl_db_scalar(d, par[P_HAPS_FC])) / 10.0) * fading[m]
+    return d3d_out, sinr, sinr_db, rate, best, los_out, d_h, snr_hz

@@ -1,0 +1,172 @@
+"""The compiled formulas and link kernel against the numpy implementation they replaced (numpy_reference.py).
+
+Random geometries over the whole airspace — heights below, inside and above each scenario's aerial band
+and its thresholds exactly — every scenario, LoS drawn and averaged, shadowing on and off, per-BS and
+all-sector interference, reuse, array sizes and tilts. Equal to 1e-9 relative.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skylane.channel import antenna, pathloss
+from skylane.channel.links import LinkCalculator
+from skylane.channel.model import ChannelModel
+from skylane.schemas.channel_config import AerialScenario, ChannelConfig, InterferenceModel, LosMode
+
+from . import numpy_reference as ref
+
+SCENARIOS = list(AerialScenario)
+# The band edges and thresholds of Tables B-1/B-2 and TR 38.901 (1.5, 10, 13, 22.5, 40, 100, 300 m) and around.
+EDGE_HEIGHTS = [0.0, 1.0, 1.5, 5.0, 9.99, 10.0, 10.01, 13.0, 13.5, 22.5, 22.51, 39.9, 40.0, 40.1, 99.9, 100.0, 100.1]
+RTOL = 1e-9
+
+
+def _close(got, want, name):
+    np.testing.assert_allclose(got, want, rtol=RTOL, atol=1e-12, err_msg=name)
+
+
+def _heights(rng, n):
+    h = rng.uniform(0.0, 300.0, n)
+    k = n // 3
+    h[:k] = rng.choice([*EDGE_HEIGHTS, 150.0, 300.0], k)
+    return h
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_pathloss_ufuncs_equal_numpy(scenario):
+    rng = np.random.default_rng(list(AerialScenario).index(scenario))
+    n = 20_000
+    h = _heights(rng, n)
+    d2d = np.concatenate([rng.uniform(0.0, 30.0, n // 4), rng.uniform(0.0, 5000.0, n - n // 4)])
+    d3d = np.hypot(d2d, h - 25.0)
+    for fc, h_bs in ((2.1, 25.0), (3.5, 10.0), (0.8, 35.0)):
+        got_los, got_nlos = pathloss.path_loss_db(d2d, d3d, h, fc, h_bs, scenario)
+        want_los, want_nlos = ref.path_loss_db(d2d, d3d, h, fc, h_bs, scenario)
+        _close(got_los, want_los, "PL LoS")
+        _close(got_nlos, want_nlos, "PL NLoS")
+    _close(pathloss.los_probability(d2d, h, scenario), ref.los_probability(d2d, h, scenario), "P_LoS")
+    # broadcast (M, 1) heights against (M, B) distances, as the callers use it
+    _close(
+        pathloss.los_probability(d2d.reshape(-1, 4), h[::4, None], scenario),
+        ref.los_probability(d2d.reshape(-1, 4), h[::4, None], scenario),
+        "P_LoS broadcast",
+    )
+    for got, want in zip(pathloss.shadow_sigma_db(h, scenario), ref.shadow_sigma_db(h, scenario), strict=True):
+        _close(got, want, "sigma")
+    _close(pathloss.fspl_db(d3d, 2.0), ref.fspl_db(d3d, 2.0), "FSPL")
+
+
+def test_antenna_ufuncs_equal_numpy():
+    rng = np.random.default_rng(7)
+    elev = np.concatenate([rng.uniform(-90.0, 90.0, 20_000), [-10.0, 0.0, 90.0, -90.0]])
+    az = np.concatenate([rng.uniform(-400.0, 400.0, 20_000), [-180.0, 180.0, 0.0, 540.0]])
+    _close(antenna.wrap_deg(az), ref.wrap_deg(az), "wrap")
+    for peak, bw, cap, sla in ((8.0, 65.0, 30.0, 30.0), (5.0, 90.0, 25.0, 20.0)):
+        _close(
+            antenna.element_gain_db(elev, az, peak, bw, cap, sla),
+            ref.element_gain_db(elev, az, peak, bw, cap, sla),
+            "element",
+        )
+    for n, spacing, tilt, null in (
+        (8, 0.5, 10.0, 30.0),
+        (1, 0.5, 0.0, 30.0),
+        (16, 0.7, -5.0, 40.0),
+        (4, 1.0, 6.0, 20.0),
+    ):
+        _close(
+            antenna.array_gain_db(elev, n, spacing, tilt, null),
+            ref.array_gain_db(elev, n, spacing, tilt, null),
+            "array",
+        )
+
+
+def _configs():
+    """Every scenario × LoS mode × shadowing × interference model, with varied networks."""
+    rng = np.random.default_rng(11)
+    out = []
+    for scenario in SCENARIOS:
+        for los_mode in LosMode:
+            for shadow in (False, True):
+                for interference in InterferenceModel:
+                    n_bs = int(rng.integers(1, 7))
+                    n_sec = int(rng.integers(1, 5))
+                    out.append(
+                        ChannelConfig(
+                            scenario=scenario,
+                            los_mode=los_mode,
+                            shadow_fading=shadow,
+                            interference=interference,
+                            n_bs=n_bs,
+                            bs_positions_xy_m=[tuple(p) for p in rng.uniform(0.0, 1000.0, (n_bs, 2)).tolist()],
+                            sector_azimuths_deg=tuple(rng.uniform(-180.0, 360.0, n_sec).tolist()),
+                            bs_reuse_factor=int(rng.integers(1, 4)),
+                            n_vertical_elements=int(rng.choice([1, 4, 8, 16])),
+                            downtilt_deg=float(rng.uniform(-10.0, 20.0)),
+                            bs_height_m=float(rng.uniform(10.0, 35.0)),
+                            carrier_ghz=float(rng.uniform(0.7, 3.5)),
+                        )
+                    )
+    return out
+
+
+CONFIGS = _configs()
+
+
+def _close_sinr(got, want, sinr, name):
+    """1e-9 relative, plus the numpy path's own rounding: its interference p·C − p (all co-channel BSs, then
+    minus the serving one) loses ~eps·p_serving, i.e. a relative error ~eps·SINR that shows at 60–80 dB
+    SINR next to a BS; the kernel sums the other BSs directly."""
+    eps = np.finfo(float).eps
+    tol = RTOL + 8.0 * eps * np.maximum(sinr, 1.0)
+    np.testing.assert_array_less(np.abs(got - want), tol * np.abs(want) + 1e-12, err_msg=name)
+
+
+def _assert_links_equal(got, want):
+    for name in ("d3d_bs_m", "d_haps_m", "haps_snr_per_hz"):
+        _close(getattr(got, name), getattr(want, name), name)
+    _close_sinr(got.sinr_bs, want.sinr_bs, want.sinr_bs, "sinr_bs")
+    _close_sinr(got.rate_bs_bps, want.rate_bs_bps, want.sinr_bs, "rate_bs_bps")
+    # in dB: an absolute error of 10·log10(1 + rel), scaled to the value's own magnitude as above
+    _close_sinr(got.sinr_bs_db, want.sinr_bs_db, want.sinr_bs * 10.0 / np.maximum(np.abs(want.sinr_bs_db), 1.0), "dB")
+    np.testing.assert_array_equal(got.best_sector, want.best_sector)
+    np.testing.assert_array_equal(got.los, want.los)
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    CONFIGS,
+    ids=lambda c: f"{c.scenario.value}-{c.los_mode.value}-{'sh' if c.shadow_fading else 'nosh'}-{c.interference.value}",
+)
+def test_link_kernel_equals_numpy(cfg):
+    rng = np.random.default_rng(cfg.n_bs * 1000 + len(cfg.sector_azimuths_deg))
+    fast, slow = LinkCalculator(cfg), ref.NumpyLinkCalculator(cfg)
+    for trial in range(40):
+        m = int(rng.integers(1, 60))
+        xy = rng.uniform(-10.0, 1010.0, (m, 2))
+        # every fourth trial the corridor only: the numpy path's certain-LoS shortcut
+        h = rng.uniform(100.5, 300.0, m) if trial % 4 == 0 else _heights(rng, m)
+        pos = np.column_stack([xy, h])
+        fading = rng.exponential(1.0, m)
+        los_u = rng.random((m, cfg.n_bs))
+        shadow = rng.standard_normal((m, cfg.n_bs)) if cfg.shadow_fading else None
+        _assert_links_equal(fast.compute(pos, fading, los_u, shadow), slow.compute(pos, fading, los_u, shadow))
+
+
+@pytest.mark.parametrize("cfg", CONFIGS[::5], ids=lambda c: f"{c.scenario.value}-{c.los_mode.value}")
+def test_episode_equal_with_numpy_links(cfg):
+    """A whole seeded episode (associations, HOs, WR) is the same whichever path computes the links."""
+    m = 30
+    fast, slow = ChannelModel(cfg, m, seed=3), ChannelModel(cfg, m, seed=3)
+    slow.links_calc.compute = ref.NumpyLinkCalculator(cfg).compute
+    rng = np.random.default_rng(5)
+    pos = np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(0, 300, m)])
+    for _ in range(60):
+        pos = np.clip(pos + rng.normal(0, 3.0, pos.shape), 0.0, [1000.0, 1000.0, 300.0])
+        kind = np.where(rng.random(m) < 0.1, rng.integers(1, 3, m), 0).astype(np.int8)
+        target = rng.integers(0, cfg.n_bs, m)
+        a, b = fast.step_arrays(pos, kind, target), slow.step_arrays(pos, kind, target)
+        np.testing.assert_array_equal(a.serving, b.serving)
+        for name in ("rate_bps", "weighted_rate_bps", "sinr_db", "best_sinr_db_per_bs", "haps_sinr_db"):
+            _close(getattr(a, name), getattr(b, name), name)
