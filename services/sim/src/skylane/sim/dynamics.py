@@ -33,10 +33,11 @@ def quat_to_rot(q: np.ndarray) -> np.ndarray:
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (M, 3) from quaternions (M, 4) xyzw."""
     x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=1)
+    out = np.empty((q.shape[0], 3))  # filled in place: this runs every tick
+    np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y), out=out[:, 0])
+    np.arcsin(np.minimum(np.maximum(2 * (w * y - z * x), -1.0), 1.0), out=out[:, 1])
+    np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z), out=out[:, 2])
+    return out
 
 
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

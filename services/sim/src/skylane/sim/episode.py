@@ -453,13 +453,21 @@ class EpisodeRunner:
         self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: list, answered: np.ndarray
     ) -> None:
         m = self.metrics
-        for u, r, a in zip(batch.uav_ids, batch.rpm, batch.tele, strict=True):
-            if u not in allowed:
-                m.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
-                continue
-            rpm[u] = r
-            tele[u] = a
-            answered[u] = True
+        ids = batch.uav_ids
+        if allowed.issuperset(ids):  # the usual reply: every row one of the host's UAVs
+            if ids:
+                rpm[ids] = batch.rpm
+                answered[ids] = True
+                for u, a in zip(ids, batch.tele, strict=True):
+                    tele[u] = a
+        else:
+            for u, r, a in zip(ids, batch.rpm, batch.tele, strict=True):
+                if u not in allowed:
+                    m.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
+                    continue
+                rpm[u] = r
+                tele[u] = a
+                answered[u] = True
         self._take_reports(batch)
 
     def _take_reports(self, batch: ActionBatch) -> None:
