@@ -256,7 +256,7 @@ def batched_query(tmp: str, args, bus: Bus, port: int, rng: np.random.Generator)
     ticks = [rng.uniform(-1, 1, size=(30, UAV_EMBED_DIM)).astype(np.float32) for _ in range(args.batch_ticks)]
     res: dict = {"pools": 30, "records_per_pool": args.batch_pool_records, "ticks": len(ticks)}
     res["in_process_store"] = pct(  # cached: the records were inserted by this store
-        timed(lambda t: store.query_many([(p, e, args.k, True) for p, e in zip(pools, t, strict=True)]), ticks)
+        timed(lambda t: store.query_many([(p, e, args.k, True, False) for p, e in zip(pools, t, strict=True)]), ticks)
     )
     store.close()
     svc = ServiceProcess(db, port, IndexParams())

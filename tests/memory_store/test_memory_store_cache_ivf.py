@@ -40,7 +40,7 @@ def test_cached_hits_equal_uncached_and_reopened_ones(tmp_path):
         s.insert("p", recs(data[350:], start=350))
     got = [small.query("p", q, 5) for q in qs]
     assert small.cache_stats()["records"] <= 50 and small.cache_stats()["hits"] > 0
-    assert got == [none.query("p", q, 5) for q in qs]  # the whole hit, embedding and payload included
+    assert got == [none.query("p", q, 5) for q in qs]  # the whole hit
     assert got == [small.query("p", q, 5) for q in qs]  # again, now partly from the cache
     for a, b in zip(got, [ref.query("p", q, 5) for q in qs], strict=True):
         assert [h.record.observation for h in a] == [h.record.observation for h in b]
@@ -48,7 +48,14 @@ def test_cached_hits_equal_uncached_and_reopened_ones(tmp_path):
     small.close()
     reopened = MemoryStore(tmp_path / "a.db", IndexParams(cache_records=50))
     assert [reopened.query("p", q, 5) for q in qs] == got  # cold cache, records decoded from SQLite
-    np.testing.assert_array_equal(got[0][0].record.embedding, np.float32(got[0][0].record.embedding))
+    assert all(h.record.embedding == [] for hits in got for h in hits)  # not asked for
+    for store in (reopened, none):
+        with_emb = [store.query("p", q, 5, with_embeddings=True) for q in qs]
+        assert [[h.distance for h in hits] for hits in with_emb] == [[h.distance for h in hits] for hits in got]
+        for hits in with_emb:  # the stored float32 vector, whatever the input was
+            for h in hits:
+                i = int(h.record.observation[1:])
+                assert h.record.embedding == np.float32(data[i]).tolist()
 
 
 def test_clear_drops_cached_records(tmp_path):
@@ -95,7 +102,12 @@ def test_query_many_answers_each_item_or_its_error(tmp_path):
     store = MemoryStore(tmp_path / "m.db")
     store.insert("a", recs(np.eye(3, dtype=np.float32)))
     out = store.query_many(
-        [("a", [0, 1, 0], 1, False), ("ghost", [0, 0, 0], 1, False), ("a", [1, 0], 1, False), ("new", [1], 2, True)]
+        [
+            ("a", [0, 1, 0], 1, False, False),
+            ("ghost", [0, 0, 0], 1, False, False),
+            ("a", [1, 0], 1, False, False),
+            ("new", [1], 2, True, False),
+        ]
     )
     assert out[0][0].record.observation == "r1"
     assert isinstance(out[1], UnknownPool) and "unknown pool 'ghost'" in str(out[1])

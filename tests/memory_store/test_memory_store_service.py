@@ -9,6 +9,7 @@ from memstore_helpers import ServiceProcess
 from skylane.bus import RemoteError
 from skylane.cognition.memory_client import INSERT_CHUNK, BusMemory
 from skylane.schemas import HealthQuery, HealthReport, MemoryQuery, MemoryRecord, MemoryResult, keys
+from skylane.schemas.memory import MemoryQueryBatch, MemoryQueryItem, MemoryResultBatch
 
 
 def recs(n: int, dim: int, seed: int = 0) -> list[MemoryRecord]:
@@ -61,3 +62,33 @@ def test_committed_records_survive_kill9(service_process: ServiceProcess, client
     mem2 = BusMemory(client_bus, timeout_s=5.0)
     assert mem2.count("uav-0") == 1200
     assert mem2.query("uav-0", data[1100].embedding, 1)[0].record.observation == "o1100"
+
+
+def test_replies_built_without_validation_equal_validated_ones(inproc, client_bus):
+    """The service builds MemoryResult / MemoryResultBatch with model_construct: each must be the message
+    that validating its own content gives, and what the client decodes from the wire."""
+    mem = BusMemory(client_bus, timeout_s=5.0)
+    data = recs(300, 6, seed=5)
+    mem.insert("uav-1", data)
+    for with_emb in (False, True):
+        req = MemoryQuery(pool="uav-1", embedding=data[7].embedding, k=5, with_embeddings=with_emb)
+        reply = inproc._query(req, "")
+        assert reply == MemoryResult.model_validate(reply.model_dump())
+        assert reply == client_bus.request(keys.memory("query"), req, MemoryResult)
+        assert reply.hits[0].record.observation == "o7" and len(reply.hits) == 5
+        embs = [h.record.embedding for h in reply.hits]
+        assert all(embs) if with_emb else not any(embs)
+        if with_emb:
+            assert embs[0] == np.float32(data[7].embedding).tolist()
+    batch = MemoryQueryBatch(
+        items=[
+            MemoryQueryItem(pool="uav-1", embedding=data[3].embedding, k=2),
+            MemoryQueryItem(pool="uav-1", embedding=[0.0] * 2, k=2),  # wrong dimension: its error
+            MemoryQueryItem(pool="uav-9", embedding=data[3].embedding, k=2, missing_ok=True, with_embeddings=True),
+        ]
+    )
+    reply = inproc._query_batch(batch, "")
+    assert reply == MemoryResultBatch.model_validate(reply.model_dump())
+    assert reply == client_bus.request(keys.memory("query_batch"), batch, MemoryResultBatch)
+    assert reply.results[0].hits[0].record.observation == "o3" and reply.results[0].hits[0].record.embedding == []
+    assert "dimension 6, got 2" in reply.results[1].error and reply.results[2].hits == []

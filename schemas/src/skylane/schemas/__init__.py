@@ -21,6 +21,7 @@ from .episode import EpisodeAck, EpisodeQuery, EpisodeStart, EpisodeState, Episo
 from .haps import HapsActionKind, HapsDecision, HapsDirective, HapsMetaObservation, HapsUserState
 from .health import HealthQuery, HealthReport, HealthStatus
 from .memory import (
+    MemoryEntry,
     MemoryHit,
     MemoryInsert,
     MemoryInsertReply,

@@ -18,8 +18,13 @@ TopK = Annotated[int, Field(ge=1, le=100)]
 MAX_BATCH_ITEMS = 1024
 
 
-class MemoryRecord(Model):
-    embedding: list[float] = Field(min_length=1, description="φ(o): normalized state embedding.")
+class MemoryEntry(Model):
+    """A record as a hit carries it: the embedding only when the query asked for it (the agents read the
+    text and the reward, never φ(o_i), and the embedding is about half of a hit's bytes)."""
+
+    embedding: list[float] = Field(
+        default_factory=list, description="φ(o): empty in a hit unless its query set with_embeddings."
+    )
     observation: str = Field(description="The discretized observation T(o) as text.")
     action: str
     reward: list[float] = Field(description="Tier reward: R^HAPS (len 1) or the UAV reward vector.")
@@ -27,6 +32,12 @@ class MemoryRecord(Model):
     correction: str = Field(default="", max_length=600, description="c: reflection note, empty for positive exemplars.")
     episode_id: EpisodeId | None = None
     tick: int | None = Field(default=None, ge=0)
+
+
+class MemoryRecord(MemoryEntry):
+    """A stored record (insert, export): its embedding is required."""
+
+    embedding: list[float] = Field(min_length=1, description="φ(o): normalized state embedding.")
 
 
 class MemoryInsertItem(Model):
@@ -59,6 +70,7 @@ class MemoryQueryItem(Model):
     missing_ok: bool = Field(
         default=False, description="An unknown pool answers no hits instead of an error (agents' first query)."
     )
+    with_embeddings: bool = Field(default=False, description="Hits carry their records' embeddings too.")
 
 
 class MemoryQuery(Message, MemoryQueryItem):
@@ -67,7 +79,7 @@ class MemoryQuery(Message, MemoryQueryItem):
 
 class MemoryHit(Model):
     distance: float = Field(ge=0, description="Euclidean distance ‖φ(o) − φ(o_i)‖₂.")
-    record: MemoryRecord
+    record: MemoryEntry
 
 
 class MemoryResult(Message):

@@ -70,17 +70,21 @@ class BusMemory:
             n = reply.count
         return n
 
-    def query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
-        """The k nearest records by Euclidean distance, nearest first (fewer if the pool is smaller)."""
+    def query(
+        self, pool: str, embedding: list[float] | np.ndarray, k: int, with_embeddings: bool = False
+    ) -> list[MemoryHit]:
+        """The k nearest records by Euclidean distance, nearest first (fewer if the pool is smaller).
+        Their records carry no embedding unless ``with_embeddings`` (the agents never read it)."""
         self._require_store()
         if k <= 0:
             raise ValueError(f"k must be ≥ 1, got {k}")
         emb = np.asarray(embedding, dtype=float).reshape(-1).tolist()
-        req = MemoryQuery(pool=pool, embedding=emb, k=k, missing_ok=True)
+        req = MemoryQuery(pool=pool, embedding=emb, k=k, missing_ok=True, with_embeddings=with_embeddings)
         return self._q["query"].request(req, MemoryResult).hits
 
     def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
-        """Several (pool, embedding, k) queries in ONE request (``MemoryQueryBatch``), answers in order.
+        """Several (pool, embedding, k) queries in ONE request (``MemoryQueryBatch``), answers in order
+        (hits without embeddings, as :meth:`query`).
 
         An item the store refuses (e.g. wrong dimension for its pool) raises its ``RemoteError``, as a single
         ``query`` would; a malformed item (bad pool name) is refused by the store as a whole request.

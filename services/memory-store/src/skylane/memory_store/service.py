@@ -121,9 +121,11 @@ class MemoryStoreService(Service):
         n = self._tick("insert").insert(req.pool, req.records)
         return MemoryInsertReply(pool=req.pool, inserted=len(req.records), count=n)
 
+    # The replies are built without re-validation: the pool name came validated in the request and the
+    # hits from the store (tests/memory_store/test_memory_store_service.py checks them equal to validated ones).
     def _query(self, req: MemoryQuery, _key: str) -> MemoryResult:
-        hits = self._tick("query").query(req.pool, req.embedding, req.k, missing_ok=req.missing_ok)
-        return MemoryResult(pool=req.pool, hits=hits)
+        hits = self._tick("query").query(req.pool, req.embedding, req.k, req.missing_ok, req.with_embeddings)
+        return MemoryResult.model_construct(pool=req.pool, hits=hits)
 
     def _insert_batch(self, req: MemoryInsertBatch, _key: str) -> MemoryInsertBatchReply:
         counts = self._tick("insert_batch").insert_many((it.pool, it.records) for it in req.items)
@@ -135,12 +137,14 @@ class MemoryStoreService(Service):
         )
 
     def _query_batch(self, req: MemoryQueryBatch, _key: str) -> MemoryResultBatch:
-        answers = self._tick("query_batch").query_many((q.pool, q.embedding, q.k, q.missing_ok) for q in req.items)
-        return MemoryResultBatch(
+        answers = self._tick("query_batch").query_many(
+            (q.pool, q.embedding, q.k, q.missing_ok, q.with_embeddings) for q in req.items
+        )
+        return MemoryResultBatch.model_construct(
             results=[
-                MemoryResultItem(pool=q.pool, error=str(a))
+                MemoryResultItem.model_construct(pool=q.pool, error=str(a))
                 if isinstance(a, Exception)
-                else MemoryResultItem(pool=q.pool, hits=a)
+                else MemoryResultItem.model_construct(pool=q.pool, hits=a)
                 for q, a in zip(req.items, answers, strict=True)
             ]
         )

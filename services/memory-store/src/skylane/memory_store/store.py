@@ -13,8 +13,9 @@ beside the SQLite file (``<db>.index/<pool>.faiss``) on close, on :meth:`MemoryS
 ``checkpoint_records`` inserts. At open a persisted index is loaded and the records SQLite holds beyond it
 (a kill -9 after inserts) are appended; a file that does not match SQLite is rebuilt and logged.
 
-Hits are decoded once: a bounded LRU cache holds :class:`MemoryRecord` per (pool, seq), filled from the
-records an insert already holds and lazily from SQLite on a miss.
+Hits are decoded once: a bounded LRU cache holds each hit record's content (:class:`MemoryEntry`, no
+embedding: the index holds the vectors) per (pool, seq), filled from the records an insert already holds and
+lazily from SQLite on a miss.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from pathlib import Path
 import faiss
 import numpy as np
 
-from skylane.schemas import MemoryHit, MemoryRecord
+from skylane.schemas import MemoryEntry, MemoryHit, MemoryRecord
 
 from .exact import ExactIndex, distances
 
@@ -106,33 +107,33 @@ class _Pool:
 
 
 class _RecordCache:
-    """LRU of decoded records per (pool, seq). Not thread-safe: the store calls it under its lock.
+    """LRU of decoded hit records per (pool, seq). Not thread-safe: the store calls it under its lock.
 
-    An inserted record is kept as (record, stored float32 vector) and becomes the record a hit returns
-    (the stored vector as its embedding, as when read back from SQLite) on its first hit: inserting
-    stays cheap, and only records that are hit pay for the copy.
+    An inserted record is kept as it came and becomes the entry a hit returns (its content without the
+    embedding, as when read back from SQLite) on its first hit: inserting stays cheap, and only records
+    that are hit pay for the copy.
     """
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
-        self._d: OrderedDict[tuple[str, int], MemoryRecord | tuple[MemoryRecord, np.ndarray]] = OrderedDict()
+        self._d: OrderedDict[tuple[str, int], MemoryEntry] = OrderedDict()
         self.hits = self.misses = 0
 
     def __len__(self) -> int:
         return len(self._d)
 
-    def get(self, key: tuple[str, int]) -> MemoryRecord | None:
+    def get(self, key: tuple[str, int]) -> MemoryEntry | None:
         rec = self._d.get(key)
         if rec is None:
             self.misses += 1
             return None
         self.hits += 1
-        if isinstance(rec, tuple):
-            rec = self._d[key] = rec[0].model_copy(update={"embedding": rec[1].tolist()})
+        if isinstance(rec, MemoryRecord):
+            rec = self._d[key] = _entry(rec)
         self._d.move_to_end(key)
         return rec
 
-    def put(self, key: tuple[str, int], rec: MemoryRecord | tuple[MemoryRecord, np.ndarray]) -> None:
+    def put(self, key: tuple[str, int], rec: MemoryEntry) -> None:
         if self.capacity <= 0:
             return
         self._d[key] = rec
@@ -390,7 +391,7 @@ class MemoryStore:
                 if p is None:
                     p = self._pools[pool] = _Pool(self._build(vecs.shape[1], vecs[:0]), vecs.shape[1])
                 self._add(p, vecs)
-                self._cache_inserted(pool, n0, vecs, records)
+                self._cache_inserted(pool, n0, records)
             for pool in {s[0] for s in spans}:
                 p = self._pools[pool]
                 if self._approximate(p.index) and (
@@ -414,15 +415,21 @@ class MemoryStore:
             db.execute("ROLLBACK")
             raise
 
-    def _cache_inserted(self, pool: str, n0: int, vecs: np.ndarray, records: list[MemoryRecord]) -> None:
+    def _cache_inserted(self, pool: str, n0: int, records: list[MemoryRecord]) -> None:
         # Only the newest ``capacity`` records of a bulk insert would survive anyway.
         for j in range(max(0, len(records) - self._cache.capacity), len(records)):
-            self._cache.put((pool, n0 + j), (records[j], vecs[j]))
+            self._cache.put((pool, n0 + j), records[j])
 
     def query(
-        self, pool: str, embedding: list[float] | np.ndarray, k: int, missing_ok: bool = False
+        self,
+        pool: str,
+        embedding: list[float] | np.ndarray,
+        k: int,
+        missing_ok: bool = False,
+        with_embeddings: bool = False,
     ) -> list[MemoryHit]:
-        """The ``k`` nearest records by Euclidean distance, nearest first (fewer if the pool is smaller)."""
+        """The ``k`` nearest records by Euclidean distance, nearest first (fewer if the pool is smaller).
+        A hit's record has no embedding unless ``with_embeddings`` (then: the stored float32 vector)."""
         _check_pool(pool)
         if not 1 <= k <= MAX_K:
             raise ValueError(f"k must be in 1..{MAX_K}, got {k}")
@@ -451,18 +458,24 @@ class MemoryStore:
                 dist = distances(idx.reconstruct_batch(found), q)
                 order = np.lexsort((found, dist))
                 seqs, dist = found[order], dist[order]
-            return self._hits(pool, seqs.tolist(), dist.tolist())
+            hits = self._hits(pool, seqs.tolist(), dist.tolist())
+            if with_embeddings:
+                vecs = idx.vectors[seqs] if isinstance(idx, ExactIndex) else idx.reconstruct_batch(seqs)
+                for h, v in zip(hits, vecs.tolist(), strict=True):
+                    h.record = h.record.model_copy(update={"embedding": v})
+            return hits
 
     def query_many(
-        self, requests: Iterable[tuple[str, list[float] | np.ndarray, int, bool]]
+        self, requests: Iterable[tuple[str, list[float] | np.ndarray, int, bool, bool]]
     ) -> list[list[MemoryHit] | ValueError]:
-        """``query`` for each (pool, embedding, k, missing_ok), in order. An item the store refuses
-        (unknown pool, wrong dimension, bad K) is its ``ValueError`` in the answer; the others are answered."""
+        """``query`` for each (pool, embedding, k, missing_ok, with_embeddings), in order. An item the store
+        refuses (unknown pool, wrong dimension, bad K) is its ``ValueError`` in the answer; the others are
+        answered."""
         out: list[list[MemoryHit] | ValueError] = []
         with self._lock:  # one acquisition for the batch: the items do not interleave with inserts
-            for pool, embedding, k, missing_ok in requests:
+            for pool, embedding, k, missing_ok, with_embeddings in requests:
                 try:
-                    out.append(self.query(pool, embedding, k, missing_ok=missing_ok))
+                    out.append(self.query(pool, embedding, k, missing_ok, with_embeddings))
                 except ValueError as exc:
                     # Without its traceback: that chain of frames reaches the bus handler's zenoh Query (via
                     # a cycle through ``out``), which then lived until a GC run, and the requester's get
@@ -479,12 +492,14 @@ class MemoryStore:
         if missing:
             marks = ",".join("?" * len(missing))
             rows = self._db.execute(
-                f"SELECT seq, embedding, payload FROM records WHERE pool = ? AND seq IN ({marks})", (pool, *missing)
+                f"SELECT seq, payload FROM records WHERE pool = ? AND seq IN ({marks})", (pool, *missing)
             ).fetchall()
-            for seq, emb, payload in rows:
-                recs[seq] = rec = _decode(emb, payload)
+            for seq, payload in rows:
+                recs[seq] = rec = MemoryEntry.model_validate_json(payload)  # the payload has no embedding
                 self._cache.put((pool, seq), rec)
-        return [MemoryHit(distance=d, record=recs[s]) for s, d in zip(seqs, dist, strict=True)]
+        # Not re-validated: the distances are ours (finite, ≥ 0), the entries validated when they came in
+        # (tested equal to the validated hits)
+        return [MemoryHit.model_construct(distance=d, record=recs[s]) for s, d in zip(seqs, dist, strict=True)]
 
     def export(self, pool: str, offset: int = 0, limit: int = 1000) -> tuple[int, list[MemoryRecord]]:
         """(pool size, records[offset : offset + limit]) in insertion order."""
@@ -520,6 +535,11 @@ class MemoryStore:
                 db.execute("ROLLBACK")
                 raise
             return 0 if p is None else p.index.ntotal
+
+
+def _entry(rec: MemoryRecord) -> MemoryEntry:
+    """An inserted record's content as a hit carries it (no embedding), without re-validating it."""
+    return MemoryEntry.model_construct(**{f: v for f, v in rec.__dict__.items() if f != "embedding"})
 
 
 def _decode(embedding: bytes, payload: str) -> MemoryRecord:
