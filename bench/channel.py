@@ -2,14 +2,19 @@
 
 Prints JSON: median and p90 µs per tick of ``ChannelModel.step_arrays`` (links, associations under quotas,
 rates, WR, HO) and of ``step`` + ``to_message`` (the service's work per request), plus the growth ratio
-against M = 30. Run: ``.venv/bin/python bench/channel.py [--ticks N]``.
+against M = 30. Run: ``.venv/bin/python bench/channel.py [--ticks N] [--numpy]``.
+
+``--numpy`` adds the same ticks with the links computed by the numpy implementation the compiled kernel
+replaced (``tests/channel/numpy_reference.py``, the kernel's test oracle), side by side in one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -21,9 +26,19 @@ def _positions(rng: np.random.Generator, m: int) -> np.ndarray:
     return np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(100, 300, m)])
 
 
-def bench(m: int, ticks: int, with_message: bool) -> dict:
+def _numpy_links(cfg: ChannelConfig):
+    path = Path(__file__).resolve().parents[1] / "tests" / "channel" / "numpy_reference.py"
+    spec = importlib.util.spec_from_file_location("numpy_reference", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.NumpyLinkCalculator(cfg).compute
+
+
+def bench(m: int, ticks: int, with_message: bool, numpy_links: bool = False) -> dict:
     cfg = ChannelConfig(full_node_policy=FullNodePolicy.outage)  # soft quota at M ≫ 25 would test the overflow loop
     model = ChannelModel(cfg, m, seed=1)
+    if numpy_links:
+        model.links_calc.compute = _numpy_links(cfg)
     rng = np.random.default_rng(0)
     pos = _positions(rng, m)
     kind = np.zeros(m, dtype=np.int8)
@@ -46,12 +61,18 @@ def bench(m: int, ticks: int, with_message: bool) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--ticks", type=int, default=2000)
+    ap.add_argument("--numpy", action="store_true", help="also time the numpy links the kernel replaced")
     args = ap.parse_args()
     out: dict = {"bench": "channel", "n_bs": 4, "sectors": 3, "ticks": args.ticks, "step": {}, "step_and_message": {}}
+    if args.numpy:
+        out |= {"step_numpy_links": {}, "step_and_message_numpy_links": {}}
     for m in (30, 300, 3000):
         n = max(args.ticks * 30 // m, 50)
         out["step"][f"M={m}"] = bench(m, n, with_message=False)
         out["step_and_message"][f"M={m}"] = bench(m, n, with_message=True)
+        if args.numpy:
+            out["step_numpy_links"][f"M={m}"] = bench(m, n, with_message=False, numpy_links=True)
+            out["step_and_message_numpy_links"][f"M={m}"] = bench(m, n, with_message=True, numpy_links=True)
     base = out["step"]["M=30"]["median_us"]
     out["growth_vs_M30"] = {k: round(v["median_us"] / base, 2) for k, v in out["step"].items()}
     print(json.dumps(out, indent=2))

@@ -1,7 +1,9 @@
-"""The numpy link computation as it was before the compiled kernel (commit f925f02), kept verbatim as the oracle.
+"""The numpy link computation and ``_finalize`` as they were before the compiled kernels (commit f925f02), kept
+verbatim as the oracle.
 
-``tests/channel/test_kernel_equal.py`` checks the compiled formulas and ``LinkCalculator.compute`` against
-this over random geometries; ``bench/channel.py --numpy`` times it. Not used by the library.
+``tests/channel/test_kernel_equal.py`` checks the compiled formulas, ``LinkCalculator.compute`` and
+``ChannelModel._finalize`` against this over random geometries and episodes; ``bench/channel.py --numpy``
+times it. Not used by the library.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import numpy as np
 
 from skylane.channel.geometry import bs_positions_m, haps_position_m
 from skylane.channel.links import Links
+from skylane.channel.state import NetworkArrays
 from skylane.schemas.channel_config import AerialScenario, ChannelConfig, InterferenceModel, LosMode
 
 C_MPS = 299_792_458.0
@@ -307,3 +310,59 @@ class NumpyLinkCalculator:
             d_haps_m=d_h,
             haps_snr_per_hz=snr_hz,
         )
+
+
+def numpy_finalize(self) -> NetworkArrays:
+    """``ChannelModel._finalize`` before the kernel (``self`` is the model), for the same comparison."""
+    c = self.config
+    lk = self.links
+    srv = self.serving
+    m_idx = np.arange(self.n_uavs)
+    served = srv >= 0
+    on_h = srv == self.haps
+    loads = self._loads()
+    frac = self._haps_fraction(int(loads[self.haps]))
+    bw_h = frac * c.haps_bandwidth_hz
+    col = np.where(on_h, 0, srv)  # any valid column where the BS value is not used
+    rate = np.where(on_h, bw_h * np.log2(1.0 + lk.haps_snr_per_hz / bw_h), lk.rate_bs_bps[m_idx, col]) * served
+    ho = served & (self.prev_serving >= 0) & (srv != self.prev_serving)
+    share = np.maximum(np.minimum(c.quota_per_node, loads[srv]), 1)  # loads[−1] for unserved: rate is 0 anyway
+    if not c.haps_weighted_share:  # the HAPS sub-band rate is already a per-user share
+        share = np.where(on_h, 1, share)
+    wr = rate / share * (1.0 - c.handover_penalty_gamma * ho)
+    sinr_db = np.where(on_h, 10.0 * np.log10(lk.haps_snr_per_hz / bw_h), lk.sinr_bs_db[m_idx, col])
+    dist = np.where(on_h, lk.d_haps_m, lk.d3d_bs_m[m_idx, col])
+    if not served.all():
+        sinr_db[~served] = np.nan
+        dist[~served] = np.nan
+    self.ho_count = self._ho_base + ho
+    self.latest = NetworkArrays(
+        serving=srv.copy(),
+        haps_index=self.haps,
+        serving_sector=np.where(served & ~on_h, lk.best_sector[m_idx, col], -1),
+        serving_distance_m=dist,
+        sinr_db=sinr_db,
+        rate_bps=rate,
+        weighted_rate_bps=wr,
+        handover=ho,
+        handover_count=self.ho_count.copy(),
+        loads=loads,
+        haps_load_bps=float(rate[on_h].sum()),
+        haps_capacity_bps=c.haps_capacity_bps,
+        offloaded=self.offloaded.copy(),
+        outage=self.active & ~served,
+        over_quota=int(np.maximum(loads - c.quota_per_node, 0).sum()),
+        best_sinr_db_per_bs=lk.sinr_bs_db,
+        haps_distance_m=lk.d_haps_m,
+        denials=list(self._denials),
+        haps_sinr_db=10.0 * np.log10(lk.haps_snr_per_hz / _haps_join_bandwidth_hz(self, int(loads[self.haps]))),
+    )
+    return self.latest
+
+
+def _haps_join_bandwidth_hz(self, n_haps: int) -> np.ndarray | float:
+    """Bandwidth a UAV would get on the HAPS: its current share if on it, else as the next user."""
+    on_h = self.serving == self.haps
+    now = self._haps_fraction(max(n_haps, 1)) * self.config.haps_bandwidth_hz
+    joined = self._haps_fraction(n_haps + 1) * self.config.haps_bandwidth_hz
+    return np.where(on_h, now, joined)

@@ -1,4 +1,5 @@
-"""The compiled formulas and link kernel against the numpy implementation they replaced (numpy_reference.py).
+"""The compiled formulas, link and finalize kernels against the numpy implementation they replaced
+(numpy_reference.py).
 
 Random geometries over the whole airspace — heights below, inside and above each scenario's aerial band
 and its thresholds exactly — every scenario, LoS drawn and averaged, shadowing on and off, per-BS and
@@ -13,7 +14,18 @@ import pytest
 from skylane.channel import antenna, pathloss
 from skylane.channel.links import LinkCalculator
 from skylane.channel.model import ChannelModel
-from skylane.schemas.channel_config import AerialScenario, ChannelConfig, InterferenceModel, LosMode
+from skylane.schemas import HapsDirective
+from skylane.schemas.channel_config import (
+    AerialScenario,
+    AssociationMode,
+    ChannelConfig,
+    FullNodePolicy,
+    HapsBandwidthSplit,
+    InitialAssociation,
+    InterferenceModel,
+    LosMode,
+)
+from skylane.schemas.haps import HapsActionKind
 
 from . import numpy_reference as ref
 
@@ -170,3 +182,44 @@ def test_episode_equal_with_numpy_links(cfg):
         np.testing.assert_array_equal(a.serving, b.serving)
         for name in ("rate_bps", "weighted_rate_bps", "sinr_db", "best_sinr_db_per_bs", "haps_sinr_db"):
             _close(getattr(a, name), getattr(b, name), name)
+
+
+FINALIZE_CONFIGS = [
+    ChannelConfig(),
+    ChannelConfig(full_node_policy=FullNodePolicy.outage),
+    ChannelConfig(haps_bandwidth_split=HapsBandwidthSplit.equal_share, haps_weighted_share=False),
+    ChannelConfig(initial_association=InitialAssociation.best_bs, handover_penalty_gamma=0.2, quota_per_node=3),
+    ChannelConfig(association_mode=AssociationMode.greedy, haps_bandwidth_split=HapsBandwidthSplit.equal_share),
+]
+
+
+def _assert_state_equal(got, want):
+    for name in ("serving", "serving_sector", "handover", "handover_count", "loads", "offloaded", "outage"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), name)
+    for name in ("serving_distance_m", "sinr_db", "rate_bps", "weighted_rate_bps", "haps_sinr_db"):
+        _close(getattr(got, name), getattr(want, name), name)
+    assert got.haps_load_bps == pytest.approx(want.haps_load_bps, rel=RTOL)
+    assert got.over_quota == want.over_quota
+    assert got.denials == want.denials
+
+
+@pytest.mark.parametrize("m", [4, 7, 30, 40])
+@pytest.mark.parametrize("cfg", FINALIZE_CONFIGS, ids=range(len(FINALIZE_CONFIGS)))
+def test_finalize_kernel_equals_numpy(cfg, m):
+    """Tick by tick through seeded episodes with tele requests, HAPS directives and UAVs dropping out."""
+    model = ChannelModel(cfg, m, seed=m)
+    rng = np.random.default_rng(m)
+    pos = np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(0, 300, m)])
+    active = np.ones(m, dtype=bool)
+    for tick in range(80):
+        pos = np.clip(pos + rng.normal(0, 5.0, pos.shape), 0.0, [1000.0, 1000.0, 300.0])
+        if tick % 20 == 19:
+            active[rng.integers(0, m)] = False
+        kind = np.where(rng.random(m) < 0.2, rng.integers(1, 3, m), 0).astype(np.int8)
+        got = model.step_arrays(pos, kind, rng.integers(0, cfg.n_bs, m), active)
+        _assert_state_equal(got, ref.numpy_finalize(model))
+        if tick % 10 == 5 and cfg.association_mode is not AssociationMode.greedy:
+            action = HapsActionKind.offload if tick % 20 == 5 else HapsActionKind.recall
+            ids = rng.choice(m, size=min(m, 3), replace=False).tolist()
+            got = model.apply_haps(HapsDirective(episode_id="e", tick=tick, action=action, uav_ids=ids))
+            _assert_state_equal(got, ref.numpy_finalize(model))

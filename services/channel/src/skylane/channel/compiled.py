@@ -397,3 +397,66 @@ def links_kernel(pos, bs, sector_az, color, haps, fading, los_u, shadow_z, par, 
         d_h[m] = d
         snr_hz[m] = 10.0 ** ((par[P_HAPS_CONST] - fspl_db_scalar(d, par[P_HAPS_FC])) / 10.0) * fading[m]
     return d3d_out, sinr, sinr_db, rate, best, los_out, d_h, snr_hz
+
+
+@njit(cache=True)
+def finalize_kernel(
+    srv, loads, fractions, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_sector, haps_snr, d_haps, par
+):
+    """The per-UAV state of a tick from its associations (``model.ChannelModel._finalize``): link rate, WR
+    (eq. 11), HO, serving SINR / distance / sector, the HAPS SNR each UAV would see, ℓ and the over-quota count.
+
+    loads: (B+1,) UAVs per node; fractions: the HAPS bandwidth fraction b of a user now, and of a UAV joining
+    as the next user; par: (quota Q_c, B_HAPS in Hz, γ, HAPS WR divided by the share (1/0)).
+    Library node indices: 0..B−1 BS, B the HAPS, −1 none. NaN where a UAV has no serving link.
+    """
+    m_n, b_n = rate_bs.shape
+    haps = b_n
+    quota, bw_haps, gamma, weighted_share = par[0], par[1], par[2], par[3] == 1.0
+    frac_now, frac_join = fractions[0], fractions[1]
+    bw_h = frac_now * bw_haps
+    rate = np.empty(m_n)
+    wr = np.empty(m_n)
+    sinr_db = np.empty(m_n)
+    dist = np.empty(m_n)
+    ho = np.empty(m_n, dtype=np.bool_)
+    ho_count = np.empty(m_n, dtype=np.int64)
+    sector = np.empty(m_n, dtype=np.int64)
+    outage = np.empty(m_n, dtype=np.bool_)
+    haps_sinr_db = np.empty(m_n)
+    haps_load = 0.0
+    for m in range(m_n):
+        s = srv[m]
+        on_h = s == haps
+        haps_sinr_db[m] = 10.0 * math.log10(haps_snr[m] / ((frac_now if on_h else frac_join) * bw_haps))
+        outage[m] = active[m] and s < 0
+        sector[m] = -1
+        if s < 0:
+            rate[m] = 0.0
+            wr[m] = 0.0
+            sinr_db[m] = np.nan
+            dist[m] = np.nan
+            ho[m] = False
+            ho_count[m] = ho_base[m]
+            continue
+        if on_h:
+            r = bw_h * math.log2(1.0 + haps_snr[m] / bw_h)
+            sinr_db[m] = 10.0 * math.log10(haps_snr[m] / bw_h)
+            dist[m] = d_haps[m]
+            haps_load += r
+        else:
+            r = rate_bs[m, s]
+            sinr_db[m] = sinr_bs_db[m, s]
+            dist[m] = d3d[m, s]
+            sector[m] = best_sector[m, s]
+        h = prev[m] >= 0 and s != prev[m]
+        # eq. (11) with n_c ≥ 1 the UAV's own node's load; the HAPS sub-band rate is already a per-user share
+        share = 1.0 if (on_h and not weighted_share) else float(max(min(quota, loads[s]), 1))
+        rate[m] = r
+        wr[m] = r / share * (1.0 - gamma * h)
+        ho[m] = h
+        ho_count[m] = ho_base[m] + h
+    over = 0
+    for c in range(b_n + 1):
+        over += max(loads[c] - int(quota), 0)
+    return rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over

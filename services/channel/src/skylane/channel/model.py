@@ -22,6 +22,7 @@ from skylane.schemas.haps import HapsActionKind
 from skylane.schemas.network import ChannelInfo, DenialReason, NetworkState, TeleAction, TeleKind
 
 from .association import NONE, attach_overflow, attach_to_bs, attach_to_haps, grant_by_quota, node_loads
+from .compiled import finalize_kernel
 from .haps_link import rician_power
 from .links import LinkCalculator, Links
 from .state import NetworkArrays
@@ -51,6 +52,16 @@ class ChannelModel:
         self.n_bs = config.n_bs
         self.haps = config.n_bs  # node index of the HAPS inside the library
         self.links_calc = LinkCalculator(config)
+        c = config
+        self._finalize_par = np.array(
+            [
+                c.quota_per_node,
+                c.haps_bandwidth_hz,
+                c.handover_penalty_gamma,
+                c.haps_weighted_share,
+            ],
+            dtype=float,
+        )
         self.reset(seed)
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -328,57 +339,49 @@ class ChannelModel:
 
     # --- state ----------------------------------------------------------------------------------
     def _finalize(self) -> NetworkArrays:
-        c = self.config
         lk = self.links
-        srv = self.serving
-        m_idx = np.arange(self.n_uavs)
-        served = srv >= 0
-        on_h = srv == self.haps
         loads = self._loads()
-        frac = self._haps_fraction(int(loads[self.haps]))
-        bw_h = frac * c.haps_bandwidth_hz
-        col = np.where(on_h, 0, srv)  # any valid column where the BS value is not used
-        rate = np.where(on_h, bw_h * np.log2(1.0 + lk.haps_snr_per_hz / bw_h), lk.rate_bs_bps[m_idx, col]) * served
-        ho = served & (self.prev_serving >= 0) & (srv != self.prev_serving)
-        share = np.maximum(np.minimum(c.quota_per_node, loads[srv]), 1)  # loads[−1] for unserved: rate is 0 anyway
-        if not c.haps_weighted_share:  # the HAPS sub-band rate is already a per-user share
-            share = np.where(on_h, 1, share)
-        wr = rate / share * (1.0 - c.handover_penalty_gamma * ho)
-        sinr_db = np.where(on_h, 10.0 * np.log10(lk.haps_snr_per_hz / bw_h), lk.sinr_bs_db[m_idx, col])
-        dist = np.where(on_h, lk.d_haps_m, lk.d3d_bs_m[m_idx, col])
-        if not served.all():
-            sinr_db[~served] = np.nan
-            dist[~served] = np.nan
-        self.ho_count = self._ho_base + ho
+        n_h = int(loads[self.haps])
+        # b of a HAPS user now, and of a UAV that would join it as the next user
+        fractions = np.array([self._haps_fraction(max(n_h, 1)), self._haps_fraction(n_h + 1)])
+        rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over = finalize_kernel(
+            self.serving,
+            loads,
+            fractions,
+            self.prev_serving,
+            self.active,
+            self._ho_base,
+            lk.rate_bs_bps,
+            lk.sinr_bs_db,
+            lk.d3d_bs_m,
+            lk.best_sector,
+            lk.haps_snr_per_hz,
+            lk.d_haps_m,
+            self._finalize_par,
+        )
+        self.ho_count = ho_count
         self.latest = NetworkArrays(
-            serving=srv.copy(),
+            serving=self.serving.copy(),
             haps_index=self.haps,
-            serving_sector=np.where(served & ~on_h, lk.best_sector[m_idx, col], -1),
+            serving_sector=sector,
             serving_distance_m=dist,
             sinr_db=sinr_db,
             rate_bps=rate,
             weighted_rate_bps=wr,
             handover=ho,
-            handover_count=self.ho_count.copy(),
+            handover_count=ho_count.copy(),
             loads=loads,
-            haps_load_bps=float(rate[on_h].sum()),
-            haps_capacity_bps=c.haps_capacity_bps,
+            haps_load_bps=haps_load,
+            haps_capacity_bps=self.config.haps_capacity_bps,
             offloaded=self.offloaded.copy(),
-            outage=self.active & ~served,
-            over_quota=int(np.maximum(loads - c.quota_per_node, 0).sum()),
+            outage=outage,
+            over_quota=over,
             best_sinr_db_per_bs=lk.sinr_bs_db,
             haps_distance_m=lk.d_haps_m,
             denials=list(self._denials),
-            haps_sinr_db=10.0 * np.log10(lk.haps_snr_per_hz / self._haps_join_bandwidth_hz(int(loads[self.haps]))),
+            haps_sinr_db=haps_sinr_db,
         )
         return self.latest
-
-    def _haps_join_bandwidth_hz(self, n_haps: int) -> np.ndarray | float:
-        """Bandwidth a UAV would get on the HAPS: its current share if on it, else as the next user."""
-        on_h = self.serving == self.haps
-        now = self._haps_fraction(max(n_haps, 1)) * self.config.haps_bandwidth_hz
-        joined = self._haps_fraction(n_haps + 1) * self.config.haps_bandwidth_hz
-        return np.where(on_h, now, joined)
 
     def to_message(self, episode_id: str, tick: int) -> NetworkState:
         """The latest state as the bus message."""
