@@ -142,7 +142,7 @@ class MemoryStoreService(Service):
         )
         return MemoryResultBatch.model_construct(
             results=[
-                MemoryResultItem.model_construct(pool=q.pool, error=str(a))
+                MemoryResultItem.model_construct(pool=q.pool, hits=[], error=str(a))  # a default_factory: ~0.2 ms
                 if isinstance(a, Exception)
                 else MemoryResultItem.model_construct(pool=q.pool, hits=a)
                 for q, a in zip(req.items, answers, strict=True)

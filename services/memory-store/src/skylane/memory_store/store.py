@@ -538,8 +538,9 @@ class MemoryStore:
 
 
 def _entry(rec: MemoryRecord) -> MemoryEntry:
-    """An inserted record's content as a hit carries it (no embedding), without re-validating it."""
-    return MemoryEntry.model_construct(**{f: v for f, v in rec.__dict__.items() if f != "embedding"})
+    """An inserted record's content as a hit carries it (no embedding), without re-validating it. The
+    empty embedding is passed: model_construct resolving the default_factory costs ~0.2 ms (inspect)."""
+    return MemoryEntry.model_construct(**{**rec.__dict__, "embedding": []})
 
 
 def _decode(embedding: bytes, payload: str) -> MemoryRecord:
