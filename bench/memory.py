@@ -11,7 +11,9 @@ throughput.
 
 Prints one JSON object (also written to --out if given). Embeddings have the UAV embedding's dimension
 (22), uniform in [-1, 1] (a hard case for an approximate index: no structure to exploit). Load average
-(1 min) is recorded per section: the figures are only as quiet as the machine.
+(1 min) is recorded per section: the figures are only as quiet as the machine. Per size, ``flat.transport``
+(a request with no work, a query of a 30-record pool) and ``flat.breakdown`` (scan, store.query, reply
+encode / decode, reply bytes) say where an exact query's time goes.
 """
 
 from __future__ import annotations
@@ -28,14 +30,17 @@ import tracemalloc
 from dataclasses import replace
 from pathlib import Path
 
+import faiss
 import numpy as np
 
 from skylane.bus import Bus, BusMode, BusSettings
+from skylane.bus.session import decode, encode
 from skylane.cognition.discretize import UAV_EMBED_DIM
 from skylane.cognition.memory import InProcessMemory
 from skylane.cognition.memory_client import BusMemory
+from skylane.memory_store.exact import ExactIndex
 from skylane.memory_store.store import IndexKind, IndexParams, MemoryStore
-from skylane.schemas import MemoryQuery, MemoryRecord, MemoryResult, keys
+from skylane.schemas import MemoryPoolReply, MemoryPoolRequest, MemoryQuery, MemoryRecord, MemoryResult, keys
 
 REPO = Path(__file__).resolve().parents[1]
 POOL = "uav-0"
@@ -142,6 +147,42 @@ def passes(query, queries: np.ndarray) -> dict:
 
 def through_bus(mem: BusMemory, queries: np.ndarray, k: int) -> dict:
     return passes(lambda q: mem.query(POOL, q, k), queries)
+
+
+def transport(bus: Bus, mem: BusMemory, queries: np.ndarray, k: int) -> dict:
+    """The bus's share: a request with no work (count) and a top-k query of a 30-record pool, the same
+    service and session as the big pool's queries (their difference to those is the scan)."""
+    mem.insert("bench-tiny", records(rng_of_seed(7).uniform(-1, 1, size=(30, UAV_EMBED_DIM)).astype(np.float32)))
+    q = bus.querier(keys.memory("count"), 30.0)
+    count = passes(lambda _e: q.request(MemoryPoolRequest(pool="bench-tiny"), MemoryPoolReply), queries)
+    tiny = passes(lambda e: mem.query("bench-tiny", e, k), queries)
+    return {"count_rtt": count["repeat_pass"], "query_30_records": tiny["repeat_pass"], "load_1min": load()}
+
+
+def breakdown(store: MemoryStore, queries: np.ndarray, k: int) -> dict:
+    """Where an exact query's time goes in-process (repeat pass: hits cached): the scan (ExactIndex, and
+    FAISS IndexFlatL2 over the same vectors, the exact index before it), the whole store.query, the reply's
+    encoding and the client's decoding (validation), and the reply's size with and without embeddings."""
+    idx = store._pools[POOL].index
+    assert isinstance(idx, ExactIndex)
+    flat = faiss.IndexFlatL2(idx.d)
+    flat.add(idx.vectors)
+    qs = [q.reshape(1, -1) for q in queries]
+    out: dict = {"exact_index_search": passes(lambda q: idx.search(q, k), qs)["repeat_pass"]}
+    out["faiss_flat_l2_search"] = passes(lambda q: flat.search(q, k), qs)["repeat_pass"]
+    out["store_query"] = passes(lambda q: store.query(POOL, q, k), queries)["repeat_pass"]
+    replies = [MemoryResult(pool=POOL, hits=store.query(POOL, q, k)) for q in queries]
+    out["encode_reply"] = pct(timed(encode, replies))
+    wire = [encode(r) for r in replies]
+    out["decode_reply"] = pct(timed(lambda b: decode(MemoryResult, b), wire))
+    with_emb = encode(MemoryResult(pool=POOL, hits=store.query(POOL, queries[0], k, with_embeddings=True)))
+    out["reply_bytes"] = {"without_embeddings": len(wire[0]), "with_embeddings": len(with_emb)}
+    out["load_1min"] = load()
+    return out
+
+
+def rng_of_seed(seed: int) -> np.random.Generator:
+    return np.random.default_rng(seed)
 
 
 def bus_fill(mem: BusMemory, n: int, rng: np.random.Generator, batch: int = 20_000) -> float:
@@ -330,11 +371,14 @@ def main() -> None:
             svc = ServiceProcess(db, port, IndexParams())
             try:  # restarted: index rebuilt from SQLite, cache empty
                 res["flat"]["service_start_s"] = svc.wait(bus)
-                res["flat"]["through_bus_after_restart"] = through_bus(BusMemory(bus, timeout_s=30.0), args.q, args.k)
+                mem = BusMemory(bus, timeout_s=30.0)
+                res["flat"]["through_bus_after_restart"] = through_bus(mem, args.q, args.k)
+                res["flat"]["transport"] = transport(bus, mem, args.q, args.k)
             finally:
                 svc.stop()
             store, res["flat"]["open_s"] = opened(db, IndexParams())
             res["flat"]["in_process_store"] = passes(lambda q, s=store: s.query(POOL, q, args.k), args.q)
+            res["flat"]["breakdown"] = breakdown(store, args.q, args.k)
             store.close()
             if n <= 100_000:  # the numpy reference (InProcessMemory) at the smaller sizes
                 ref = InProcessMemory()
