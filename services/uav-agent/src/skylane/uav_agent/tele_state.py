@@ -23,6 +23,7 @@ Actions (``n_tele_actions(B) = 2 + B``): 0 = stay, 1..B = handover to BS b−1, 
 from __future__ import annotations
 
 import math
+from itertools import chain
 
 import numpy as np
 
@@ -61,9 +62,12 @@ def _kinematic_scale(airspace_m: tuple[float, float, float]) -> np.ndarray:
 
 
 def kinematics_array(batch: ObservationBatch) -> np.ndarray:
-    """(n, 12) float64: position, velocity, attitude, body rates per row (one conversion of four columns)."""
-    kin = np.array([batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps])
-    return kin.transpose(1, 0, 2).reshape(batch.n, 12)
+    """(n, 12) float64: position, velocity, attitude, body rates per row (one conversion of four columns;
+    fromiter over the flattened rows takes half the time of np.array on the nested lists)."""
+    n = batch.n
+    cols = (batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps)
+    flat = np.fromiter(chain.from_iterable(chain.from_iterable(cols)), dtype=np.float64, count=12 * n)
+    return flat.reshape(4, n, 3).transpose(1, 0, 2).reshape(n, 12)
 
 
 def tele_states(
