@@ -53,6 +53,7 @@ class ChannelModel:
         self.haps = config.n_bs  # node index of the HAPS inside the library
         self.links_calc = LinkCalculator(config)
         c = config
+        self._airspace_hi = np.array([c.area_m[0], c.area_m[1], c.airspace_height_m]) + c.airspace_margin_m
         self._finalize_par = np.array(
             [
                 c.quota_per_node,
@@ -103,9 +104,7 @@ class ChannelModel:
         pos = np.asarray(positions_m, dtype=float)
         if pos.shape != (self.n_uavs, 3):
             raise ValueError(f"positions_m has shape {pos.shape}, expected ({self.n_uavs}, 3) for this episode")
-        lo = -c.airspace_margin_m
-        hi = np.array([c.area_m[0], c.area_m[1], c.airspace_height_m]) + c.airspace_margin_m
-        inside = ((pos >= lo) & (pos <= hi)).all(axis=1)  # NaN compares False: caught here too
+        inside = ((pos >= -c.airspace_margin_m) & (pos <= self._airspace_hi)).all(axis=1)  # NaN compares False too
         if not inside[active].all():
             k = int(np.flatnonzero(active & ~inside)[0])
             if not np.isfinite(pos[k]).all():
@@ -198,6 +197,9 @@ class ChannelModel:
         return np.column_stack([self.links.rate_bs_bps, self.candidate_haps_rates()])
 
     def _apply_tele(self, kind: np.ndarray, target: np.ndarray) -> None:
+        if not kind.any():  # every UAV stays (STAY = 0): nothing to gate, grant or deny
+            self._haps_denied_capacity = {}
+            return
         srv = self.serving
         req = np.where(kind == HANDOVER, target, np.where(kind == REQUEST_HAPS, self.haps, srv))
         movers = self.active & (kind != STAY) & (req != srv)
