@@ -111,3 +111,23 @@ def test_sigterm_stops_within_two_seconds(spawn_echo) -> None:
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=5) == 0
     assert time.monotonic() - t0 < 2.0
+
+
+def test_a_publisher_knows_whether_anyone_listens(peer: Bus, echo) -> None:
+    """``Publisher.matching`` follows subscribers coming and going, here and in another process."""
+
+    def within(pub, want: bool, s: float = 5.0) -> bool:
+        end = time.monotonic() + s
+        while time.monotonic() < end:
+            if pub.matching is want:
+                return True
+            time.sleep(0.01)
+        return False
+
+    assert within(peer.publisher("test/in"), True)  # the echo process subscribes to it
+    lonely = peer.publisher("test/lonely")
+    assert within(lonely, False, 0.3)
+    sub = peer.subscribe("test/lonely", EpisodeStop, lambda msg, key: None)
+    assert within(lonely, True)
+    sub.undeclare()
+    assert within(lonely, False)

@@ -90,13 +90,20 @@ class Publisher:
 
     def __init__(self, bus: Bus, key: str, pub: zenoh.Publisher) -> None:
         self._bus, self.key, self._pub = bus, key, pub
+        # Zenoh tells the publisher when subscribers come and go; asking it on every put instead costs a
+        # call into the runtime that waits on its locks (~20 µs a tick in the lockstep loop, py-spy).
+        self._listener = pub.declare_matching_listener(self._on_matching)
+        self._matching = pub.matching_status.matching  # read after declaring: no change is missed
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self._matching = status.matching
 
     @property
     def matching(self) -> bool:
         """Whether any subscriber (here or across the network) listens now: a publisher of a per-tick
         message asks before building it. Zenoh would not deliver to a subscriber it does not know yet
         either, so skipping then loses nothing."""
-        return self._pub.matching_status.matching
+        return self._matching
 
     def put(self, msg: BaseModel) -> None:
         if not self.matching:
@@ -105,6 +112,7 @@ class Publisher:
         self._bus.stats.inc_out()
 
     def undeclare(self) -> None:
+        self._listener.undeclare()
         self._pub.undeclare()
 
 
