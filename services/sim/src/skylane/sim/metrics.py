@@ -110,14 +110,18 @@ class EpisodeMetrics:
     ) -> None:
         """Record tick k. Arrays are (M, …); ``active`` marks the UAVs that flew during k."""
         act = np.asarray(active, dtype=bool)
-        n_act = int(act.sum())
+        n_act = int(np.count_nonzero(act))
         self.uav_ticks += n_act
         self.return_per_uav += np.where(act[:, None], rewards, 0.0)
-        self.r_tran_sum += float(rewards[act, 0].sum())
-        self.r_tele_sum += float(rewards[act, 1].sum())
-        self.rate_sum_bps += float(np.asarray(rate_bps)[act].sum())
-        self.wr_sum_bps += float(np.asarray(wr_bps)[act].sum())
-        n_ho = int(np.asarray(handover, dtype=bool)[act].sum())
+        # Each sum once; a mean below is that sum / n_act (what ndarray.mean computes, bit for bit).
+        r_tran, r_tele = float(rewards[act, 0].sum()), float(rewards[act, 1].sum())
+        rate = float(np.asarray(rate_bps)[act].sum())
+        wr = float(np.asarray(wr_bps)[act].sum())
+        self.r_tran_sum += r_tran
+        self.r_tele_sum += r_tele
+        self.rate_sum_bps += rate
+        self.wr_sum_bps += wr
+        n_ho = int(np.count_nonzero(np.asarray(handover, dtype=bool)[act]))
         self.handovers += n_ho
         pairs_now = {(int(min(a, b)), int(max(a, b))) for a, b in np.asarray(pairs).reshape(-1, 2).tolist()}
         new_pairs = pairs_now - self._pairs_prev
@@ -143,10 +147,10 @@ class EpisodeMetrics:
                 "tick": tick,
                 "sim_time_s": round(tick * self.tick_s, 6),
                 "n_active": n_act,
-                "mean_r_tran": float(rewards[act, 0].mean()) if n_act else 0.0,
-                "mean_r_tele": float(rewards[act, 1].mean()) if n_act else 0.0,
-                "mean_rate_mbps": float(np.asarray(rate_bps)[act].mean() / 1e6) if n_act else 0.0,
-                "mean_wr_mbps": float(np.asarray(wr_bps)[act].mean() / 1e6) if n_act else 0.0,
+                "mean_r_tran": r_tran / n_act if n_act else 0.0,
+                "mean_r_tele": r_tele / n_act if n_act else 0.0,
+                "mean_rate_mbps": rate / n_act / 1e6 if n_act else 0.0,
+                "mean_wr_mbps": wr / n_act / 1e6 if n_act else 0.0,
                 "separation_violations": len(pairs_now),
                 "collision_events": len(new_pairs),
                 "handovers": n_ho,
