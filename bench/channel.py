@@ -4,6 +4,8 @@ Prints JSON: median and p90 µs per tick of ``ChannelModel.step_arrays`` (links,
 rates, WR, HO) and of ``step`` + ``to_message`` (the service's work per request), plus the growth ratio
 against M = 30. Run: ``.venv/bin/python bench/channel.py [--ticks N] [--numpy]``.
 
+``warm_up_s``: the first ``ChannelModel`` of a fresh process, which compiles the link and finalize kernels
+(empty numba cache) or loads them (cached), each in a new interpreter.
 ``--numpy`` adds the same ticks with the links computed by the numpy implementation the compiled kernel
 replaced (``tests/channel/numpy_reference.py``, the kernel's test oracle), side by side in one run.
 """
@@ -13,6 +15,10 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,6 +38,22 @@ def _numpy_links(cfg: ChannelConfig):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.NumpyLinkCalculator(cfg).compute
+
+
+_FIRST_MODEL = (
+    "import time; from skylane.channel.model import ChannelModel; from skylane.schemas import ChannelConfig; "
+    "t = time.perf_counter(); ChannelModel(ChannelConfig(), 30).step_arrays("
+    "__import__('numpy').full((30, 3), 150.0), None, None); print(time.perf_counter() - t)"
+)
+
+
+def warm_up_s() -> dict:
+    """Seconds to the first stepped tick of a new process's first model, with an empty and a filled cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        run = [sys.executable, "-c", _FIRST_MODEL]
+        out = [float(subprocess.run(run, env=env, check=True, capture_output=True, text=True).stdout) for _ in (0, 1)]
+    return {"empty_cache": round(out[0], 3), "cached": round(out[1], 3)}
 
 
 def bench(m: int, ticks: int, with_message: bool, numpy_links: bool = False) -> dict:
@@ -73,6 +95,7 @@ def main() -> None:
         if args.numpy:
             out["step_numpy_links"][f"M={m}"] = bench(m, n, with_message=False, numpy_links=True)
             out["step_and_message_numpy_links"][f"M={m}"] = bench(m, n, with_message=True, numpy_links=True)
+    out["warm_up_s"] = warm_up_s()
     base = out["step"]["M=30"]["median_us"]
     out["growth_vs_M30"] = {k: round(v["median_us"] / base, 2) for k, v in out["step"].items()}
     print(json.dumps(out, indent=2))

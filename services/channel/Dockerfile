@@ -12,9 +12,9 @@ RUN pip install --prefix=/install /src/schemas /src/libs/core /src/services/chan
 FROM python:3.11-slim-bookworm
 RUN useradd --create-home --uid 10001 skylane
 COPY --from=build /install /usr/local
-# Compile the link kernel into numba's cache beside the package now, so that a container's first episode
-# loads it (~0.2 s) instead of compiling it (~2 s); on another CPU model numba just compiles it again.
-RUN python -c "from skylane.channel.links import LinkCalculator; from skylane.schemas import ChannelConfig; LinkCalculator(ChannelConfig())"
+# Compile the channel's kernels into numba's cache beside the package now, so that a container's first
+# episode loads them (~0.2 s) instead of compiling them (~3 s); on another CPU model numba compiles again.
+RUN python -c "from skylane.channel.model import ChannelModel; from skylane.schemas import ChannelConfig; ChannelModel(ChannelConfig(), 1)"
 USER skylane
 WORKDIR /home/skylane
 ENV PYTHONUNBUFFERED=1

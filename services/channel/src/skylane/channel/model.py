@@ -63,6 +63,10 @@ class ChannelModel:
             ],
             dtype=float,
         )
+        # Compile (or load) the finalize kernel now, as LinkCalculator does the link kernel: not at tick 0.
+        one, z = np.zeros(1, dtype=np.int64), np.zeros((1, self.n_bs))
+        finalize_kernel(one, np.zeros(self.n_bs + 1, dtype=np.int64), np.ones(2), one, np.ones(1, dtype=bool),
+                        one, z, z, z, z.astype(np.int64), np.ones(1), np.ones(1), self._finalize_par)  # fmt: skip
         self.reset(seed)
 
     # --- lifecycle ------------------------------------------------------------------------------
