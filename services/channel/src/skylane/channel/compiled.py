@@ -39,8 +39,8 @@ _PL_SIG = "float64(float64, float64, float64, float64, float64, int64)"
 def lazy_ufunc(signature: str) -> Callable[[Callable], Callable]:
     """Decorator: ``fn`` as a numba ufunc of ``signature``, compiled (or loaded from numba's cache) at first call.
 
-    Eager ``@vectorize`` loads every ufunc from the cache at import (~40 ms each, ~0.6 s for the channel's);
-    only tests, surveys and benches call the array API, the per-tick kernel calls the scalar functions.
+    Eager ``@vectorize`` would load every ufunc from the cache at each import of the channel (tens of ms
+    each); only tests, surveys and benches call the array API, the per-tick kernels call the scalar functions.
     """
 
     def decorate(fn: Callable) -> Callable:
