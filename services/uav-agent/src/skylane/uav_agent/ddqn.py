@@ -164,6 +164,7 @@ class DdqnLearner:
             self.q = QNetwork(cfg.obs_dim, cfg.n_actions, cfg.hidden)
         self.q_target = copy.deepcopy(self.q)
         self._np_key: tuple = ()
+        self._linears: list[nn.Linear] = []
         self._np_layers: list[tuple[np.ndarray, np.ndarray]] = []
         self._opt: torch.optim.Adam | None = None
         self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim)
@@ -190,16 +191,18 @@ class DdqnLearner:
     def q_values(self, states: np.ndarray) -> np.ndarray:
         """(n, obs_dim) → (n, n_actions) online action values.
 
-        Acting runs the MLP in numpy on views of the online network's parameters: for 30 rows torch's
+        Acting runs the MLP in numpy on copies of the online network's parameters: for 30 rows torch's
         per-op dispatch outweighs the three small matmuls (``bench/ddqn.py``: torch/numpy 1.1–1.4× with one
-        torch thread, up to 6.5× with two on this loaded 2-core machine).
-        The views share memory with the parameters, so optimizer steps and ``load_state_dict`` (both in
-        place) are seen at once; the cache is rebuilt only if a parameter tensor is replaced."""
+        torch thread, up to 6.5× with two on this loaded 2-core machine). The weights are copied transposed
+        and contiguous (x @ Wᵀ on torch's (out, in) layout as a view is ~1.7× slower in OpenBLAS here), and
+        copied again whenever a parameter changes: torch bumps a tensor's version on every in-place update
+        (optimizer steps, ``load_state_dict``), and its storage moves when it is replaced."""
         layers = self._numpy_layers()
         x = np.asarray(states, dtype=np.float32)
         last = len(layers) - 1
-        for i, (w, b) in enumerate(layers):
-            x = x @ w.T + b
+        for i, (w_t, b) in enumerate(layers):
+            x = x @ w_t
+            x += b
             if i < last:
                 np.maximum(x, 0.0, out=x)
         return x
@@ -210,10 +213,14 @@ class DdqnLearner:
             return self.q(torch.as_tensor(states, dtype=torch.float32)).numpy()
 
     def _numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        linears = [m for m in self.q.net if isinstance(m, nn.Linear)]
-        key = tuple(p.data_ptr() for m in linears for p in (m.weight, m.bias))
+        if not self._linears:
+            self._linears = [m for m in self.q.net if isinstance(m, nn.Linear)]
+        params = [(m._parameters["weight"], m._parameters["bias"]) for m in self._linears]
+        key = tuple((p.data_ptr(), p._version) for pair in params for p in pair)
         if self._np_key != key:
-            self._np_layers = [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in linears]
+            self._np_layers = [
+                (np.ascontiguousarray(w.detach().numpy().T), b.detach().numpy().copy()) for w, b in params
+            ]
             self._np_key = key
         return self._np_layers
 
