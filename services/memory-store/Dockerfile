@@ -13,6 +13,9 @@ FROM python:3.11-slim-bookworm
 RUN useradd --create-home --uid 10001 skylane \
  && mkdir -p /data && chown skylane:skylane /data
 COPY --from=build /install /usr/local
+# Compile the exact index's kernels into numba's cache beside the package now, so that a container's start
+# loads them instead of compiling them (~5 s); on another CPU model numba compiles again.
+RUN python -c "from skylane.memory_store.exact import warm_up; warm_up()"
 USER skylane
 WORKDIR /home/skylane
 ENV PYTHONUNBUFFERED=1

@@ -1,4 +1,4 @@
-"""ExactIndex (float16 scan + exact re-rank) answers what an exhaustive exact search answers."""
+"""ExactIndex (8-bit integer scan + exact re-rank) answers what an exhaustive exact search answers."""
 
 from __future__ import annotations
 
@@ -70,15 +70,68 @@ def test_many_records_inside_the_error_band_widen_the_scan() -> None:
     assert dist.tolist() == [1.0] * 5
 
 
-def test_values_beyond_float16_still_answered_exactly() -> None:
+def test_an_extreme_record_in_the_grid_still_answered_exactly() -> None:
     rng = np.random.default_rng(4)
     x = rng.uniform(-1, 1, size=(3000, 6)).astype(np.float32)
-    x[17] = 1e6  # its float16 code is inf: no error bound, so every record is re-ranked
+    x[17] = 1e6  # in the pool when the grid is built: the grid spans it, so its step is coarse
     idx = index_of(x)
-    assert idx.err == np.inf
+    assert idx.err > 1e3 and idx.outliers == 0
     for q in rng.uniform(-1, 1, size=(20, 1, 6)).astype(np.float32):
         assert idx.search(q, 5)[0].tolist() == brute(x, q, 5)
     assert idx.search(np.full((1, 6), 1e6, dtype=np.float32), 1)[0].tolist() == [17]
+
+
+def test_a_later_record_beyond_the_grid_is_an_outlier_reranked_every_time() -> None:
+    rng = np.random.default_rng(8)
+    x = rng.uniform(-1, 1, size=(6000, 22)).astype(np.float32)
+    x[4000] = 50.0
+    x[4500, 3] = -1e5
+    idx = index_of(x, chunk=1000)
+    assert idx.outliers == 2 and idx.err <= np.sqrt(22) * idx._s / 2
+    for q in rng.uniform(-1, 1, size=(30, 1, 22)).astype(np.float32):
+        seqs, dist = idx.search(q, 5)
+        assert seqs.tolist() == brute(x, q, 5) == flat(x, q, 5)
+        np.testing.assert_array_equal(dist, distances(x[seqs], q))
+        assert idx.last_candidates < 100  # the outliers did not coarsen the grid for everyone else
+    for q in x[[4000, 4500]][:, None, :]:  # (IndexFlatL2's float32 sums cannot rank distances of ~1e5 apart)
+        assert idx.search(q, 5)[0].tolist() == brute(x, q, 5)
+    assert idx.search(x[4500][None], 1)[0].tolist() == [4500]
+
+
+def test_drifting_records_rebuild_the_grid() -> None:
+    """Records beyond the grid pile up as outliers until the grid is rebuilt over the whole pool."""
+    rng = np.random.default_rng(9)
+    parts = [rng.uniform(-1, 1, size=(2000, 10)), rng.uniform(3, 6, size=(exact.MAX_OUTLIERS + 50, 10))]
+    x = np.concatenate(parts).astype(np.float32)
+    idx = ExactIndex(10)
+    idx.add(x[:2000])
+    idx.add(x[2000:2100])
+    assert idx.outliers == 100
+    for q in rng.uniform(-1, 6, size=(20, 1, 10)).astype(np.float32):
+        assert idx.search(q, 7)[0].tolist() == brute(x[:2100], q, 7)
+    idx.add(x[2100:])
+    assert idx.outliers == 0 and idx._lo.min() < -1 and idx._lo.min() + 255 * idx._s > 6
+    for q in rng.uniform(-1, 6, size=(20, 1, 10)).astype(np.float32):
+        assert idx.search(q, 7)[0].tolist() == brute(x, q, 7) == flat(x, q, 7)
+
+
+def test_queries_far_outside_the_grid() -> None:
+    """A query's codes are clipped (int32 sums cannot overflow); its larger error widens the candidates."""
+    rng = np.random.default_rng(10)
+    x = rng.uniform(-1, 1, size=(5000, 22)).astype(np.float32)
+    idx = index_of(x)
+    for scale in (3.0, 1e3, 1e7, 3e38):
+        for q in (scale * rng.uniform(-1, 1, size=(5, 1, 22))).astype(np.float32):
+            assert idx.search(q, 5)[0].tolist() == brute(x, q, 5)
+
+
+def test_a_dimension_beyond_int32_sums_is_reranked_whole() -> None:
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-1, 1, size=(100, 33_100)).astype(np.float32)
+    idx = index_of(x)
+    assert not idx._grid_ok
+    for q in rng.uniform(-1, 1, size=(3, 1, 33_100)).astype(np.float32):
+        assert idx.search(q, 5)[0].tolist() == brute(x, q, 5)
 
 
 def test_small_pools_and_k_beyond_the_pool() -> None:
@@ -92,17 +145,23 @@ def test_small_pools_and_k_beyond_the_pool() -> None:
                 assert seqs.tolist() == brute(x, q, k) == flat(x, q, min(k, n))
 
 
-def test_scan_distances_are_the_decoded_codes_distances() -> None:
-    """The bound assumes FAISS's float16 scan measures q against the decoded code in float32 (the query
-    itself not quantized): its distances must agree with that to far better than the bound's slack."""
+def test_codes_decode_within_the_measured_error_and_sums_are_exact() -> None:
+    """The bound's two premises: every in-grid record decodes within ``err`` of its vector, and the scan's
+    integer sums are exactly the squared distance between the decoded query and record over s²."""
     rng = np.random.default_rng(6)
     x = rng.uniform(-1, 1, size=(2000, 22)).astype(np.float32)
     idx = index_of(x)
-    q = rng.uniform(-1, 1, size=(1, 22)).astype(np.float32)
-    d2, ids = idx._sq.search(idx._padded(q), 50)
-    decoded = idx._sq.sa_decode(idx._sq.sa_encode(idx._padded(x[ids[0]])))[:, :22]
-    np.testing.assert_allclose(np.sqrt(d2[0]), distances(decoded, q), rtol=1e-5)
-    assert 0 < idx.err <= np.sqrt(22) * 2**-11  # float16 rounding of values in [-1, 1]
+    codes = idx._codes.transpose(0, 2, 1).reshape(-1, 22)[:2000].astype(np.int64)  # back to one row per record
+    decoded = idx._lo + idx._s * codes
+    np.testing.assert_array_less(np.linalg.norm(decoded - x, axis=1), idx.err)
+    assert 0 < idx.err <= np.sqrt(22) * idx._s / 2 * (1 + 1e-6)
+    q = rng.uniform(-1, 1, size=22).astype(np.float32)
+    qc = np.empty(22, dtype=np.int32)
+    exact._query_codes(q, idx._lo, idx._s, idx._clip, qc)
+    ids, sums, best = np.empty(2000, np.int64), np.empty(2000, np.int32), np.empty(2000, np.int32)
+    m = exact._scan(idx._codes, idx._inside, 2000, qc, 2000, 0.0, ids, sums, best)  # k = n: every record is kept
+    assert m == 2000 and ids[:m].tolist() == list(range(2000))
+    assert sums[:m].tolist() == ((codes - qc.astype(np.int64)) ** 2).sum(axis=1).tolist()
 
 
 def test_distance_of_a_row_does_not_depend_on_the_other_rows() -> None:

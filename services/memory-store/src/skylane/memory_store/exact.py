@@ -1,40 +1,74 @@
-"""Exact Euclidean top-K for one pool: a float16 scan for candidates, then an exact re-rank.
+"""Exact Euclidean top-K for one pool: an 8-bit integer scan for candidates, then an exact re-rank.
 
-A float32 flat scan of 100k records of dimension 22 reads 8.8 MB per query and costs ~0.75 ms on one
-core (FAISS ``IndexFlatL2``, nq = 1); the same scan over float16 codes padded to a multiple of 8 (FAISS's
-SIMD path) costs about half (bench/memory.py). The float16 distances are approximate, so the scan only
-proposes candidates; the answer is decided by :func:`distances` over the stored float32 vectors, and the
-candidate set provably holds every record the exact answer can contain:
+A float32 flat scan of 100k records of dimension 22 reads 8.8 MB per query (FAISS ``IndexFlatL2``, nq = 1;
+bench/memory.py times it beside this index), FAISS's float16 scan half of that, and FAISS's own 8-bit
+scalar quantizer has no fast path at dimension 22. Here every record is stored twice: its float32 vector (the
+truth) and 8-bit codes on a grid shared by the pool, x̃_j = lo_j + s·c_j with one step ``s`` for all
+dimensions and c_j ∈ 0..255. The query is put on the same grid (its integer codes may lie outside 0..255),
+so ‖q̃ − x̃‖² = s²·Σ (cq_j − c_j)²: an integer sum, exact, computed in int32 by a numba kernel over blocks
+of ``BLOCK`` records laid out dimension-major (the inner loop vectorizes; the query's codes are clipped so
+that no sum can overflow). Only quantization needs a bound:
 
-* ``e`` is the largest reconstruction error ‖x − x̃‖ over the pool (measured on every insert from the
-  codes FAISS stored), so for any query |d(q, x) − d(q, x̃)| ≤ e (triangle inequality);
-* the k-th smallest approximate distance ``a_k`` bounds the exact k-th distance: d_k ≤ a_k + e;
-* so a record of the exact top-K (ties at the k-th distance included) has an approximate distance of at
-  most a_k + 2e. The scan asks for more candidates until its last one lies beyond that bound (or it has
-  them all), and every candidate within it is re-ranked exactly.
+* ``err`` is the largest ‖x − x̃‖ over the pool's in-grid records (measured in float64 at insert) and e_q =
+  ‖q − q̃‖ the query's, so for every record |d(q, x) − s·√D(x)| ≤ e_q + err (triangle inequality);
+* the k-th smallest integer sum D_k bounds the exact k-th distance: d_k ≤ s·√D_k + e_q + err;
+* so a record of the exact top-K (ties at the k-th distance included) has s·√D ≤ s·√D_k + 2(e_q + err):
+  the scan keeps every record with D ≤ (√D_k + 2(e_q + err)/s)², each of them is re-ranked by its exact
+  distance, and the K smallest (distance, insertion seq) are the answer.
 
-Both bounds carry a relative slack (``_RHO``, far above float32 rounding of the scan's sums) and an
-absolute one (float32 underflow of tiny squared differences). Pools of at most ``SMALL_POOL`` records skip
-the scan: :func:`distances` over all of them is cheaper than two passes there.
+The scan runs once: it keeps the K smallest sums seen so far, and a record is kept while D is within the
+bound of the current k-th sum (which only shrinks, so nothing the final bound admits is dropped), then the
+kept ones are filtered by the final bound; a block whose smallest sum exceeds the bound is passed over
+without a test per record. All floating-point steps of the bound carry a relative slack ``_RHO`` (far above
+float64 rounding) and the grid's reconstructions an absolute one (``_ABS`` × the grid's magnitude).
+
+The grid is chosen from the pool's range (with a margin) once it outgrows ``SMALL_POOL``; a later record
+that the grid cannot hold within its worst in-grid error (‖x − x̃‖ > √d·s/2, i.e. clipped) is an
+*outlier*: kept out of ``err`` and re-ranked exactly on every query. Once outliers exceed
+``max(MAX_OUTLIERS, n/64)`` the grid is rebuilt from the whole pool's range and every code re-encoded (the
+data drifted). A pool whose grid cannot be built (non-finite values, or a dimension beyond 33 025, where
+an int32 sum could overflow) is re-ranked whole. Pools of at most ``SMALL_POOL`` records skip the scan.
 
 Exact means: the K records with the smallest (:func:`distances`, insertion seq), the order the store
 answers in. ``IndexFlatL2`` ranks by its float32 sums instead, which can only differ on distances equal to
 ~1e-6 relative; exact duplicates tie in both and go by insertion order (tested against it).
+
+Not thread-safe (scratch buffers are reused between queries): the store calls it under its lock.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
-import faiss
 import numpy as np
+from numba import njit
 
 #: Pools up to this size are answered by one exact pass over all their vectors (no scan).
 SMALL_POOL = 64
-#: Candidates the first scan asks for beyond K; widened ×4 while the bound is not yet covered.
-EXTRA_CANDIDATES = 16
-_RHO = 1e-4
-_ABS = 1e-18
+#: Records per block of the code layout (dimension-major inside a block; 128 measured fastest of 32–256).
+BLOCK = 128
+#: Outliers (records the grid cannot hold) tolerated before the grid is rebuilt: max(this, n // 64).
+MAX_OUTLIERS = 256
+#: Fraction of the pool's span added on each side of the grid (later records may lie beyond).
+_MARGIN = 0.125
+_RHO = 1e-9
+_ABS = 1e-9
+_INT_MAX = np.iinfo(np.int32).max
+
+
+@njit(cache=True)
+def _distances_into(vecs, rows, q, out):
+    """out[i] = ‖vecs[rows[i]] − q‖₂ in float64, summed over the dimensions in order: the one formula of a
+    distance (a fixed order, so a row's value does not depend on which other rows are asked for)."""
+    d = vecs.shape[1]
+    for i in range(len(rows)):
+        v = vecs[rows[i]]
+        acc = 0.0
+        for j in range(d):
+            t = np.float64(v[j]) - np.float64(q[j])
+            acc += t * t
+        out[i] = math.sqrt(acc)
 
 
 def distances(vecs: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -43,21 +77,145 @@ def distances(vecs: np.ndarray, q: np.ndarray) -> np.ndarray:
     Row by row the same number whichever other rows are in ``vecs`` (tested), so a candidate's distance
     does not depend on which candidates came with it.
     """
-    diff = vecs.astype(np.float64) - q.astype(np.float64)
-    return np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    vecs = np.ascontiguousarray(vecs, dtype=np.float32)
+    out = np.empty(len(vecs), dtype=np.float64)
+    _distances_into(vecs, np.arange(len(vecs)), np.asarray(q, dtype=np.float32).reshape(-1), out)
+    return out
+
+
+@njit(cache=True)
+def _encode(vecs, lo, s, codes, n0, errs):  # errs: out
+    """Codes of ``vecs`` (records n0, n0 + 1, …) into the block layout; errs[i] = ‖x − x̃‖ in float64."""
+    d = vecs.shape[1]
+    for i in range(len(vecs)):
+        r = n0 + i
+        blk = codes[r // BLOCK]
+        col = r % BLOCK
+        acc = 0.0
+        for j in range(d):
+            x = np.float64(vecs[i, j])
+            c = min(max(np.floor((x - lo[j]) / s + 0.5), 0.0), 255.0)
+            blk[j, col] = np.uint8(c)
+            t = x - (lo[j] + s * c)
+            acc += t * t
+        errs[i] = math.sqrt(acc)
+
+
+@njit(cache=True)
+def _threshold(dk, band):
+    """Largest integer sum a top-K record can have when the k-th smallest sum is ``dk``."""
+    t = (math.sqrt(np.float64(dk)) * (1 + _RHO) + band) ** 2 * (1 + _RHO)
+    return _INT_MAX if t >= _INT_MAX else np.int32(t)
+
+
+@njit(cache=True)
+def _scan(codes, inside, n, qc, k, band, ids, sums, best):
+    """Every in-grid record whose integer sum is within the bound of the k-th smallest one, into
+    ``ids[:m]`` (ascending); returns m. Outliers (``inside`` 0) are left out: their clipped codes' sums
+    have no error bound, so they must not set the k-th sum either."""
+    d = codes.shape[1]
+    best[:k] = _INT_MAX
+    thr = _INT_MAX
+    m = 0
+    acc = np.empty(BLOCK, dtype=np.int32)
+    for b in range((n + BLOCK - 1) // BLOCK):
+        blk = codes[b]
+        for i in range(BLOCK):
+            acc[i] = 0
+        for j in range(d):
+            qj = qc[j]
+            row = blk[j]
+            for i in range(BLOCK):  # the hot loop: vectorized (int32 lanes)
+                t = np.int32(row[i]) - qj
+                acc[i] += t * t
+        low = acc[0]
+        for i in range(BLOCK):
+            low = min(low, acc[i])
+        if low > thr:  # most blocks once K sums are known: no record-by-record branch
+            continue
+        base = b * BLOCK
+        for i in range(min(BLOCK, n - base)):
+            a = acc[i]
+            if a > thr or not inside[base + i]:
+                continue
+            ids[m] = base + i
+            sums[m] = a
+            m += 1
+            if a < best[k - 1]:
+                pos = k - 1
+                while pos > 0 and best[pos - 1] > a:
+                    best[pos] = best[pos - 1]
+                    pos -= 1
+                best[pos] = a
+                if best[k - 1] < _INT_MAX:
+                    thr = _threshold(best[k - 1], band)
+    w = 0
+    for r in range(m):
+        if sums[r] <= thr:
+            ids[w] = ids[r]
+            w += 1
+    return w
+
+
+@njit(cache=True)
+def _query_codes(q, lo, s, clip, qc):
+    """The query's codes on the grid (clipped to ``clip`` around it) and e_q = ‖q − q̃‖ in float64."""
+    acc = 0.0
+    for j in range(len(q)):
+        x = np.float64(q[j])
+        c = min(max(np.floor((x - lo[j]) / s + 0.5), -clip), 255.0 + clip)
+        qc[j] = np.int32(c)
+        t = x - (lo[j] + s * c)
+        acc += t * t
+    return math.sqrt(acc)
+
+
+@njit(cache=True)
+def _rerank(vecs, q, cand, k):
+    """The ``k`` candidates (ascending seqs) with the smallest (distance, seq), nearest first."""
+    dist = np.empty(len(cand), dtype=np.float64)
+    _distances_into(vecs, cand, q, dist)
+    order = np.argsort(dist, kind="mergesort")[:k]  # stable: ties stay in seq order
+    return cand[order], dist[order]
+
+
+@njit(cache=True)
+def _search(codes, inside, vecs, n, q, lo, s, clip, err, scale, k, outliers, ids, sums, best, qc):
+    e_q = _query_codes(q, lo, s, clip, qc)
+    slack = _ABS * scale
+    band = 2.0 * ((e_q + slack) * (1 + _RHO) + err) * (1 + _RHO) / s
+    m = _scan(codes, inside, n, qc, k, band, ids, sums, best)
+    cand = np.unique(np.concatenate((ids[:m], outliers))) if len(outliers) else ids[:m].copy()
+    seqs, dist = _rerank(vecs, q, cand, k)
+    return seqs, dist, len(cand)
 
 
 class ExactIndex:
-    """Exact top-K over a growing pool: float32 vectors (the truth) and their float16 codes (the scan)."""
+    """Exact top-K over a growing pool: float32 vectors (the truth) and their 8-bit codes (the scan)."""
 
     def __init__(self, dim: int) -> None:
         self.d = dim
-        self._pad = -dim % 8  # FAISS's SIMD distance loops want a multiple of 8 components
-        self._sq = faiss.IndexScalarQuantizer(dim + self._pad, faiss.ScalarQuantizer.QT_fp16, faiss.METRIC_L2)
+        # The query's codes may leave the grid by this much and a sum still fit in int32: |cq − c| ≤ 255 + clip
+        self._clip = math.isqrt((2**31 - 1) // dim) - 255  # < 0 beyond dimension 33 025: no scan
         self._vecs = np.empty((0, dim), dtype=np.float32)
+        self._codes = np.zeros((0, dim, BLOCK), dtype=np.uint8)
+        self._inside = np.zeros(0, dtype=np.uint8)  # 1: the record's code is within err of it (not an outlier)
         self._n = 0
+        self._lo = np.zeros(dim, dtype=np.float64)
+        self._s = 1.0
+        self._scale = 1.0  # magnitude of the grid's values: the absolute slack of its reconstructions
+        self._gridded = False  # the grid is built once the pool outgrows SMALL_POOL (no scan below)
+        self._grid_ok = False
+        self._out: list[int] = []
+        self._outliers = np.empty(0, dtype=np.int64)
         self.err = 0.0
-        """Largest ‖x − x̃‖ over the pool (x̃: what the float16 code decodes to), in float64."""
+        """Largest ‖x − x̃‖ over the pool's in-grid records (x̃: what the code decodes to), in float64."""
+        self.last_candidates = 0
+        """Records the last scanned search re-ranked exactly (bench/memory.py reports them)."""
+        self._ids = np.empty(0, dtype=np.int64)
+        self._sums = np.empty(0, dtype=np.int32)
+        self._best = np.empty(0, dtype=np.int32)
+        self._qc = np.empty(dim, dtype=np.int32)
 
     @property
     def ntotal(self) -> int:
@@ -68,12 +226,9 @@ class ExactIndex:
         """The stored float32 vectors in insertion order (a view; do not write to it)."""
         return self._vecs[: self._n]
 
-    def _padded(self, x: np.ndarray) -> np.ndarray:
-        if not self._pad:
-            return x
-        out = np.zeros((len(x), self.d + self._pad), dtype=np.float32)  # np.pad costs ~20 µs a call
-        out[:, : self.d] = x
-        return out
+    @property
+    def outliers(self) -> int:
+        return len(self._out)
 
     def add(self, vecs: np.ndarray) -> None:
         vecs = np.ascontiguousarray(vecs, dtype=np.float32)
@@ -81,45 +236,80 @@ class ExactIndex:
             raise ValueError(f"expected vectors of dimension {self.d}, got shape {vecs.shape}")
         if not len(vecs):
             return
-        padded = self._padded(vecs)
-        codes = self._sq.sa_encode(padded)
-        back = self._sq.sa_decode(codes).astype(np.float64)
-        err = float(np.sqrt(np.max(np.einsum("ij,ij->i", back - padded, back - padded))))
-        self._sq.add(padded)
-        self.err = max(self.err, err)
-        n = self._n + len(vecs)
+        n0, n = self._n, self._n + len(vecs)
         if n > len(self._vecs):
             grown = np.empty((max(1024, 2 * n), self.d), dtype=np.float32)
-            grown[: self._n] = self._vecs[: self._n]
+            grown[:n0] = self._vecs[:n0]
             self._vecs = grown
-        self._vecs[self._n : n] = vecs
+            codes = np.zeros((len(grown) // BLOCK + 1, self.d, BLOCK), dtype=np.uint8)
+            codes[: len(self._codes)] = self._codes
+            self._codes = codes
+            inside = np.zeros(len(grown), dtype=np.uint8)
+            inside[:n0] = self._inside[:n0]
+            self._inside = inside
+            self._ids, self._sums = np.empty(len(grown), dtype=np.int64), np.empty(len(grown), dtype=np.int32)
+        self._vecs[n0:n] = vecs
         self._n = n
+        if not self._gridded:
+            if n > SMALL_POOL:
+                self._grid(self.vectors)
+        elif self._grid_ok:
+            self._encode(n0, vecs)
+            if len(self._out) > max(MAX_OUTLIERS, n // 64):
+                self._grid(self.vectors)
+
+    def _grid(self, vecs: np.ndarray) -> None:
+        """A grid over ``vecs``' range with a margin, and every stored record re-encoded on it."""
+        lo, hi = vecs.min(axis=0).astype(np.float64), vecs.max(axis=0).astype(np.float64)
+        span = float(np.max(hi - lo))
+        self._gridded = True
+        self._grid_ok = bool(np.isfinite(lo).all() and np.isfinite(hi).all() and span < 1e300 and self._clip >= 0)
+        self.err, self._out = 0.0, []
+        if not self._grid_ok:  # no grid: every query re-ranks the whole pool
+            self._outliers = np.empty(0, dtype=np.int64)
+            return
+        span = span or 1.0  # every record identical in every dimension: any step holds them exactly
+        self._lo = lo - _MARGIN * span
+        self._s = span * (1 + 2 * _MARGIN) / 255
+        self._scale = float(np.max(np.abs(self._lo))) + 256 * self._s
+        self._encode(0, self.vectors)
+
+    def _encode(self, n0: int, vecs: np.ndarray) -> None:
+        errs = np.empty(len(vecs), dtype=np.float64)
+        _encode(vecs, self._lo, self._s, self._codes, n0, errs)
+        errs = (errs + _ABS * self._scale) * (1 + _RHO)
+        worst = math.sqrt(self.d) * self._s / 2 * (1 + 1e-6)  # the largest error of a record inside the grid
+        inside = errs <= worst
+        self._inside[n0 : n0 + len(vecs)] = inside
+        if not inside.all():
+            self._out += (n0 + np.flatnonzero(~inside)).tolist()
+            self._outliers = np.asarray(self._out, dtype=np.int64)
+        if inside.any():
+            self.err = max(self.err, float(errs[inside].max()))
 
     def search(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(seqs, distances) of the ``min(k, ntotal)`` nearest records, nearest first, ties by seq.
-        ``q`` is one float32 vector of shape (1, d)."""
+        ``q`` is one float32 vector of shape (1, d) or (d,)."""
         n = self._n
-        cand = np.arange(n) if n <= SMALL_POOL or k >= n else self._candidates(q, k)
-        dist = distances(self._vecs[cand], q)
-        if len(cand) > 4 * k:
-            # argpartition splits ties at the k-th distance arbitrarily: keep all of them for the sort
-            kth = dist[np.argpartition(dist, k - 1)[:k]].max()
-            keep = dist <= kth
-            cand, dist = cand[keep], dist[keep]
-        order = np.lexsort((cand, dist))[:k]
-        return cand[order], dist[order]
+        q = np.asarray(q, dtype=np.float32).reshape(-1)
+        if n <= SMALL_POOL or k >= n or not self._grid_ok:
+            return _rerank(self._vecs, q, np.arange(n), k)
+        if len(self._best) < k:
+            self._best = np.empty(k, dtype=np.int32)
+        seqs, dist, self.last_candidates = _search(
+            self._codes, self._inside, self._vecs, n, q, self._lo, self._s, self._clip, self.err, self._scale, k,
+            self._outliers, self._ids, self._sums, self._best, self._qc,
+        )  # fmt: skip
+        return seqs, dist
 
-    def _candidates(self, q: np.ndarray, k: int) -> np.ndarray:
-        n, e = self._n, self.err
-        qp = self._padded(q)
-        kk = min(n, k + EXTRA_CANDIDATES)
-        while True:
-            d2, ids = self._sq.search(qp, kk)
-            row = d2[0].astype(np.float64)  # ascending
-            upper = math.sqrt(max(row[k - 1], 0.0)) * (1 + _RHO) + e + _ABS  # ≥ the exact k-th distance
-            bound = (upper * (1 + _RHO) + e) * (1 + _RHO) + _ABS  # ≥ any such record's approximate distance
-            if not math.isfinite(bound):  # a code overflowed float16 (|x| > 65504): no bound, re-rank all
-                return np.arange(n)
-            if kk == n or row[kk - 1] > bound * bound:
-                return ids[0][row <= bound * bound]
-            kk = min(n, 4 * kk)
+
+@functools.cache
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel now, not in a pool's first query. Once a process."""
+    x = np.random.default_rng(0).uniform(-1, 1, size=(2 * SMALL_POOL, 2)).astype(np.float32)
+    idx = ExactIndex(2)
+    idx.add(x[:SMALL_POOL])
+    idx.add(x[SMALL_POOL:])
+    idx.search(x[:1], 1)
+    idx.search(x[:1], len(x))
+    distances(x[:2], x[0])

@@ -5,7 +5,7 @@ SQLite is the source of truth: a record exists once its insert transaction has c
 after every committed insert. Position ``i`` in a pool's index is the record with ``seq = i`` in that pool,
 so a hit maps back to its record by (pool, seq).
 
-Exact search (:class:`~skylane.memory_store.exact.ExactIndex`: a float16 scan for candidates, an
+Exact search (:class:`~skylane.memory_store.exact.ExactIndex`: an 8-bit integer scan for candidates, an
 exact re-rank of every candidate the scan's error bound cannot rule out) is the default, and its index is
 rebuilt from SQLite at open. The approximate indexes are used only when asked for (``index="ivf"`` or ``"hnsw"``, recall
 measured by ``bench/memory.py``); because they are slow to build (HNSW: minutes at 1M), they are persisted
@@ -38,7 +38,7 @@ import numpy as np
 
 from skylane.schemas import MemoryEntry, MemoryHit, MemoryRecord
 
-from .exact import ExactIndex, distances
+from .exact import ExactIndex, distances, warm_up
 
 log = logging.getLogger("skylane.memory_store")
 
@@ -165,6 +165,7 @@ class MemoryStore:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
+        warm_up()  # numba's kernels compiled or loaded now (once a process), not in the first query
         self._lock = threading.RLock()
         self._pools: dict[str, _Pool] = {}
         self._cache = _RecordCache(self.params.cache_records)
