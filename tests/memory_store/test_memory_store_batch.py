@@ -50,6 +50,28 @@ def test_query_many_and_insert_many_send_one_request_each(inproc, client_bus):
     assert mem.count("uav-0") == 42 and mem.count("uav-1") == 43
 
 
+def test_inserts_ride_on_the_query_batch_and_are_seen_by_its_queries(inproc, client_bus):
+    """An LLM tick stores the epochs it closed and retrieves in one request: the queries see the new records;
+    a refused insert refuses the whole request (nothing stored, nothing answered)."""
+    mem = BusMemory(client_bus, timeout_s=5.0)
+    mem.insert_many({"uav-0": recs(10, 6, seed=1, tag="old")})
+    fresh = {"uav-0": recs(1, 6, seed=9, tag="fresh"), "uav-5": recs(2, 6, seed=8, tag="new5")}
+    before = health(client_bus, "t1")["requests"]
+    got = mem.query_many(
+        [("uav-0", fresh["uav-0"][0].embedding, 1), ("uav-5", fresh["uav-5"][1].embedding, 5)], inserts=fresh
+    )
+    after = health(client_bus, "t1")["requests"]
+    assert after["query_batch"] - before["query_batch"] == 1 and after["insert_batch"] == before["insert_batch"]
+    assert got[0][0].record.observation == "fresh0" and got[0][0].distance == 0.0
+    assert [h.record.observation for h in got[1]][:1] == ["new51"] and len(got[1]) == 2
+    assert mem.count("uav-0") == 11 and mem.count("uav-5") == 2
+    with pytest.raises(RemoteError, match="dimension"):
+        mem.query_many([("uav-0", [0.0] * 6, 1)], inserts={"uav-5": recs(1, 4, tag="bad"), "uav-6": recs(1, 6)})
+    assert mem.count("uav-5") == 2 and mem.count("uav-6") == 0
+    big = {"uav-7": recs(INSERT_CHUNK + 1, 6, seed=3)}  # too big to ride along: inserted first, then queried
+    assert mem.query_many([("uav-7", big["uav-7"][-1].embedding, 1)], inserts=big)[0][0].distance == 0.0
+
+
 def test_query_batch_answers_good_items_and_reports_bad_ones(inproc, client_bus):
     mem = BusMemory(client_bus)
     mem.insert("haps", recs(5, 4))

@@ -113,6 +113,13 @@ class MemoryQueryBatch(Message):
     """
 
     items: list[MemoryQueryItem] = Field(min_length=1, max_length=MAX_BATCH_ITEMS)
+    inserts: list[MemoryInsertItem] = Field(
+        default_factory=list,
+        max_length=MAX_BATCH_ITEMS,
+        description="Records appended before any item is answered, as a MemoryInsertBatch would (one "
+        "transaction, all or none; a refused insert refuses the request): an agent host stores the epochs it "
+        "just closed and retrieves for the next ones in one round trip.",
+    )
 
 
 class MemoryResultItem(Model):

@@ -25,8 +25,13 @@ class Memory(Protocol):
         """The k nearest records by Euclidean distance, nearest first (fewer if the pool is smaller)."""
         ...
 
-    def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
-        """``query`` for each (pool, embedding, k), in order; the bus client sends them all at once."""
+    def query_many(
+        self,
+        requests: list[tuple[str, list[float] | np.ndarray, int]],
+        inserts: dict[str, list[MemoryRecord]] | None = None,
+    ) -> list[list[MemoryHit]]:
+        """``query`` for each (pool, embedding, k), in order, after ``insert_many(inserts)``; the bus client
+        sends it all at once."""
         ...
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
@@ -87,7 +92,13 @@ class InProcessMemory:
             recs = self._recs[pool]
             return [MemoryHit(distance=float(np.sqrt(max(d2[i], 0.0))), record=recs[i]) for i in idx]
 
-    def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
+    def query_many(
+        self,
+        requests: list[tuple[str, list[float] | np.ndarray, int]],
+        inserts: dict[str, list[MemoryRecord]] | None = None,
+    ) -> list[list[MemoryHit]]:
+        if inserts:
+            self.insert_many(inserts)
         return [self.query(pool, emb, k) for pool, emb, k in requests]
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:

@@ -82,9 +82,15 @@ class BusMemory:
         req = MemoryQuery(pool=pool, embedding=emb, k=k, missing_ok=True, with_embeddings=with_embeddings)
         return self._q["query"].request(req, MemoryResult).hits
 
-    def query_many(self, requests: list[tuple[str, list[float] | np.ndarray, int]]) -> list[list[MemoryHit]]:
+    def query_many(
+        self,
+        requests: list[tuple[str, list[float] | np.ndarray, int]],
+        inserts: dict[str, list[MemoryRecord]] | None = None,
+    ) -> list[list[MemoryHit]]:
         """Several (pool, embedding, k) queries in ONE request (``MemoryQueryBatch``), answers in order
-        (hits without embeddings, as :meth:`query`).
+        (hits without embeddings, as :meth:`query`). ``inserts`` are stored first, in the same request
+        when they fit one (``INSERT_CHUNK`` records, ``MAX_BATCH_ITEMS`` pools), else by :meth:`insert_many`
+        before it.
 
         An item the store refuses (e.g. wrong dimension for its pool) raises its ``RemoteError``, as a single
         ``query`` would; a malformed item (bad pool name) is refused by the store as a whole request.
@@ -96,11 +102,16 @@ class BusMemory:
                 raise ValueError(f"k must be ≥ 1, got {k}")
             emb = np.asarray(embedding, dtype=float).reshape(-1).tolist()
             items.append(MemoryQueryItem(pool=pool, embedding=emb, k=k, missing_ok=True))
+        ins = {pool: recs for pool, recs in (inserts or {}).items() if recs}
+        if ins and (not items or len(ins) > MAX_BATCH_ITEMS or sum(len(r) for r in ins.values()) > INSERT_CHUNK):
+            self.insert_many(ins)
+            ins = {}
         key = keys.memory("query_batch")
         out: list[list[MemoryHit]] = []
         for i in range(0, len(items), MAX_BATCH_ITEMS):
+            first = [MemoryInsertItem(pool=p, records=r) for p, r in ins.items()] if i == 0 else []
             reply = self._q["query_batch"].request(
-                MemoryQueryBatch(items=items[i : i + MAX_BATCH_ITEMS]), MemoryResultBatch
+                MemoryQueryBatch(items=items[i : i + MAX_BATCH_ITEMS], inserts=first), MemoryResultBatch
             )
             for j, res in enumerate(reply.results, start=i):
                 if res.error is not None:

@@ -137,9 +137,10 @@ class MemoryStoreService(Service):
         )
 
     def _query_batch(self, req: MemoryQueryBatch, _key: str) -> MemoryResultBatch:
-        answers = self._tick("query_batch").query_many(
-            (q.pool, q.embedding, q.k, q.missing_ok, q.with_embeddings) for q in req.items
-        )
+        store = self._tick("query_batch")
+        if req.inserts:  # first, so the queries see them (the paper's order: store the epoch, then retrieve)
+            store.insert_many((it.pool, it.records) for it in req.inserts)
+        answers = store.query_many((q.pool, q.embedding, q.k, q.missing_ok, q.with_embeddings) for q in req.items)
         return MemoryResultBatch.model_construct(
             results=[
                 MemoryResultItem.model_construct(pool=q.pool, hits=[], error=str(a))  # a default_factory: ~0.2 ms

@@ -479,6 +479,12 @@ class AgentHost:
         """Store the finished epochs of ``rows`` that had no reflection as positive exemplars (c = ∅).
 
         ``next_texts``: T(o') as text per row (None at the episode's end: no next observation)."""
+        self._insert(self._epoch_records(ep, rows, next_texts))
+
+    def _epoch_records(
+        self, ep: _Episode, rows: list[int], next_texts: list[str] | None
+    ) -> dict[str, list[MemoryRecord]]:
+        """The memory records of the finished epochs of ``rows`` that had no reflection, per pool."""
         records: dict[str, list[MemoryRecord]] = {}
         for j, i in enumerate(rows):
             if ep.ep_feat[i] is None or ep.ep_reflected[i] or ep.ep_n[i] == 0:
@@ -494,7 +500,7 @@ class AgentHost:
                     tick=int(ep.ep_tick[i]),
                 )
             )
-        self._insert(records)
+        return records
 
     def _insert(self, records: dict[str, list[MemoryRecord]]) -> None:
         if not records:
@@ -518,18 +524,23 @@ class AgentHost:
         obs = {j: batch.observation(j) for j in refresh}
         arrays = UavArrays.of_batch(batch, refresh, kin)
         feats = uav_features_many(arrays, ep.sc.sim)
-        self._close_epochs(ep, [int(rows[j]) for j in refresh], [features_text(f) for f in feats], k)
+        closed = self._epoch_records(ep, [int(rows[j]) for j in refresh], [features_text(f) for f in feats])
         out = []
         embs = list(uav_embeddings(arrays, ep.sc.sim))
         all_hits: list[list] = [[] for _ in refresh]
         if ep.sc.agents.memory and refresh:
-            try:  # one round trip for the whole tick, not one per UAV
+            # One round trip for the whole tick: the closed epochs are stored, then every UAV retrieves.
+            try:
                 all_hits = self.memory.query_many(
-                    [(f"uav-{obs[j].uav_id}", e, ep.sc.agents.memory_k) for j, e in zip(refresh, embs, strict=True)]
+                    [(f"uav-{obs[j].uav_id}", e, ep.sc.agents.memory_k) for j, e in zip(refresh, embs, strict=True)],
+                    inserts=closed,
                 )
-            except Exception as exc:
+                self.totals["memory_inserts"] += sum(len(r) for r in closed.values())
+            except Exception as exc:  # memory is advisory: a dead store must not stop the UAVs
                 self.totals["memory_errors"] += 1
                 log.warning("memory query failed", extra={"uavs": len(refresh), "error": str(exc)})
+        else:
+            self._insert(closed)
         for j, f, emb, hits in zip(refresh, feats, embs, all_hits, strict=True):
             o, i = obs[j], int(rows[j])
             ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i] = f, emb, k
