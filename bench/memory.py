@@ -160,8 +160,9 @@ def transport(bus: Bus, mem: BusMemory, queries: np.ndarray, k: int) -> dict:
 
 
 def breakdown(store: MemoryStore, queries: np.ndarray, k: int) -> dict:
-    """Where an exact query's time goes in-process (repeat pass: hits cached): the scan (ExactIndex, and
-    FAISS IndexFlatL2 over the same vectors, the exact index before it), the whole store.query, the reply's
+    """Where an exact query's time goes in-process (repeat pass: hits cached): the scan (ExactIndex and the
+    candidates it re-ranked; FAISS IndexFlatL2 and the float16 SQ scan over the same vectors, the exact
+    index's scans before), the whole store.query, the reply's
     encoding and the client's decoding (validation), and the reply's size with and without embeddings."""
     idx = store._pools[POOL].index
     assert isinstance(idx, ExactIndex)
@@ -169,7 +170,15 @@ def breakdown(store: MemoryStore, queries: np.ndarray, k: int) -> dict:
     flat.add(idx.vectors)
     qs = [q.reshape(1, -1) for q in queries]
     out: dict = {"exact_index_search": passes(lambda q: idx.search(q, k), qs)["repeat_pass"]}
+    cands = [(idx.search(q, k), idx.last_candidates)[1] for q in qs]
+    out["exact_index_candidates"] = {"mean": round(float(np.mean(cands)), 1), "max": int(np.max(cands))}
     out["faiss_flat_l2_search"] = passes(lambda q: flat.search(q, k), qs)["repeat_pass"]
+    # The scan the index used before its 8-bit codes: FAISS float16 SQ padded to 8, K + 16 candidates
+    pad = -idx.d % 8
+    sq = faiss.IndexScalarQuantizer(idx.d + pad, faiss.ScalarQuantizer.QT_fp16, faiss.METRIC_L2)
+    sq.add(np.pad(idx.vectors, ((0, 0), (0, pad))))
+    qp = [np.pad(q, ((0, 0), (0, pad))) for q in qs]
+    out["faiss_sq_fp16_scan"] = passes(lambda q: sq.search(q, k + 16), qp)["repeat_pass"]
     out["store_query"] = passes(lambda q: store.query(POOL, q, k), queries)["repeat_pass"]
     replies = [MemoryResult(pool=POOL, hits=store.query(POOL, q, k)) for q in queries]
     out["encode_reply"] = pct(timed(encode, replies))

@@ -447,11 +447,11 @@ class MemoryStore:
                 raise ValueError(f"pool {pool!r} holds embeddings of dimension {p.dim}, got {q.shape[1]}")
             if p.index.ntotal == 0:
                 return []
-            faiss.omp_set_num_threads(self.params.search_threads)
             idx = p.index
-            if isinstance(idx, ExactIndex):
+            if isinstance(idx, ExactIndex):  # numba, no OpenMP
                 seqs, dist = idx.search(q, k)
             else:
+                faiss.omp_set_num_threads(self.params.search_threads)
                 _, ids = idx.search(q, min(k, idx.ntotal))
                 found = ids[0][ids[0] >= 0]
                 # Exact distances from the stored float32 vectors, ranked as the exact index ranks them
