@@ -132,6 +132,15 @@ def pack_params(model: object) -> np.ndarray:
 NO_FLY, OUTSIDE, GROUND, REACHED, CONTACT = 1, 2, 4, 8, 16
 
 
+@njit(inline="always")
+def _sq_dist(pos: np.ndarray, i: int, j: int) -> float:
+    """Squared distance between rows i and j of (M, 3) positions (one owner of the pair arithmetic)."""
+    e0 = pos[i, 0] - pos[j, 0]
+    e1 = pos[i, 1] - pos[j, 1]
+    e2 = pos[i, 2] - pos[j, 2]
+    return e0 * e0 + e1 * e1 + e2 * e2
+
+
 @njit(cache=True)
 def tick_checks(
     pos: np.ndarray,  # (M, 3)
@@ -160,10 +169,7 @@ def tick_checks(
         for j in range(i + 1, m):
             if not active[j]:
                 continue
-            e0 = pos[i, 0] - pos[j, 0]
-            e1 = pos[i, 1] - pos[j, 1]
-            e2 = pos[i, 2] - pos[j, 2]
-            d2 = e0 * e0 + e1 * e1 + e2 * e2
+            d2 = _sq_dist(pos, i, j)
             if d2 < min_sep[i]:
                 min_sep[i] = d2
             if d2 < min_sep[j]:
@@ -179,10 +185,7 @@ def tick_checks(
             for j in range(i + 1, m):
                 if not active[j]:
                     continue
-                e0 = pos[i, 0] - pos[j, 0]
-                e1 = pos[i, 1] - pos[j, 1]
-                e2 = pos[i, 2] - pos[j, 2]
-                d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                d = math.sqrt(_sq_dist(pos, i, j))
                 if d < d_safe:
                     touching = 1 if d < crash_d else 0
                     pairs[n, 0], pairs[n, 1], pairs[n, 2] = i, j, touching
@@ -230,10 +233,7 @@ def neighbour_lists(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple
         for j in range(i + 1, m):
             if not active[j]:
                 continue
-            e0 = pos[i, 0] - pos[j, 0]
-            e1 = pos[i, 1] - pos[j, 1]
-            e2 = pos[i, 2] - pos[j, 2]
-            if math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) < radius:
+            if math.sqrt(_sq_dist(pos, i, j)) < radius:
                 near[i, j] = near[j, i] = True
     for i in range(m):
         c = 0
