@@ -46,7 +46,8 @@ from numba import njit
 
 #: Pools up to this size are answered by one exact pass over all their vectors (no scan).
 SMALL_POOL = 64
-#: Records per block of the code layout (dimension-major inside a block; 128 measured fastest of 32–256).
+#: Records per block of the code layout (dimension-major inside a block; 128 was the fastest of 32–256 in an
+#: ad-hoc comparison at 100k records, not kept as a bench).
 BLOCK = 128
 #: Outliers (records the grid cannot hold) tolerated before the grid is rebuilt: max(this, n // 64).
 MAX_OUTLIERS = 256
