@@ -108,6 +108,7 @@ class _Episode:
         self.ep_rsum = np.zeros((0, 4))
         self.ep_n = np.zeros(0, dtype=np.int64)
         self.ep_reflected = np.zeros(0, dtype=bool)
+        self.ep_open = np.zeros(0, dtype=bool)  # ep_feat[i] is not None: the UAV's first epoch has begun
         self.offloaded = np.zeros(0, dtype=bool)
         self.pend_s = np.zeros((0, tele_state_dim(self.n_bs)), dtype=np.float32)
         self.pend_a = np.zeros(0, dtype=np.int64)
@@ -140,6 +141,7 @@ class _Episode:
         self.ep_rsum = np.vstack([self.ep_rsum, np.zeros((k, 4))])
         self.ep_n = np.concatenate([self.ep_n, np.zeros(k, dtype=np.int64)])
         self.ep_reflected = np.concatenate([self.ep_reflected, np.zeros(k, dtype=bool)])
+        self.ep_open = np.concatenate([self.ep_open, np.zeros(k, dtype=bool)])
         self.offloaded = np.concatenate([self.offloaded, np.zeros(k, dtype=bool)])
         self.pend_s = np.vstack([self.pend_s, np.zeros((k, self.pend_s.shape[1]), dtype=np.float32)])
         self.pend_a = np.concatenate([self.pend_a, np.zeros(k, dtype=np.int64)])
@@ -405,7 +407,7 @@ class AgentHost:
     def _book(self, ep: _Episode, rr: np.ndarray, r: np.ndarray, uav_ids, observation, k: int, reflections, exchanges):
         """Add reward vectors r (n, 4) of rows rr to their epochs; reflect (once per epoch) where w·R < ρ_thresh.
         ``observation(b)``: the b-th UAV's observation now (o' of its memory record), or None."""
-        open_ep = np.asarray([ep.ep_feat[i] is not None for i in rr.tolist()], dtype=bool)
+        open_ep = ep.ep_open[rr]
         ep.ep_rsum[rr[open_ep]] += r[open_ep]
         ep.ep_n[rr[open_ep]] += 1
         scalar = r @ ep.w
@@ -543,7 +545,7 @@ class AgentHost:
             self._insert(closed)
         for j, f, emb, hits in zip(refresh, feats, embs, all_hits, strict=True):
             o, i = obs[j], int(rows[j])
-            ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i] = f, emb, k
+            ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i], ep.ep_open[i] = f, emb, k, True
             ep.ep_rsum[i], ep.ep_n[i], ep.ep_reflected[i] = 0.0, 0, False
             out.append((j, UavContext(agent_id=f"uav-{o.uav_id}", tick=k, observation=o, features=f, memories=hits)))
         return out
