@@ -124,8 +124,8 @@ class UavArrays:
 
     @classmethod
     def of_batch(cls, batch: ObservationBatch, rows: list[int], kinematics: np.ndarray | None = None) -> UavArrays:
-        """Rows ``rows`` of a batch. ``kinematics``: its (n_batch, 12) position|velocity|attitude|rates, if
-        the caller has converted them already."""
+        """Rows ``rows`` of a batch. ``kinematics``: its (n_batch, ≥ 9) position|velocity|attitude[|rates] as
+        the host converts them once per tick; None converts them here."""
         if kinematics is None:
             kinematics = np.array([batch.position_m, batch.velocity_mps, batch.euler_rad]).transpose(1, 0, 2)
             kinematics = kinematics.reshape(batch.n, 9)
@@ -133,6 +133,9 @@ class UavArrays:
         off = batch.neighbour_offsets
         sel = [i for j in rows for i in range(off[j], off[j + 1])]
         counts = [off[j + 1] - off[j] for j in rows]
+        rel_p = np.array([batch.neighbour_rel_position_m[i] for i in sel], dtype=np.float64).reshape(-1, 3)
+        rel_v = np.array([batch.neighbour_rel_velocity_mps[i] for i in sel], dtype=np.float64).reshape(-1, 3)
+        hd = batch.haps_directive
         return cls(
             position_m=kin[:, 0:3],
             velocity_mps=kin[:, 3:6],
@@ -140,16 +143,10 @@ class UavArrays:
             target_m=np.array([batch.target_m[j] for j in rows], dtype=np.float64).reshape(len(rows), 3),
             sinr_db=np.array([batch.sinr_db[j] for j in rows], dtype=np.float64),
             serving=np.array([_node(batch.serving_node[j]) for j in rows], dtype=np.int64),
-            haps_directive=[batch.haps_directive[j] for j in rows]
-            if batch.haps_directive is not None
-            else [None] * len(rows),
+            haps_directive=[hd[j] for j in rows] if hd is not None else [None] * len(rows),
             nb_offsets=np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64),
-            nb_rel_position_m=np.array([batch.neighbour_rel_position_m[i] for i in sel], dtype=np.float64).reshape(
-                -1, 3
-            ),
-            nb_rel_velocity_mps=np.array([batch.neighbour_rel_velocity_mps[i] for i in sel], dtype=np.float64).reshape(
-                -1, 3
-            ),
+            nb_rel_position_m=rel_p,
+            nb_rel_velocity_mps=rel_v,
         )
 
     @classmethod

@@ -27,6 +27,7 @@ from itertools import chain
 
 import numpy as np
 
+from skylane.cognition.discretize import NO_NODE
 from skylane.schemas import HAPS_NODE_ID, ObservationBatch, TeleAction, TeleKind
 
 RATE_SCALE_BPS = 50e6
@@ -52,8 +53,8 @@ def _column(values: list, fill: float) -> np.ndarray:
 
 
 def serving_nodes(batch: ObservationBatch) -> np.ndarray:
-    """(n,) int64 serving node per UAV: BS index, HAPS_NODE_ID, or −2 in outage."""
-    return _column(batch.serving_node, -2.0).astype(np.int64)
+    """(n,) int64 serving node per UAV: BS index, HAPS_NODE_ID, or NO_NODE (−2) in outage."""
+    return _column(batch.serving_node, float(NO_NODE)).astype(np.int64)
 
 
 def _kinematic_scale(airspace_m: tuple[float, float, float]) -> np.ndarray:
