@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 
@@ -101,6 +102,15 @@ def signal_band(sinr_db: float | None) -> str:
     return _band(sinr_db, (0.0, 5.0, 15.0), ("weak", "fair", "good", "strong"))
 
 
+def batch_kinematics(batch: ObservationBatch) -> np.ndarray:
+    """(n, 12) float64 of a batch: position, velocity, attitude, body rates per row (one conversion of the
+    four columns; fromiter over the flattened rows takes half the time of np.array on the nested lists)."""
+    n = batch.n
+    cols = (batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps)
+    flat = np.fromiter(chain.from_iterable(chain.from_iterable(cols)), dtype=np.float64, count=12 * n)
+    return flat.reshape(4, n, 3).transpose(1, 0, 2).reshape(n, 12)
+
+
 @dataclass(frozen=True)
 class UavArrays:
     """The numbers T(·) and φ(·) read, for n UAVs at once: (n, 3) position, velocity, attitude and target;
@@ -124,12 +134,9 @@ class UavArrays:
 
     @classmethod
     def of_batch(cls, batch: ObservationBatch, rows: list[int], kinematics: np.ndarray | None = None) -> UavArrays:
-        """Rows ``rows`` of a batch. ``kinematics``: its (n_batch, ≥ 9) position|velocity|attitude[|rates] as
-        the host converts them once per tick; None converts them here."""
-        if kinematics is None:
-            kinematics = np.array([batch.position_m, batch.velocity_mps, batch.euler_rad]).transpose(1, 0, 2)
-            kinematics = kinematics.reshape(batch.n, 9)
-        kin = kinematics[rows]
+        """Rows ``rows`` of a batch. ``kinematics``: its :func:`batch_kinematics`, when the caller has them
+        already (the host converts them once per tick)."""
+        kin = (batch_kinematics(batch) if kinematics is None else kinematics)[rows]
         off = batch.neighbour_offsets
         sel = [i for j in rows for i in range(off[j], off[j + 1])]
         counts = [off[j + 1] - off[j] for j in rows]

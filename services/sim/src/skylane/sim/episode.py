@@ -452,22 +452,18 @@ class EpisodeRunner:
     def _take_actions(
         self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: list, answered: np.ndarray
     ) -> None:
-        m = self.metrics
         ids = batch.uav_ids
-        if allowed.issuperset(ids):  # the usual reply: every row one of the host's UAVs
-            if ids:
-                rpm[ids] = batch.rpm
-                answered[ids] = True
-                for u, a in zip(ids, batch.tele, strict=True):
-                    tele[u] = a
-        else:
-            for u, r, a in zip(ids, batch.rpm, batch.tele, strict=True):
+        keep = [j for j, u in enumerate(ids) if u in allowed]
+        if len(keep) < len(ids):
+            for u in ids:
                 if u not in allowed:
-                    m.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
-                    continue
-                rpm[u] = r
-                tele[u] = a
-                answered[u] = True
+                    self.metrics.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
+        uavs = [ids[j] for j in keep]
+        if uavs:
+            rpm[uavs] = [batch.rpm[j] for j in keep]
+            answered[uavs] = True
+            for j, u in zip(keep, uavs, strict=True):
+                tele[u] = batch.tele[j]
         self._take_reports(batch)
 
     def _take_reports(self, batch: ActionBatch) -> None:

@@ -222,30 +222,26 @@ def neighbour_lists(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple
     """Each active UAV's active neighbours closer than ``radius`` (M, 3 positions): (offsets (M+1,), ids (P,)).
 
     UAV i's neighbours are ``ids[offsets[i]:offsets[i + 1]]`` in ascending order: the row-major
-    ``np.nonzero(safety.pairwise_distances(pos, active) < radius)`` (tested equal), without the (M, M) arrays.
+    ``np.nonzero(safety.pairwise_distances(pos, active) < radius)`` (tested equal), each pair's distance
+    computed once (an (M, M) bool scratch, no float matrices).
     """
     m = pos.shape[0]
-    offsets = np.zeros(m + 1, dtype=np.int64)
     near = np.zeros((m, m), dtype=np.bool_)
+    total = 0
     for i in range(m):
         if not active[i]:
             continue
         for j in range(i + 1, m):
-            if not active[j]:
-                continue
-            if math.sqrt(_sq_dist(pos, i, j)) < radius:
+            if active[j] and math.sqrt(_sq_dist(pos, i, j)) < radius:
                 near[i, j] = near[j, i] = True
-    for i in range(m):
-        c = 0
-        for j in range(m):
-            if near[i, j]:
-                c += 1
-        offsets[i + 1] = offsets[i] + c
-    ids = np.empty(offsets[m], dtype=np.int64)
+                total += 2
+    offsets = np.zeros(m + 1, dtype=np.int64)
+    ids = np.empty(total, dtype=np.int64)
     n = 0
     for i in range(m):
         for j in range(m):
             if near[i, j]:
                 ids[n] = j
                 n += 1
+        offsets[i + 1] = n
     return offsets, ids

@@ -30,6 +30,7 @@ import numpy as np
 
 from skylane.cognition.discretize import (
     UavArrays,
+    batch_kinematics,
     describe_uav_action,
     features_text,
     uav_embeddings,
@@ -56,7 +57,7 @@ from skylane.schemas import (
 
 from .ddqn import DdqnConfig, DdqnPool
 from .tele import DdqnSelector, ExternalSelector, GreedySelector, StaySelector
-from .tele_state import action_mask, action_table, kinematics_array, n_tele_actions, tele_state_dim, tele_states
+from .tele_state import action_mask, action_table, n_tele_actions, tele_state_dim, tele_states
 
 log = logging.getLogger("skylane.uav_agent.host")
 
@@ -104,11 +105,10 @@ class _Episode:
         self.ep_feat: list[dict[str, str] | None] = []
         self.ep_emb: list[np.ndarray | None] = []
         self.ep_action: list[str] = []
-        self.ep_tick = np.zeros(0, dtype=np.int64)
+        self.ep_tick = np.zeros(0, dtype=np.int64)  # tick the UAV's current epoch began; −1 before its first
         self.ep_rsum = np.zeros((0, 4))
         self.ep_n = np.zeros(0, dtype=np.int64)
         self.ep_reflected = np.zeros(0, dtype=bool)
-        self.ep_open = np.zeros(0, dtype=bool)  # ep_feat[i] is not None: the UAV's first epoch has begun
         self.offloaded = np.zeros(0, dtype=bool)
         self.pend_s = np.zeros((0, tele_state_dim(self.n_bs)), dtype=np.float32)
         self.pend_a = np.zeros(0, dtype=np.int64)
@@ -137,11 +137,10 @@ class _Episode:
         self.ep_feat += [None] * k
         self.ep_emb += [None] * k
         self.ep_action += [""] * k
-        self.ep_tick = np.concatenate([self.ep_tick, np.zeros(k, dtype=np.int64)])
+        self.ep_tick = np.concatenate([self.ep_tick, np.full(k, -1, dtype=np.int64)])
         self.ep_rsum = np.vstack([self.ep_rsum, np.zeros((k, 4))])
         self.ep_n = np.concatenate([self.ep_n, np.zeros(k, dtype=np.int64)])
         self.ep_reflected = np.concatenate([self.ep_reflected, np.zeros(k, dtype=bool)])
-        self.ep_open = np.concatenate([self.ep_open, np.zeros(k, dtype=bool)])
         self.offloaded = np.concatenate([self.offloaded, np.zeros(k, dtype=bool)])
         self.pend_s = np.vstack([self.pend_s, np.zeros((k, self.pend_s.shape[1]), dtype=np.float32)])
         self.pend_a = np.concatenate([self.pend_a, np.zeros(k, dtype=np.int64)])
@@ -310,7 +309,7 @@ class AgentHost:
                 exchanges=exchanges,
                 decision_latency_s=time.perf_counter() - t0,
             )
-        kin = kinematics_array(batch)
+        kin = batch_kinematics(batch)
         ep.kin[rows] = kin
         if batch.haps_directive is not None:
             for j, d in enumerate(batch.haps_directive):
@@ -407,7 +406,7 @@ class AgentHost:
     def _book(self, ep: _Episode, rr: np.ndarray, r: np.ndarray, uav_ids, observation, k: int, reflections, exchanges):
         """Add reward vectors r (n, 4) of rows rr to their epochs; reflect (once per epoch) where w·R < ρ_thresh.
         ``observation(b)``: the b-th UAV's observation now (o' of its memory record), or None."""
-        open_ep = ep.ep_open[rr]
+        open_ep = ep.ep_tick[rr] >= 0
         ep.ep_rsum[rr[open_ep]] += r[open_ep]
         ep.ep_n[rr[open_ep]] += 1
         scalar = r @ ep.w
@@ -545,7 +544,7 @@ class AgentHost:
             self._insert(closed)
         for j, f, emb, hits in zip(refresh, feats, embs, all_hits, strict=True):
             o, i = obs[j], int(rows[j])
-            ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i], ep.ep_open[i] = f, emb, k, True
+            ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i] = f, emb, k
             ep.ep_rsum[i], ep.ep_n[i], ep.ep_reflected[i] = 0.0, 0, False
             out.append((j, UavContext(agent_id=f"uav-{o.uav_id}", tick=k, observation=o, features=f, memories=hits)))
         return out

@@ -23,11 +23,10 @@ Actions (``n_tele_actions(B) = 2 + B``): 0 = stay, 1..B = handover to BS b−1, 
 from __future__ import annotations
 
 import math
-from itertools import chain
 
 import numpy as np
 
-from skylane.cognition.discretize import NO_NODE
+from skylane.cognition.discretize import NO_NODE, batch_kinematics
 from skylane.schemas import HAPS_NODE_ID, ObservationBatch, TeleAction, TeleKind
 
 RATE_SCALE_BPS = 50e6
@@ -62,15 +61,6 @@ def _kinematic_scale(airspace_m: tuple[float, float, float]) -> np.ndarray:
     return np.concatenate([np.asarray(airspace_m, dtype=np.float64), [20.0] * 3, [math.pi / 4] * 3, [5.0] * 3])
 
 
-def kinematics_array(batch: ObservationBatch) -> np.ndarray:
-    """(n, 12) float64: position, velocity, attitude, body rates per row (one conversion of four columns;
-    fromiter over the flattened rows takes half the time of np.array on the nested lists)."""
-    n = batch.n
-    cols = (batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps)
-    flat = np.fromiter(chain.from_iterable(chain.from_iterable(cols)), dtype=np.float64, count=12 * n)
-    return flat.reshape(4, n, 3).transpose(1, 0, 2).reshape(n, 12)
-
-
 def tele_states(
     batch: ObservationBatch,
     rpm: np.ndarray,
@@ -91,7 +81,7 @@ def tele_states(
     if n == 0:
         return out
     if kinematics is None:
-        kinematics = kinematics_array(batch)
+        kinematics = batch_kinematics(batch)
     out[:, 0:12] = kinematics / _kinematic_scale(airspace_m)
     out[:, 12:16] = np.asarray(rpm, dtype=np.float64) / rpm_max
     out[:, 16] = _sinr_scale(np.array(batch.sinr_db, dtype=np.float64))
