@@ -172,7 +172,8 @@ class MotionDecoder:
         self.reset()
         if implementation == "numba":
             # Load (or compile) the kernel now, at episode set-up, not on the first tick of the episode.
-            self._act_compiled(np.zeros((n_uavs, 3)), np.zeros((n_uavs, 3)))
+            z = np.zeros((n_uavs, 3))
+            self._act_compiled(z, z, z, z)
             self.reset()
 
     def _kernel_params(self) -> np.ndarray:
@@ -185,7 +186,9 @@ class MotionDecoder:
                 g.vel_int_z_per_s2, g.int_limit_mps2, g.accel_feedforward, g.vel_gain_xy_per_s,
                 g.vel_gain_z_per_s, g.max_accel_xy_mps2, g.max_accel_z_mps2, d.mass_kg,
                 d.mass_kg * d.gravity_mps2, self._tan_tilt, self._f_min, self._f_max, self.tick_s,
-                self._inv_kf, d.rpm_min, d.rpm_max,
+                self._inv_kf, d.rpm_min, d.rpm_max, g.position_blend, g.velocity_blend, g.via_reached_m,
+                *self._inertia, *self._drag, *self._neg_k_angle, *self._k_rate, *self._mix_rp.ravel(),
+                *self._mix_yaw,
             ],
             dtype=float,
         )  # fmt: skip
@@ -214,6 +217,7 @@ class MotionDecoder:
         self.latched = np.zeros(n, dtype=bool)
         self._v_ref = np.zeros((n, 3))
         self._int_z = np.zeros(n)
+        self._via_done = np.zeros(n, dtype=bool)
         self._warm = False
         self._all_latched = False
 
@@ -347,6 +351,8 @@ class MotionDecoder:
             self.speed_mps[fresh] = self.gains.hold_speed_mps
             self.latched[:] = True
             self._all_latched = True
+        if self.implementation == "numba":
+            return self._act_compiled(pos, vel, euler, rates)
         # Readings are noisy (GNSS-like); blend them into model-propagated estimates (complementary filters).
         g, t = self.gains, self.tick_s
         if self._warm:
@@ -359,23 +365,26 @@ class MotionDecoder:
             self._warm = True
         if self.via_active.any():
             self._advance_vias(self._pos_est)
-        if self.implementation == "numba":
-            return self._act_compiled(euler, rates)
         v_cmd = self._guidance(self._pos_est)
         force = self._force_demand(self._vel_est, v_cmd)
         collective, torque = self._attitude(force, euler, rates)
         return self._mix(collective, torque)
 
-    def _act_compiled(self, euler: np.ndarray, rates: np.ndarray) -> np.ndarray:
-        from .decoder_kernel import control
+    def _act_compiled(self, pos: np.ndarray, vel: np.ndarray, euler: np.ndarray, rates: np.ndarray) -> np.ndarray:
+        """The same tick as the numpy path below (filters, via points, control law) in one kernel call."""
+        from .decoder_kernel import step
 
         out = np.empty((self.n, 4))
-        control(
-            self._pos_est, self._vel_est, euler, rates, self.goal_m, self.track_dir, self.alt_ref_m,
-            self.speed_mps, self.hold, self.altitude_only, self.lane_offset_m, self._extra_m, self._zones,
-            self._v_ref, self._int_z, self._acc_cmd, self._params, self._inertia, self._drag,
-            self._neg_k_angle, self._k_rate, self._mix_rp, self._mix_yaw, out,
+        args = (
+            self._pos_est, self._vel_est, self.goal_m, self.target_goal_m, self.via_active, self._via_done,
+            self.track_dir, self.alt_ref_m, self.speed_mps, self.hold, self.altitude_only, self.lane_offset_m,
+            self._extra_m, self._zones, self._v_ref, self._int_z, self._acc_cmd, self._params, out,
         )  # fmt: skip
+        if step(pos, vel, euler, rates, 0, self._warm, *args):
+            for i in np.flatnonzero(self._via_done).tolist():
+                self._latch_goal(i, self.target_goal_m[i].copy(), self._pos_est[i])
+            step(pos, vel, euler, rates, 1, True, *args)
+        self._warm = True
         return out
 
     def _guidance(self, pos: np.ndarray) -> np.ndarray:

@@ -1,9 +1,13 @@
-"""The decoder's per-tick control law compiled with numba: the same arithmetic as the numpy stages of
-:class:`~skylane.uav_agent.decoder.MotionDecoder` (guidance, geofence safety net, velocity loop, attitude
-loop, mixer), one scalar loop over the UAVs instead of ~120 numpy calls on (n, …) arrays.
+"""The decoder's per-tick law compiled with numba: the same arithmetic as the numpy stages of
+:class:`~skylane.uav_agent.decoder.MotionDecoder` (complementary filters, the via-point check, guidance,
+geofence safety net, velocity loop, attitude loop, mixer), one scalar loop over the UAVs instead of ~120
+numpy calls on (n, …) arrays.
 
 For 30 UAVs the numpy path costs ~130 µs a tick, almost all per-call overhead; this kernel removes it.
-``tests/uav_agent/test_decoder_kernel.py`` checks both paths give the same RPMs.
+:func:`step` is the one entry point a tick calls: a numba call costs ~0.3 µs per array argument, so the
+filters and the via check run in the same call as the control law (they were ~40 µs of numpy a tick), and
+the constants travel in one parameter vector. ``tests/uav_agent/test_decoder_kernel.py`` checks both paths
+give the same RPMs.
 """
 
 from __future__ import annotations
@@ -17,6 +21,81 @@ from numba import njit
 @njit(cache=True)
 def _clip(x: float, lo: float, hi: float) -> float:
     return min(max(x, lo), hi)
+
+
+#: Layout of the parameter vector ``p``: 31 scalars (MotionDecoder._kernel_params), then these slices.
+P_FILTER = 31  # position_blend, velocity_blend, via_reached_m
+P_INERTIA = 34
+P_DRAG = 37
+P_K_ANGLE = 40  # negated angle gains
+P_K_RATE = 43
+P_MIX_RP = 46  # (2, 4) row-major
+P_MIX_YAW = 54
+P_LEN = 58
+
+
+@njit(cache=True)
+def step(
+    pos_meas: np.ndarray,  # (n, 3) measured position
+    vel_meas: np.ndarray,  # (n, 3) measured velocity
+    euler: np.ndarray,  # (n, 3)
+    rates: np.ndarray,  # (n, 3)
+    stage: int,  # 0: filters and via check first (a fresh estimate when warm is False); 1: control only
+    warm: bool,
+    pos: np.ndarray,  # (n, 3) filtered position, in/out
+    vel: np.ndarray,  # (n, 3) filtered velocity, in/out
+    goal: np.ndarray,  # (n, 3)
+    target_goal: np.ndarray,  # (n, 3)
+    via_active: np.ndarray,  # (n,) bool
+    done: np.ndarray,  # (n,) bool out: the via points passed this tick
+    track_dir: np.ndarray,
+    alt_ref: np.ndarray,
+    speed_ref: np.ndarray,
+    hold: np.ndarray,
+    altitude_only: np.ndarray,
+    lane_offset: np.ndarray,
+    extra: np.ndarray,
+    zones: np.ndarray,
+    v_ref: np.ndarray,
+    int_z: np.ndarray,
+    acc_cmd: np.ndarray,
+    p: np.ndarray,  # (P_LEN,)
+    out: np.ndarray,
+) -> int:
+    """One tick. Returns the number of via points passed: when > 0 the control law has not run (the caller
+    re-latches those UAVs' goals, then calls again with stage 1); 0 means ``out`` holds the RPMs."""
+    if stage == 0:
+        t = p[27]
+        pb, vb, reached = p[P_FILTER], p[P_FILTER + 1], p[P_FILTER + 2]
+        n = pos.shape[0]
+        for i in range(n):
+            for a in range(3):
+                if warm:
+                    # Readings are noisy (GNSS-like): blend them into model-propagated estimates.
+                    v_pred = vel[i, a] + acc_cmd[i, a] * t
+                    v = v_pred + vb * (vel_meas[i, a] - v_pred)
+                    vel[i, a] = v
+                    p_pred = pos[i, a] + v * t
+                    pos[i, a] = p_pred + pb * (pos_meas[i, a] - p_pred)
+                else:
+                    vel[i, a], pos[i, a], v_ref[i, a] = vel_meas[i, a], pos_meas[i, a], vel_meas[i, a]
+        n_done = 0
+        for i in range(n):
+            done[i] = False
+            if via_active[i]:
+                rx, ry = pos[i, 0] - goal[i, 0], pos[i, 1] - goal[i, 1]
+                beyond = rx * (target_goal[i, 0] - goal[i, 0]) + ry * (target_goal[i, 1] - goal[i, 1]) > 0.0
+                if math.hypot(rx, ry) < reached or beyond:
+                    done[i] = True
+                    n_done += 1
+        if n_done:
+            return n_done
+    control(
+        pos, vel, euler, rates, goal, track_dir, alt_ref, speed_ref, hold, altitude_only, lane_offset, extra,
+        zones, v_ref, int_z, acc_cmd, p, p[P_INERTIA:P_DRAG], p[P_DRAG:P_K_ANGLE], p[P_K_ANGLE:P_K_RATE],
+        p[P_K_RATE:P_MIX_RP], p[P_MIX_RP:P_MIX_YAW].reshape(2, 4), p[P_MIX_YAW:P_LEN], out,
+    )  # fmt: skip
+    return 0
 
 
 @njit(cache=True)

@@ -56,8 +56,9 @@ from skylane.schemas import (
 )
 
 from .ddqn import DdqnConfig, DdqnPool
+from .host_kernel import book_rows
 from .tele import DdqnSelector, ExternalSelector, GreedySelector, StaySelector
-from .tele_state import action_mask, action_table, n_tele_actions, tele_state_dim, tele_states
+from .tele_state import action_table, n_tele_actions, tele_inputs, tele_state_dim
 
 log = logging.getLogger("skylane.uav_agent.host")
 
@@ -99,6 +100,7 @@ class _Episode:
         self.lock = threading.Lock()
         self.uav_ids: list[int] = []
         self.row: dict[int, int] = {}
+        self.all_rows = np.zeros(0, dtype=np.int64)
         self.targets = np.zeros((0, 3))
         self.kin = np.zeros((0, 12))
         self.directive: list[SemanticDirective | None] = []
@@ -130,6 +132,7 @@ class _Episode:
         k = len(new)
         self.uav_ids += new
         self.row = {u: i for i, u in enumerate(self.uav_ids)}
+        self.all_rows = np.arange(len(self.uav_ids), dtype=np.int64)  # ``rows`` of a batch of every UAV, in order
         tmap = dict(zip(a.uav_ids, a.targets_m, strict=True))
         self.targets = np.vstack([self.targets, np.asarray([tmap[u] for u in new], dtype=np.float64)])
         self.kin = np.vstack([self.kin, np.zeros((k, 12))])
@@ -283,7 +286,10 @@ class AgentHost:
         if ep is None:
             raise ValueError(f"episode {batch.episode_id!r} has no UAVs on host {self.host_id!r} (assign first)")
         try:
-            rows = np.asarray([ep.row[u] for u in batch.uav_ids], dtype=np.int64)
+            if batch.uav_ids == ep.uav_ids:  # the usual batch: every UAV of the host, in assignment order
+                rows = ep.all_rows
+            else:
+                rows = np.asarray([ep.row[u] for u in batch.uav_ids], dtype=np.int64)
         except KeyError as exc:
             raise ValueError(
                 f"UAV {exc.args[0]} is not assigned to host {self.host_id!r} in episode {ep.id!r}"
@@ -321,8 +327,10 @@ class AgentHost:
         # directives: on LLM/HAPS ticks, and for any UAV that has none yet
         if batch.llm_tick or batch.haps_tick:
             refresh = list(range(n))
+        elif rows is ep.all_rows:
+            refresh = [j for j, d in enumerate(ep.directive) if d is None]
         else:
-            refresh = [j for j in range(n) if ep.directive[rows[j]] is None]
+            refresh = [j for j, i in enumerate(rows.tolist()) if ep.directive[i] is None]
         new_dir: dict[int, Outcome[SemanticDirective]] = {}
         if ep.future is not None and ep.future.done():
             new_dir.update(self._apply_async(ep, exchanges, outcomes))
@@ -344,9 +352,10 @@ class AgentHost:
         rpm_all = np.asarray(
             ep.decoder.act(ep.kin[:, 0:3], ep.kin[:, 3:6], ep.kin[:, 6:9], ep.kin[:, 9:12]), dtype=np.float64
         )
-        rpm = rpm_all[rows]
-        offloaded = ep.offloaded[rows]
-        states = tele_states(
+        full = rows is ep.all_rows
+        rpm = rpm_all if full else rpm_all[rows]
+        offloaded = ep.offloaded.copy() if full else ep.offloaded[rows]
+        states, mask = tele_inputs(
             batch,
             rpm,
             offloaded,
@@ -356,7 +365,6 @@ class AgentHost:
             quota_per_node=ep.sc.channel.quota_per_node,
             kinematics=kin,
         )
-        mask = action_mask(batch, offloaded, ep.n_bs)
         actions = ep.selector.select(batch.uav_ids, states, mask, batch, offloaded)
         if ep.ddqn is not None and ep.sc.agents.ddqn_train:
             self._learn(ep, batch, rows, j_r, r, states, k)
@@ -406,11 +414,11 @@ class AgentHost:
     def _book(self, ep: _Episode, rr: np.ndarray, r: np.ndarray, uav_ids, observation, k: int, reflections, exchanges):
         """Add reward vectors r (n, 4) of rows rr to their epochs; reflect (once per epoch) where w·R < ρ_thresh.
         ``observation(b)``: the b-th UAV's observation now (o' of its memory record), or None."""
-        open_ep = ep.ep_tick[rr] >= 0
-        ep.ep_rsum[rr[open_ep]] += r[open_ep]
-        ep.ep_n[rr[open_ep]] += 1
         scalar = r @ ep.w
-        bad = np.flatnonzero((scalar < ep.sc.rewards.rho_thresh) & open_ep & ~ep.ep_reflected[rr])
+        bad = np.empty(len(rr), dtype=np.int64)
+        bad = bad[
+            : book_rows(rr, r, scalar, ep.sc.rewards.rho_thresh, ep.ep_tick, ep.ep_rsum, ep.ep_n, ep.ep_reflected, bad)
+        ]
         if not len(bad):
             return
         records: dict[str, list[MemoryRecord]] = {}

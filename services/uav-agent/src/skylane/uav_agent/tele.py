@@ -73,6 +73,8 @@ class DdqnSelector:
         self.pool = pool
 
     def select(self, uav_ids, states, mask, batch, offloaded) -> np.ndarray:
+        if self.pool.shared and uav_ids:  # one learner for every row: no gather and scatter
+            return np.asarray(self.pool.learner(uav_ids[0]).act(states, mask), dtype=np.int64)
         out = np.zeros(len(uav_ids), dtype=np.int64)
         for learner, rows in self.pool.groups(uav_ids):
             out[rows] = learner.act(states[rows], mask[rows])

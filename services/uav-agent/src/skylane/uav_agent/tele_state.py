@@ -23,6 +23,7 @@ Actions (``n_tele_actions(B) = 2 + B``): 0 = stay, 1..B = handover to BS b−1, 
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 
@@ -40,11 +41,6 @@ def n_tele_actions(n_bs: int) -> int:
     return 2 + n_bs
 
 
-def _sinr_scale(x: np.ndarray) -> np.ndarray:
-    """clip((x + 10) / 40, 0, 1), with NaN (no link, no reading) → 0: fmax/fmin skip NaN, np.clip costs 3 µs."""
-    return np.fmin(np.fmax((x + 10.0) / 40.0, 0.0), 1.0)
-
-
 def _column(values: list, fill: float) -> np.ndarray:
     """A per-UAV column of optional numbers as float64, None → ``fill``."""
     a = np.array(values, dtype=np.float64)  # None becomes NaN
@@ -56,9 +52,57 @@ def serving_nodes(batch: ObservationBatch) -> np.ndarray:
     return _column(batch.serving_node, float(NO_NODE)).astype(np.int64)
 
 
+@lru_cache(maxsize=8)
 def _kinematic_scale(airspace_m: tuple[float, float, float]) -> np.ndarray:
-    """Row 0..11 divisors: position / airspace extent, velocity / 20 m/s, attitude / (π/4), rates / 5 rad/s."""
+    """Row 0..11 divisors: position / airspace extent, velocity / 20 m/s, attitude / (π/4), rates / 5 rad/s.
+    Cached per airspace (shared, never mutated)."""
     return np.concatenate([np.asarray(airspace_m, dtype=np.float64), [20.0] * 3, [math.pi / 4] * 3, [5.0] * 3])
+
+
+def tele_inputs(
+    batch: ObservationBatch,
+    rpm: np.ndarray,
+    offloaded: np.ndarray,
+    *,
+    n_bs: int,
+    rpm_max: float,
+    airspace_m: tuple[float, float, float],
+    quota_per_node: int,
+    kinematics: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(states (n, tele_state_dim(n_bs)) float32, action mask (n, 2+B) bool) for the n UAVs of the batch;
+    rpm (n, 4); offloaded (n,) bool. One compiled pass over the rows (:func:`.host_kernel.tele_rows`).
+
+    ``kinematics``: the batch's position, velocity, attitude and body rates as (n, 12) float64, when the
+    caller has converted them already (the host has); None converts them from the batch."""
+    from .host_kernel import tele_rows
+
+    n = batch.n
+    states = np.zeros((n, tele_state_dim(n_bs)), dtype=np.float32)
+    mask = np.empty((n, n_tele_actions(n_bs)), dtype=bool)
+    if n == 0:
+        return states, mask
+    if kinematics is None:
+        kinematics = batch_kinematics(batch)
+    hints = batch.has_hints
+    # One conversion for the five optional per-UAV numbers (None → NaN). Without hints the HAPS-SINR row is
+    # never read: the SINR column stands in for it.
+    haps = batch.haps_sinr_db if hints and batch.haps_sinr_db is not None else batch.sinr_db
+    link = np.array([batch.sinr_db, batch.rate_bps, batch.weighted_rate_bps, batch.serving_node, haps], np.float64)
+    if hints:
+        best = hint_sinr(batch, n_bs)
+        loads = np.asarray(_fit(batch.node_loads or [], n_bs + 1, 0.0), dtype=np.float64)
+    else:
+        best, loads = _NO_HINTS, _NO_HINTS[0]
+    tele_rows(
+        kinematics, _kinematic_scale(tuple(airspace_m)), np.asarray(rpm, dtype=np.float64), float(rpm_max), link,
+        np.asarray(offloaded, dtype=bool), n_bs, hints, best, loads, float(quota_per_node), RATE_SCALE_BPS,
+        NO_NODE, HAPS_NODE_ID, states, mask,
+    )  # fmt: skip
+    return states, mask
+
+
+_NO_HINTS = np.zeros((1, 1))
 
 
 def tele_states(
@@ -72,34 +116,17 @@ def tele_states(
     quota_per_node: int,
     kinematics: np.ndarray | None = None,
 ) -> np.ndarray:
-    """(n, tele_state_dim(n_bs)) float32 for the n UAVs of the batch; rpm (n, 4); offloaded (n,) bool.
-
-    ``kinematics``: the batch's position, velocity, attitude and body rates as (n, 12) float64, when the
-    caller has converted them already (the host has); None converts them from the batch."""
-    n = batch.n
-    out = np.zeros((n, tele_state_dim(n_bs)), dtype=np.float32)
-    if n == 0:
-        return out
-    if kinematics is None:
-        kinematics = batch_kinematics(batch)
-    out[:, 0:12] = kinematics / _kinematic_scale(airspace_m)
-    out[:, 12:16] = np.asarray(rpm, dtype=np.float64) / rpm_max
-    out[:, 16] = _sinr_scale(np.array(batch.sinr_db, dtype=np.float64))
-    rates = np.array([batch.rate_bps, batch.weighted_rate_bps], dtype=np.float64).T
-    out[:, 17:19] = np.nan_to_num(rates) / RATE_SCALE_BPS
-    node = serving_nodes(batch)
-    # one-hot column: BS b → b, HAPS → B, outage → B+1
-    col = np.where(node == HAPS_NODE_ID, n_bs, np.where(node < 0, n_bs + 1, np.minimum(node, n_bs + 1)))
-    out[np.arange(n), 19 + col] = 1.0
-    base = 19 + n_bs + 2
-    if batch.has_hints:
-        out[:, base : base + n_bs] = _sinr_scale(hint_sinr(batch, n_bs))
-        out[:, base + n_bs] = _sinr_scale(np.array(batch.haps_sinr_db, dtype=np.float64))  # None → 0 as −40 dB
-        loads = np.asarray(_fit(batch.node_loads or [], n_bs + 1, 0.0), dtype=np.float64)
-        out[:, base + n_bs + 1 : base + 2 * n_bs + 2] = loads / quota_per_node
-        out[:, -1] = 1.0
-    out[:, -2] = offloaded
-    return out
+    """(n, tele_state_dim(n_bs)) float32 for the n UAVs of the batch (the states of :func:`tele_inputs`)."""
+    return tele_inputs(
+        batch,
+        rpm,
+        offloaded,
+        n_bs=n_bs,
+        rpm_max=rpm_max,
+        airspace_m=airspace_m,
+        quota_per_node=quota_per_node,
+        kinematics=kinematics,
+    )[0]
 
 
 def hint_sinr(batch: ObservationBatch, n_bs: int, pad: float = -40.0) -> np.ndarray:
@@ -117,13 +144,14 @@ def _fit(values: list, n: int, pad: float) -> list:
 
 
 def action_mask(batch: ObservationBatch, offloaded: np.ndarray, n_bs: int) -> np.ndarray:
-    """(n, 2+B) bool: no 'handover' to the serving BS, no 'request HAPS' while on it or while offloaded."""
-    mask = np.ones((batch.n, n_tele_actions(n_bs)), dtype=bool)
-    node = serving_nodes(batch)
-    on_bs = (node >= 0) & (node < n_bs)
-    mask[np.flatnonzero(on_bs), 1 + node[on_bs]] = False
-    mask[:, n_bs + 1] &= (node != HAPS_NODE_ID) & ~np.asarray(offloaded, dtype=bool)
-    return mask
+    """(n, 2+B) bool: no 'handover' to the serving BS, no 'request HAPS' while on it or while offloaded
+    (the mask of :func:`tele_inputs`)."""
+    n = batch.n
+    kin = np.zeros((n, 12))  # the mask reads no kinematics
+    return tele_inputs(
+        batch, np.zeros((n, 4)), offloaded, n_bs=n_bs, rpm_max=1.0, airspace_m=(1.0, 1.0, 1.0), quota_per_node=1,
+        kinematics=kin,
+    )[1]  # fmt: skip
 
 
 def action_table(n_bs: int) -> list[TeleAction]:
