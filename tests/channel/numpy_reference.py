@@ -1,9 +1,10 @@
-"""The numpy link computation and ``_finalize`` as they were before the compiled kernels (commit f925f02), kept
-verbatim as the oracle.
+"""The numpy link computation and ``_finalize`` as they were before the compiled kernels (commit f925f02), and
+``grant_by_quota`` / ``ChannelModel._apply_tele`` (with ``_admission``) as they were before theirs (commit
+aadeb8b), kept verbatim as the oracle.
 
-``tests/channel/test_kernel_equal.py`` checks the compiled formulas, ``LinkCalculator.compute`` and
-``ChannelModel._finalize`` against this over random geometries and episodes; ``bench/channel.py --numpy``
-times it. Not used by the library.
+``tests/channel/test_kernel_equal.py`` checks the compiled formulas, ``LinkCalculator.compute``,
+``ChannelModel._finalize``, ``grant_by_quota`` and the tele step against this over random geometries and
+episodes; ``bench/channel.py --numpy`` times the links. Not used by the library.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from skylane.channel.geometry import bs_positions_m, haps_position_m
 from skylane.channel.links import Links
 from skylane.channel.state import NetworkArrays
 from skylane.schemas.channel_config import AerialScenario, ChannelConfig, InterferenceModel, LosMode
+from skylane.schemas.network import DenialReason
 
 C_MPS = 299_792_458.0
 
@@ -366,3 +368,68 @@ def _haps_join_bandwidth_hz(self, n_haps: int) -> np.ndarray | float:
     now = self._haps_fraction(max(n_haps, 1)) * self.config.haps_bandwidth_hz
     joined = self._haps_fraction(n_haps + 1) * self.config.haps_bandwidth_hz
     return np.where(on_h, now, joined)
+
+
+def grant_by_quota(targets: np.ndarray, priority: np.ndarray, free_slots: np.ndarray) -> np.ndarray:
+    """Which of K requests are granted: per target node, the ``free_slots[c]`` highest-priority ones."""
+    k = targets.size
+    if k == 0:
+        return np.zeros(0, dtype=bool)
+    order = np.lexsort((-priority, targets))
+    t_sorted = targets[order]
+    counts = np.bincount(t_sorted, minlength=free_slots.size)
+    starts = np.cumsum(counts) - counts
+    rank = np.arange(k) - starts[t_sorted]
+    granted = np.empty(k, dtype=bool)
+    granted[order] = rank < free_slots[t_sorted]
+    return granted
+
+
+STAY, HANDOVER, REQUEST_HAPS = 0, 1, 2
+
+
+def numpy_apply_tele(self, kind: np.ndarray, target: np.ndarray) -> None:
+    """``ChannelModel._apply_tele`` before the kernel (``self`` is the model, ``kind``/``target`` its tick's
+    tele arrays)."""
+    if not kind.any():  # every UAV stays (STAY = 0): nothing to gate, grant or deny
+        self._haps_denied_capacity = {}
+        return
+    srv = self.serving
+    req = np.where(kind == HANDOVER, target, np.where(kind == REQUEST_HAPS, self.haps, srv))
+    movers = self.active & (kind != STAY) & (req != srv)
+    gated = movers & (req == self.haps) & self.offloaded
+    for k in np.flatnonzero(gated):
+        self._denials.append((int(k), self.haps, DenialReason.haps_offloaded))
+    cand = np.flatnonzero(movers & ~gated)
+    self._haps_denied_capacity = {}
+    if cand.size == 0:
+        return
+    q = self.config.quota_per_node
+    free = np.maximum(q - self._loads(), 0)
+    tgt = req[cand]
+    ok = grant_by_quota(tgt, self._prio_rng.random(cand.size), free)
+    if self.config.haps_admission_control:
+        ok = _numpy_admission(self, cand, tgt, ok)
+    for k, t in zip(cand[~ok].tolist(), tgt[~ok].tolist(), strict=True):
+        reason = DenialReason.quota_full
+        if t == self.haps and self._haps_denied_capacity.get(k):
+            reason = DenialReason.haps_capacity
+        self._denials.append((k, t, reason))
+    srv[cand[ok]] = tgt[ok]
+
+
+def _numpy_admission(self, cand: np.ndarray, tgt: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Optional C3 gate: granted HAPS joiners are admitted while ℓ + their candidate rates ≤ C_max."""
+    joiners = np.flatnonzero(ok & (tgt == self.haps))
+    if joiners.size == 0:
+        return ok
+    on_h = self.serving == self.haps
+    n_after = int(on_h.sum()) + joiners.size
+    frac = self._haps_fraction(n_after)
+    rates = self.links_calc.haps_rates(self.links.haps_snr_per_hz, frac)
+    load = rates[on_h].sum() + np.cumsum(rates[cand[joiners]])
+    reject = joiners[load > self.config.haps_capacity_bps]
+    ok = ok.copy()
+    ok[reject] = False
+    self._haps_denied_capacity = {int(cand[j]): True for j in reject}
+    return ok

@@ -1,5 +1,5 @@
-"""The compiled formulas, link and finalize kernels against the numpy implementation they replaced
-(numpy_reference.py).
+"""The compiled formulas, link, finalize, quota-grant and tele kernels against the numpy implementation they
+replaced (numpy_reference.py).
 
 Random geometries over the whole airspace — heights below, inside and above each scenario's aerial band
 and its thresholds exactly — every scenario, LoS drawn and averaged, shadowing on and off, per-BS and
@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from skylane.channel import antenna, pathloss
+from skylane.channel.association import grant_by_quota
 from skylane.channel.links import LinkCalculator
 from skylane.channel.model import ChannelModel
 from skylane.schemas import HapsDirective
@@ -26,6 +27,7 @@ from skylane.schemas.channel_config import (
     LosMode,
 )
 from skylane.schemas.haps import HapsActionKind
+from skylane.schemas.network import DenialReason
 
 from . import numpy_reference as ref
 
@@ -223,3 +225,72 @@ def test_finalize_kernel_equals_numpy(cfg, m):
             ids = rng.choice(m, size=min(m, 3), replace=False).tolist()
             got = model.apply_haps(HapsDirective(episode_id="e", tick=tick, action=action, uav_ids=ids))
             _assert_state_equal(got, ref.numpy_finalize(model))
+
+
+def test_grant_by_quota_kernel_equals_numpy():
+    """Random requests over up to 6 nodes, with tied priorities (drawn from a few values) and full nodes."""
+    rng = np.random.default_rng(21)
+    for trial in range(3000):
+        k, c = int(rng.integers(0, 40)), int(rng.integers(1, 7))
+        targets = rng.integers(0, c, k)
+        priority = rng.choice([-1.5, 0.0, 0.25, 3.0], k) if trial % 2 else rng.random(k)
+        free = rng.integers(0, 5, c)
+        np.testing.assert_array_equal(
+            grant_by_quota(targets, priority, free), ref.grant_by_quota(targets, priority, free)
+        )
+
+
+class _NumpyTeleModel(ChannelModel):
+    """The model with the tele step as it was before the kernel (numpy_reference.numpy_apply_tele)."""
+
+    def step_arrays(self, positions_m, tele_kind, tele_target, active=None):
+        self._tele_in = (np.asarray(tele_kind), np.asarray(tele_target))
+        return super().step_arrays(positions_m, tele_kind, tele_target, active)
+
+    def _apply_tele(self, req, n_move, n_cand):
+        ref.numpy_apply_tele(self, *self._tele_in)
+
+
+TELE_CONFIGS = [
+    ChannelConfig(haps_admission_control=True),
+    ChannelConfig(haps_admission_control=True, haps_capacity_bps=45e6, quota_per_node=4),
+    ChannelConfig(haps_admission_control=True, haps_bandwidth_split=HapsBandwidthSplit.equal_share),
+    ChannelConfig(haps_admission_control=False, full_node_policy=FullNodePolicy.outage, quota_per_node=3),
+    ChannelConfig(haps_admission_control=True, initial_association=InitialAssociation.best_bs, n_bs=2),
+]
+
+
+@pytest.mark.parametrize("m", [6, 12, 30])
+@pytest.mark.parametrize("cfg", TELE_CONFIGS, ids=range(len(TELE_CONFIGS)))
+def test_tele_kernel_equals_numpy(cfg, m):
+    """Tick by tick, the compiled tele step grants, denies (each reason) and draws priorities as the numpy one:
+    seeded episodes with handovers, HAPS requests (many, so that the HAPS fills and ℓ nears C_max), offloads
+    that gate later requests, recalls, and UAVs that drop out and come back."""
+    fast, slow = ChannelModel(cfg, m, seed=m), _NumpyTeleModel(cfg, m, seed=m)
+    rng = np.random.default_rng(m + 100 * cfg.quota_per_node)
+    pos = np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(100, 300, m)])
+    reasons, gating = set(), False
+    for tick in range(120):
+        pos = np.clip(pos + rng.normal(0, 8.0, pos.shape), [0.0, 0.0, 100.0], [1000.0, 1000.0, 300.0])
+        active = rng.random(m) > 0.05
+        p_act = (0.0, 0.2, 0.6)[tick % 3]
+        kind = np.where(rng.random(m) < p_act, rng.choice([1, 2, 2], m), 0).astype(np.int8)
+        target = rng.integers(0, cfg.n_bs, m)
+        a, b = fast.step_arrays(pos, kind, target, active), slow.step_arrays(pos, kind, target, active)
+        np.testing.assert_array_equal(a.serving, b.serving)
+        assert a.denials == b.denials
+        assert fast._prio_rng.bit_generator.state == slow._prio_rng.bit_generator.state
+        reasons |= {r for _, _, r in a.denials}
+        if tick % 7 == 3:
+            action = HapsActionKind.offload if tick % 14 == 3 else HapsActionKind.recall
+            ids = rng.choice(m, size=max(m // 3, 1), replace=False).tolist()
+            d = HapsDirective(episode_id="e", tick=tick, action=action, uav_ids=ids)
+            a, b = fast.apply_haps(d), slow.apply_haps(d)
+            np.testing.assert_array_equal(a.serving, b.serving)
+            gating |= bool(fast.offloaded.any())
+    want = {DenialReason.quota_full}
+    if gating:  # (under the outage policy with every BS full an Offload leaves its UAVs on the HAPS)
+        want.add(DenialReason.haps_offloaded)
+    if cfg.haps_admission_control and m > cfg.quota_per_node:
+        want.add(DenialReason.haps_capacity)
+    assert want <= reasons

@@ -11,7 +11,7 @@ from skylane.schemas import HapsDirective
 from skylane.schemas.base import HAPS_NODE_ID
 from skylane.schemas.channel_config import AssociationMode, ChannelConfig, FullNodePolicy
 from skylane.schemas.haps import HapsActionKind
-from skylane.schemas.network import DenialReason, TeleAction, TeleKind
+from skylane.schemas.network import Denial, DenialReason, TeleAction, TeleKind
 
 CFG = ChannelConfig()
 H = HAPS_NODE_ID
@@ -288,10 +288,16 @@ def test_network_state_message_is_what_validation_gives():
     ch = ChannelModel(CFG, n_uavs=12, seed=4)
     pos = corridor(12, seed=4)
     ch.step(pos)
-    arrays = ch.step(pos, [TeleAction(kind=TeleKind.request_haps)] + [TeleAction()] * 11)
-    msg = arrays.to_message("e", 1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # a wrong type would warn while serializing
-        raw = msg.model_dump_json()
-    assert NetworkState.model_validate_json(raw) == NetworkState.model_validate(msg.model_dump())
-    assert NetworkState.model_validate_json(raw).model_dump() == msg.model_dump()
+    # Every UAV asks for the HAPS (5 are on it): denials, built once per (UAV, node, reason) and shared.
+    for tick in (1, 2):
+        arrays = ch.step(pos, [TeleAction(kind=TeleKind.request_haps)] * 6 + [TeleAction()] * 6)
+        msg = arrays.to_message("e", tick)
+        assert msg.denials and any(n is None for n in msg.serving_sector)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a wrong type would warn while serializing
+            raw = msg.model_dump_json()
+        assert NetworkState.model_validate_json(raw) == NetworkState.model_validate(msg.model_dump())
+        assert NetworkState.model_validate_json(raw).model_dump() == msg.model_dump()
+        assert msg.denials == [
+            Denial(uav_id=u, requested=HAPS_NODE_ID if n == ch.haps else n, reason=r) for u, n, r in arrays.denials
+        ]

@@ -1,4 +1,4 @@
-"""Association bookkeeping as vectorized numpy: quota-limited grants, attaching unserved UAVs, overflow.
+"""Association bookkeeping: quota-limited grants (compiled), attaching unserved UAVs, overflow.
 
 Node indices inside the library: 0..B−1 are the BSs, B is the HAPS, −1 (``NONE``) is no node.
 Quota rule used everywhere: a request for node c is granted only while c has a free slot counted at the
@@ -10,26 +10,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from .compiled import grant_by_quota_kernel
+
 NONE = -1
 
 
 def grant_by_quota(targets: np.ndarray, priority: np.ndarray, free_slots: np.ndarray) -> np.ndarray:
-    """Which of K requests are granted: per target node, the ``free_slots[c]`` highest-priority ones.
-
-    targets: (K,) node indices; priority: (K,) float, higher first; free_slots: (C,) int ≥ 0.
-    Returns (K,) bool.
-    """
-    k = targets.size
-    if k == 0:
-        return np.zeros(0, dtype=bool)
-    order = np.lexsort((-priority, targets))
-    t_sorted = targets[order]
-    counts = np.bincount(t_sorted, minlength=free_slots.size)
-    starts = np.cumsum(counts) - counts
-    rank = np.arange(k) - starts[t_sorted]
-    granted = np.empty(k, dtype=bool)
-    granted[order] = rank < free_slots[t_sorted]
-    return granted
+    """Which of K requests are granted: per target node, the ``free_slots[c]`` highest-priority ones (equal
+    priorities in request order). targets: (K,) node indices; priority: (K,) float, higher first; free_slots:
+    (C,) int ≥ 0. Returns (K,) bool. Compiled (:func:`.compiled.grant_by_quota_kernel`, which the tele kernel
+    calls too)."""
+    return grant_by_quota_kernel(
+        np.asarray(targets, dtype=np.int64),
+        np.asarray(priority, dtype=np.float64),
+        np.asarray(free_slots, dtype=np.int64),
+    )
 
 
 def node_loads(serving: np.ndarray, n_nodes: int) -> np.ndarray:

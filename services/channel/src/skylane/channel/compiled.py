@@ -400,20 +400,25 @@ def links_kernel(pos, bs, sector_az, color, haps, fading, los_u, shadow_z, par, 
 
 
 @njit(cache=True)
-def finalize_kernel(
-    srv, loads, fractions, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_sector, haps_snr, d_haps, par
-):
-    """The per-UAV state of a tick from its associations (``model.ChannelModel._finalize``): link rate, WR
-    (eq. 11), HO, serving SINR / distance / sector, the HAPS SNR each UAV would see, ℓ and the over-quota count.
+def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_sector, haps_snr, d_haps, par):
+    """The per-UAV state of a tick from its associations (``model.ChannelModel._finalize``): UAVs per node,
+    link rate, WR (eq. 11), HO, serving SINR / distance / sector, the HAPS SNR each UAV would see, ℓ and the
+    over-quota count.
 
-    loads: (B+1,) UAVs per node; fractions: the HAPS bandwidth fraction b of a user now, and of a UAV joining
-    as the next user; par: (quota Q_c, B_HAPS in Hz, γ, HAPS WR divided by the share (1/0)).
-    Library node indices: 0..B−1 BS, B the HAPS, −1 none. NaN where a UAV has no serving link.
+    par: (quota Q_c, B_HAPS in Hz, γ, HAPS WR divided by the share (1/0), HAPS split quota_slots (1) or
+    equal_share (0)). Library node indices: 0..B−1 BS, B the HAPS, −1 none. NaN where a UAV has no serving link.
     """
     m_n, b_n = rate_bs.shape
     haps = b_n
-    quota, bw_haps, gamma, weighted_share = par[0], par[1], par[2], par[3] == 1.0
-    frac_now, frac_join = fractions[0], fractions[1]
+    quota, bw_haps, gamma, weighted_share, quota_slots = par[0], par[1], par[2], par[3] == 1.0, par[4] == 1.0
+    loads = np.zeros(b_n + 1, dtype=np.int64)
+    for m in range(m_n):
+        if srv[m] >= 0:
+            loads[srv[m]] += 1
+    n_h = loads[haps]
+    # the HAPS bandwidth fraction b of a user now, and of a UAV that would join as the next user
+    frac_now = 1.0 / quota if quota_slots else 1.0 / max(n_h, 1)
+    frac_join = 1.0 / quota if quota_slots else 1.0 / (n_h + 1)
     bw_h = frac_now * bw_haps
     rate = np.empty(m_n)
     wr = np.empty(m_n)
@@ -459,4 +464,136 @@ def finalize_kernel(
     over = 0
     for c in range(b_n + 1):
         over += max(loads[c] - int(quota), 0)
-    return rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over
+    return loads, rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over
+
+
+# --- associations: quota grants and the tele actions of a tick ---
+
+#: Denial reasons as the kernels report them (``model.DENIAL_REASONS`` maps them to :class:`DenialReason`).
+DENY_QUOTA, DENY_OFFLOADED, DENY_CAPACITY = 0, 1, 2
+
+
+@njit(cache=True)
+def grant_by_quota_kernel(targets, priority, free_slots):
+    """Which of K requests are granted: per target node, the ``free_slots[c]`` highest-priority ones; equal
+    priorities in request order. targets (K,) node indices, priority (K,) float, free_slots (C,) ≥ 0."""
+    k_n = targets.size
+    granted = np.zeros(k_n, dtype=np.bool_)
+    # by target, then by priority (highest first), ties in request order: two stable sorts, minor key first
+    order = np.argsort(-priority, kind="mergesort")
+    order = order[np.argsort(targets[order], kind="mergesort")]
+    taken = np.zeros(free_slots.size, dtype=np.int64)
+    for i in order:
+        t = targets[i]
+        granted[i] = taken[t] < free_slots[t]
+        taken[t] += 1
+    return granted
+
+
+@njit(cache=True)
+def tele_requests_kernel(kind, target, serving, active, offloaded, haps):
+    """The node each UAV's tele action asks to move to (−1: none: Stay, inactive, or already there).
+
+    kind (M,): 0 stay, 1 handover to ``target``, 2 request HAPS (node ``haps`` = B). Returns (req, number of
+    movers, number of movers not gated by their offload mark — the requests that draw a priority —, the first
+    UAV whose handover names no BS or −1)."""
+    m_n = kind.size
+    req = np.full(m_n, -1, dtype=np.int64)
+    bad = -1
+    n_move = 0
+    n_cand = 0
+    for m in range(m_n):
+        kd = kind[m]
+        if kd == 1 and (target[m] < 0 or target[m] >= haps):
+            if bad < 0:
+                bad = m
+            continue
+        if kd == 0 or not active[m]:
+            continue
+        r = target[m] if kd == 1 else (haps if kd == 2 else serving[m])
+        if r == serving[m]:
+            continue
+        req[m] = r
+        n_move += 1
+        if not (r == haps and offloaded[m]):
+            n_cand += 1
+    return req, n_move, n_cand, bad
+
+
+@njit(cache=True)
+def tele_grant_kernel(req, serving, offloaded, priority, haps_snr, haps, par):
+    """Apply the tick's tele requests ``req`` (from :func:`tele_requests_kernel`) to ``serving`` in place.
+
+    A HAPS request of an offloaded UAV is denied (offloaded); the others are granted per node while it had a
+    free slot at the start of the tick, by ``priority`` (one per such request, in UAV order); with admission
+    control, granted HAPS joiners in request order while ℓ plus their rates stays ≤ C_max (capacity).
+    ``haps``: the HAPS's node index (B); par: (Q_c, admission 1/0, HAPS split quota_slots 1 / equal_share 0,
+    B_HAPS in Hz, C_max in b/s). ℓ is summed in UAV order (numpy's sum, the reference's, is too below 8 terms).
+    Returns the denials (UAV, requested node, DENY_* reason), gated ones first, each group in UAV order."""
+    m_n = req.size
+    quota, admission, quota_slots, bw_haps, capacity = int(par[0]), par[1] == 1.0, par[2] == 1.0, par[3], par[4]
+    loads = np.zeros(haps + 1, dtype=np.int64)
+    for m in range(m_n):
+        if serving[m] >= 0:
+            loads[serving[m]] += 1
+    free = np.maximum(quota - loads, 0)
+    den_uav = np.empty(m_n, dtype=np.int64)
+    den_node = np.empty(m_n, dtype=np.int64)
+    den_reason = np.empty(m_n, dtype=np.int64)
+    n_den = 0
+    cand = np.empty(m_n, dtype=np.int64)
+    tgt = np.empty(m_n, dtype=np.int64)
+    n_c = 0
+    for m in range(m_n):
+        r = req[m]
+        if r < 0:
+            continue
+        if r == haps and offloaded[m]:
+            den_uav[n_den], den_node[n_den], den_reason[n_den] = m, haps, DENY_OFFLOADED
+            n_den += 1
+            continue
+        cand[n_c] = m
+        tgt[n_c] = r
+        n_c += 1
+    cand, tgt = cand[:n_c], tgt[:n_c]
+    ok = grant_by_quota_kernel(tgt, priority, free)
+    capped = np.zeros(n_c, dtype=np.bool_)
+    if admission:
+        n_join = 0
+        for j in range(n_c):
+            n_join += ok[j] and tgt[j] == haps
+        if n_join:
+            frac = 1.0 / quota if quota_slots else 1.0 / max(loads[haps] + n_join, 1)
+            bw = frac * bw_haps
+            base = 0.0  # ℓ of the present HAPS users at the bandwidth they share after the joiners
+            for m in range(m_n):
+                if serving[m] == haps:
+                    base += bw * math.log2(1.0 + haps_snr[m] / bw)
+            cum = 0.0
+            for j in range(n_c):
+                if ok[j] and tgt[j] == haps:
+                    cum += bw * math.log2(1.0 + haps_snr[cand[j]] / bw)
+                    if base + cum > capacity:
+                        ok[j] = False
+                        capped[j] = True
+    for j in range(n_c):
+        if not ok[j]:
+            den_uav[n_den], den_node[n_den] = cand[j], tgt[j]
+            den_reason[n_den] = DENY_CAPACITY if capped[j] else DENY_QUOTA
+            n_den += 1
+    for j in range(n_c):
+        if ok[j]:
+            serving[cand[j]] = tgt[j]
+    return den_uav[:n_den], den_node[:n_den], den_reason[:n_den]
+
+
+@njit(cache=True)
+def first_outside_kernel(pos, lo, hi, active):
+    """The first active UAV whose position (M, 3) is outside [lo, hi] per axis or not finite, or −1."""
+    for m in range(pos.shape[0]):
+        if active[m]:
+            for j in range(3):
+                x = pos[m, j]
+                if not (x >= lo[j] and x <= hi[j]):  # NaN compares False
+                    return m
+    return -1

@@ -21,8 +21,8 @@ from skylane.schemas.channel_config import (
 from skylane.schemas.haps import HapsActionKind
 from skylane.schemas.network import ChannelInfo, DenialReason, NetworkState, TeleAction, TeleKind
 
+from . import compiled as kc
 from .association import NONE, attach_overflow, attach_to_bs, attach_to_haps, grant_by_quota, node_loads
-from .compiled import finalize_kernel
 from .haps_link import rician_power
 from .links import LinkCalculator, Links
 from .state import NetworkArrays
@@ -30,6 +30,13 @@ from .state import NetworkArrays
 STAY, HANDOVER, REQUEST_HAPS = 0, 1, 2
 _KIND_CODE = {TeleKind.stay: STAY, TeleKind.handover: HANDOVER, TeleKind.request_haps: REQUEST_HAPS}
 _FADE_BLOCK = 256  # ticks of fading drawn at once (fixed, so the sequence does not depend on call pattern)
+#: The compiled kernels' denial codes (``compiled.DENY_*``) as the reasons they stand for.
+DENIAL_REASONS = {
+    kc.DENY_QUOTA: DenialReason.quota_full,
+    kc.DENY_OFFLOADED: DenialReason.haps_offloaded,
+    kc.DENY_CAPACITY: DenialReason.haps_capacity,
+}
+_NO_PRIORITY = np.zeros(0)
 
 
 def encode_tele_actions(actions: list[TeleAction], n_uavs: int) -> tuple[np.ndarray, np.ndarray]:
@@ -53,20 +60,25 @@ class ChannelModel:
         self.haps = config.n_bs  # node index of the HAPS inside the library
         self.links_calc = LinkCalculator(config)
         c = config
+        self._airspace_lo = np.full(3, -c.airspace_margin_m)
         self._airspace_hi = np.array([c.area_m[0], c.area_m[1], c.airspace_height_m]) + c.airspace_margin_m
+        slots = c.haps_bandwidth_split is HapsBandwidthSplit.quota_slots
         self._finalize_par = np.array(
-            [
-                c.quota_per_node,
-                c.haps_bandwidth_hz,
-                c.handover_penalty_gamma,
-                c.haps_weighted_share,
-            ],
+            [c.quota_per_node, c.haps_bandwidth_hz, c.handover_penalty_gamma, c.haps_weighted_share, slots],
             dtype=float,
         )
-        # Compile (or load) the finalize kernel now, as LinkCalculator does the link kernel: not at tick 0.
-        one, z = np.zeros(1, dtype=np.int64), np.zeros((1, self.n_bs))
-        finalize_kernel(one, np.zeros(self.n_bs + 1, dtype=np.int64), np.ones(2), one, np.ones(1, dtype=bool),
-                        one, z, z, z, z.astype(np.int64), np.ones(1), np.ones(1), self._finalize_par)  # fmt: skip
+        self._tele_par = np.array(
+            [c.quota_per_node, bool(c.haps_admission_control), slots, c.haps_bandwidth_hz, c.haps_capacity_bps],
+            dtype=float,
+        )
+        # Compile (or load) the kernels now, as LinkCalculator does the link kernel: not at tick 0.
+        one, z, yes = np.zeros(1, dtype=np.int64), np.zeros((1, self.n_bs)), np.ones(1, dtype=bool)
+        kc.finalize_kernel(one, one, yes, one, z, z, z, z.astype(np.int64), np.ones(1), np.ones(1), self._finalize_par)
+        kc.first_outside_kernel(np.zeros((1, 3)), self._airspace_lo, self._airspace_hi, yes)
+        for kind_dtype in (np.int8, np.int64):  # encode_tele_actions's, and what array callers usually pass
+            kc.tele_requests_kernel(one.astype(kind_dtype), one, one, yes, yes, self.haps)
+        kc.tele_grant_kernel(one - 1, one.copy(), yes, np.ones(0), np.ones(1), self.haps, self._tele_par)
+        grant_by_quota(one, np.ones(1), one)
         self.reset(seed)
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -92,7 +104,6 @@ class ChannelModel:
         self.active = np.ones(m, dtype=bool)
         self.latest: NetworkArrays | None = None
         self._denials: list[tuple[int, int, DenialReason]] = []
-        self._haps_denied_capacity: dict[int, bool] = {}
 
     def _next_fading(self) -> np.ndarray:
         if self._fade_pos >= self._fade_buf.shape[0]:
@@ -105,16 +116,15 @@ class ChannelModel:
     # --- validation -----------------------------------------------------------------------------
     def _check_positions(self, positions_m: np.ndarray, active: np.ndarray) -> np.ndarray:
         c = self.config
-        pos = np.asarray(positions_m, dtype=float)
+        pos = np.ascontiguousarray(positions_m, dtype=float)
         if pos.shape != (self.n_uavs, 3):
             raise ValueError(f"positions_m has shape {pos.shape}, expected ({self.n_uavs}, 3) for this episode")
-        inside = ((pos >= -c.airspace_margin_m) & (pos <= self._airspace_hi)).all(axis=1)  # NaN compares False too
-        if not inside[active].all():
-            k = int(np.flatnonzero(active & ~inside)[0])
-            if not np.isfinite(pos[k]).all():
-                raise ValueError(f"positions_m of UAV {k} is not finite: {pos[k].tolist()}")
+        u = kc.first_outside_kernel(pos, self._airspace_lo, self._airspace_hi, active)
+        if u >= 0:
+            if not np.isfinite(pos[u]).all():
+                raise ValueError(f"positions_m of UAV {u} is not finite: {pos[u].tolist()}")
             raise ValueError(
-                f"UAV {k} at {pos[k].round(1).tolist()} m is outside the airspace "
+                f"UAV {u} at {pos[u].round(1).tolist()} m is outside the airspace "
                 f"[0, {c.area_m[0]}] × [0, {c.area_m[1]}] × [0, {c.airspace_height_m}] m "
                 f"(± {c.airspace_margin_m} m)"
             )
@@ -149,17 +159,18 @@ class ChannelModel:
         if act.shape != (m,):
             raise ValueError(f"active has {act.size} entries, the episode has {m} UAVs")
         pos = self._check_positions(positions_m, act)
+        tele = None
         if tele_kind is not None:
             tele_kind = np.asarray(tele_kind)
-            tele_target = np.asarray(tele_target)
+            tele_target = np.asarray(tele_target, dtype=np.int64)
             if tele_kind.shape != (m,) or tele_target.shape != (m,):
                 raise ValueError(f"tele actions must have one entry per UAV ({m})")
-            ho = tele_kind == HANDOVER
-            bad = ho & ((tele_target < 0) | (tele_target >= self.n_bs))
-            if bad.any():
-                k = int(np.flatnonzero(bad)[0])
+            # Before any state changes: the requests of active UAVs see the association they will be applied to.
+            tele = kc.tele_requests_kernel(tele_kind, tele_target, self.serving, act, self.offloaded, self.haps)
+            if tele[3] >= 0:
+                u = tele[3]
                 raise ValueError(
-                    f"UAV {k} requests handover to BS {int(tele_target[k])}, but the BS ids are 0..{self.n_bs - 1}"
+                    f"UAV {u} requests handover to BS {int(tele_target[u])}, but the BS ids are 0..{self.n_bs - 1}"
                 )
 
         c = self.config
@@ -174,8 +185,8 @@ class ChannelModel:
 
         if c.association_mode is AssociationMode.greedy:
             self._greedy()
-        elif tele_kind is not None and self.n_steps > 0:
-            self._apply_tele(tele_kind, tele_target)
+        elif tele is not None and self.n_steps > 0:
+            self._apply_tele(*tele[:3])
         self._attach_unserved(first=self.n_steps == 0)
         self.n_steps += 1
         return self._finalize()
@@ -200,48 +211,18 @@ class ChannelModel:
         """(M, B+1) link rate each UAV would get on each node (BS full-carrier rate; HAPS its sub-band rate)."""
         return np.column_stack([self.links.rate_bs_bps, self.candidate_haps_rates()])
 
-    def _apply_tele(self, kind: np.ndarray, target: np.ndarray) -> None:
-        if not kind.any():  # every UAV stays (STAY = 0): nothing to gate, grant or deny
-            self._haps_denied_capacity = {}
+    def _apply_tele(self, req: np.ndarray, n_move: int, n_cand: int) -> None:
+        """The tele requests of :func:`.compiled.tele_requests_kernel` under the quotas (C2), the offload gate and
+        (optionally) admission control: granted ones move, denied ones are reported."""
+        if n_move == 0:  # every UAV stays where it is: nothing to gate, grant or deny
             return
-        srv = self.serving
-        req = np.where(kind == HANDOVER, target, np.where(kind == REQUEST_HAPS, self.haps, srv))
-        movers = self.active & (kind != STAY) & (req != srv)
-        gated = movers & (req == self.haps) & self.offloaded
-        for k in np.flatnonzero(gated):
-            self._denials.append((int(k), self.haps, DenialReason.haps_offloaded))
-        cand = np.flatnonzero(movers & ~gated)
-        self._haps_denied_capacity = {}
-        if cand.size == 0:
-            return
-        q = self.config.quota_per_node
-        free = np.maximum(q - self._loads(), 0)
-        tgt = req[cand]
-        ok = grant_by_quota(tgt, self._prio_rng.random(cand.size), free)
-        if self.config.haps_admission_control:
-            ok = self._admission(cand, tgt, ok)
-        for k, t in zip(cand[~ok].tolist(), tgt[~ok].tolist(), strict=True):
-            reason = DenialReason.quota_full
-            if t == self.haps and self._haps_denied_capacity.get(k):
-                reason = DenialReason.haps_capacity
-            self._denials.append((k, t, reason))
-        srv[cand[ok]] = tgt[ok]
-
-    def _admission(self, cand: np.ndarray, tgt: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """Optional C3 gate: granted HAPS joiners are admitted while ℓ + their candidate rates ≤ C_max."""
-        joiners = np.flatnonzero(ok & (tgt == self.haps))
-        if joiners.size == 0:
-            return ok
-        on_h = self.serving == self.haps
-        n_after = int(on_h.sum()) + joiners.size
-        frac = self._haps_fraction(n_after)
-        rates = self.links_calc.haps_rates(self.links.haps_snr_per_hz, frac)
-        load = rates[on_h].sum() + np.cumsum(rates[cand[joiners]])
-        reject = joiners[load > self.config.haps_capacity_bps]
-        ok = ok.copy()
-        ok[reject] = False
-        self._haps_denied_capacity = {int(cand[j]): True for j in reject}
-        return ok
+        prio = self._prio_rng.random(n_cand) if n_cand else _NO_PRIORITY  # competing requests in random order
+        uav, node, reason = kc.tele_grant_kernel(
+            req, self.serving, self.offloaded, prio, self.links.haps_snr_per_hz, self.haps, self._tele_par
+        )
+        if uav.size:
+            why = map(DENIAL_REASONS.__getitem__, reason.tolist())
+            self._denials.extend(zip(uav.tolist(), node.tolist(), why, strict=True))
 
     def _greedy(self) -> None:
         """Ablation: each active UAV moves to the node with the best link rate that has room (hysteresis)."""
@@ -346,14 +327,8 @@ class ChannelModel:
     # --- state ----------------------------------------------------------------------------------
     def _finalize(self) -> NetworkArrays:
         lk = self.links
-        loads = self._loads()
-        n_h = int(loads[self.haps])
-        # b of a HAPS user now, and of a UAV that would join it as the next user
-        fractions = np.array([self._haps_fraction(max(n_h, 1)), self._haps_fraction(n_h + 1)])
-        rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over = finalize_kernel(
+        out = kc.finalize_kernel(
             self.serving,
-            loads,
-            fractions,
             self.prev_serving,
             self.active,
             self._ho_base,
@@ -365,6 +340,7 @@ class ChannelModel:
             lk.d_haps_m,
             self._finalize_par,
         )
+        loads, rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over = out
         self.ho_count = ho_count
         self.latest = NetworkArrays(
             serving=self.serving.copy(),

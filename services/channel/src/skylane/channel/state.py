@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -9,6 +10,14 @@ import numpy as np
 from skylane.schemas.base import HAPS_NODE_ID, SCHEMA_VERSION
 from skylane.schemas.haps import HapsMetaObservation, HapsUserState
 from skylane.schemas.network import Denial, DenialReason, NetworkState
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _denial(uav: int, requested: int, reason: DenialReason) -> Denial:
+    """The validated Denial of (UAV, requested node id, reason), built once: the same denials recur tick after
+    tick (a UAV asking for the same full node; ~15 a tick at M = 30) and messages are only read, so the
+    messages share them."""
+    return Denial(uav_id=uav, requested=requested, reason=reason)
 
 
 @dataclass
@@ -48,25 +57,22 @@ class NetworkArrays:
     def capacity_violated(self) -> bool:
         return self.haps_load_bps > self.haps_capacity_bps
 
-    def _node_id(self, idx: int) -> int:
-        return HAPS_NODE_ID if idx == self.haps_index else idx
-
     def to_message(self, episode_id: str, tick: int) -> NetworkState:
-        served = self.serving >= 0
-        ids = self.node_ids.tolist()
-        sec = self.serving_sector.tolist()
-        dist = self.serving_distance_m.tolist()
-        sinr = self.sinr_db.tolist()
-        ok = served.tolist()
+        h = self.haps_index
+        srv = self.serving.tolist()
+        # NaN / −1 mark "no serving link" in the arrays; the message says None
+        node = [None if s < 0 else (HAPS_NODE_ID if s == h else s) for s in srv]
+        dist = [None if s < 0 else x for s, x in zip(srv, self.serving_distance_m.tolist(), strict=True)]
+        sinr = [None if s < 0 else x for s, x in zip(srv, self.sinr_db.tolist(), strict=True)]
         # Built without validation: every value is this tick's own arrays (receivers over the wire validate,
         # and tests/channel check it is what validation would give); this runs every tick.
         return NetworkState.model_construct(
             schema_version=SCHEMA_VERSION,
             episode_id=episode_id,
             tick=tick,
-            serving_node=[n if s else None for n, s in zip(ids, ok, strict=True)],
-            serving_distance_m=[d if s else None for d, s in zip(dist, ok, strict=True)],
-            sinr_db=[x if s else None for x, s in zip(sinr, ok, strict=True)],
+            serving_node=node,
+            serving_distance_m=dist,
+            sinr_db=sinr,
             rate_bps=self.rate_bps.tolist(),
             weighted_rate_bps=self.weighted_rate_bps.tolist(),
             handover=self.handover.tolist(),
@@ -75,10 +81,10 @@ class NetworkArrays:
             haps_load_bps=float(self.haps_load_bps),
             haps_capacity_bps=float(self.haps_capacity_bps),
             offloaded=np.flatnonzero(self.offloaded).tolist(),
-            denials=[Denial(uav_id=u, requested=self._node_id(n), reason=r) for u, n, r in self.denials],
+            denials=[_denial(u, HAPS_NODE_ID if n == h else n, r) for u, n, r in self.denials],
             outage=np.flatnonzero(self.outage).tolist(),
             over_quota=int(self.over_quota),
-            serving_sector=[x if x >= 0 else None for x in sec],
+            serving_sector=[x if x >= 0 else None for x in self.serving_sector.tolist()],
             best_sinr_db_per_bs=self.best_sinr_db_per_bs.tolist(),
             haps_sinr_db=self.haps_sinr_db.tolist() if self.haps_sinr_db is not None else None,
         )
