@@ -117,3 +117,44 @@ def test_euler_matches_pybullet_convention() -> None:
     np.testing.assert_allclose(ours, theirs, atol=1e-9)
     mats = np.array([np.reshape(p.getMatrixFromQuaternion(x), (3, 3)) for x in q])
     np.testing.assert_allclose(quat_to_rot(q), mats, atol=1e-9)
+
+
+def test_pybullet_wrench_is_bit_equal_to_the_numpy_reference() -> None:
+    """Bit for bit, not to a tolerance: the PyBullet backend's episodes must not change by a last digit."""
+    from skylane.sim.dynamics import pybullet_wrench_numpy
+    from skylane.sim.kernel import pybullet_wrench
+
+    model = RotorModel(load_drone_model())
+    half = np.asarray(model.drone.body_half_extents_m)
+    rng = np.random.default_rng(7)
+    for k in [*range(2, 41), 64, 200]:
+        pos, vel, q, _ = _random_state(rng, k + 12)
+        pos[5:8, 2] = [-0.05, 0.0, 0.02]  # rotors at and below the ground
+        vel[8] = 0.0  # exact zeros: the sign of a zero drag term must match too
+        q[9] = [0.0, 0.0, 0.0, 1.0]
+        q[10] = [1.0, 0.0, 0.0, 0.0]  # upside down: no ground effect
+        rpm = hover_rpm(model.drone) + rng.normal(0, 800, (k + 12, 4))
+        rpm[11] = hover_rpm(model.drone)  # symmetric rotors: torques that cancel to zero
+        idx = np.sort(rng.choice(k + 12, k, replace=False))
+        force, tau = np.empty((k, 3)), np.empty((k, 3))
+        lowest = pybullet_wrench(
+            pos, vel, q, rpm, idx, pack_params(model), model.rotors_body, model.roll_pitch_arm, half, force, tau
+        )
+        ref_f, ref_t, ref_low = pybullet_wrench_numpy(model, pos[idx], vel[idx], q[idx], rpm[idx])
+        assert force.tobytes() == ref_f.tobytes(), k
+        assert tau.tobytes() == ref_t.tobytes(), k
+        assert lowest == ref_low
+
+
+def test_body_rates_are_bit_equal_to_the_rotated_world_rates() -> None:
+    from skylane.sim.kernel import body_rates
+
+    rng = np.random.default_rng(8)
+    for m in (3, 4, 30, 77):
+        _, _, q, omega = _random_state(rng, m)
+        omega[0] = 0.0
+        idx = np.flatnonzero(rng.random(m) < 0.8)
+        ref = omega.copy()
+        ref[idx] = np.einsum("mji,mj->mi", quat_to_rot(q[idx]), omega[idx])
+        body_rates(q, omega, idx)
+        assert omega.tobytes() == ref.tobytes()

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import tempfile
 import weakref
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,8 @@ import pybullet as p
 from skylane.schemas import DroneModel, SimConfig
 
 from .drone import urdf_text
-from .dynamics import RotorModel, quat_to_rot
+from .dynamics import RotorModel, pybullet_wrench_numpy
+from .kernel import body_rates, pack_params, pybullet_wrench
 
 _ORIGIN = (0.0, 0.0, 0.0)
 #: The ground plane is in the PyBullet world while any active drone's lowest point is below this
@@ -38,6 +40,8 @@ class PyBulletBackend:
 
     def __init__(self, drone: DroneModel, config: SimConfig, maximal_coordinates: bool = True) -> None:
         self.model = RotorModel(drone)
+        self._params = pack_params(self.model)
+        self._half_extents = np.asarray(drone.body_half_extents_m, dtype=float)
         self.config = config
         self.substeps = config.physics_hz // config.decision_hz
         #: physics sub-steps per force update
@@ -93,25 +97,38 @@ class PyBulletBackend:
         if idx.size == 0:
             return
         model = self.model
-        rot = quat_to_rot(self.quat[idx])
-        self._arm_ground(idx, rot)
-        thrusts = model.rotor_thrusts_n(rpm[idx], rot, self.pos[idx, 2])
-        collective, tau = model.body_wrench(thrusts, rpm[idx])
-        force = model.drag_body_n(rot, self.vel[idx])
-        force[:, 2] += collective
-        jobs = list(zip([self.uids[i] for i in idx], force.tolist(), tau.tolist(), strict=True))
+        if idx.size == 1:  # numpy's products on one row are BLAS dot/gemv, whose sums the kernel does not copy
+            force, tau, lowest = pybullet_wrench_numpy(model, self.pos[idx], self.vel[idx], self.quat[idx], rpm[idx])
+        else:
+            force, tau = np.empty((idx.size, 3)), np.empty((idx.size, 3))
+            lowest = pybullet_wrench(
+                self.pos,
+                self.vel,
+                self.quat,
+                np.ascontiguousarray(rpm, dtype=np.float64),
+                idx,
+                self._params,
+                model.rotors_body,
+                model.roll_pitch_arm,
+                self._half_extents,
+                force,
+                tau,
+            )
+        self._arm_ground(lowest < GROUND_ARM_M)
+        uids = self.uids
+        jobs = list(zip([uids[i] for i in idx.tolist()], force.tolist(), tau.tolist(), strict=True))
+        # Positional arguments: PyBullet's keyword parsing costs ~0.3 µs a call, ~70 µs a tick at M = 30.
         apply_force, apply_torque, step = p.applyExternalForce, p.applyExternalTorque, p.stepSimulation
         cid, frame = self.cid, p.LINK_FRAME
         for _ in range(self.substeps // self.hold):
             for uid, f, t in jobs:
-                apply_force(uid, -1, f, _ORIGIN, frame, physicsClientId=cid)
-                apply_torque(uid, -1, t, frame, physicsClientId=cid)
-            step(physicsClientId=cid)
+                apply_force(uid, -1, f, _ORIGIN, frame, cid)
+                apply_torque(uid, -1, t, frame, cid)
+            step(cid)
         self._read(idx)
 
-    def _arm_ground(self, idx: np.ndarray, rot: np.ndarray) -> None:
-        reach = np.abs(rot[:, 2, :]) @ np.asarray(self.model.drone.body_half_extents_m)
-        low = bool(np.any(self.pos[idx, 2] - reach < GROUND_ARM_M))
+    def _arm_ground(self, low: bool) -> None:
+        """Plane in the world while ``low`` (some active drone's lowest point below ``GROUND_ARM_M``)."""
         if low and self.plane < 0:
             self.plane = p.createMultiBody(0.0, self._plane_shape, physicsClientId=self.cid)
         elif not low and self.plane >= 0:
@@ -120,14 +137,16 @@ class PyBulletBackend:
 
     def _read(self, idx: np.ndarray) -> None:
         cid = self.cid
-        for i in idx:
-            uid = self.uids[i]
-            xyz, q = p.getBasePositionAndOrientation(uid, physicsClientId=cid)
-            v, w = p.getBaseVelocity(uid, physicsClientId=cid)
-            self.pos[i], self.quat[i], self.vel[i], self.omega[i] = xyz, q, v, w
+        uids = [self.uids[i] for i in idx.tolist()]
+        cids = [cid] * len(uids)
+        pose = map(p.getBasePositionAndOrientation, uids, cids)  # ((x, y, z), (qx, qy, qz, qw)) each
+        twist = map(p.getBaseVelocity, uids, cids)  # ((vx, vy, vz), (wx, wy, wz)) each, world frame
+        # zip pulls pose then twist of each drone; the 13 floats of all drones flattened in C, no Python loop
+        flat = chain.from_iterable(chain.from_iterable(chain.from_iterable(zip(pose, twist, strict=True))))
+        s = np.fromiter(flat, np.float64, 13 * len(uids)).reshape(-1, 13)
+        self.pos[idx], self.quat[idx], self.vel[idx], self.omega[idx] = s[:, :3], s[:, 3:7], s[:, 7:10], s[:, 10:]
         # PyBullet reports world-frame angular velocity; the contract's p, q, r are body rates.
-        rot = quat_to_rot(self.quat[idx])
-        self.omega[idx] = np.einsum("mji,mj->mi", rot, self.omega[idx])
+        body_rates(self.quat, self.omega, idx)
 
     def read_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return self.pos.copy(), self.vel.copy(), self.quat.copy(), self.omega.copy()

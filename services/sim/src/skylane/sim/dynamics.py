@@ -111,6 +111,24 @@ class RotorModel:
         return -self.drag * v_body
 
 
+def pybullet_wrench_numpy(
+    model: RotorModel, pos: np.ndarray, vel: np.ndarray, quat: np.ndarray, rpm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The PyBullet backend's per-tick inputs: body-frame force (M, 3) = thrust + drag, torque (M, 3), and the
+    altitude of the lowest corner of any collision box (the ground plane's trigger).
+
+    The reference for :func:`.kernel.pybullet_wrench` (which the backend runs; this serves a single row,
+    where numpy's matrix products take other BLAS paths, and the test).
+    """
+    rot = quat_to_rot(quat)
+    reach = np.abs(rot[:, 2, :]) @ np.asarray(model.drone.body_half_extents_m)
+    thrusts = model.rotor_thrusts_n(rpm, rot, pos[:, 2])
+    collective, tau = model.body_wrench(thrusts, rpm)
+    force = model.drag_body_n(rot, vel)
+    force[:, 2] += collective
+    return force, tau, float(np.min(pos[:, 2] - reach))
+
+
 def explicit_substep(
     model: RotorModel,
     pos: np.ndarray,

@@ -1,8 +1,10 @@
-"""Compiled inner loop of the vectorized backend: the same equations as :func:`.dynamics.explicit_substep`.
+"""Compiled per-tick kernels of the sim: the same equations as the numpy references they are tested against.
 
 At 30 UAVs a numpy sub-step costs ~100 µs of per-call overhead, so the 12 sub-steps of a tick would cap
-the backend near 35× real time; this numba kernel runs the identical semi-implicit Euler step (tested
-equal to the numpy reference to 1e-9) for all UAVs and all sub-steps of a tick in one call.
+the vectorized backend near 35× real time; :func:`integrate_tick` runs the identical semi-implicit Euler
+step (tested equal to :func:`.dynamics.explicit_substep` to 1e-9) for all UAVs and all sub-steps of a
+tick in one call. :func:`pybullet_wrench` and :func:`body_rates` are the PyBullet backend's per-tick
+force/torque maths and state conversion, bit-equal to the :mod:`.dynamics` numpy code (see there).
 """
 
 from __future__ import annotations
@@ -10,7 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 
 @njit(cache=True, fastmath=False)
@@ -106,6 +110,112 @@ def integrate_tick(
         vel[m, 0], vel[m, 1], vel[m, 2] = v0, v1, v2
         quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3] = qx, qy, qz, qw
         omega[m, 0], omega[m, 1], omega[m, 2] = w0, w1, w2
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):  # type: ignore[no-untyped-def]
+    """a·b + c rounded once (LLVM's fma: the hardware instruction where there is one, exact everywhere)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        d = ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@njit(cache=True, fastmath=False)
+def pybullet_wrench(
+    pos: np.ndarray,  # (M, 3)
+    vel: np.ndarray,  # (M, 3) world frame
+    quat: np.ndarray,  # (M, 4) xyzw
+    rpm: np.ndarray,  # (M, 4)
+    idx: np.ndarray,  # (K,) int rows
+    params: np.ndarray,  # packed, see pack_params
+    rotors: np.ndarray,  # (4, 3) body-frame rotor positions
+    arm_rows: np.ndarray,  # (4, 2) RotorModel.roll_pitch_arm
+    half_extents: np.ndarray,  # (3,)
+    force: np.ndarray,  # (K, 3) out: body-frame thrust + drag
+    tau: np.ndarray,  # (K, 3) out: body-frame torque
+) -> float:
+    """The PyBullet backend's per-tick wrench for rows idx; returns the lowest box corner's altitude.
+
+    Bit for bit what ``quat_to_rot``, ``RotorModel.rotor_thrusts_n``, ``body_wrench`` and ``drag_body_n``
+    compute in numpy, so PyBullet gets the same forces as from the reference code: the matrix products
+    there run in OpenBLAS, whose kernels accumulate with fused multiply-adds (gemm: a chain over the inner
+    index; gemv: the length-4 dot as four products summed pairwise (0+2)+(1+3), the length-3 one as
+    fma(a2, b2, fma(a0, b0, a1·b1))), and the sums and einsums add in index order from zero. The test
+    ``test_pybullet_wrench_is_bit_equal_to_the_numpy_reference`` holds it to that.
+    """
+    kf, km = params[0], params[1]
+    dx, dy, dz = params[7], params[8], params[9]
+    ge_coeff, ge_cap = params[10], params[11]
+    s0, s1, s2, s3 = params[13], params[14], params[15], params[16]
+    h0, h1, h2 = half_extents[0], half_extents[1], half_extents[2]
+    lowest = np.inf
+    f = np.empty(4)
+    y = np.empty(4)
+    for n in range(idx.shape[0]):
+        m = idx[n]
+        x, yq, z, w = quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3]
+        r00 = 1 - 2 * (yq * yq + z * z)
+        r01 = 2 * (x * yq - z * w)
+        r02 = 2 * (x * z + yq * w)
+        r10 = 2 * (x * yq + z * w)
+        r11 = 1 - 2 * (x * x + z * z)
+        r12 = 2 * (yq * z - x * w)
+        r20 = 2 * (x * z - yq * w)
+        r21 = 2 * (yq * z + x * w)
+        r22 = 1 - 2 * (x * x + yq * yq)
+        pz = pos[m, 2]
+        reach = _fma(abs(r22), h2, _fma(abs(r20), h0, abs(r21) * h1))
+        if pz - reach < lowest:
+            lowest = pz - reach
+        upright = r22 > 0
+        for k in range(4):
+            rz = pz + _fma(r22, rotors[k, 2], _fma(r21, rotors[k, 1], r20 * rotors[k, 0]))
+            h = max(rz, 1e-3)
+            gain = min(ge_coeff / (h * h), ge_cap)
+            if not (upright and rz > 0):
+                gain = 0.0
+            f[k] = kf * rpm[m, k] * rpm[m, k] * (1.0 + gain)
+            y[k] = km * rpm[m, k] * rpm[m, k]
+        for c in range(2):
+            acc = f[0] * arm_rows[0, c]
+            acc = _fma(f[1], arm_rows[1, c], acc)
+            acc = _fma(f[2], arm_rows[2, c], acc)
+            tau[n, c] = _fma(f[3], arm_rows[3, c], acc)
+        tau[n, 2] = (y[0] * s0 + y[2] * s2) + (y[1] * s1 + y[3] * s3)
+        v0, v1, v2 = vel[m, 0], vel[m, 1], vel[m, 2]
+        force[n, 0] = -dx * (((0.0 + r00 * v0) + r10 * v1) + r20 * v2)
+        force[n, 1] = -dy * (((0.0 + r01 * v0) + r11 * v1) + r21 * v2)
+        force[n, 2] = -dz * (((0.0 + r02 * v0) + r12 * v1) + r22 * v2) + (((f[0] + f[1]) + f[2]) + f[3])
+    return lowest
+
+
+@njit(cache=True, fastmath=False)
+def body_rates(quat: np.ndarray, omega: np.ndarray, idx: np.ndarray) -> None:
+    """Rows idx of omega (M, 3), world-frame angular velocity, turned in place into body rates Rᵀ·ω.
+
+    Bit for bit ``einsum("mji,mj->mi", quat_to_rot(quat[idx]), omega[idx])`` (index order from zero).
+    """
+    for n in range(idx.shape[0]):
+        m = idx[n]
+        x, y, z, w = quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3]
+        r00 = 1 - 2 * (y * y + z * z)
+        r01 = 2 * (x * y - z * w)
+        r02 = 2 * (x * z + y * w)
+        r10 = 2 * (x * y + z * w)
+        r11 = 1 - 2 * (x * x + z * z)
+        r12 = 2 * (y * z - x * w)
+        r20 = 2 * (x * z - y * w)
+        r21 = 2 * (y * z + x * w)
+        r22 = 1 - 2 * (x * x + y * y)
+        w0, w1, w2 = omega[m, 0], omega[m, 1], omega[m, 2]
+        omega[m, 0] = ((0.0 + r00 * w0) + r10 * w1) + r20 * w2
+        omega[m, 1] = ((0.0 + r01 * w0) + r11 * w1) + r21 * w2
+        omega[m, 2] = ((0.0 + r02 * w0) + r12 * w1) + r22 * w2
 
 
 def pack_params(model: object) -> np.ndarray:
