@@ -597,3 +597,15 @@ def first_outside_kernel(pos, lo, hi, active):
                 if not (x >= lo[j] and x <= hi[j]):  # NaN compares False
                     return m
     return -1
+
+
+@njit(cache=True)
+def release_inactive_kernel(serving, active):
+    """``serving[~active] = −1`` in place; returns how many active UAVs hold no node."""
+    n = 0
+    for m in range(serving.size):
+        if not active[m]:
+            serving[m] = -1
+        elif serving[m] < 0:
+            n += 1
+    return n

@@ -43,8 +43,8 @@ def encode_tele_actions(actions: list[TeleAction], n_uavs: int) -> tuple[np.ndar
     """(kind (M,) int8, target (M,) int) from TeleAction messages; target −1 where not a handover."""
     if len(actions) != n_uavs:
         raise ValueError(f"tele_actions has {len(actions)} entries, the episode has {n_uavs} UAVs")
-    kind = np.fromiter((_KIND_CODE[a.kind] for a in actions), dtype=np.int8, count=n_uavs)
-    target = np.fromiter((-1 if a.target_bs is None else a.target_bs for a in actions), dtype=np.int64, count=n_uavs)
+    kind = np.array([_KIND_CODE[a.kind] for a in actions], dtype=np.int8)
+    target = np.array([-1 if a.target_bs is None else a.target_bs for a in actions], dtype=np.int64)
     return kind, target
 
 
@@ -79,6 +79,7 @@ class ChannelModel:
             kc.tele_requests_kernel(one.astype(kind_dtype), one, one, yes, yes, self.haps)
         kc.tele_grant_kernel(one - 1, one.copy(), yes, np.ones(0), np.ones(1), self.haps, self._tele_par)
         grant_by_quota(one, np.ones(1), one)
+        kc.release_inactive_kernel(one.copy(), yes)
         self.reset(seed)
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -181,13 +182,15 @@ class ChannelModel:
         self._ho_base = self.ho_count.copy()
         self._denials = []
         self.active = act
-        self.serving[~act] = NONE
+        # (the tele and greedy steps only move UAVs between nodes: the unserved after them are these)
+        n_unserved = kc.release_inactive_kernel(self.serving, act)
 
         if c.association_mode is AssociationMode.greedy:
             self._greedy()
         elif tele is not None and self.n_steps > 0:
             self._apply_tele(*tele[:3])
-        self._attach_unserved(first=self.n_steps == 0)
+        if n_unserved:
+            self._attach_unserved(first=self.n_steps == 0)
         self.n_steps += 1
         return self._finalize()
 

@@ -16,6 +16,7 @@ import logging
 import threading
 from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 from pydantic import Field
@@ -136,7 +137,8 @@ class ChannelService(Service):
             if ep.last_tick is not None and req.tick < ep.last_tick:
                 raise ValueError(f"tick {req.tick} is before the last stepped tick {ep.last_tick}")
             active = None if req.active is None else np.asarray(req.active, dtype=bool)
-            ep.model.step(np.asarray(req.positions_m, dtype=float), req.tele_actions, active)
+            pos = np.fromiter(chain.from_iterable(req.positions_m), dtype=float, count=3 * m).reshape(m, 3)
+            ep.model.step(pos, req.tele_actions, active)
             ep.last_tick = req.tick
             ep.last_state = ep.model.to_message(req.episode_id, req.tick)
             return ep.last_state
