@@ -7,6 +7,14 @@ round-trip latency (median, p99, µs) for one UavObservation and for a 30-UAV Ob
 pub/sub ping-pong and by query/reply; 30 separate observations published and all received (the per-tick
 fan-out of a 30-UAV episode); one-way throughput (messages/s, congestion control BLOCK); and a request
 answered inside the caller's own session by local_dispatch mode (inline / worker / off).
+
+``idle_wakeup`` measures what an idle machine adds to every hop: the query round trip of one observation,
+alternately on the quiet machine and with a lowest-priority (nice 19) busy loop keeping the other CPUs
+awake, several rounds. On a VM whose idle vCPUs halt (``cpuidle``: the driver and, for haltpoll, how long a
+vCPU polls before halting are recorded beside it), each wake-up of a sleeping process costs a trip through
+the hypervisor, and a round trip has several. The busy loop is a measurement device, not a
+recommendation: it takes CPU from the services (the same comparison around bench/loop.py and
+bench/memory.py made their tails worse, docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -103,6 +111,58 @@ def queries(bus: Bus, key: str, model, msg, n: int) -> dict:
     return pct(samples)
 
 
+def _cpuidle() -> dict:
+    root = "/sys/devices/system/cpu/cpuidle"
+    out: dict = {}
+    for name in ("current_driver", "current_governor_ro"):
+        try:
+            with open(f"{root}/{name}") as f:
+                out[name] = f.read().strip()
+        except OSError:
+            pass
+    try:
+        with open("/sys/module/haltpoll/parameters/guest_halt_poll_ns") as f:
+            out["guest_halt_poll_ns"] = int(f.read())
+    except (OSError, ValueError):
+        pass
+    return out
+
+
+def idle_wakeup(bus: Bus, msg, n: int, rounds: int = 3) -> dict:
+    """Query RTT with the machine idle vs with a nice-19 busy loop per other CPU, alternating."""
+    q = bus.querier("bench/q", 2.0)
+
+    def rtts() -> list[float]:
+        out = []
+        for i in range(n + 50):
+            t = time.perf_counter()
+            q.request(msg, UavObservation)
+            if i >= 50:
+                out.append(time.perf_counter() - t)
+        return out
+
+    idle: list[float] = []
+    awake: list[float] = []
+    spin = "import os\nos.nice(19)\nwhile True: pass"
+    for _ in range(rounds):
+        idle += rtts()
+        loops = [subprocess.Popen([sys.executable, "-c", spin]) for _ in range(max(1, (os.cpu_count() or 2) - 1))]
+        try:
+            time.sleep(0.2)
+            awake += rtts()
+        finally:
+            for p in loops:
+                p.kill()
+                p.wait()
+    a, b = pct(idle), pct(awake)
+    return {
+        "idle": a,
+        "other_cpus_busy_nice19": b,
+        "ratio_median_idle_over_busy": round(a["median_us"] / b["median_us"], 2),
+        "cpuidle": _cpuidle(),
+    }
+
+
 def fanout30(bus: Bus, n: int) -> dict:
     """30 separate observations published; time until all 30 echoes are back."""
     got = {"n": 0}
@@ -194,6 +254,7 @@ def main() -> None:
                 "fanout30_separate_observations": fanout30(bus, args.n),
                 "one_way_throughput_observation": throughput(bus, 20000),
                 "same_session_request_batch30": same_session(batch, args.n // 4),
+                "idle_wakeup": idle_wakeup(bus, one, args.n // 2),
                 "cpus": os.cpu_count(),
             }
         finally:
