@@ -13,7 +13,7 @@ FROM python:3.11-slim-bookworm
 RUN useradd --create-home --uid 10001 skylane
 COPY --from=build /install /usr/local
 # Compile the channel's kernels into numba's cache beside the package now, so that a container's first
-# episode loads them (~0.2 s) instead of compiling them (~3 s); on another CPU model numba compiles again.
+# episode loads them (~0.2 s) instead of compiling them (~7 s); on another CPU model numba compiles again.
 RUN python -c "from skylane.channel.model import ChannelModel; from skylane.schemas import ChannelConfig; ChannelModel(ChannelConfig(), 1)"
 USER skylane
 WORKDIR /home/skylane
