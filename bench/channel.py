@@ -4,7 +4,7 @@ Prints JSON: median and p90 µs per tick of ``ChannelModel.step_arrays`` (links,
 rates, WR, HO) and of ``step`` + ``to_message`` (the service's work per request), plus the growth ratio
 against M = 30. Run: ``.venv/bin/python bench/channel.py [--ticks N] [--numpy]``.
 
-``warm_up_s``: the first ``ChannelModel`` of a fresh process, which compiles the link and finalize kernels
+``warm_up_s``: the first ``ChannelModel`` of a fresh process, which compiles the channel's kernels
 (empty numba cache) or loads them (cached), each in a new interpreter.
 ``--numpy`` adds the same ticks with the links computed by the numpy implementation the compiled kernel
 replaced (``tests/channel/numpy_reference.py``, the kernel's test oracle), side by side in one run.
