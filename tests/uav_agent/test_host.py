@@ -190,6 +190,28 @@ def test_memory_retrieval_feeds_the_policy_and_the_ablation_turns_it_off():
         assert seen[-1] == want
 
 
+def test_contexts_carry_observations_only_for_a_policy_that_reads_them():
+    seen = []
+
+    class Spy(RuleUavPolicy):
+        def decide(self, contexts):
+            seen.append([(c.agent_id, None if c.observation is None else c.observation.uav_id) for c in contexts])
+            return super().decide(contexts)
+
+    class Reader(Spy):
+        reads_observation = True
+
+    # a batch in another order than the assignment: contexts and directives still go to the right UAVs
+    obs = [observation(1, 0, llm=True), observation(0, 0, llm=True)]
+    for policy, want in ((Spy, [("uav-1", None), ("uav-0", None)]), (Reader, [("uav-1", 1), ("uav-0", 0)])):
+        seen.clear()
+        host = make_host(policy_factory=lambda sc, p=policy: p())
+        host.assign(assignment(scenario()))
+        out = host.act(batch(obs))
+        assert seen == [want]
+        assert [d.uav_id for d in out.directives] == [1, 0]
+
+
 def test_greedy_selector_hands_over_to_a_clearly_better_bs_and_respects_offload():
     host = make_host()
     host.assign(assignment(scenario(tele_selector=TeleSelector.greedy)))

@@ -195,6 +195,8 @@ class _LlmPolicyBase:
 class LlmUavPolicy(_LlmPolicyBase):
     """The edge tier on an LLM (implements :class:`~skylane.cognition.policy.UavPolicy`)."""
 
+    reads_observation = True  # the prompt states the UAV's numbers (prompting.uav_numbers)
+
     def __init__(self, cfg: LlmConfig, transport: Transport, fallback: UavPolicy) -> None:
         super().__init__(cfg, transport)
         self.fallback = fallback

@@ -15,6 +15,11 @@ import numpy as np
 
 from skylane.schemas import MemoryHit, MemoryRecord
 
+try:  # np.einsum's own C function: the Python wrapper costs more than the sum on a small pool (same result)
+    from numpy._core.multiarray import c_einsum as _c_einsum
+except ImportError:  # pragma: no cover - another numpy layout
+    _c_einsum = np.einsum
+
 
 class Memory(Protocol):
     def insert(self, pool: str, records: list[MemoryRecord]) -> int:
@@ -75,22 +80,7 @@ class InProcessMemory:
             return self._n[pool]
 
     def query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
-        if k <= 0:
-            raise ValueError(f"k must be ≥ 1, got {k}")
-        q = np.asarray(embedding, dtype=np.float32).reshape(-1)
-        with self._lock:
-            n = self._n.get(pool, 0)
-            if n == 0:
-                return []
-            mat = self._vecs[pool][:n]
-            if mat.shape[1] != q.shape[0]:
-                raise ValueError(f"pool {pool!r} holds embeddings of dimension {mat.shape[1]}, got {q.shape[0]}")
-            d2 = np.einsum("ij,ij->i", mat - q, mat - q)
-            kk = min(k, n)
-            idx = np.argpartition(d2, kk - 1)[:kk] if kk < n else np.arange(n)
-            idx = idx[np.lexsort((idx, d2[idx]))]  # nearest first; ties by insertion order
-            recs = self._recs[pool]
-            return [MemoryHit(distance=float(np.sqrt(max(d2[i], 0.0))), record=recs[i]) for i in idx]
+        return self.query_many([(pool, embedding, k)])[0]
 
     def query_many(
         self,
@@ -99,7 +89,31 @@ class InProcessMemory:
     ) -> list[list[MemoryHit]]:
         if inserts:
             self.insert_many(inserts)
-        return [self.query(pool, emb, k) for pool, emb, k in requests]
+        with self._lock:  # once for the whole batch: an LLM tick asks one query per UAV
+            return [self._query(pool, emb, k) for pool, emb, k in requests]
+
+    def _query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
+        """One query; the caller holds the lock."""
+        if k <= 0:
+            raise ValueError(f"k must be ≥ 1, got {k}")
+        q = np.asarray(embedding, dtype=np.float32).reshape(-1)
+        n = self._n.get(pool, 0)
+        if n == 0:
+            return []
+        mat = self._vecs[pool][:n]
+        if mat.shape[1] != q.shape[0]:
+            raise ValueError(f"pool {pool!r} holds embeddings of dimension {mat.shape[1]}, got {q.shape[0]}")
+        diff = mat - q
+        d2 = _c_einsum("ij,ij->i", diff, diff)
+        kk = min(k, n)
+        idx = d2.argpartition(kk - 1)[:kk] if kk < n else np.arange(n)
+        # nearest first, ties by insertion order: the (distance², index) pairs sorted (float32 values exactly)
+        order = sorted(zip(d2[idx].tolist(), idx.tolist(), strict=True))
+        d2s = np.array([d for d, _ in order], dtype=np.float32)
+        dist = np.sqrt(np.maximum(d2s, np.float32(0.0))).tolist()  # the float32 root, as the stored distance
+        recs = self._recs[pool]
+        # validated: for this two-field model pydantic's compiled validation is faster than model_construct
+        return [MemoryHit(distance=d, record=recs[i]) for d, (_, i) in zip(dist, order, strict=True)]
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
         for pool, recs in records.items():

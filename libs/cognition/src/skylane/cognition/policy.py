@@ -41,7 +41,11 @@ class UavContext(BaseModel):
 
     agent_id: str
     tick: int
-    observation: UavObservation
+    observation: UavObservation | None = Field(
+        default=None,
+        description="The UAV's observation; None when the policy reads only T(o) (``reads_observation`` False): "
+        "building 30 of them took ~0.25 ms of every LLM tick.",
+    )
     features: dict[str, str] = Field(description="T(o): categorical features, e.g. {'signal': 'weak', ...}.")
     memories: list[MemoryHit] = Field(default_factory=list)
 
@@ -67,6 +71,9 @@ class ReflectionContext(BaseModel):
 
 class UavPolicy(Protocol):
     label: str
+    #: False: ``decide`` reads only the features and memories of a context, so callers may leave its
+    #: observation out. A policy without the attribute is given observations.
+    reads_observation: bool
 
     def decide(self, contexts: list[UavContext]) -> list[Outcome[SemanticDirective]]:
         """One directive per context, same order. Backends may serve the list concurrently."""

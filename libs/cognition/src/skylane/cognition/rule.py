@@ -60,6 +60,7 @@ class RuleUavPolicy:
     """The UAV tier's deterministic reasoner (implements :class:`~skylane.cognition.policy.UavPolicy`)."""
 
     label = "rule"
+    reads_observation = False  # the rule table reads T(o) only
 
     def __init__(self, params: RuleUavParams | None = None) -> None:
         self.p = params or RuleUavParams()

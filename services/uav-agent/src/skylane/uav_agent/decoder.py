@@ -228,27 +228,28 @@ class MotionDecoder:
             raise ValueError(f"UAV index {i} out of range 0..{self.n - 1}")
         pos = np.asarray(position_m, dtype=float).reshape(3)
         target = np.asarray(target_m, dtype=float).reshape(3)
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(target))):
+        # math and min/max on the three floats: numpy's isfinite/all/clip cost ~2 µs a call, ×30 UAVs per LLM tick
+        if not all(map(math.isfinite, (*pos.tolist(), *target.tolist()))):
             raise ValueError("position_m and target_m must be finite")
         lo, hi = self.band
         g = self.gains
         kind = directive.maneuver
         self.altitude_only[i] = kind in (Maneuver.climb, Maneuver.descend)
         if not self.latched[i]:
-            self.alt_ref_m[i] = np.clip(pos[2], lo, hi)
+            self.alt_ref_m[i] = _clip1(pos[2], lo, hi)
         self.latched[i] = True
         if kind == Maneuver.hold:
             self._latch_goal(i, pos, pos)
             self.hold[i] = True
             self.lane_offset_m[i] = 0.0
-            self.alt_ref_m[i] = np.clip(pos[2], lo, hi)
+            self.alt_ref_m[i] = _clip1(pos[2], lo, hi)
             self.speed_mps[i] = g.hold_speed_mps
             return
         if kind == Maneuver.waypoint:
             if directive.waypoint_m is None:
                 raise ValueError("a 'waypoint' directive needs waypoint_m")
             wp = np.asarray(directive.waypoint_m, dtype=float)
-            wp[2] = np.clip(wp[2], lo, hi)
+            wp[2] = _clip1(wp[2], lo, hi)
             self._latch_goal(i, wp, pos)
             self.lane_offset_m[i] = 0.0
             self.alt_ref_m[i] = wp[2]
@@ -256,7 +257,7 @@ class MotionDecoder:
             self.speed_mps[i] = directive.speed_mps
             return
         target = target.copy()
-        target[2] = np.clip(target[2], lo, hi)
+        target[2] = _clip1(target[2], lo, hi)
         # np.allclose's rule (|a − b| ≤ atol + rtol·|b|) in plain Python: on three floats ~15× cheaper than the call
         goal = self.target_goal_m[i].tolist()
         same = all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(goal, target.tolist(), strict=True))
@@ -267,7 +268,7 @@ class MotionDecoder:
         self.speed_mps[i] = directive.speed_mps
         if kind in (Maneuver.lane_change_left, Maneuver.lane_change_right):
             side = 1.0 if kind == Maneuver.lane_change_left else -1.0
-            self.lane_offset_m[i] = np.clip(
+            self.lane_offset_m[i] = _clip1(
                 self.lane_offset_m[i] + side * directive.lane_offset_m, -g.max_lane_offset_m, g.max_lane_offset_m
             )
         elif kind in (Maneuver.climb, Maneuver.descend):
@@ -513,6 +514,11 @@ class MotionDecoder:
         lam = _clip(_row_min(room / np.maximum(np.abs(d_yaw), 1e-12)), 0.0, 1.0)
         f = _clip(f + lam[:, None] * d_yaw, f_min, f_max)
         return _clip(np.sqrt(f * self._inv_kf), self.drone.rpm_min, self.drone.rpm_max)
+
+
+def _clip1(x: float, lo: float, hi: float) -> float:
+    """np.clip of one finite number (the same value, without the call's ~2 µs)."""
+    return min(max(x, lo), hi)
 
 
 def _clip(x: np.ndarray, lo, hi) -> np.ndarray:

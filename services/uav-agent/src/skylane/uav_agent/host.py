@@ -105,6 +105,7 @@ class _Episode:
         self.kin = np.zeros((0, 12))
         self.directive: list[SemanticDirective | None] = []
         self.ep_feat: list[dict[str, str] | None] = []
+        self.ep_text: list[str] = []  # features_text(ep_feat): T(o) of the epoch as its memory records store it
         self.ep_emb: list[np.ndarray | None] = []
         self.ep_action: list[str] = []
         self.ep_tick = np.zeros(0, dtype=np.int64)  # tick the UAV's current epoch began; −1 before its first
@@ -138,6 +139,7 @@ class _Episode:
         self.kin = np.vstack([self.kin, np.zeros((k, 12))])
         self.directive += [None] * k
         self.ep_feat += [None] * k
+        self.ep_text += [""] * k
         self.ep_emb += [None] * k
         self.ep_action += [""] * k
         self.ep_tick = np.concatenate([self.ep_tick, np.full(k, -1, dtype=np.int64)])
@@ -338,15 +340,15 @@ class AgentHost:
             # Until the first model answer lands, a UAV flies the rule directive (never an empty one).
             first = [j for j in refresh if ep.directive[rows[j]] is None]
             if first:
-                ctx0 = self._contexts(ep, batch, rows, first, k, kin)
-                new_dir.update(self._apply(ep, ctx0, ep.rule.decide([x for _, x in ctx0]), exchanges, outcomes, k))
+                ctx0 = self._contexts(ep, ep.rule, batch, rows, first, k, kin)
+                new_dir.update(self._apply(ep, ctx0, ep.rule.decide([x for *_, x in ctx0]), exchanges, outcomes, k))
         if refresh:
             if self._is_async(ep) and ep.future is None:
-                ctx = self._contexts(ep, batch, rows, refresh, k, kin)
-                ep.future = self._pool.submit(lambda c=ctx: (c, ep.policy.decide([x for _, x in c])))
+                ctx = self._contexts(ep, ep.policy, batch, rows, refresh, k, kin)
+                ep.future = self._pool.submit(lambda c=ctx: (c, ep.policy.decide([x for *_, x in c])))
             elif not self._is_async(ep):
-                ctx = self._contexts(ep, batch, rows, refresh, k, kin)
-                results = ep.policy.decide([x for _, x in ctx])
+                ctx = self._contexts(ep, ep.policy, batch, rows, refresh, k, kin)
+                results = ep.policy.decide([x for *_, x in ctx])
                 new_dir.update(self._apply(ep, ctx, results, exchanges, outcomes, k))
         # every tick: G → RPMs, then the tele selector on (o, a_mot)
         rpm_all = np.asarray(
@@ -450,7 +452,7 @@ class AgentHost:
             records.setdefault(f"uav-{uav}", []).append(
                 MemoryRecord(
                     embedding=ep.ep_emb[i].tolist(),
-                    observation=features_text(ep.ep_feat[i]),
+                    observation=ep.ep_text[i],
                     action=ep.ep_action[i],
                     reward=r[b].tolist(),
                     next_observation=features_text(uav_features(o, ep.sc.sim)) if o is not None else "",
@@ -501,7 +503,7 @@ class AgentHost:
             records.setdefault(f"uav-{ep.uav_ids[i]}", []).append(
                 MemoryRecord(
                     embedding=ep.ep_emb[i].tolist(),
-                    observation=features_text(ep.ep_feat[i]),
+                    observation=ep.ep_text[i],
                     action=ep.ep_action[i],
                     reward=(ep.ep_rsum[i] / ep.ep_n[i]).tolist(),
                     next_observation=next_texts[j] if next_texts is not None else "",
@@ -526,14 +528,24 @@ class AgentHost:
         return ep.sc.mode == EpisodeMode.realtime and ep.policy.label != "rule"
 
     def _contexts(
-        self, ep: _Episode, batch: ObservationBatch, rows, refresh: list[int], k: int, kin: np.ndarray
-    ) -> list[tuple[int, UavContext]]:
-        """(batch index, UavContext) for the refreshing UAVs; closes their previous epoch first.
+        self,
+        ep: _Episode,
+        policy: UavPolicy,
+        batch: ObservationBatch,
+        rows,
+        refresh: list[int],
+        k: int,
+        kin: np.ndarray,
+    ) -> list[tuple[int, int, UavContext]]:
+        """(batch index, host row, UavContext) for the refreshing UAVs; closes their previous epoch first.
+        The contexts carry observations only for a ``policy`` that reads them.
         ``kin``: the batch's kinematics (n, 12), converted once per tick."""
-        obs = {j: batch.observation(j) for j in refresh}
+        with_obs = getattr(policy, "reads_observation", True)
+        ids = batch.uav_ids
         arrays = UavArrays.of_batch(batch, refresh, kin)
         feats = uav_features_many(arrays, ep.sc.sim)
-        closed = self._epoch_records(ep, [int(rows[j]) for j in refresh], [features_text(f) for f in feats])
+        texts = [features_text(f) for f in feats]  # T(o') of the closing epochs, T(o) of the new ones
+        closed = self._epoch_records(ep, [int(rows[j]) for j in refresh], texts)
         out = []
         embs = list(uav_embeddings(arrays, ep.sc.sim))
         all_hits: list[list] = [[] for _ in refresh]
@@ -541,7 +553,7 @@ class AgentHost:
             # One round trip for the whole tick: the closed epochs are stored, then every UAV retrieves.
             try:
                 all_hits = self.memory.query_many(
-                    [(f"uav-{obs[j].uav_id}", e, ep.sc.agents.memory_k) for j, e in zip(refresh, embs, strict=True)],
+                    [(f"uav-{ids[j]}", e, ep.sc.agents.memory_k) for j, e in zip(refresh, embs, strict=True)],
                     inserts=closed,
                 )
                 self.totals["memory_inserts"] += sum(len(r) for r in closed.values())
@@ -550,22 +562,22 @@ class AgentHost:
                 log.warning("memory query failed", extra={"uavs": len(refresh), "error": str(exc)})
         else:
             self._insert(closed)
-        for j, f, emb, hits in zip(refresh, feats, embs, all_hits, strict=True):
-            o, i = obs[j], int(rows[j])
-            ep.ep_feat[i], ep.ep_emb[i], ep.ep_tick[i] = f, emb, k
+        for j, f, text, emb, hits in zip(refresh, feats, texts, embs, all_hits, strict=True):
+            i = int(rows[j])
+            ep.ep_feat[i], ep.ep_text[i], ep.ep_emb[i], ep.ep_tick[i] = f, text, emb, k
             ep.ep_rsum[i], ep.ep_n[i], ep.ep_reflected[i] = 0.0, 0, False
-            out.append((j, UavContext(agent_id=f"uav-{o.uav_id}", tick=k, observation=o, features=f, memories=hits)))
+            o = batch.observation(j) if with_obs else None
+            out.append((j, i, UavContext(agent_id=f"uav-{ids[j]}", tick=k, observation=o, features=f, memories=hits)))
         return out
 
     def _apply(self, ep, ctx, results, exchanges, outcomes, k) -> dict[int, Outcome]:
         if len(results) != len(ctx):
             raise RuntimeError(f"policy {ep.policy.label} answered {len(results)} directives for {len(ctx)} UAVs")
         out = {}
-        for (j, c), res in zip(ctx, results, strict=True):
-            i = ep.row[c.observation.uav_id]
+        for (j, i, c), res in zip(ctx, results, strict=True):
             ep.directive[i] = res.value
             ep.ep_action[i] = describe_uav_action(res.value)
-            ep.decoder.set_directive(i, res.value, tuple(ep.kin[i, 0:3]), tuple(ep.targets[i]))
+            ep.decoder.set_directive(i, res.value, ep.kin[i, 0:3], ep.targets[i])
             outcomes[res.kind.value] += 1
             self._log_exchange(ep, res, c.agent_id, k, exchanges)
             out[j] = res
@@ -580,7 +592,7 @@ class AgentHost:
             log.warning("async directive failed; keeping the last ones", extra={"error": str(exc)})
             return {}
         # A late directive was asked for with an older batch: its batch indices mean nothing now.
-        self._apply(ep, ctx, results, exchanges, outcomes, ctx[0][1].tick if ctx else 0)
+        self._apply(ep, ctx, results, exchanges, outcomes, ctx[0][2].tick if ctx else 0)
         return {}
 
     def _log_exchange(self, ep: _Episode, res: Outcome, agent_id: str, tick: int, out: list[LlmExchange]) -> None:
