@@ -158,3 +158,78 @@ def test_body_rates_are_bit_equal_to_the_rotated_world_rates() -> None:
         ref[idx] = np.einsum("mji,mj->mi", quat_to_rot(q[idx]), omega[idx])
         body_rates(q, omega, idx)
         assert omega.tobytes() == ref.tobytes()
+
+
+def test_observe_is_bit_equal_to_five_seeded_normal_draws() -> None:
+    """observe's one draw + kernel gives what the per-quantity numpy code gave, noise and neighbours alike."""
+    from skylane.sim.kernel import neighbour_lists
+    from skylane.sim.observation import observe
+    from skylane.sim.state import KinematicState
+
+    rng = np.random.default_rng(12)
+    cfg = SimConfig(rpm_noise_std=40.0, perception_radius_m=150.0)
+    m = 30
+    pos, vel, q, omega = _random_state(rng, m)
+    pos[4:10] = pos[4] + rng.normal(0, 50, (6, 3))  # neighbours in range
+    rpm = np.full((m, 4), 5000.0)
+    rpm[:3] = 0.0  # inactive rotors: noisy rpm floored at 0
+    active = rng.random(m) > 0.2
+    state = KinematicState(pos, vel, q, quat_to_euler(q), omega, rpm, active)
+    got = observe(state, cfg, np.random.default_rng(5))
+    r = np.random.default_rng(5)
+    p_n = pos + r.normal(0.0, cfg.position_noise_std_m, (m, 3))
+    v_n = vel + r.normal(0.0, cfg.velocity_noise_std_mps, (m, 3))
+    e_n = state.euler_rad + r.normal(0.0, cfg.attitude_noise_std_rad, (m, 3))
+    e_n[:, 2] = np.angle(np.exp(1j * e_n[:, 2]))
+    w_n = omega + r.normal(0.0, cfg.rate_noise_std_radps, (m, 3))
+    rpm_n = np.maximum(rpm + r.normal(0.0, cfg.rpm_noise_std, (m, 4)), 0.0)
+    offsets, cols = neighbour_lists(pos, active, cfg.perception_radius_m)
+    rows = np.repeat(np.arange(m), np.diff(offsets))
+    ref = (p_n, v_n, e_n, w_n, rpm_n, offsets, cols, p_n[cols] - p_n[rows], v_n[cols] - v_n[rows])
+    fields = ("position_m", "velocity_mps", "euler_rad", "angular_velocity_radps", "rpm", "nb_offsets", "nb_ids")
+    for name, want in zip((*fields, "nb_rel_position_m", "nb_rel_velocity_mps"), ref, strict=True):
+        assert getattr(got, name).tobytes() == want.tobytes(), name
+    assert len(cols) > 0 and (rpm_n == 0).any()
+
+
+def test_quat_to_euler_is_bit_equal_to_the_numpy_formula() -> None:
+    rng = np.random.default_rng(13)
+    for m in (1, 2, 30, 500):
+        q = rng.normal(0, 1, (m, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        q[0] = [np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]  # pitch at ±90°: the arcsin argument clipped
+        x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        ref = np.empty((m, 3))
+        np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y), out=ref[:, 0])
+        np.arcsin(np.minimum(np.maximum(2 * (w * y - z * x), -1.0), 1.0), out=ref[:, 1])
+        np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z), out=ref[:, 2])
+        assert quat_to_euler(q).tobytes() == ref.tobytes()
+
+
+def test_uav_rewards_are_bit_equal_to_the_numpy_formula() -> None:
+    from skylane.schemas import RewardConfig
+    from skylane.sim.rewards import uav_rewards
+
+    rng = np.random.default_rng(14)
+    cfg = RewardConfig()
+    for m in (1, 3, 30, 200):
+        dist = rng.uniform(0, 800, m)
+        dist[0] = 0.3
+        rpm = rng.uniform(0, 12000, (m, 4))
+        euler = rng.normal(0, 0.3, (m, 3))
+        wr = rng.uniform(0, 5e7, m)
+        collided, handover = rng.random(m) < 0.3, rng.random(m) < 0.3
+        a1, a2, a3 = cfg.alpha
+        scaled = rpm * cfg.rpm_scale
+        effort, tilt = np.einsum("ij,ij->i", scaled, scaled), np.einsum("ij,ij->i", euler, euler)
+        r_tran = a1 * np.exp(-dist) - a2 * effort - a3 * tilt
+        ref = np.stack(
+            [
+                r_tran,
+                wr / cfg.rate_scale_bps,
+                np.where(collided, cfg.rho_crash, 0.0),
+                -cfg.beta_ho * handover.astype(np.float64),
+            ],
+            axis=1,
+        )
+        assert uav_rewards(dist, rpm, euler, wr, collided, handover, cfg).tobytes() == ref.tobytes()

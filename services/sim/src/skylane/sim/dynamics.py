@@ -12,6 +12,7 @@ import numpy as np
 from skylane.schemas import DroneModel
 
 from .drone import rotor_positions_m
+from .kernel import euler_args
 
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
@@ -32,11 +33,11 @@ def quat_to_rot(q: np.ndarray) -> np.ndarray:
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (M, 3) from quaternions (M, 4) xyzw."""
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    out = np.empty((q.shape[0], 3))  # filled in place: this runs every tick
-    np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y), out=out[:, 0])
-    np.arcsin(np.minimum(np.maximum(2 * (w * y - z * x), -1.0), 1.0), out=out[:, 1])
-    np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z), out=out[:, 2])
+    a = euler_args(np.ascontiguousarray(q, dtype=np.float64))  # the algebra compiled, one call a tick
+    out = np.empty((q.shape[0], 3))
+    np.arctan2(a[0], a[1], out=out[:, 0])
+    np.arcsin(a[2], out=out[:, 1])
+    np.arctan2(a[3], a[4], out=out[:, 2])
     return out
 
 

@@ -355,3 +355,102 @@ def neighbour_lists(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple
                 n += 1
         offsets[i + 1] = n
     return offsets, ids
+
+
+@njit(cache=True, fastmath=False)
+def noisy_readings(
+    pos: np.ndarray,  # (M, 3) true state, as the rest
+    vel: np.ndarray,
+    euler: np.ndarray,
+    rates: np.ndarray,
+    rpm: np.ndarray,  # (M, 4)
+    active: np.ndarray,  # (M,) bool
+    z: np.ndarray,  # (16·M,) standard normal draws
+    stds: np.ndarray,  # (5,) position, velocity, attitude, rate, rpm noise std
+    radius: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`.observation.observe`'s arithmetic in one call (yaw is wrapped by the caller).
+
+    ``z`` holds the draws of the five ``rng.normal(0, std, (M, k))`` calls it replaces, in their order; each
+    reading is ``true + (0.0 + std·z)``, what ``Generator.normal`` computes, so the bits are the same.
+    Returns (pos, vel, euler, rates, rpm, nb_offsets, nb_ids, nb_rel_pos, nb_rel_vel) like ``Observations``.
+    """
+    m = pos.shape[0]
+    out = []
+    o = 0
+    for q, arr in enumerate((pos, vel, euler, rates)):
+        s = stds[q]
+        r = np.empty((m, 3))
+        for i in range(m):
+            for k in range(3):
+                r[i, k] = arr[i, k] + (0.0 + s * z[o])
+                o += 1
+        out.append(r)
+    s = stds[4]
+    rpm_n = np.empty((m, 4))
+    for i in range(m):
+        for k in range(4):
+            v = rpm[i, k] + (0.0 + s * z[o])
+            o += 1
+            rpm_n[i, k] = 0.0 if v < 0.0 else v  # np.maximum(v, 0): v is never −0 (noise is 0.0 + …)
+    offsets, ids = neighbour_lists(pos, active, radius)
+    p_n, v_n = out[0], out[1]
+    rel_p = np.empty((ids.shape[0], 3))
+    rel_v = np.empty((ids.shape[0], 3))
+    for i in range(m):
+        for n in range(offsets[i], offsets[i + 1]):
+            j = ids[n]
+            for k in range(3):
+                rel_p[n, k] = p_n[j, k] - p_n[i, k]
+                rel_v[n, k] = v_n[j, k] - v_n[i, k]
+    return out[0], out[1], out[2], out[3], rpm_n, offsets, ids, rel_p, rel_v
+
+
+@njit(cache=True, fastmath=False)
+def euler_args(q: np.ndarray) -> np.ndarray:
+    """(5, M): the arguments of :func:`.dynamics.quat_to_euler`'s arctan2 (roll), arcsin (pitch, clipped to
+    [−1, 1]) and arctan2 (yaw) for quaternions (M, 4) xyzw. The trigonometry stays numpy's: its SIMD
+    arctan2/arcsin round differently from libm's, which is what compiled code would call."""
+    m = q.shape[0]
+    out = np.empty((5, m))
+    for i in range(m):
+        x, y, z, w = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        out[0, i] = 2 * (w * x + y * z)
+        out[1, i] = 1 - 2 * (x * x + y * y)
+        s = 2 * (w * y - z * x)
+        if s < -1.0:
+            s = -1.0
+        elif s > 1.0:
+            s = 1.0
+        out[2, i] = s
+        out[3, i] = 2 * (w * z + x * y)
+        out[4, i] = 1 - 2 * (y * y + z * z)
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def reward_rows(
+    exp_neg_distance: np.ndarray,  # (M,) exp(−‖x − x_target‖), numpy's exp (see euler_args on why)
+    rpm: np.ndarray,  # (M, 4)
+    euler: np.ndarray,  # (M, 3)
+    wr_bps: np.ndarray,  # (M,)
+    collided: np.ndarray,  # (M,) bool
+    handover: np.ndarray,  # (M,) bool
+    consts: np.ndarray,  # (7,) α1, α2, α3, rpm_scale, rate_scale_bps, ρ_crash, β_ho
+) -> np.ndarray:
+    """:func:`.rewards.uav_rewards` after its exp, bit for bit: numpy's row einsums add in two lanes,
+    (0 + 2) + (1 + 3) for four terms and (0 + 2) + 1 for three, and −β·0 is −0."""
+    a1, a2, a3, scale = consts[0], consts[1], consts[2], consts[3]
+    rate_scale, rho, neg_beta = consts[4], consts[5], -consts[6]
+    m = rpm.shape[0]
+    out = np.empty((m, 4))
+    for i in range(m):
+        s0, s1, s2, s3 = rpm[i, 0] * scale, rpm[i, 1] * scale, rpm[i, 2] * scale, rpm[i, 3] * scale
+        effort = (s0 * s0 + s2 * s2) + (s1 * s1 + s3 * s3)
+        e0, e1, e2 = euler[i, 0], euler[i, 1], euler[i, 2]
+        tilt = (e0 * e0 + e2 * e2) + e1 * e1
+        out[i, 0] = a1 * exp_neg_distance[i] - a2 * effort - a3 * tilt
+        out[i, 1] = wr_bps[i] / rate_scale
+        out[i, 2] = rho if collided[i] else 0.0
+        out[i, 3] = neg_beta * (1.0 if handover[i] else 0.0)
+    return out

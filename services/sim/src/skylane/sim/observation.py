@@ -17,7 +17,7 @@ import numpy as np
 
 from skylane.schemas import Neighbour, SimConfig
 
-from .kernel import neighbour_lists
+from .kernel import noisy_readings
 from .state import KinematicState
 
 
@@ -76,12 +76,28 @@ class Observations:
 
 def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) -> Observations:
     m = state.positions_m.shape[0]
-    pos = state.positions_m + rng.normal(0.0, config.position_noise_std_m, (m, 3))
-    vel = state.velocities_mps + rng.normal(0.0, config.velocity_noise_std_mps, (m, 3))
-    euler = state.euler_rad + rng.normal(0.0, config.attitude_noise_std_rad, (m, 3))
+    stds = np.array(
+        [
+            config.position_noise_std_m,
+            config.velocity_noise_std_mps,
+            config.attitude_noise_std_rad,
+            config.rate_noise_std_radps,
+            config.rpm_noise_std,
+        ]
+    )
+    # One draw for the five noise arrays (position, velocity, attitude, rate: (M, 3) each; rpm (M, 4)), in
+    # that order: the stream is the same as five rng.normal calls.
+    z = rng.standard_normal(16 * m)
+    pos, vel, euler, rates, rpm, offsets, ids, rel_p, rel_v = noisy_readings(
+        state.positions_m,
+        state.velocities_mps,
+        state.euler_rad,
+        state.angular_velocity_radps,
+        state.rpm,
+        state.active,
+        z,
+        stds,
+        config.perception_radius_m,
+    )
     euler[:, 2] = np.angle(np.exp(1j * euler[:, 2]))
-    rates = state.angular_velocity_radps + rng.normal(0.0, config.rate_noise_std_radps, (m, 3))
-    rpm = np.maximum(state.rpm + rng.normal(0.0, config.rpm_noise_std, (m, 4)), 0.0)
-    offsets, cols = neighbour_lists(state.positions_m, state.active, config.perception_radius_m)
-    rows = np.repeat(np.arange(m), np.diff(offsets))  # grouped by observer
-    return Observations(pos, vel, euler, rates, rpm, offsets, cols, pos[cols] - pos[rows], vel[cols] - vel[rows])
+    return Observations(pos, vel, euler, rates, rpm, offsets, ids, rel_p, rel_v)

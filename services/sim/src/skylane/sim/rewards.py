@@ -19,6 +19,8 @@ import numpy as np
 
 from skylane.schemas import RewardConfig
 
+from .kernel import reward_rows
+
 
 def uav_rewards(
     distance_m: np.ndarray,
@@ -35,16 +37,16 @@ def uav_rewards(
     handover (M,) bool.
     """
     a1, a2, a3 = cfg.alpha
-    scaled = np.asarray(rpm, dtype=np.float64) * cfg.rpm_scale
-    r_tran = (
-        a1 * np.exp(-np.asarray(distance_m, dtype=np.float64))
-        - a2 * np.einsum("ij,ij->i", scaled, scaled)
-        - a3 * np.einsum("ij,ij->i", euler_rad, euler_rad)
+    consts = np.array([a1, a2, a3, cfg.rpm_scale, cfg.rate_scale_bps, cfg.rho_crash, cfg.beta_ho])
+    return reward_rows(
+        np.exp(-np.asarray(distance_m, dtype=np.float64)),
+        np.ascontiguousarray(rpm, dtype=np.float64),
+        np.ascontiguousarray(euler_rad, dtype=np.float64),
+        np.asarray(weighted_rate_bps, dtype=np.float64),
+        np.asarray(collided, dtype=bool),
+        np.asarray(handover, dtype=bool),
+        consts,
     )
-    r_tele = np.asarray(weighted_rate_bps, dtype=np.float64) / cfg.rate_scale_bps
-    neg_safe = np.where(np.asarray(collided, dtype=bool), cfg.rho_crash, 0.0)
-    neg_ho = -cfg.beta_ho * np.asarray(handover, dtype=np.float64)
-    return np.stack([r_tran, r_tele, neg_safe, neg_ho], axis=1)
 
 
 def collided_mask(n_uavs: int, pairs) -> np.ndarray:
