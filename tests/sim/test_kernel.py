@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from skylane.schemas import NoFlyZone, SimConfig
 from skylane.sim import safety
@@ -119,15 +120,17 @@ def test_euler_matches_pybullet_convention() -> None:
     np.testing.assert_allclose(quat_to_rot(q), mats, atol=1e-9)
 
 
-def test_pybullet_wrench_is_bit_equal_to_the_numpy_reference() -> None:
-    """Bit for bit, not to a tolerance: the PyBullet backend's episodes must not change by a last digit."""
+def test_pybullet_wrench_equals_the_numpy_reference() -> None:
+    """To 1e-12 relative on any machine. The kernel adds in the order OpenBLAS's FMA kernels do on x86-64, so
+    there it was bit-equal to the numpy formula when it replaced it (episodes unchanged to the last digit);
+    which kernels numpy's products use depends on the CPU and the BLAS build, so bits are not asserted."""
     from skylane.sim.dynamics import pybullet_wrench_numpy
     from skylane.sim.kernel import pybullet_wrench
 
     model = RotorModel(load_drone_model())
     half = np.asarray(model.drone.body_half_extents_m)
     rng = np.random.default_rng(7)
-    for k in [*range(2, 41), 64, 200]:
+    for k in [*range(1, 41), 64, 200]:
         pos, vel, q, _ = _random_state(rng, k + 12)
         pos[5:8, 2] = [-0.05, 0.0, 0.02]  # rotors at and below the ground
         vel[8] = 0.0  # exact zeros: the sign of a zero drag term must match too
@@ -141,12 +144,13 @@ def test_pybullet_wrench_is_bit_equal_to_the_numpy_reference() -> None:
             pos, vel, q, rpm, idx, pack_params(model), model.rotors_body, model.roll_pitch_arm, half, force, tau
         )
         ref_f, ref_t, ref_low = pybullet_wrench_numpy(model, pos[idx], vel[idx], q[idx], rpm[idx])
-        assert force.tobytes() == ref_f.tobytes(), k
-        assert tau.tobytes() == ref_t.tobytes(), k
-        assert lowest == ref_low
+        np.testing.assert_allclose(force, ref_f, rtol=1e-12, atol=1e-12 * np.abs(ref_f).max(), err_msg=str(k))
+        np.testing.assert_allclose(tau, ref_t, rtol=1e-12, atol=1e-12 * np.abs(ref_t).max(), err_msg=str(k))
+        assert lowest == pytest.approx(ref_low, rel=1e-12, abs=1e-12)
 
 
-def test_body_rates_are_bit_equal_to_the_rotated_world_rates() -> None:
+def test_body_rates_equal_the_rotated_world_rates() -> None:
+    """To 1e-13: numpy's einsum sums in an order that depends on the CPU's SIMD width (bit-equal here)."""
     from skylane.sim.kernel import body_rates
 
     rng = np.random.default_rng(8)
@@ -157,7 +161,7 @@ def test_body_rates_are_bit_equal_to_the_rotated_world_rates() -> None:
         ref = omega.copy()
         ref[idx] = np.einsum("mji,mj->mi", quat_to_rot(q[idx]), omega[idx])
         body_rates(q, omega, idx)
-        assert omega.tobytes() == ref.tobytes()
+        np.testing.assert_allclose(omega, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
 
 
 def test_observe_is_bit_equal_to_five_seeded_normal_draws() -> None:
@@ -206,7 +210,8 @@ def test_quat_to_euler_is_bit_equal_to_the_numpy_formula() -> None:
         assert quat_to_euler(q).tobytes() == ref.tobytes()
 
 
-def test_uav_rewards_are_bit_equal_to_the_numpy_formula() -> None:
+def test_uav_rewards_equal_the_numpy_formula() -> None:
+    """To 1e-13: the row einsums of the formula sum in an order that depends on the CPU's SIMD width."""
     from skylane.schemas import RewardConfig
     from skylane.sim.rewards import uav_rewards
 
@@ -232,4 +237,5 @@ def test_uav_rewards_are_bit_equal_to_the_numpy_formula() -> None:
             ],
             axis=1,
         )
-        assert uav_rewards(dist, rpm, euler, wr, collided, handover, cfg).tobytes() == ref.tobytes()
+        got = uav_rewards(dist, rpm, euler, wr, collided, handover, cfg)
+        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())

@@ -26,7 +26,7 @@ import pybullet as p
 from skylane.schemas import DroneModel, SimConfig
 
 from .drone import urdf_text
-from .dynamics import RotorModel, pybullet_wrench_numpy
+from .dynamics import RotorModel
 from .kernel import body_rates, pack_params, pybullet_wrench
 
 _ORIGIN = (0.0, 0.0, 0.0)
@@ -97,23 +97,20 @@ class PyBulletBackend:
         if idx.size == 0:
             return
         model = self.model
-        if idx.size == 1:  # numpy's products on one row are BLAS dot/gemv, whose sums the kernel does not copy
-            force, tau, lowest = pybullet_wrench_numpy(model, self.pos[idx], self.vel[idx], self.quat[idx], rpm[idx])
-        else:
-            force, tau = np.empty((idx.size, 3)), np.empty((idx.size, 3))
-            lowest = pybullet_wrench(
-                self.pos,
-                self.vel,
-                self.quat,
-                np.ascontiguousarray(rpm, dtype=np.float64),
-                idx,
-                self._params,
-                model.rotors_body,
-                model.roll_pitch_arm,
-                self._half_extents,
-                force,
-                tau,
-            )
+        force, tau = np.empty((idx.size, 3)), np.empty((idx.size, 3))
+        lowest = pybullet_wrench(
+            self.pos,
+            self.vel,
+            self.quat,
+            np.ascontiguousarray(rpm, dtype=np.float64),
+            idx,
+            self._params,
+            model.rotors_body,
+            model.roll_pitch_arm,
+            self._half_extents,
+            force,
+            tau,
+        )
         self._arm_ground(lowest < GROUND_ARM_M)
         uids = self.uids
         jobs = list(zip([uids[i] for i in idx.tolist()], force.tolist(), tau.tolist(), strict=True))

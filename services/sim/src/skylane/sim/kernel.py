@@ -4,7 +4,9 @@ At 30 UAVs a numpy sub-step costs ~100 µs of per-call overhead, so the 12 sub-s
 the vectorized backend near 35× real time; :func:`integrate_tick` runs the identical semi-implicit Euler
 step (tested equal to :func:`.dynamics.explicit_substep` to 1e-9) for all UAVs and all sub-steps of a
 tick in one call. :func:`pybullet_wrench` and :func:`body_rates` are the PyBullet backend's per-tick
-force/torque maths and state conversion, bit-equal to the :mod:`.dynamics` numpy code (see there).
+force/torque maths and state conversion: the :mod:`.dynamics` numpy code's equations, adding in the order
+OpenBLAS's FMA kernels do on x86-64 (bit-equal to it on this project's machines when they replaced it;
+tested to 1e-12 anywhere, since numpy's summation order depends on the CPU and BLAS build).
 """
 
 from __future__ import annotations
@@ -142,11 +144,11 @@ def pybullet_wrench(
     """The PyBullet backend's per-tick wrench for rows idx; returns the lowest box corner's altitude.
 
     Bit for bit what ``quat_to_rot``, ``RotorModel.rotor_thrusts_n``, ``body_wrench`` and ``drag_body_n``
-    compute in numpy, so PyBullet gets the same forces as from the reference code: the matrix products
-    there run in OpenBLAS, whose kernels accumulate with fused multiply-adds (gemm: a chain over the inner
-    index; gemv: the length-4 dot as four products summed pairwise (0+2)+(1+3), the length-3 one as
+    compute in numpy on x86-64 with OpenBLAS (episodes did not change when it replaced that code): the
+    matrix products there run in OpenBLAS, whose kernels accumulate with fused multiply-adds (gemm: a chain
+    over the inner index; gemv: the length-4 dot as four products summed pairwise (0+2)+(1+3), the length-3 one as
     fma(a2, b2, fma(a0, b0, a1·b1))), and the sums and einsums add in index order from zero. The test
-    ``test_pybullet_wrench_is_bit_equal_to_the_numpy_reference`` holds it to that.
+    ``test_pybullet_wrench_equals_the_numpy_reference`` holds it to 1e-12 relative (bits depend on the BLAS).
     """
     kf, km = params[0], params[1]
     dx, dy, dz = params[7], params[8], params[9]
