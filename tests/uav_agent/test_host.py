@@ -412,3 +412,19 @@ def test_two_hosts_fed_the_same_batches_answer_identically():
             seq.append([r.note for r in out.reflections])
         replies.append(seq)
     assert replies[0] == replies[1]
+
+
+def test_an_episode_compiles_its_kernels_at_assign_not_on_a_tick():
+    """numba compiles one specialization per argument-type combination (seconds when its cache is cold):
+    the warm-ups at assign must use exactly the types of a tick's calls."""
+    from skylane.uav_agent import decoder_kernel, host_kernel
+
+    kernels = (host_kernel.tele_rows, host_kernel.book_rows, decoder_kernel.step)
+    host = AgentHost("h1", InProcessMemory())  # the real decoder
+    host.assign(assignment(scenario(tele_selector=TeleSelector.ddqn)))
+    before = [len(k.signatures) for k in kernels]
+    hints = [TeleHints(best_sinr_db_per_bs=[2.0, 9.0, 1.0, 0.0], haps_sinr_db=3.0, node_loads=[1, 1, 0, 0, 0])] * 2
+    for k in range(3):
+        rew = None if k == 0 else [0.1, 1.0, 0.0, -1.0]
+        host.act(batch([observation(0, k, reward=rew, llm=k == 0), observation(1, k, reward=rew, llm=k == 0)], hints))
+    assert [len(k.signatures) for k in kernels] == before

@@ -44,7 +44,7 @@ class UavContext(BaseModel):
     observation: UavObservation | None = Field(
         default=None,
         description="The UAV's observation; None when the policy reads only T(o) (``reads_observation`` False): "
-        "building 30 of them took ~0.25 ms of every LLM tick.",
+        "the host skips building one per UAV on every LLM tick.",
     )
     features: dict[str, str] = Field(description="T(o): categorical features, e.g. {'signal': 'weak', ...}.")
     memories: list[MemoryHit] = Field(default_factory=list)

@@ -171,9 +171,10 @@ class MotionDecoder:
         self._params = self._kernel_params()
         self.reset()
         if implementation == "numba":
-            # Load (or compile) the kernel now, at episode set-up, not on the first tick of the episode.
-            z = np.zeros((n_uavs, 3))
-            self._act_compiled(z, z, z, z)
+            # Load (or compile) the kernel now, at episode set-up, not on the first tick of the episode; with
+            # column views of one (n, 12) array, the layout the host passes (numba compiles one per layout).
+            z = np.zeros((n_uavs, 12))
+            self._act_compiled(z[:, 0:3], z[:, 3:6], z[:, 6:9], z[:, 9:12])
             self.reset()
 
     def _kernel_params(self) -> np.ndarray:

@@ -4,10 +4,10 @@ geofence safety net, velocity loop, attitude loop, mixer), one scalar loop over 
 numpy calls on (n, …) arrays.
 
 For 30 UAVs the numpy path costs ~130 µs a tick, almost all per-call overhead; this kernel removes it.
-:func:`step` is the one entry point a tick calls: a numba call costs ~0.3 µs per array argument, so the
-filters and the via check run in the same call as the control law (they were ~40 µs of numpy a tick), and
-the constants travel in one parameter vector. ``tests/uav_agent/test_decoder_kernel.py`` checks both paths
-give the same RPMs.
+:func:`step` is the one entry point a tick calls: a numba call's overhead grows with its array arguments,
+so the filters and the via check run in the same call as the control law (as numpy they were several
+times the kernel's own cost), and the constants travel in one parameter vector.
+``tests/uav_agent/test_decoder_kernel.py`` checks both paths give the same RPMs.
 """
 
 from __future__ import annotations

@@ -56,7 +56,7 @@ from skylane.schemas import (
 )
 
 from .ddqn import DdqnConfig, DdqnPool
-from .host_kernel import book_rows
+from .host_kernel import book_rows, warm_up
 from .tele import DdqnSelector, ExternalSelector, GreedySelector, StaySelector
 from .tele_state import action_table, n_tele_actions, tele_inputs, tele_state_dim
 
@@ -120,6 +120,7 @@ class _Episode:
         self.policy: UavPolicy = host._policy_factory(self.sc)
         self.rule = RuleUavPolicy()
         self.selector, self.ddqn = host._selector_for(self.sc, self.n_bs)
+        warm_up(self.n_bs)
         self.table = action_table(self.n_bs)
         self.w = np.asarray(self.sc.rewards.weights, dtype=np.float64)
         self.w_tele = np.asarray(self.ddqn.cfg.reward_weights if self.ddqn else (0, 1, 0, 1), dtype=np.float64)

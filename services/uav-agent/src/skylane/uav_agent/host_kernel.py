@@ -2,8 +2,8 @@
 (the layout documented in :mod:`.tele_state`), and the booking of a tick's reward vectors into the
 directive epochs (:meth:`~skylane.uav_agent.host.AgentHost._book`).
 
-Each was a dozen numpy calls on (n, …) arrays per tick, ~2–5 µs of call overhead apiece at n = 30; one
-scalar loop over the rows replaces them. These kernels are the only code that computes these values.
+Each was a dozen numpy calls on (n, …) arrays per tick, their cost almost all per-call overhead at n = 30;
+one scalar loop over the rows replaces them. These kernels are the only code that computes these values.
 Every function a kernel calls lives in this module: ``cache=True`` only notices edits to the defining file.
 """
 
@@ -108,3 +108,17 @@ def book_rows(
             bad[n_bad] = b
             n_bad += 1
     return n_bad
+
+
+def warm_up(n_bs: int) -> None:
+    """Load (or compile) both kernels with the argument types of a host's calls, at episode set-up rather
+    than on its first tick (a cold compile takes seconds: past any decision deadline)."""
+    book_rows(
+        np.zeros(1, dtype=np.int64), np.zeros((1, 4)), np.zeros(1), -10.0, np.full(1, -1, dtype=np.int64),
+        np.zeros((1, 4)), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=bool), np.empty(1, dtype=np.int64),
+    )  # fmt: skip
+    tele_rows(
+        np.zeros((1, 12)), np.ones(12), np.zeros((1, 4)), 1.0, np.zeros((5, 1)), np.zeros(1, dtype=bool), n_bs, True,
+        np.zeros((1, n_bs)), np.zeros(n_bs + 1), 1.0, 1.0, -2, -1, np.zeros((1, 25 + 3 * n_bs), dtype=np.float32),
+        np.empty((1, 2 + n_bs), dtype=bool),
+    )  # fmt: skip
