@@ -54,7 +54,7 @@ from .hosts import HostPool, host_live_set
 from .metrics import EpisodeMetrics
 from .obs_messages import TickObservations
 from .rewards import collided_mask, uav_rewards
-from .world import World
+from .world import World, warm_up
 
 log = logging.getLogger("skylane.sim.episode")
 
@@ -186,6 +186,7 @@ class EpisodeRunner:
     # ------------------------------------------------------------------------------------------
     def _setup(self) -> None:
         sc = self.sc
+        warm_up(sc.sim.backend, sc.sim.drone_model)
         self.world = World(sc.sim, sc.n_uavs, sc.seed)
         if sc.sim.missions is not None:
             self.world.reset(

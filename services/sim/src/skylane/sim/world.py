@@ -9,9 +9,11 @@ velocity and 0 RPM, and it takes no further part in separation, no-fly or neighb
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from skylane.schemas import DroneModel, PhysicsBackend, SimConfig, UavKinematics, WorldState
+from skylane.schemas import DroneModel, PhysicsBackend, RewardConfig, SimConfig, UavKinematics, WorldState
 
 from .backend_pybullet import PyBulletBackend
 from .backend_vectorized import VectorizedBackend
@@ -20,6 +22,7 @@ from .dynamics import quat_to_euler
 from .kernel import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, tick_checks
 from .missions import generate_missions, validate_scenario
 from .observation import Observations, observe
+from .rewards import uav_rewards
 from .state import KinematicState, StepEvents
 
 
@@ -225,3 +228,18 @@ class World:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+@functools.cache
+def warm_up(backend: PhysicsBackend, drone_model: str) -> None:
+    """Load the per-tick kernels with the argument types of an episode's calls, once a process, by one
+    throwaway tick of a two-UAV world (observe, step, safety checks, rewards as the runner computes them).
+
+    numba loads a cached kernel's machine code on its first call (10–50 ms each here, seconds when it has to
+    compile): without this, that lands in the first ticks of the timed loop."""
+    cfg = SimConfig(backend=backend, drone_model=drone_model)
+    with World(cfg, 2, seed=0) as w:
+        w.observe(np.random.default_rng(0))
+        w.step(np.full((2, 4), w.hover_rpm))
+        dist, rpm, euler = w.transport_terms()
+        uav_rewards(dist, rpm, euler, np.zeros(2), np.zeros(2, dtype=bool), np.asarray([False, False]), RewardConfig())

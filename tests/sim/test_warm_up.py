@@ -1,0 +1,33 @@
+"""The sim's kernels are loaded before an episode's first tick, with the types the tick loop calls them with."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numba.core.registry import CPUDispatcher
+
+from skylane.schemas import PhysicsBackend, RewardConfig, SimConfig
+from skylane.sim import kernel
+from skylane.sim.rewards import uav_rewards
+from skylane.sim.world import World, warm_up
+
+
+def _signatures() -> dict[str, int]:
+    return {n: len(f.signatures) for n, f in vars(kernel).items() if isinstance(f, CPUDispatcher)}
+
+
+@pytest.mark.parametrize("backend", [PhysicsBackend.pybullet, PhysicsBackend.vectorized])
+def test_no_kernel_loads_in_the_tick_loop_after_warm_up(backend: PhysicsBackend) -> None:
+    warm_up(backend, "default")
+    before = _signatures()
+    assert sum(before.values()) >= 5  # the warm-up did load them
+    rng = np.random.default_rng(3)
+    with World(SimConfig(backend=backend), 6, seed=4) as w:
+        for k in range(4):
+            w.observe(rng)
+            w.step(np.full((6, 4), w.hover_rpm) + rng.normal(0, 50, (6, 4)))
+            dist, rpm, euler = w.transport_terms()
+            net_rates, net_handover = [1e6] * 6, [k % 2 == 0] * 6  # as NetworkState lists arrive
+            collided = np.zeros(6, dtype=bool)
+            uav_rewards(dist, rpm, euler, np.asarray(net_rates), collided, np.asarray(net_handover), RewardConfig())
+    assert _signatures() == before
