@@ -8,6 +8,7 @@ throughput.
     .venv/bin/python bench/memory.py --out runs/bench/memory.json
     .venv/bin/python bench/memory.py --sizes 10000 --queries 200 --batch-pool-records 1000
     .venv/bin/python bench/memory.py --sizes 1000000 --nprobe-sweep 16 32 64 96 128   # choose nprobe
+    .venv/bin/python bench/memory.py --only llm_tick       # an LLM tick's query_batch on 60 s pools (seconds)
 
 Prints one JSON object (also written to --out if given). Embeddings have the UAV embedding's dimension
 (22), uniform in [-1, 1] (a hard case for an approximate index: no structure to exploit). Load average
@@ -19,6 +20,7 @@ encode / decode, reply bytes) say where an exact query's time goes.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import socket
@@ -39,8 +41,10 @@ from skylane.cognition.discretize import UAV_EMBED_DIM
 from skylane.cognition.memory import InProcessMemory
 from skylane.cognition.memory_client import BusMemory
 from skylane.memory_store.exact import ExactIndex
+from skylane.memory_store.service import MemoryStoreService, MemoryStoreSettings
 from skylane.memory_store.store import IndexKind, IndexParams, MemoryStore
 from skylane.schemas import MemoryPoolReply, MemoryPoolRequest, MemoryQuery, MemoryRecord, MemoryResult, keys
+from skylane.schemas.memory import MemoryInsertItem, MemoryQueryBatch, MemoryQueryItem
 
 REPO = Path(__file__).resolve().parents[1]
 POOL = "uav-0"
@@ -339,6 +343,43 @@ def batched_query(tmp: str, args, bus: Bus, port: int, rng: np.random.Generator)
     return res
 
 
+def llm_tick(tmp: str, args, rng: np.random.Generator) -> dict:
+    """An agent host's LLM tick as the one-process loop serves it (local dispatch: the decoded request
+    handed to the service's handler, no bus): one query_batch of 30 pools, each storing the one epoch it
+    just closed and asking for its top-5, on fresh pools grown by one record a tick (a 60 s episode's
+    pools). Times the handler (inserts, queries, reply); the requests are built beforehand, as the host
+    builds them. Fresh SQLite file per episode (WAL, synchronous=NORMAL: durable, as in the service)."""
+    pools = [f"uav-{u}" for u in range(30)]
+    times: list[float] = []
+    for ep in range(args.llm_tick_episodes):
+        svc = MemoryStoreService(None, MemoryStoreSettings(db_path=Path(tmp) / f"llm-tick-{ep}.sqlite3"))
+        svc.store = MemoryStore(svc.cfg.db_path)
+        try:
+            reqs = []
+            for t in range(args.llm_tick_ticks):
+                vecs = rng.uniform(-1, 1, size=(2, 30, UAV_EMBED_DIM)).astype(np.float32)
+                inserts = [
+                    MemoryInsertItem(pool=p, records=records(vecs[0, u : u + 1], t * 30 + u))
+                    for u, p in enumerate(pools)
+                ]
+                items = [
+                    MemoryQueryItem(pool=p, embedding=vecs[1, u].tolist(), k=args.k, missing_ok=True)
+                    for u, p in enumerate(pools)
+                ]
+                reqs.append(MemoryQueryBatch(items=items, inserts=inserts))
+            times += timed(functools.partial(svc._query_batch, _key=keys.memory("query_batch")), reqs)
+        finally:
+            svc.store.close()
+    return {
+        "pools": len(pools),
+        "ticks": args.llm_tick_ticks,
+        "episodes": args.llm_tick_episodes,
+        "k": args.k,
+        "query_batch": pct(times),
+        "load_1min": load(),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
@@ -354,6 +395,9 @@ def main() -> None:
     ap.add_argument("--batch-pool-records", type=int, default=10_000)
     ap.add_argument("--batch-ticks", type=int, default=200)
     ap.add_argument("--cache-records", type=int, default=50_000, help="records of the cache-cost measurement")
+    ap.add_argument("--llm-tick-ticks", type=int, default=60, help="llm_tick: ticks of an episode (records per pool)")
+    ap.add_argument("--llm-tick-episodes", type=int, default=10, help="llm_tick: episodes, each on a fresh store")
+    ap.add_argument("--only", choices=["llm_tick"], help="run only this section")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -362,6 +406,12 @@ def main() -> None:
     out["load_1min_start"] = load()
     out["ivf"] = {"nlist": args.ivf_nlist, "nprobe": args.ivf_nprobe, "train_records": IndexParams.ivf_train_records}
     out["sizes"] = {}
+    if args.only == "llm_tick":
+        with tempfile.TemporaryDirectory() as tmp:
+            out["llm_tick"] = llm_tick(tmp, args, rng)
+        out["load_1min_end"] = load()
+        print(json.dumps(out, indent=2))
+        return
     port = free_port()
     settings = BusSettings(mode=BusMode.peer, listen=[f"tcp/127.0.0.1:{port}"], connect=[], query_timeout_s=30.0)
     with tempfile.TemporaryDirectory() as tmp, Bus(settings, name="bench-client") as bus:
@@ -404,6 +454,7 @@ def main() -> None:
         out["cache_cost"] = cache_cost(tmp, args.cache_records, rng)
         if args.batch_ticks:
             out["batched_query"] = batched_query(tmp, args, bus, port, rng)
+        out["llm_tick"] = llm_tick(tmp, args, rng)
     out["load_1min_end"] = load()
     text = json.dumps(out, indent=2)
     if args.out:

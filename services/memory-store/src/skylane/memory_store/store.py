@@ -35,6 +35,7 @@ from pathlib import Path
 
 import faiss
 import numpy as np
+from pydantic import TypeAdapter
 
 from skylane.schemas import MemoryEntry, MemoryHit, MemoryRecord
 
@@ -42,6 +43,7 @@ from .exact import ExactIndex, distances, warm_up
 
 log = logging.getLogger("skylane.memory_store")
 
+_HITS = TypeAdapter(list[MemoryHit])
 _POOL = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 MAX_K = 100
 #: Version of the persisted index file layout (a JSON header line, then the FAISS serialization).
@@ -431,40 +433,46 @@ class MemoryStore:
     ) -> list[MemoryHit]:
         """The ``k`` nearest records by Euclidean distance, nearest first (fewer if the pool is smaller).
         A hit's record has no embedding unless ``with_embeddings`` (then: the stored float32 vector)."""
+        q = np.asarray(embedding, dtype=np.float32).reshape(1, -1)
+        with self._lock:
+            return self._query(pool, q, bool(np.isfinite(q).all()), k, missing_ok, with_embeddings)
+
+    def _query(
+        self, pool: str, q: np.ndarray, finite: bool, k: int, missing_ok: bool, with_embeddings: bool
+    ) -> list[MemoryHit]:
+        """``query`` of the float32 row ``q`` (shape (1, d)), under the lock; ``finite``: q holds no NaN/inf."""
         _check_pool(pool)
         if not 1 <= k <= MAX_K:
             raise ValueError(f"k must be in 1..{MAX_K}, got {k}")
-        q = np.asarray(embedding, dtype=np.float32).reshape(1, -1)
-        if not np.isfinite(q).all():
+        if not finite:
             raise ValueError("embedding holds a non-finite value")
-        with self._lock:
-            p = self._pools.get(pool)
-            if p is None:
-                if missing_ok:
-                    return []
-                raise UnknownPool(f"unknown pool {pool!r} (known: {sorted(self._pools)[:20]})")
-            if q.shape[1] != p.dim:
-                raise ValueError(f"pool {pool!r} holds embeddings of dimension {p.dim}, got {q.shape[1]}")
-            if p.index.ntotal == 0:
+        p = self._pools.get(pool)
+        if p is None:
+            if missing_ok:
                 return []
-            idx = p.index
-            if isinstance(idx, ExactIndex):  # numba, no OpenMP
-                seqs, dist = idx.search(q, k)
-            else:
-                faiss.omp_set_num_threads(self.params.search_threads)
-                _, ids = idx.search(q, min(k, idx.ntotal))
-                found = ids[0][ids[0] >= 0]
-                # Exact distances from the stored float32 vectors, ranked as the exact index ranks them
-                # (an approximate index gives its own approximation of the distances)
-                dist = distances(idx.reconstruct_batch(found), q)
-                order = np.lexsort((found, dist))
-                seqs, dist = found[order], dist[order]
-            hits = self._hits(pool, seqs.tolist(), dist.tolist())
-            if with_embeddings:
-                vecs = idx.vectors[seqs] if isinstance(idx, ExactIndex) else idx.reconstruct_batch(seqs)
-                for h, v in zip(hits, vecs.tolist(), strict=True):
-                    h.record = h.record.model_copy(update={"embedding": v})
-            return hits
+            raise UnknownPool(f"unknown pool {pool!r} (known: {sorted(self._pools)[:20]})")
+        if q.shape[1] != p.dim:
+            raise ValueError(f"pool {pool!r} holds embeddings of dimension {p.dim}, got {q.shape[1]}")
+        if p.index.ntotal == 0:
+            return []
+        idx = p.index
+        if isinstance(idx, ExactIndex):  # numba, no OpenMP
+            seqs, dist = idx.search(q, k)
+        else:
+            faiss.omp_set_num_threads(self.params.search_threads)
+            _, ids = idx.search(q, min(k, idx.ntotal))
+            found = ids[0][ids[0] >= 0]
+            # Exact distances from the stored float32 vectors, ranked as the exact index ranks them
+            # (an approximate index gives its own approximation of the distances)
+            dist = distances(idx.reconstruct_batch(found), q)
+            order = np.lexsort((found, dist))
+            seqs, dist = found[order], dist[order]
+        hits = self._hits(pool, seqs.tolist(), dist.tolist())
+        if with_embeddings:
+            vecs = idx.vectors[seqs] if isinstance(idx, ExactIndex) else idx.reconstruct_batch(seqs)
+            for h, v in zip(hits, vecs.tolist(), strict=True):
+                h.record = h.record.model_copy(update={"embedding": v})
+        return hits
 
     def query_many(
         self, requests: Iterable[tuple[str, list[float] | np.ndarray, int, bool, bool]]
@@ -472,11 +480,27 @@ class MemoryStore:
         """``query`` for each (pool, embedding, k, missing_ok, with_embeddings), in order. An item the store
         refuses (unknown pool, wrong dimension, bad K) is its ``ValueError`` in the answer; the others are
         answered."""
+        requests = list(requests)
+        # One float32 conversion and one finiteness check for the batch (an LLM tick: 30 rows of one
+        # dimension); rows of different lengths (or that do not convert) go one by one, inside the item's try
+        try:
+            qs = np.asarray([r[1] for r in requests], dtype=np.float32)
+        except (ValueError, TypeError):
+            qs = None
+        if qs is not None and qs.ndim == 2:
+            finite = np.isfinite(qs).all(axis=1).tolist()
+        else:
+            qs = None
         out: list[list[MemoryHit] | ValueError] = []
         with self._lock:  # one acquisition for the batch: the items do not interleave with inserts
-            for pool, embedding, k, missing_ok, with_embeddings in requests:
+            for i, (pool, embedding, k, missing_ok, with_embeddings) in enumerate(requests):
                 try:
-                    out.append(self.query(pool, embedding, k, missing_ok, with_embeddings))
+                    if qs is None:
+                        q = np.asarray(embedding, dtype=np.float32).reshape(1, -1)
+                        ok = bool(np.isfinite(q).all())
+                    else:
+                        q, ok = qs[i : i + 1], finite[i]
+                    out.append(self._query(pool, q, ok, k, missing_ok, with_embeddings))
                 except ValueError as exc:
                     # Without its traceback: that chain of frames reaches the bus handler's zenoh Query (via
                     # a cycle through ``out``), which then lived until a GC run, and the requester's get
@@ -498,9 +522,9 @@ class MemoryStore:
             for seq, payload in rows:
                 recs[seq] = rec = MemoryEntry.model_validate_json(payload)  # the payload has no embedding
                 self._cache.put((pool, seq), rec)
-        # Validating constructors: faster than model_construct for models this small (pydantic 2.14), and the
-        # cached entries pass through as they are
-        return [MemoryHit(distance=d, record=recs[s]) for s, d in zip(seqs, dist, strict=True)]
+        # One validation of the whole list: about half the cost of a validating constructor per hit, itself
+        # faster than model_construct for models this small (pydantic 2.14); cached entries pass as they are
+        return _HITS.validate_python([{"distance": d, "record": recs[s]} for s, d in zip(seqs, dist, strict=True)])
 
     def export(self, pool: str, offset: int = 0, limit: int = 1000) -> tuple[int, list[MemoryRecord]]:
         """(pool size, records[offset : offset + limit]) in insertion order."""
