@@ -112,3 +112,22 @@ def test_reflections_name_the_cause():
         )
     )
     assert "capacity violated" in h.value
+
+
+def test_memoised_directive_equals_the_table_for_every_feature_combination():
+    from itertools import product
+
+    p = RuleUavPolicy()
+    values = {
+        "progress": ("arrived", "near", "mid", "far"),
+        "risk": ("none", "low", "medium", "high", "imminent"),
+        "threat": ("none", "ahead", "behind", "left", "right", "above", "below"),
+        "altitude": ("below_band", "low", "mid", "high", "above_band"),
+        "traffic": ("sparse", "moderate", "dense"),
+    }
+    for combo in product(*values.values()):
+        f = dict(zip(values, combo, strict=True)) | {"signal": "good"}  # a feature the table does not read
+        first = p.directive(f)
+        assert first == p._table(f)
+        assert p.directive(dict(f, signal="weak")) is first  # built once, shared
+    assert len(p._memo) == len(list(product(*values.values())))

@@ -64,6 +64,9 @@ class RuleUavPolicy:
 
     def __init__(self, params: RuleUavParams | None = None) -> None:
         self.p = params or RuleUavParams()
+        # The table reads five categorical features, so it has a few hundred possible answers: each is built
+        # once and shared (directives are never mutated), not rebuilt per UAV and LLM tick.
+        self._memo: dict[tuple[str, str, str, str, str], SemanticDirective] = {}
 
     def decide(self, contexts: list[UavContext]) -> list[Outcome[SemanticDirective]]:
         out = []
@@ -73,7 +76,14 @@ class RuleUavPolicy:
         return out
 
     def directive(self, f: dict[str, str]) -> SemanticDirective:
-        """The rule table applied to one T(o)."""
+        """The rule table applied to one T(o) (memoised on the features it reads)."""
+        key = (f["progress"], f["risk"], f["threat"], f["altitude"], f["traffic"])
+        d = self._memo.get(key)
+        if d is None:
+            d = self._memo[key] = self._table(f)
+        return d
+
+    def _table(self, f: dict[str, str]) -> SemanticDirective:
         p = self.p
         if f["progress"] == "arrived":
             return SemanticDirective(maneuver=Maneuver.hold, speed_mps=0.0, rationale="rule: target reached, hold")
