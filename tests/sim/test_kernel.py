@@ -164,6 +164,25 @@ def test_body_rates_equal_the_rotated_world_rates() -> None:
         np.testing.assert_allclose(omega, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
 
 
+def test_store_states_equals_row_assignment_then_body_rates() -> None:
+    """The PyBullet read-back kernel: rows of s into the state arrays, bit for bit the four fancy-index
+    assignments and body_rates it replaced; rows not in idx untouched."""
+    from skylane.sim.kernel import body_rates, store_states
+
+    rng = np.random.default_rng(9)
+    for m in (1, 5, 30):
+        pos, vel, quat, omega = (rng.standard_normal((m, c)) for c in (3, 3, 4, 3))
+        idx = np.flatnonzero(rng.random(m) < 0.7)
+        s = rng.standard_normal((idx.size, 13))
+        s[:, 3:7] /= np.linalg.norm(s[:, 3:7], axis=1, keepdims=True)
+        ref = [a.copy() for a in (pos, quat, vel, omega)]
+        ref[0][idx], ref[1][idx], ref[2][idx], ref[3][idx] = s[:, :3], s[:, 3:7], s[:, 7:10], s[:, 10:]
+        body_rates(ref[1], ref[3], idx)
+        store_states(s, idx, pos, quat, vel, omega)
+        for got, want in zip((pos, quat, vel, omega), ref, strict=True):
+            assert np.array_equal(got, want)
+
+
 def test_observe_is_bit_equal_to_five_seeded_normal_draws() -> None:
     """observe's one draw + kernel gives what the per-quantity numpy code gave, noise and neighbours alike."""
     from skylane.sim.kernel import neighbour_lists

@@ -27,7 +27,7 @@ from skylane.schemas import DroneModel, SimConfig
 
 from .drone import urdf_text
 from .dynamics import RotorModel
-from .kernel import body_rates, pack_params, pybullet_wrench
+from .kernel import pack_params, pybullet_wrench, store_states
 
 _ORIGIN = (0.0, 0.0, 0.0)
 #: The ground plane is in the PyBullet world while any active drone's lowest point is below this
@@ -113,7 +113,8 @@ class PyBulletBackend:
         )
         self._arm_ground(lowest < GROUND_ARM_M)
         uids = self.uids
-        jobs = list(zip([uids[i] for i in idx.tolist()], force.tolist(), tau.tolist(), strict=True))
+        uids = [uids[i] for i in idx.tolist()]
+        jobs = list(zip(uids, force.tolist(), tau.tolist(), strict=True))
         # Positional arguments: PyBullet's keyword parsing costs ~0.3 µs a call, ~70 µs a tick at M = 30.
         apply_force, apply_torque, step = p.applyExternalForce, p.applyExternalTorque, p.stepSimulation
         cid, frame = self.cid, p.LINK_FRAME
@@ -122,7 +123,7 @@ class PyBulletBackend:
                 apply_force(uid, -1, f, _ORIGIN, frame, cid)
                 apply_torque(uid, -1, t, frame, cid)
             step(cid)
-        self._read(idx)
+        self._read(idx, uids)
 
     def _arm_ground(self, low: bool) -> None:
         """Plane in the world while ``low`` (some active drone's lowest point below ``GROUND_ARM_M``)."""
@@ -132,18 +133,17 @@ class PyBulletBackend:
             p.removeBody(self.plane, physicsClientId=self.cid)
             self.plane = -1
 
-    def _read(self, idx: np.ndarray) -> None:
+    def _read(self, idx: np.ndarray, uids: list[int]) -> None:
+        """State of UAVs ``idx`` (their bodies ``uids``) read back from PyBullet into the arrays."""
         cid = self.cid
-        uids = [self.uids[i] for i in idx.tolist()]
         cids = [cid] * len(uids)
         pose = map(p.getBasePositionAndOrientation, uids, cids)  # ((x, y, z), (qx, qy, qz, qw)) each
         twist = map(p.getBaseVelocity, uids, cids)  # ((vx, vy, vz), (wx, wy, wz)) each, world frame
         # zip pulls pose then twist of each drone; the 13 floats of all drones flattened in C, no Python loop
         flat = chain.from_iterable(chain.from_iterable(chain.from_iterable(zip(pose, twist, strict=True))))
         s = np.fromiter(flat, np.float64, 13 * len(uids)).reshape(-1, 13)
-        self.pos[idx], self.quat[idx], self.vel[idx], self.omega[idx] = s[:, :3], s[:, 3:7], s[:, 7:10], s[:, 10:]
         # PyBullet reports world-frame angular velocity; the contract's p, q, r are body rates.
-        body_rates(self.quat, self.omega, idx)
+        store_states(s, idx, self.pos, self.quat, self.vel, self.omega)
 
     def read_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         return self.pos.copy(), self.vel.copy(), self.quat.copy(), self.omega.copy()

@@ -220,6 +220,25 @@ def body_rates(quat: np.ndarray, omega: np.ndarray, idx: np.ndarray) -> None:
         omega[m, 2] = ((0.0 + r02 * w0) + r12 * w1) + r22 * w2
 
 
+@njit(cache=True, fastmath=False)
+def store_states(
+    s: np.ndarray, idx: np.ndarray, pos: np.ndarray, quat: np.ndarray, vel: np.ndarray, omega: np.ndarray
+) -> None:
+    """Rows ``s[n]`` = (x, y, z, qx, qy, qz, qw, vx, vy, vz, wx, wy, wz), PyBullet's world-frame state of
+    UAV ``idx[n]``, into rows idx of pos, quat, vel and omega, omega turned into body rates (:func:`body_rates`).
+
+    One pass instead of four fancy-index assignments and a call: copies only, so the values are the same."""
+    for n in range(idx.shape[0]):
+        m = idx[n]
+        for c in range(3):
+            pos[m, c] = s[n, c]
+            vel[m, c] = s[n, 7 + c]
+            omega[m, c] = s[n, 10 + c]
+        for c in range(4):
+            quat[m, c] = s[n, 3 + c]
+    body_rates(quat, omega, idx)
+
+
 def pack_params(model: object) -> np.ndarray:
     """Flatten a :class:`.dynamics.RotorModel` into the kernel's parameter vector."""
     d = model.drone  # type: ignore[attr-defined]

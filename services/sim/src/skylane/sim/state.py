@@ -55,16 +55,28 @@ class StepEvents:
     extra: dict[str, float] = field(default_factory=dict)
 
     @classmethod
-    def empty(cls, n_uavs: int, tick: int = 0) -> StepEvents:
+    def empty(
+        cls,
+        n_uavs: int,
+        tick: int = 0,
+        *,
+        collisions: np.ndarray = _NO_PAIRS,
+        min_separation_m: np.ndarray | None = None,
+        clipped_per_uav: np.ndarray | None = None,
+    ) -> StepEvents:
+        """A tick where no UAV crashed, entered a no-fly zone, left or arrived (pairs within d_safe may exist)."""
+        if clipped_per_uav is None:
+            clipped_per_uav = np.zeros(n_uavs, dtype=np.int64)
         return cls(
             tick=tick,
-            collisions=_NO_PAIRS,
+            collisions=collisions,
             contacts=_NO_PAIRS,
             no_fly_entries=_NO_IDS,
             out_of_airspace=_NO_IDS,
             ground_contacts=_NO_IDS,
             completed=_NO_IDS,
             deactivated=_NO_IDS,
-            min_separation_m=np.full(n_uavs, np.inf),
-            clipped_per_uav=np.zeros(n_uavs, dtype=np.int64),
+            min_separation_m=np.full(n_uavs, np.inf) if min_separation_m is None else min_separation_m,
+            clipped_per_uav=clipped_per_uav,
+            clip_count=int(clipped_per_uav.sum()),
         )

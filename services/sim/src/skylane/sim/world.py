@@ -129,12 +129,13 @@ class World:
         if engine_ground is not None:
             flags[engine_ground] |= GROUND
         if not flags.any():  # the common tick: nothing happened (pairs need flags only when touching)
-            empty = StepEvents.empty(self.n_uavs, self.tick)
-            empty.collisions = pairs[:, :2]
-            empty.min_separation_m = min_sep
-            empty.clipped_per_uav = clipped_per_uav
-            empty.clip_count = int(clipped_per_uav.sum())
-            return empty
+            return StepEvents.empty(
+                self.n_uavs,
+                self.tick,
+                collisions=pairs[:, :2],
+                min_separation_m=min_sep,
+                clipped_per_uav=clipped_per_uav,
+            )
         crashed = (flags & (GROUND | OUTSIDE | CONTACT)) != 0
         completed = ((flags & REACHED) != 0) & ~crashed
         self.completed_mask |= completed
