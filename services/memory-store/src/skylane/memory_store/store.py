@@ -167,6 +167,13 @@ class MemoryStore:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
+        self._checkpointer: _Checkpointer | None = None
+        if self.path != ":memory:":
+            # WAL checkpoints (copying the log into the database, with its fsyncs) off the commit path: SQLite's
+            # automatic one ran inside every ~30th LLM tick's commit (~8 ms, the batch's p99 in bench/memory.py
+            # --only llm_tick). Commits and their durability are unchanged: a committed record is in the WAL.
+            self._db.execute("PRAGMA wal_autocheckpoint=0")
+            self._checkpointer = _Checkpointer(self.path)
         warm_up()  # numba's kernels compiled or loaded now (once a process), not in the first query
         self._lock = threading.RLock()
         self._pools: dict[str, _Pool] = {}
@@ -185,7 +192,9 @@ class MemoryStore:
                 self.checkpoint()
             finally:
                 self._closed = True
-                self._db.close()
+                if self._checkpointer is not None:
+                    self._checkpointer.stop()
+                self._db.close()  # the last connection: SQLite checkpoints the WAL into the database here
 
     def checkpoint(self) -> list[str]:
         """Write every approximate index that has records its file lacks; return those pools."""
@@ -417,6 +426,8 @@ class MemoryStore:
         except BaseException:
             db.execute("ROLLBACK")
             raise
+        if self._checkpointer is not None:
+            self._checkpointer.committed(len(rows))
 
     def _cache_inserted(self, pool: str, n0: int, records: list[MemoryRecord]) -> None:
         # Only the newest ``capacity`` records of a bulk insert would survive anyway.
@@ -560,6 +571,45 @@ class MemoryStore:
                 db.execute("ROLLBACK")
                 raise
             return 0 if p is None else p.index.ntotal
+
+
+class _Checkpointer:
+    """Passive WAL checkpoints on a thread of their own (its own connection), once ``every`` records have
+    been committed since the last one: a passive checkpoint does not block the writer, and Python's sqlite3
+    releases the GIL while SQLite works."""
+
+    def __init__(self, path: str, every: int = 1000) -> None:
+        self._path, self._every, self._pending = path, every, 0
+        self._wake = threading.Event()
+        self._stopping = False
+        self._thread = threading.Thread(target=self._run, name="memory-store-checkpoint", daemon=True)
+        self._thread.start()
+
+    def committed(self, records: int) -> None:
+        self._pending += records
+        if self._pending >= self._every:
+            self._pending = 0
+            self._wake.set()
+
+    def stop(self) -> None:
+        self._stopping = True
+        self._wake.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        db = sqlite3.connect(self._path, isolation_level=None)
+        try:
+            while True:
+                self._wake.wait()
+                self._wake.clear()
+                if self._stopping:
+                    return
+                try:
+                    db.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+                except sqlite3.Error as exc:  # busy or failing: the WAL keeps the records, the next one retries
+                    log.warning("WAL checkpoint failed", extra={"why": repr(exc)})
+        finally:
+            db.close()
 
 
 def _entry(rec: MemoryRecord) -> MemoryEntry:
