@@ -454,17 +454,19 @@ class EpisodeRunner:
         self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: list, answered: np.ndarray
     ) -> None:
         ids = batch.uav_ids
-        keep = [j for j, u in enumerate(ids) if u in allowed]
-        if len(keep) < len(ids):
+        if allowed.issuperset(ids):  # the usual answer: its own UAVs only, taken whole
+            uavs, rpms, teles = ids, batch.rpm, batch.tele
+        else:
             for u in ids:
                 if u not in allowed:
                     self.metrics.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
-        uavs = [ids[j] for j in keep]
+            keep = [j for j, u in enumerate(ids) if u in allowed]
+            uavs, rpms, teles = [ids[j] for j in keep], [batch.rpm[j] for j in keep], [batch.tele[j] for j in keep]
         if uavs:
-            rpm[uavs] = [batch.rpm[j] for j in keep]
+            rpm[uavs] = rpms
             answered[uavs] = True
-            for j, u in zip(keep, uavs, strict=True):
-                tele[u] = batch.tele[j]
+            for u, t in zip(uavs, teles, strict=True):
+                tele[u] = t
         self._take_reports(batch)
 
     def _take_reports(self, batch: ActionBatch) -> None:

@@ -80,6 +80,7 @@ class EpisodeMetrics:
     collided_ever: np.ndarray | None = None
     completed_ever: np.ndarray | None = None
     _pairs_prev: set = field(default_factory=set)
+    _completed_total: int = 0
 
     def __post_init__(self) -> None:
         self.return_per_uav = np.zeros((self.n_uavs, 4))
@@ -112,16 +113,20 @@ class EpisodeMetrics:
         act = np.asarray(active, dtype=bool)
         n_act = int(np.count_nonzero(act))
         self.uav_ticks += n_act
-        self.return_per_uav += np.where(act[:, None], rewards, 0.0)
+        # While every UAV flies (most ticks), whole columns instead of masked copies: the same elements
+        # in the same order, so the same sums (numpy reduces a strided view as it does a packed copy).
+        every = n_act == act.size
+        sel = slice(None) if every else act
+        self.return_per_uav += rewards if every else np.where(act[:, None], rewards, 0.0)
         # Each sum once; a mean below is that sum / n_act (what ndarray.mean computes, bit for bit).
-        r_tran, r_tele = float(rewards[act, 0].sum()), float(rewards[act, 1].sum())
-        rate = float(np.asarray(rate_bps)[act].sum())
-        wr = float(np.asarray(wr_bps)[act].sum())
+        r_tran, r_tele = float(rewards[sel, 0].sum()), float(rewards[sel, 1].sum())
+        rate = float(np.asarray(rate_bps)[sel].sum())
+        wr = float(np.asarray(wr_bps)[sel].sum())
         self.r_tran_sum += r_tran
         self.r_tele_sum += r_tele
         self.rate_sum_bps += rate
         self.wr_sum_bps += wr
-        n_ho = int(np.count_nonzero(np.asarray(handover, dtype=bool)[act]))
+        n_ho = int(np.count_nonzero(np.asarray(handover, dtype=bool)[sel]))
         self.handovers += n_ho
         pairs_now = {(int(min(a, b)), int(max(a, b))) for a, b in np.asarray(pairs).reshape(-1, 2).tolist()}
         new_pairs = pairs_now - self._pairs_prev
@@ -133,7 +138,9 @@ class EpisodeMetrics:
         self.no_fly_entries += len(no_fly)
         self.out_of_airspace += len(out_of_airspace)
         self.ground_contacts += len(ground)
-        self.completed_ever[np.asarray(completed, dtype=np.int64)] = True
+        if len(completed):
+            self.completed_ever[np.asarray(completed, dtype=np.int64)] = True
+            self._completed_total = int(self.completed_ever.sum())
         violation = haps_load_bps > self.haps_capacity_bps
         self.haps_violation_ticks += int(violation)
         self.outage_uav_ticks += outage
@@ -162,7 +169,7 @@ class EpisodeMetrics:
                 "no_fly_entries": len(no_fly),
                 "out_of_airspace": len(out_of_airspace),
                 "ground_contacts": len(ground),
-                "completed_total": int(self.completed_ever.sum()),
+                "completed_total": self._completed_total,
                 "fallback_actions": fallback_actions,
                 "deadline_misses": deadline_misses,
                 "haps_action": haps_action,
