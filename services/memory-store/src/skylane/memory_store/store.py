@@ -44,6 +44,7 @@ from .exact import ExactIndex, distances, warm_up
 log = logging.getLogger("skylane.memory_store")
 
 _HITS = TypeAdapter(list[MemoryHit])
+_EMBEDDING = {"embedding"}  # what a record's payload column leaves out (the embedding has its own)
 _POOL = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 MAX_K = 100
 #: Version of the persisted index file layout (a JSON header line, then the FAISS serialization).
@@ -372,46 +373,56 @@ class MemoryStore:
         item's pool size after the batch, in order.
         """
         items = [(pool, records) for pool, records in batch]
+
+        def where(i: int, pool: str) -> str:  # only for an error message
+            return f"item {i} (pool {pool!r})" if len(items) > 1 else f"pool {pool!r}"
+
         prepared = []
         for i, (pool, records) in enumerate(items):
-            where = f"item {i} (pool {pool!r})" if len(items) > 1 else f"pool {pool!r}"
             _check_pool(pool)
             vecs = np.asarray([r.embedding for r in records], dtype=np.float32) if records else None
             if vecs is not None and vecs.ndim != 2:
-                raise ValueError(f"{where}: every embedding of one insert must have the same dimension")
-            prepared.append((pool, records, vecs, where))
+                raise ValueError(f"{where(i, pool)}: every embedding of one insert must have the same dimension")
+            prepared.append((i, pool, records, vecs))
         with self._lock:
-            dims = {name: p.dim for name, p in self._pools.items()}
-            size = {name: p.index.ntotal for name, p in self._pools.items()}
+            batch_dims: dict[str, int] = {}  # the batch's pools: dimension, size after the batch
+            size: dict[str, int] = {}
             rows, spans = [], []  # spans: (pool, first seq, vectors, records) to apply after the commit
-            for pool, records, vecs, where in prepared:
+            for i, pool, records, vecs in prepared:
                 if vecs is None:
                     continue
                 dim = vecs.shape[1]
-                known = dims.setdefault(pool, dim)
+                known = batch_dims.get(pool)
+                if known is None:
+                    p = self._pools.get(pool)
+                    known = batch_dims[pool] = dim if p is None else p.dim
+                    size[pool] = 0 if p is None else p.index.ntotal
                 if known != dim:
-                    raise ValueError(f"{where} holds embeddings of dimension {known}, got {dim}")
-                n0 = size.get(pool, 0)
-                payloads = [r.model_dump_json(exclude={"embedding"}) for r in records]
-                rows += [(pool, n0 + j, vecs[j].tobytes(), payloads[j]) for j in range(len(records))]
+                    raise ValueError(f"{where(i, pool)} holds embeddings of dimension {known}, got {dim}")
+                n0 = size[pool]
+                rows += [
+                    (pool, n0 + j, vecs[j].tobytes(), r.model_dump_json(exclude=_EMBEDDING))
+                    for j, r in enumerate(records)
+                ]
                 spans.append((pool, n0, vecs, records))
                 size[pool] = n0 + len(records)
             if rows:
-                self._commit(rows, {pool: (dims[pool], size[pool]) for pool, *_ in spans})
+                self._commit(rows, {pool: (batch_dims[pool], size[pool]) for pool in size})
             for pool, n0, vecs, records in spans:
                 p = self._pools.get(pool)
                 if p is None:
                     p = self._pools[pool] = _Pool(self._build(vecs.shape[1], vecs[:0]), vecs.shape[1])
                 self._add(p, vecs)
                 self._cache_inserted(pool, n0, records)
-            for pool in {s[0] for s in spans}:
-                p = self._pools[pool]
-                if self._approximate(p.index) and (
-                    p.persisted == 0  # just converted to IVF: keep the training
-                    or 0 < self.params.checkpoint_records <= p.index.ntotal - p.persisted
-                ):
-                    self._persist(pool, p)
-            return [size.get(pool, 0) for pool, *_ in prepared]
+            if self.params.kind is not IndexKind.flat:  # a flat store holds no approximate index
+                for pool in size:
+                    p = self._pools[pool]
+                    if self._approximate(p.index) and (
+                        p.persisted == 0  # just converted to IVF: keep the training
+                        or 0 < self.params.checkpoint_records <= p.index.ntotal - p.persisted
+                    ):
+                        self._persist(pool, p)
+            return [size[pool] if pool in size else self.count(pool) for _, pool, *_ in prepared]
 
     def _commit(self, rows: list[tuple], pools: dict[str, tuple[int, int]]) -> None:
         db = self._db
