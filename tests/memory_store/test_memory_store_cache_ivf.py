@@ -115,6 +115,30 @@ def test_query_many_answers_each_item_or_its_error(tmp_path):
     assert out[3] == []
 
 
+def test_query_many_of_one_dimension_equals_one_query_per_item(tmp_path):
+    """The batch's embeddings are converted and checked together: same answers, same refusals, item by item."""
+    rng = np.random.default_rng(3)
+    store = MemoryStore(tmp_path / "m.db")
+    pools = [f"uav-{u}" for u in range(6)]
+    store.insert_many(
+        (p, recs(rng.uniform(-1, 1, size=(40 + 9 * u, 4)).astype(np.float32))) for u, p in enumerate(pools)
+    )
+    qs = rng.uniform(-1, 1, size=(len(pools), 4))
+    items = [(p, q, 5, False, False) for p, q in zip(pools, qs, strict=True)]
+    items += [("uav-0", [0.0, np.nan, 0.0, 0.0], 5, False, False), ("uav-1", qs[0], 0, False, False)]
+    items += [("ghost", qs[1], 3, True, False), ("uav-2", qs[2], 2, False, True)]
+    out = store.query_many(items)
+    for (pool, q, k, missing_ok, emb), got in zip(items, out, strict=True):
+        try:
+            want = store.query(pool, q, k, missing_ok, emb)
+        except ValueError as exc:
+            assert isinstance(got, ValueError) and str(got) == str(exc)
+            continue
+        assert [(h.distance, h.record) for h in got] == [(h.distance, h.record) for h in want]
+    assert "non-finite" in str(out[6]) and "k must be" in str(out[7]) and out[8] == []
+    assert len(out[9][0].record.embedding) == 4
+
+
 def test_ivf_converts_at_the_threshold_and_recall_is_high(tmp_path):
     rng = np.random.default_rng(11)
     data = rng.normal(size=(3000, 16)).astype(np.float32)
