@@ -71,3 +71,17 @@ def test_mask_and_decode():
     acts = decode_actions(np.array([0, 3, 5]), 4)
     assert [a.kind for a in acts] == [TeleKind.stay, TeleKind.handover, TeleKind.request_haps]
     assert acts[1].target_bs == 2
+
+
+def test_hint_sinr_cuts_and_pads_rows_that_disagree_with_b():
+    from skylane.uav_agent.tele_state import hint_sinr
+
+    o = [obs(0, uav=0), obs(1, uav=1)]
+
+    def best(*rows):
+        return hint_sinr(ObservationBatch.of(o, [TeleHints(best_sinr_db_per_bs=list(r)) for r in rows]), 3)
+
+    np.testing.assert_array_equal(best([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]), [[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(best([1.0, 2.0, 3.0, 9.0], [4.0, 5.0, 6.0, 9.0]), [[1, 2, 3], [4, 5, 6]])
+    np.testing.assert_array_equal(best([1.0], [4.0, 5.0, 6.0, 7.0]), [[1, -40, -40], [4, 5, 6]])  # ragged
+    np.testing.assert_array_equal(best([], []), [[-40, -40, -40]] * 2)

@@ -132,8 +132,13 @@ def tele_states(
 def hint_sinr(batch: ObservationBatch, n_bs: int, pad: float = -40.0) -> np.ndarray:
     """(n, B) best SINR per BS from the batch's hints, cut or padded with ``pad`` dB to B columns."""
     rows = batch.best_sinr_db_per_bs or []
-    if all(len(r) == n_bs for r in rows):
-        return np.asarray(rows, dtype=np.float64).reshape(len(rows), n_bs)
+    # Convert first and check the shape after: a per-row length check in Python costs as much as the conversion.
+    try:
+        a = np.asarray(rows, dtype=np.float64)
+    except ValueError:  # ragged rows
+        a = None
+    if a is not None and a.shape == (len(rows), n_bs):
+        return a
     return np.asarray([_fit(r, n_bs, pad) for r in rows], dtype=np.float64).reshape(len(rows), n_bs)
 
 
