@@ -146,27 +146,3 @@ def test_numpy_action_values_follow_the_network_through_updates_and_loads(tmp_pa
     other.q_values(x)  # build its cache, then overwrite its parameters
     other.q.load_state_dict(ln.q.state_dict())
     np.testing.assert_allclose(other.q_values(x), after, rtol=1e-5, atol=1e-6)
-
-
-def test_column_blocked_forward_equals_the_one_product_forward_bit_for_bit():
-    """q_values multiplies the 128-wide layers in column blocks (no OpenBLAS thread handoff): the same
-    float32 sums as one x @ Wᵀ per layer, for any number of rows."""
-    from skylane.uav_agent.tele_state import n_tele_actions, tele_state_dim
-
-    cfg = DdqnConfig(obs_dim=tele_state_dim(4), n_actions=n_tele_actions(4), hidden=(128, 128), seed=5)
-    ln = DdqnLearner(cfg)
-    layers = [
-        (m.weight.detach().numpy().T.copy(), m.bias.detach().numpy())
-        for m in ln.q.net
-        if isinstance(m, torch.nn.Linear)
-    ]
-    assert any(len(blocks) > 1 for blocks, _ in ln._numpy_layers())
-    rng = np.random.default_rng(1)
-    for n in (1, 7, 30, 31, 64, 100):
-        x = rng.normal(size=(n, cfg.obs_dim)).astype(np.float32)
-        ref = x
-        for i, (w_t, b) in enumerate(layers):
-            ref = ref @ w_t + b
-            if i < len(layers) - 1:
-                ref = np.maximum(ref, 0.0)
-        np.testing.assert_array_equal(ln.q_values(x), ref)

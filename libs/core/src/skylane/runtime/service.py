@@ -32,6 +32,7 @@ from skylane.schemas import HealthQuery, HealthReport, HealthStatus, keys
 
 from .config import load_settings
 from .logs import configure_logging
+from .threads import limit_blas_threads
 
 log = logging.getLogger("skylane.runtime")
 
@@ -67,6 +68,13 @@ class ServiceSettings(BaseSettings):
         validation_alias=AliasChoices("stop_timeout_s", "SKYLANE_STOP_TIMEOUT_S"),
         description="Hard limit for a clean stop, seconds.",
     )
+    blas_threads: int = Field(
+        default=1,
+        ge=0,
+        validation_alias=AliasChoices("blas_threads", "SKYLANE_BLAS_THREADS"),
+        description="Threads of numpy's BLAS in this process, set when the service starts (0: the library's "
+        "default, one per core). One: the products here are small (skylane.runtime.threads).",
+    )
     bus: BusSettings = Field(default_factory=BusSettings)
 
 
@@ -96,6 +104,7 @@ class Service:
 
     # lifecycle -----------------------------------------------------------------------------------
     def start(self) -> None:
+        limit_blas_threads(self.settings.blas_threads)
         self.bus.queryable(keys.health(self.name, self.instance), HealthQuery, lambda _q, _k: self.health())
         self.on_start()
         # The token goes last: whoever sees it can rely on the service answering.

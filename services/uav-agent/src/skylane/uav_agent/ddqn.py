@@ -26,8 +26,6 @@ import torch
 from torch import nn
 
 CHECKPOINT_FORMAT = 1
-#: Column block width of the numpy forward pass (see :meth:`DdqnLearner.q_values`).
-_BLOCK_COLS = 64
 
 
 @dataclass
@@ -167,7 +165,7 @@ class DdqnLearner:
         self.q_target = copy.deepcopy(self.q)
         self._np_key: tuple = ()
         self._linears: list[nn.Linear] = []
-        self._np_layers: list[tuple[list[np.ndarray], np.ndarray]] = []  # (column blocks of Wᵀ, bias)
+        self._np_layers: list[tuple[np.ndarray, np.ndarray]] = []
         self._opt: torch.optim.Adam | None = None
         self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim)
         self.train_mode = False
@@ -198,25 +196,12 @@ class DdqnLearner:
         torch thread, up to 6.5× with two on this loaded 2-core machine). The weights are copied transposed
         and contiguous (x @ Wᵀ on torch's (out, in) layout as a view is ~1.7× slower in OpenBLAS here), and
         copied again whenever a parameter changes: torch bumps a tensor's version on every in-place update
-        (optimizer steps, ``load_state_dict``), and its storage moves when it is replaced.
-
-        Wide layers are multiplied in column blocks of ``_BLOCK_COLS``: OpenBLAS hands an sgemm to a second
-        thread once m·n·k ≥ 4·65536 (30 × 128 × 128 is over it), and in the closed loop that thread has gone
-        to sleep between ticks, so waking it costs more than the product saves; each block stays under the
-        threshold for up to ~32 rows. A column block's sums are the full product's, bit for bit (tested)."""
+        (optimizer steps, ``load_state_dict``), and its storage moves when it is replaced."""
         layers = self._numpy_layers()
         x = np.asarray(states, dtype=np.float32)
         last = len(layers) - 1
-        for i, (blocks, b) in enumerate(layers):
-            if len(blocks) == 1:
-                x = x @ blocks[0]
-            else:
-                y = np.empty((len(x), len(b)), dtype=np.float32)
-                c = 0
-                for w in blocks:
-                    np.matmul(x, w, out=y[:, c : c + w.shape[1]])
-                    c += w.shape[1]
-                x = y
+        for i, (w_t, b) in enumerate(layers):
+            x = x @ w_t
             x += b
             if i < last:
                 np.maximum(x, 0.0, out=x)
@@ -227,18 +212,15 @@ class DdqnLearner:
         with torch.no_grad():
             return self.q(torch.as_tensor(states, dtype=torch.float32)).numpy()
 
-    def _numpy_layers(self) -> list[tuple[list[np.ndarray], np.ndarray]]:
+    def _numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
         if not self._linears:
             self._linears = [m for m in self.q.net if isinstance(m, nn.Linear)]
         params = [(m._parameters["weight"], m._parameters["bias"]) for m in self._linears]
         key = tuple((p.data_ptr(), p._version) for pair in params for p in pair)
         if self._np_key != key:
-            self._np_layers = []
-            for w, b in params:
-                w_t = w.detach().numpy().T
-                cols = range(0, w_t.shape[1], _BLOCK_COLS)
-                blocks = [np.ascontiguousarray(w_t[:, c : c + _BLOCK_COLS]) for c in cols]
-                self._np_layers.append((blocks, b.detach().numpy().copy()))
+            self._np_layers = [
+                (np.ascontiguousarray(w.detach().numpy().T), b.detach().numpy().copy()) for w, b in params
+            ]
             self._np_key = key
         return self._np_layers
 
