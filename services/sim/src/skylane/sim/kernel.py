@@ -127,6 +127,23 @@ def _fma(typingctx, a, b, c):  # type: ignore[no-untyped-def]
     return sig, codegen
 
 
+@njit(inline="always")
+def _rot(x: float, y: float, z: float, w: float) -> tuple:
+    """The rotation matrix of unit quaternion (x, y, z, w), row by row: ``dynamics.quat_to_rot``'s elements,
+    the same operations in the same order."""
+    return (
+        1 - 2 * (y * y + z * z),
+        2 * (x * y - z * w),
+        2 * (x * z + y * w),
+        2 * (x * y + z * w),
+        1 - 2 * (x * x + z * z),
+        2 * (y * z - x * w),
+        2 * (x * z - y * w),
+        2 * (y * z + x * w),
+        1 - 2 * (x * x + y * y),
+    )
+
+
 @njit(cache=True, fastmath=False)
 def pybullet_wrench(
     pos: np.ndarray,  # (M, 3)
@@ -160,16 +177,7 @@ def pybullet_wrench(
     y = np.empty(4)
     for n in range(idx.shape[0]):
         m = idx[n]
-        x, yq, z, w = quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3]
-        r00 = 1 - 2 * (yq * yq + z * z)
-        r01 = 2 * (x * yq - z * w)
-        r02 = 2 * (x * z + yq * w)
-        r10 = 2 * (x * yq + z * w)
-        r11 = 1 - 2 * (x * x + z * z)
-        r12 = 2 * (yq * z - x * w)
-        r20 = 2 * (x * z - yq * w)
-        r21 = 2 * (yq * z + x * w)
-        r22 = 1 - 2 * (x * x + yq * yq)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rot(quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3])
         pz = pos[m, 2]
         reach = _fma(abs(r22), h2, _fma(abs(r20), h0, abs(r21) * h1))
         if pz - reach < lowest:
@@ -204,16 +212,7 @@ def body_rates(quat: np.ndarray, omega: np.ndarray, idx: np.ndarray) -> None:
     """
     for n in range(idx.shape[0]):
         m = idx[n]
-        x, y, z, w = quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3]
-        r00 = 1 - 2 * (y * y + z * z)
-        r01 = 2 * (x * y - z * w)
-        r02 = 2 * (x * z + y * w)
-        r10 = 2 * (x * y + z * w)
-        r11 = 1 - 2 * (x * x + z * z)
-        r12 = 2 * (y * z - x * w)
-        r20 = 2 * (x * z - y * w)
-        r21 = 2 * (y * z + x * w)
-        r22 = 1 - 2 * (x * x + y * y)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rot(quat[m, 0], quat[m, 1], quat[m, 2], quat[m, 3])
         w0, w1, w2 = omega[m, 0], omega[m, 1], omega[m, 2]
         omega[m, 0] = ((0.0 + r00 * w0) + r10 * w1) + r20 * w2
         omega[m, 1] = ((0.0 + r01 * w0) + r11 * w1) + r21 * w2
