@@ -23,7 +23,15 @@ from pydantic import Field
 from pydantic_settings import SettingsConfigDict
 
 from skylane.runtime import Service, ServiceSettings, run_service
-from skylane.schemas import EpisodeAck, EpisodeStop, HapsDirective, HapsMetaObservation, TickRequest, keys
+from skylane.schemas import (
+    ChannelConfig,
+    EpisodeAck,
+    EpisodeStop,
+    HapsDirective,
+    HapsMetaObservation,
+    TickRequest,
+    keys,
+)
 from skylane.schemas.network import ChannelInfo, ChannelReset, ChannelStepRequest, NetworkState
 
 from .model import ChannelModel
@@ -62,6 +70,9 @@ class ChannelService(Service):
 
     # --- lifecycle --------------------------------------------------------------------------------
     def on_start(self) -> None:
+        # A first model compiles the kernels (seconds with an empty numba cache, as on a fresh clone) or loads
+        # them: before the service announces itself, not inside an episode's reset and its deadline.
+        ChannelModel(ChannelConfig(), 1)
         ops = {
             "reset": (ChannelReset, self.handle_reset),
             "step": (ChannelStepRequest, self.handle_step),

@@ -16,10 +16,20 @@ from pydantic_settings import SettingsConfigDict
 
 from skylane.bus import Bus
 from skylane.runtime import Service, ServiceSettings, run_service
-from skylane.schemas import EpisodeAck, EpisodeQuery, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop, keys
+from skylane.schemas import (
+    EpisodeAck,
+    EpisodeQuery,
+    EpisodeStart,
+    EpisodeState,
+    EpisodeStatus,
+    EpisodeStop,
+    PhysicsBackend,
+    keys,
+)
 
 from .episode import EpisodeResult, EpisodeRunner
 from .hosts import host_live_set
+from .world import warm_up
 
 log = logging.getLogger("skylane.sim.service")
 
@@ -46,6 +56,10 @@ class SimService(Service):
         self._lock = threading.Lock()
 
     def on_start(self) -> None:
+        # The kernels compile (empty numba cache, as on a fresh clone) or load now, before the service
+        # announces itself, rather than in the first episode's set-up.
+        for backend in PhysicsBackend:
+            warm_up(backend, "default")
         self.hosts_live = host_live_set(self.bus)
         self.bus.queryable(keys.ctl("start"), EpisodeStart, self._start)
         self.bus.queryable(keys.ctl("stop"), EpisodeStop, self._stop)
