@@ -236,8 +236,8 @@ def warm_up(backend: PhysicsBackend, drone_model: str) -> None:
     """Load the per-tick kernels with the argument types of an episode's calls, once a process, by one
     throwaway tick of a two-UAV world (observe, step, safety checks, rewards as the runner computes them).
 
-    numba loads a cached kernel's machine code on its first call (10–50 ms each here, seconds when it has to
-    compile): without this, that lands in the first ticks of the timed loop."""
+    numba loads a cached kernel's machine code on its first call (seconds when it has to compile): without
+    this, that lands in the first ticks of the timed loop."""
     cfg = SimConfig(backend=backend, drone_model=drone_model)
     with World(cfg, 2, seed=0) as w:
         w.observe(np.random.default_rng(0))
