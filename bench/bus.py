@@ -100,15 +100,19 @@ def pingpong(bus: Bus, key_out: str, key_in: str, model, msg, n: int) -> dict:
     return pct(samples)
 
 
-def queries(bus: Bus, key: str, model, msg, n: int) -> dict:
-    q = bus.querier(key, 2.0)
+def _round_trips(q, model, msg, n: int) -> list[float]:
+    """Seconds per request of ``n`` requests on querier ``q``, after 50 warm-up ones."""
     samples = []
     for i in range(n + 50):
         t = time.perf_counter()
         q.request(msg, model)
         if i >= 50:
             samples.append(time.perf_counter() - t)
-    return pct(samples)
+    return samples
+
+
+def queries(bus: Bus, key: str, model, msg, n: int) -> dict:
+    return pct(_round_trips(bus.querier(key, 2.0), model, msg, n))
 
 
 def _cpuidle() -> dict:
@@ -133,13 +137,7 @@ def idle_wakeup(bus: Bus, msg, n: int, rounds: int = 3) -> dict:
     q = bus.querier("bench/q", 2.0)
 
     def rtts() -> list[float]:
-        out = []
-        for i in range(n + 50):
-            t = time.perf_counter()
-            q.request(msg, UavObservation)
-            if i >= 50:
-                out.append(time.perf_counter() - t)
-        return out
+        return _round_trips(q, UavObservation, msg, n)
 
     idle: list[float] = []
     awake: list[float] = []

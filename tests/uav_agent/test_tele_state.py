@@ -6,7 +6,7 @@ import numpy as np
 
 from skylane.schemas import ObservationBatch, TeleKind, UavObservation
 from skylane.schemas.agent import TeleHints
-from skylane.uav_agent.tele_state import action_mask, decode_actions, n_tele_actions, tele_state_dim, tele_states
+from skylane.uav_agent.tele_state import decode_actions, n_tele_actions, tele_inputs, tele_state_dim
 
 
 def obs(node, sinr=10.0, uav=0) -> UavObservation:
@@ -30,7 +30,7 @@ def test_layout_one_hot_hints_and_flags():
     b = 4
     o = [obs(2, uav=0), obs(-1, uav=1), obs(None, uav=2)]
     hints = [TeleHints(best_sinr_db_per_bs=[30.0, -10.0, 10.0, 0.0], haps_sinr_db=10.0, node_loads=[5, 0, 0, 0, 1])] * 3
-    s = tele_states(
+    s, _ = tele_inputs(
         ObservationBatch.of(o, hints),
         np.full((3, 4), 5000.0),
         np.array([False, False, True]),
@@ -49,7 +49,7 @@ def test_layout_one_hot_hints_and_flags():
     np.testing.assert_allclose(s[0, base : base + b], [1.0, 0.0, 0.5, 0.25])
     assert s[0, base + 4] == 0.5 and s[0, base + 5] == 1.0 and s[0, base + 9] == 0.2
     assert s[:, -2].tolist() == [0, 0, 1] and s[:, -1].tolist() == [1, 1, 1]
-    no_hints = tele_states(
+    no_hints, _ = tele_inputs(
         ObservationBatch.of(o),
         np.zeros((3, 4)),
         np.zeros(3, bool),
@@ -63,7 +63,15 @@ def test_layout_one_hot_hints_and_flags():
 
 def test_mask_and_decode():
     batch = ObservationBatch.of([obs(1, uav=0), obs(-1, uav=1), obs(None, uav=2)])
-    m = action_mask(batch, np.array([False, False, True]), 4)
+    _, m = tele_inputs(
+        batch,
+        np.zeros((3, 4)),
+        np.array([False, False, True]),
+        n_bs=4,
+        rpm_max=1.0,
+        airspace_m=(1.0, 1.0, 1.0),
+        quota_per_node=1,
+    )
     assert m.shape == (3, n_tele_actions(4))
     assert m[0].tolist() == [True, True, False, True, True, True]  # no HO to its own BS 1
     assert m[1].tolist() == [True] * 5 + [False]  # on the HAPS: no request

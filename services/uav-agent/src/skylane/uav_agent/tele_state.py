@@ -105,30 +105,6 @@ def tele_inputs(
 _NO_HINTS = np.zeros((1, 1))
 
 
-def tele_states(
-    batch: ObservationBatch,
-    rpm: np.ndarray,
-    offloaded: np.ndarray,
-    *,
-    n_bs: int,
-    rpm_max: float,
-    airspace_m: tuple[float, float, float],
-    quota_per_node: int,
-    kinematics: np.ndarray | None = None,
-) -> np.ndarray:
-    """(n, tele_state_dim(n_bs)) float32 for the n UAVs of the batch (the states of :func:`tele_inputs`)."""
-    return tele_inputs(
-        batch,
-        rpm,
-        offloaded,
-        n_bs=n_bs,
-        rpm_max=rpm_max,
-        airspace_m=airspace_m,
-        quota_per_node=quota_per_node,
-        kinematics=kinematics,
-    )[0]
-
-
 def hint_sinr(batch: ObservationBatch, n_bs: int, pad: float = -40.0) -> np.ndarray:
     """(n, B) best SINR per BS from the batch's hints, cut or padded with ``pad`` dB to B columns."""
     rows = batch.best_sinr_db_per_bs or []
@@ -146,17 +122,6 @@ def _fit(values: list, n: int, pad: float) -> list:
     """values cut or padded to n entries (a hint list that disagrees with B must not break the batch)."""
     v = list(values)[:n]
     return v + [pad] * (n - len(v))
-
-
-def action_mask(batch: ObservationBatch, offloaded: np.ndarray, n_bs: int) -> np.ndarray:
-    """(n, 2+B) bool: no 'handover' to the serving BS, no 'request HAPS' while on it or while offloaded
-    (the mask of :func:`tele_inputs`)."""
-    n = batch.n
-    kin = np.zeros((n, 12))  # the mask reads no kinematics
-    return tele_inputs(
-        batch, np.zeros((n, 4)), offloaded, n_bs=n_bs, rpm_max=1.0, airspace_m=(1.0, 1.0, 1.0), quota_per_node=1,
-        kinematics=kin,
-    )[1]  # fmt: skip
 
 
 def action_table(n_bs: int) -> list[TeleAction]:
