@@ -118,8 +118,7 @@ def pybullet_wrench_numpy(
     """The PyBullet backend's per-tick inputs: body-frame force (M, 3) = thrust + drag, torque (M, 3), and the
     altitude of the lowest corner of any collision box (the ground plane's trigger).
 
-    The reference for :func:`.kernel.pybullet_wrench` (which the backend runs; this serves a single row,
-    where numpy's matrix products take other BLAS paths, and the test).
+    The reference :func:`.kernel.pybullet_wrench` is tested against (the backend runs the kernel).
     """
     rot = quat_to_rot(quat)
     reach = np.abs(rot[:, 2, :]) @ np.asarray(model.drone.body_half_extents_m)
