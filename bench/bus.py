@@ -13,8 +13,7 @@ alternately on the quiet machine and with a lowest-priority (nice 19) busy loop 
 awake, several rounds. On a VM whose idle vCPUs halt (``cpuidle``: the driver and, for haltpoll, how long a
 vCPU polls before halting are recorded beside it), each wake-up of a sleeping process costs a trip through
 the hypervisor, and a round trip has several. The busy loop is a measurement device, not a
-recommendation: it takes CPU from the services (the same comparison around bench/loop.py and
-bench/memory.py made their tails worse, docs/benchmarks.md).
+recommendation: it takes CPU from the services.
 """
 
 from __future__ import annotations

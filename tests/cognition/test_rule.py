@@ -128,6 +128,8 @@ def test_memoised_directive_equals_the_table_for_every_feature_combination():
     for combo in product(*values.values()):
         f = dict(zip(values, combo, strict=True)) | {"signal": "good"}  # a feature the table does not read
         first = p.directive(f)
-        assert first == p._table(f)
         assert p.directive(dict(f, signal="weak")) is first  # built once, shared
+        for unread in ({"signal": "weak"}, {"serving": "haps"}, {"haps_directive": "offload"}):
+            # the memo keys only the table's five features: the table itself must ignore the others
+            assert RuleUavPolicy()._table(dict(f, **unread)) == first
     assert len(p._memo) == len(list(product(*values.values())))

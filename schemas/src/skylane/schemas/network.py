@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from .base import Model, NodeId, TickMessage, UavId, Vec3
 from .channel_config import ChannelConfig
@@ -40,6 +40,9 @@ class DenialReason(str, Enum):
 
 
 class Denial(Model):
+    # Frozen: the channel shares one Denial per (UAV, node, reason) between its messages.
+    model_config = ConfigDict(**Model.model_config, frozen=True)
+
     uav_id: UavId
     requested: NodeId
     reason: DenialReason

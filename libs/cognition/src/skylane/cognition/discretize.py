@@ -104,7 +104,7 @@ def signal_band(sinr_db: float | None) -> str:
 
 def batch_kinematics(batch: ObservationBatch) -> np.ndarray:
     """(n, 12) float64 of a batch: position, velocity, attitude, body rates per row (one conversion of the
-    four columns; fromiter over the flattened rows takes half the time of np.array on the nested lists)."""
+    four columns; fromiter over the flattened rows is cheaper than np.array on the nested lists)."""
     n = batch.n
     cols = (batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps)
     flat = np.fromiter(chain.from_iterable(chain.from_iterable(cols)), dtype=np.float64, count=12 * n)

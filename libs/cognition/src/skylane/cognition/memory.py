@@ -15,11 +15,6 @@ import numpy as np
 
 from skylane.schemas import MemoryHit, MemoryRecord
 
-try:  # np.einsum's own C function: the Python wrapper costs more than the sum on a small pool (same result)
-    from numpy._core.multiarray import c_einsum as _c_einsum
-except ImportError:  # pragma: no cover - another numpy layout
-    _c_einsum = np.einsum
-
 
 class Memory(Protocol):
     def insert(self, pool: str, records: list[MemoryRecord]) -> int:
@@ -104,7 +99,7 @@ class InProcessMemory:
         if mat.shape[1] != q.shape[0]:
             raise ValueError(f"pool {pool!r} holds embeddings of dimension {mat.shape[1]}, got {q.shape[0]}")
         diff = mat - q
-        d2 = _c_einsum("ij,ij->i", diff, diff)
+        d2 = np.einsum("ij,ij->i", diff, diff)
         kk = min(k, n)
         idx = d2.argpartition(kk - 1)[:kk] if kk < n else np.arange(n)
         # nearest first, ties by insertion order: the (distance², index) pairs sorted (float32 values exactly)

@@ -2,11 +2,11 @@
 
 Skylane's matrices are small (30 UAVs × 128 units): a BLAS product that OpenBLAS splits over a second
 thread (it does from m·n·k ≥ 4·65536 on, e.g. the DDQN's 30 × 128 × 128 layer) finds that thread asleep
-between ticks, and on a 2-core machine waking it costs about what the split saves; the results are the
-same either way (each element is summed by one thread). ``SKYLANE_BLAS_THREADS=0 .venv/bin/python
-bench/loop.py`` runs the library's default for comparison; in paired runs of the one-process loop the
-difference was within the machine's noise, slightly in favour of one thread. torch's own threads are pinned by the DDQN
-(``DdqnConfig.torch_threads``) and FAISS's by the memory-store (``search_threads``).
+between ticks; the results are the same either way (each element is summed by one thread).
+``SKYLANE_BLAS_THREADS=0 .venv/bin/python bench/loop.py`` runs the library's default for comparison; in
+paired runs of the one-process loop the difference was within the machine's noise, slightly in favour of
+one thread. torch's own threads are pinned by the DDQN (``DdqnConfig.torch_threads``) and FAISS's by the
+memory-store (``search_threads``).
 """
 
 from __future__ import annotations

@@ -399,6 +399,13 @@ def links_kernel(pos, bs, sector_az, color, haps, fading, los_u, shadow_z, par, 
     return d3d_out, sinr, sinr_db, rate, best, los_out, d_h, snr_hz
 
 
+@njit(inline="always")
+def _haps_rate(snr_per_hz: float, bw_hz: float) -> float:
+    """Eq. (10) for one UAV on bandwidth ``bw_hz`` (``haps_link.haps_rate_bps``'s formula, the same operations):
+    the one copy the finalize and tele-grant kernels share."""
+    return bw_hz * math.log2(1.0 + snr_per_hz / bw_hz)
+
+
 @njit(cache=True)
 def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_sector, haps_snr, d_haps, par):
     """The per-UAV state of a tick from its associations (``model.ChannelModel._finalize``): UAVs per node,
@@ -445,7 +452,7 @@ def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_s
             ho_count[m] = ho_base[m]
             continue
         if on_h:
-            r = bw_h * math.log2(1.0 + haps_snr[m] / bw_h)
+            r = _haps_rate(haps_snr[m], bw_h)
             sinr_db[m] = 10.0 * math.log10(haps_snr[m] / bw_h)
             dist[m] = d_haps[m]
             haps_load += r
@@ -568,11 +575,11 @@ def tele_grant_kernel(req, serving, offloaded, priority, haps_snr, haps, par):
             base = 0.0  # ℓ of the present HAPS users at the bandwidth they share after the joiners
             for m in range(m_n):
                 if serving[m] == haps:
-                    base += bw * math.log2(1.0 + haps_snr[m] / bw)
+                    base += _haps_rate(haps_snr[m], bw)
             cum = 0.0
             for j in range(n_c):
                 if ok[j] and tgt[j] == haps:
-                    cum += bw * math.log2(1.0 + haps_snr[cand[j]] / bw)
+                    cum += _haps_rate(haps_snr[cand[j]], bw)
                     if base + cum > capacity:
                         ok[j] = False
                         capped[j] = True

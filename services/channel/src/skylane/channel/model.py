@@ -75,8 +75,7 @@ class ChannelModel:
         one, z, yes = np.zeros(1, dtype=np.int64), np.zeros((1, self.n_bs)), np.ones(1, dtype=bool)
         kc.finalize_kernel(one, one, yes, one, z, z, z, z.astype(np.int64), np.ones(1), np.ones(1), self._finalize_par)
         kc.first_outside_kernel(np.zeros((1, 3)), self._airspace_lo, self._airspace_hi, yes)
-        for kind_dtype in (np.int8, np.int64):  # encode_tele_actions's, and what array callers usually pass
-            kc.tele_requests_kernel(one.astype(kind_dtype), one, one, yes, yes, self.haps)
+        kc.tele_requests_kernel(one.astype(np.int8), one, one, yes, yes, self.haps)
         kc.tele_grant_kernel(one - 1, one.copy(), yes, np.ones(0), np.ones(1), self.haps, self._tele_par)
         grant_by_quota(one, np.ones(1), one)
         kc.release_inactive_kernel(one.copy(), yes)
@@ -162,7 +161,7 @@ class ChannelModel:
         pos = self._check_positions(positions_m, act)
         tele = None
         if tele_kind is not None:
-            tele_kind = np.asarray(tele_kind)
+            tele_kind = np.asarray(tele_kind, dtype=np.int8)  # one kernel signature (TeleKind codes 0..2)
             tele_target = np.asarray(tele_target, dtype=np.int64)
             if tele_kind.shape != (m,) or tele_target.shape != (m,):
                 raise ValueError(f"tele actions must have one entry per UAV ({m})")

@@ -15,8 +15,7 @@ from skylane.schemas.network import Denial, DenialReason, NetworkState
 @functools.lru_cache(maxsize=1 << 16)
 def _denial(uav: int, requested: int, reason: DenialReason) -> Denial:
     """The validated Denial of (UAV, requested node id, reason), built once: the same denials recur tick after
-    tick (a UAV asking for the same full node; ~15 a tick at M = 30) and messages are only read, so the
-    messages share them."""
+    tick (a UAV asking for the same full node) and Denial is frozen, so the messages share them."""
     return Denial(uav_id=uav, requested=requested, reason=reason)
 
 

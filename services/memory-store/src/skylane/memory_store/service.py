@@ -121,8 +121,8 @@ class MemoryStoreService(Service):
         n = self._tick("insert").insert(req.pool, req.records)
         return MemoryInsertReply(pool=req.pool, inserted=len(req.records), count=n)
 
-    # Replies are built validated: for these small models pydantic's validating constructor is about twice as
-    # fast as model_construct (pydantic 2.14), and hits that are already models pass through as they are.
+    # Replies are built validated: for these small models pydantic's validating constructor is faster than
+    # model_construct (pydantic 2.14), and hits that are already models pass through as they are.
     def _query(self, req: MemoryQuery, _key: str) -> MemoryResult:
         hits = self._tick("query").query(req.pool, req.embedding, req.k, req.missing_ok, req.with_embeddings)
         return MemoryResult(pool=req.pool, hits=hits)

@@ -544,8 +544,8 @@ class MemoryStore:
             for seq, payload in rows:
                 recs[seq] = rec = MemoryEntry.model_validate_json(payload)  # the payload has no embedding
                 self._cache.put((pool, seq), rec)
-        # One validation of the whole list: about half the cost of a validating constructor per hit, itself
-        # faster than model_construct for models this small (pydantic 2.14); cached entries pass as they are
+        # One validation of the whole list, cheaper than a constructor per hit (and constructors are faster
+        # than model_construct for models this small, pydantic 2.14); cached entries pass as they are
         return _HITS.validate_python([{"distance": d, "record": recs[s]} for s, d in zip(seqs, dist, strict=True)])
 
     def export(self, pool: str, offset: int = 0, limit: int = 1000) -> tuple[int, list[MemoryRecord]]:
@@ -625,7 +625,7 @@ class _Checkpointer:
 
 def _entry(rec: MemoryRecord) -> MemoryEntry:
     """An inserted record's content as a hit carries it (no embedding). Validated: pydantic's constructor is
-    faster than model_construct here (2.1 vs 3.4 µs, pydantic 2.14)."""
+    faster than model_construct for a model this small (pydantic 2.14)."""
     return MemoryEntry(**{**rec.__dict__, "embedding": []})
 
 

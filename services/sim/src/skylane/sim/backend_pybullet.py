@@ -112,10 +112,9 @@ class PyBulletBackend:
             tau,
         )
         self._arm_ground(lowest < GROUND_ARM_M)
-        uids = self.uids
-        uids = [uids[i] for i in idx.tolist()]
+        uids = [self.uids[i] for i in idx.tolist()]
         jobs = list(zip(uids, force.tolist(), tau.tolist(), strict=True))
-        # Positional arguments: PyBullet's keyword parsing costs ~0.3 µs a call, ~70 µs a tick at M = 30.
+        # Positional arguments: PyBullet parses keywords on every call.
         apply_force, apply_torque, step = p.applyExternalForce, p.applyExternalTorque, p.stepSimulation
         cid, frame = self.cid, p.LINK_FRAME
         for _ in range(self.substeps // self.hold):

@@ -457,11 +457,12 @@ class EpisodeRunner:
         if allowed.issuperset(ids):  # the usual answer: its own UAVs only, taken whole
             uavs, rpms, teles = ids, batch.rpm, batch.tele
         else:
-            for u in ids:
-                if u not in allowed:
+            uavs, rpms, teles = [], [], []
+            for u, r, t in zip(ids, batch.rpm, batch.tele, strict=True):
+                if u in allowed:
+                    uavs.append(u), rpms.append(r), teles.append(t)
+                else:
                     self.metrics.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
-            keep = [j for j, u in enumerate(ids) if u in allowed]
-            uavs, rpms, teles = [ids[j] for j in keep], [batch.rpm[j] for j in keep], [batch.tele[j] for j in keep]
         if uavs:
             rpm[uavs] = rpms
             answered[uavs] = True

@@ -57,7 +57,8 @@ class SimService(Service):
 
     def on_start(self) -> None:
         # The kernels compile (empty numba cache, as on a fresh clone) or load now, before the service
-        # announces itself, rather than in the first episode's set-up.
+        # announces itself, rather than in the first episode's set-up. Both backends: which one an episode
+        # uses arrives with its start request.
         for backend in PhysicsBackend:
             warm_up(backend, "default")
         self.hosts_live = host_live_set(self.bus)

@@ -194,7 +194,7 @@ class DdqnLearner:
         Acting runs the MLP in numpy on copies of the online network's parameters: for 30 rows torch's
         per-op dispatch outweighs the three small matmuls (``bench/ddqn.py``: torch/numpy 1.1–1.4× with one
         torch thread, up to 6.5× with two on this loaded 2-core machine). The weights are copied transposed
-        and contiguous (x @ Wᵀ on torch's (out, in) layout as a view is ~1.7× slower in OpenBLAS here), and
+        and contiguous (x @ Wᵀ on torch's (out, in) layout as a view was slower in OpenBLAS here), and
         copied again whenever a parameter changes: torch bumps a tensor's version on every in-place update
         (optimizer steps, ``load_state_dict``), and its storage moves when it is replaced."""
         layers = self._numpy_layers()

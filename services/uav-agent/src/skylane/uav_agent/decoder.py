@@ -229,7 +229,8 @@ class MotionDecoder:
             raise ValueError(f"UAV index {i} out of range 0..{self.n - 1}")
         pos = np.asarray(position_m, dtype=float).reshape(3)
         target = np.asarray(target_m, dtype=float).reshape(3)
-        # math and min/max on the three floats: numpy's isfinite/all/clip cost ~2 µs a call, ×30 UAVs per LLM tick
+        # math and min/max on the three floats: numpy's isfinite/all/clip are per-call overhead on scalars,
+        # ×30 UAVs per LLM tick
         if not all(map(math.isfinite, (*pos.tolist(), *target.tolist()))):
             raise ValueError("position_m and target_m must be finite")
         lo, hi = self.band
@@ -518,7 +519,7 @@ class MotionDecoder:
 
 
 def _clip1(x: float, lo: float, hi: float) -> float:
-    """np.clip of one finite number (the same value, without the call's ~2 µs)."""
+    """np.clip of one finite number (the same value, without numpy's per-call overhead)."""
     return min(max(x, lo), hi)
 
 

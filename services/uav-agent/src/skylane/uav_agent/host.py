@@ -274,7 +274,8 @@ class AgentHost:
         with ep.lock:
             if ep.future is not None:
                 ep.future.cancel()
-            self._close_epochs(ep, list(range(len(ep.uav_ids))), None, tick=None)
+            # the epochs still open end with the episode, with no next observation
+            self._insert(self._epoch_records(ep, list(range(len(ep.uav_ids))), None))
             if ep.ddqn is not None and ep.sc.agents.ddqn_train and self.ddqn is None:
                 path = ep.ddqn.save(self.checkpoint_dir / f"{ep.id}-{self.host_id}.pt", meta={"episode": ep.id})
                 detail.append(f"checkpoint {path}")
@@ -486,12 +487,6 @@ class AgentHost:
             learner.observe(
                 ep.pend_s[rr[g]], ep.pend_a[rr[g]], reward[g], states[j_r[g]], np.zeros(len(g), dtype=np.float32)
             )
-
-    def _close_epochs(self, ep: _Episode, rows: list[int], next_texts: list[str] | None, tick: int | None):
-        """Store the finished epochs of ``rows`` that had no reflection as positive exemplars (c = ∅).
-
-        ``next_texts``: T(o') as text per row (None at the episode's end: no next observation)."""
-        self._insert(self._epoch_records(ep, rows, next_texts))
 
     def _epoch_records(
         self, ep: _Episode, rows: list[int], next_texts: list[str] | None
