@@ -3,7 +3,13 @@ persisted approximate indexes (reused at reopen, tail appended after a crash, re
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import sqlite3
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -160,16 +166,34 @@ def test_ivf_converts_at_the_threshold_and_recall_is_high(tmp_path):
     assert [h.distance for h in top] == sorted(h.distance for h in top)
 
 
+_CRASHING_WRITER = """
+import json, sys
+import numpy as np
+from test_memory_store_cache_ivf import IVF, answers, recs
+from skylane.memory_store.store import MemoryStore
+rng = np.random.default_rng(12)
+data, qs = rng.normal(size=(900, 8)).astype(np.float32), rng.normal(size=(20, 8))
+first = MemoryStore(sys.argv[1], IVF)
+first.insert("p", recs(data[:640]))  # converted and persisted at 640
+first.insert("p", recs(data[640:], start=640))  # committed, but the file still covers 640
+print(json.dumps(answers(first, qs)), flush=True)
+import os, signal
+os.kill(os.getpid(), signal.SIGKILL)  # never closed: no checkpoint, no clean stop
+"""
+
+
 def test_persisted_index_reused_and_tail_appended_after_a_crash(tmp_path):
     rng = np.random.default_rng(12)
-    data = rng.normal(size=(900, 8)).astype(np.float32)
+    rng.normal(size=(900, 8))  # the writer's data: the queries come after it
     qs = rng.normal(size=(20, 8))
     db = tmp_path / "m.db"
-    first = MemoryStore(db, IVF)
-    first.insert("p", recs(data[:640]))  # converted and persisted at 640
-    first.insert("p", recs(data[640:], start=640))  # committed, but the file still covers 640
-    want = answers(first, qs)
-    # `first` is never closed, as after kill -9: a second store on the same file sees SQLite's 900.
+    # The first store runs in a process killed with SIGKILL after its inserts (one store per file: it must die
+    # before the next opens the file).
+    here = str(Path(__file__).resolve().parent)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([here, os.environ.get("PYTHONPATH", "")])}
+    out = subprocess.run([sys.executable, "-c", _CRASHING_WRITER, str(db)], capture_output=True, text=True, env=env)
+    assert out.returncode == -signal.SIGKILL, out.stderr[-2000:]
+    want = [[tuple(h) for h in hits] for hits in json.loads(out.stdout)]
     second = MemoryStore(db, IVF)
     assert second.opened == {"p": {"source": "file", "file_records": 640, "tail_records": 260}}
     assert second.count("p") == 900 and second.index_kinds() == {"p": "IndexIVFFlat"}
@@ -239,6 +263,7 @@ def test_hnsw_is_persisted_too(tmp_path):
     again = MemoryStore(tmp_path / "m.db", params)
     assert again.opened["p"] == {"source": "file", "file_records": 300, "tail_records": 0}
     assert answers(again, data[:5]) == want
+    again.close()
     # Built with another graph degree: not reused.
     assert (
         MemoryStore(tmp_path / "m.db", IndexParams(kind=IndexKind.hnsw, hnsw_m=16)).opened["p"]["source"] == "rebuilt"

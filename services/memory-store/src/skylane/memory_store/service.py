@@ -19,7 +19,7 @@ from pydantic import Field
 from pydantic_settings import SettingsConfigDict
 
 from skylane.bus import Bus
-from skylane.runtime import Service, ServiceSettings, run_service
+from skylane.runtime import ConfigError, Service, ServiceSettings, run_service
 from skylane.schemas import (
     MemoryInsert,
     MemoryInsertReply,
@@ -38,7 +38,7 @@ from skylane.schemas.memory import (
     MemoryResultItem,
 )
 
-from .store import IndexKind, IndexParams, MemoryStore
+from .store import IndexKind, IndexParams, MemoryStore, StoreInUse
 
 log = logging.getLogger("skylane.memory_store")
 
@@ -48,7 +48,9 @@ class MemoryStoreSettings(ServiceSettings):
 
     db_path: Path = Field(
         default=Path("runs/memory/memory.sqlite3"),
-        description="SQLite file holding every pool (':memory:' for a throwaway store). Pools persist across episodes.",
+        description="SQLite file holding every pool (':memory:' for a throwaway store). Pools persist across "
+        "episodes. One store per file: a second one on the same file refuses to start (the launcher gives each "
+        "stack its own file; skylane up / episode run --data-dir).",
     )
     index: IndexKind = Field(
         default=IndexKind.flat,
@@ -95,7 +97,10 @@ class MemoryStoreService(Service):
             cache_records=c.cache_records,
             checkpoint_records=c.checkpoint_records,
         )
-        self.store = MemoryStore(self.cfg.db_path, params)
+        try:
+            self.store = MemoryStore(self.cfg.db_path, params)
+        except StoreInUse as exc:  # another stack's store has the file: stop at start, saying what to set
+            raise ConfigError(str(exc)) from None
         log.info("memory store open", extra={"db_path": str(self.cfg.db_path), "pools": self.store.pools()})
         b = self.bus
         b.queryable(keys.memory("insert"), MemoryInsert, self._insert)

@@ -13,6 +13,12 @@ beside the SQLite file (``<db>.index/<pool>.faiss``) on close, on :meth:`MemoryS
 ``checkpoint_records`` inserts. At open a persisted index is loaded and the records SQLite holds beyond it
 (a kill -9 after inserts) are appended; a file that does not match SQLite is rebuilt and logged.
 
+One store per database file: a store holds an exclusive lock on ``<db>.lock`` (``flock``, released by the
+kernel when the process dies, kill -9 included) for as long as it is open, and a second store on the same
+file refuses to open (:class:`StoreInUse`, naming the file and the holder). Its indexes and sequence numbers
+live in its own memory, so a second writer would collide on (pool, seq) and leave each store's index
+missing the other's records.
+
 Hits are decoded once: a bounded LRU cache holds each hit record's content (:class:`MemoryEntry`, no
 embedding: the index holds the vectors) per (pool, seq), filled from the records an insert already holds and
 lazily from SQLite on a miss.
@@ -20,11 +26,13 @@ lazily from SQLite on a miss.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import logging
 import os
 import re
+import socket
 import sqlite3
 import threading
 from collections import OrderedDict
@@ -32,6 +40,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
+from typing import TextIO
 
 import faiss
 import numpy as np
@@ -102,6 +111,33 @@ class UnknownPool(ValueError):
     pass
 
 
+class StoreInUse(RuntimeError):
+    """The database file is open in another :class:`MemoryStore` (another stack's memory-store, or another
+    store in this process). The message names the file, the holder and how to give a stack its own."""
+
+
+def _hold_exclusive(db_path: str) -> TextIO:
+    """An exclusive, non-blocking ``flock`` on ``<db_path>.lock``, holding the holder's pid and host; the
+    caller keeps the file open while it uses the database. Raises :class:`StoreInUse` when it is held."""
+    lock_path = db_path + ".lock"
+    fh = open(lock_path, "a+")  # noqa: SIM115 - held open for the store's life
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.seek(0)
+        holder = fh.read().strip() or "unknown holder"
+        fh.close()
+        raise StoreInUse(
+            f"memory database {db_path} is in use by another memory-store ({holder}).\n"
+            "Give this stack its own: --data-dir DIR (skylane up / episode run) or SKYLANE_MEMORY_STORE_DB_PATH."
+        ) from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"pid {os.getpid()} on {socket.gethostname()}\n")
+    fh.flush()
+    return fh
+
+
 @dataclass
 class _Pool:
     index: ExactIndex | faiss.Index
@@ -161,14 +197,28 @@ class MemoryStore:
         self.path = str(path)
         self.params = params or IndexParams()
         self.index_dir: Path | None = None
+        self._held: TextIO | None = None
         if self.path != ":memory:":
             Path(self.path).parent.mkdir(parents=True, exist_ok=True)
             self.index_dir = Path(self.path + ".index")
+            self._held = _hold_exclusive(self.path)  # before any read: another store's state is not ours
+        self._checkpointer: _Checkpointer | None = None
+        self._db: sqlite3.Connection | None = None
+        try:
+            self._open()
+        except BaseException:  # a store that did not open holds nothing: the file stays free for the next
+            if self._checkpointer is not None:
+                self._checkpointer.stop()
+            if self._db is not None:
+                self._db.close()
+            self._release()
+            raise
+
+    def _open(self) -> None:
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
-        self._checkpointer: _Checkpointer | None = None
         if self.path != ":memory:":
             # WAL checkpoints (copying the log into the database, with its fsyncs) off the commit path: SQLite's
             # automatic one ran inside every ~30th LLM tick's commit (~8 ms, the batch's p99 in bench/memory.py
@@ -196,6 +246,13 @@ class MemoryStore:
                 if self._checkpointer is not None:
                     self._checkpointer.stop()
                 self._db.close()  # the last connection: SQLite checkpoints the WAL into the database here
+                self._release()
+
+    def _release(self) -> None:
+        """Give up the file's lock (the kernel does the same when the process dies)."""
+        if self._held is not None:
+            self._held.close()
+            self._held = None
 
     def checkpoint(self) -> list[str]:
         """Write every approximate index that has records its file lacks; return those pools."""
