@@ -43,10 +43,10 @@ bench: install-llm
 	$(PY) bench/agent_host.py
 
 train: install
-	$(VENV)/bin/skylane train ddqn --episodes 20 --duration-s 30 --eval-seeds 3
+	$(VENV)/bin/skylane lab train ddqn --episodes 20 --duration-s 30 --eval-seeds 3
 
 step-response: install
-	$(PY) -m skylane.sim.tools.step_response
+	$(PY) -m skylane.lab.step_response
 
 up: install
 	$(VENV)/bin/skylane up

@@ -19,9 +19,9 @@ import time
 from pathlib import Path
 
 from skylane.cli.episodes import run_over_bus
-from skylane.launcher.inprocess import InProcessStack
+from skylane.lab.env import SMALL_DEFAULT, EnvConfig, SkylaneParallelEnv
+from skylane.lab.stack import InProcessStack
 from skylane.schemas import EpisodeStart, ScenarioConfig, TeleSelector, scenarios
-from skylane.uav_agent.env import SMALL_DEFAULT, EnvConfig, SkylaneParallelEnv
 
 TIMING = ("wall_time_s", "setup_s", "real_time_factor", "latency_s", "events", "state", "reason", "scenario")
 

@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 
 from skylane.cli.episodes import run_over_bus
+from skylane.lab.stack import EPISODE_SERVICES, InProcessStack
 from skylane.launcher import Launcher
-from skylane.launcher.inprocess import EPISODE_SERVICES, InProcessStack
 from skylane.schemas import EpisodeStart, ScenarioConfig, scenarios
 
 

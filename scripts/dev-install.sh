@@ -6,9 +6,9 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3.11}
 command -v "$PY" >/dev/null || PY=python3
 VENV=.venv
-PKGS=(schemas libs/core libs/cognition services/sim services/channel services/uav-agent services/haps-meta services/memory-store services/gateway)
-# Optional extras the tests need, per package: uav-agent[env] = PettingZoo for skylane.uav_agent.env (tests/env).
-declare -A EXTRAS=([services/uav-agent]=env)
+PKGS=(schemas libs/core libs/cognition services/sim services/channel services/uav-agent services/haps-meta services/memory-store services/gateway libs/lab)
+# Optional extras the tests need, per package: lab[ray] = Ray for `skylane lab sweep --ray` (tests/lab).
+declare -A EXTRAS=([libs/lab]=ray)
 
 stamp_now() { cat requirements-dev.txt scripts/dev-install.sh "${PKGS[@]/%//pyproject.toml}" | sha256sum | cut -d' ' -f1; }
 

@@ -15,8 +15,8 @@ import pytest
 
 from skylane.bus import Bus
 from skylane.cli.episodes import run_over_bus
+from skylane.lab.stack import EPISODE_SERVICES, InProcessStack
 from skylane.launcher import Launcher
-from skylane.launcher.inprocess import EPISODE_SERVICES, InProcessStack
 from skylane.schemas import EpisodeStart, EpisodeState, EpisodeStatus, ScenarioConfig, keys, scenarios
 
 pytestmark = pytest.mark.slow

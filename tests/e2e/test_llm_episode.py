@@ -31,7 +31,7 @@ def server(tmp_path_factory):
 
 def test_short_lockstep_episode_on_a_real_model(server, tmp_path):
     from skylane.cli.episodes import run_over_bus
-    from skylane.launcher.inprocess import InProcessStack
+    from skylane.lab.stack import InProcessStack
 
     base = scenarios.load("default")
     llm = server.config(timeout_s=120.0).model_dump()

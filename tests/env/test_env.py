@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from skylane.uav_agent.env import EnvConfig, SkylaneParallelEnv
+from skylane.lab.env import EnvConfig, SkylaneParallelEnv
 from skylane.uav_agent.tele_state import tele_state_dim
 
 SHORT = {"n_uavs": 3, "duration_s": 3.0}  # 60 ticks: two LLM ticks, one HAPS tick

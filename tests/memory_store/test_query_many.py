@@ -6,7 +6,7 @@ import numpy as np
 
 from skylane.cognition.memory import InProcessMemory
 from skylane.cognition.memory_client import BusMemory
-from skylane.launcher.inprocess import InProcessStack
+from skylane.lab.stack import InProcessStack
 from skylane.schemas import MemoryRecord
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from skylane.cli.episodes import run_over_bus
-from skylane.launcher.inprocess import InProcessStack
+from skylane.lab.stack import InProcessStack
 from skylane.schemas import EpisodeStart, EpisodeState, ScenarioConfig, scenarios
 
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from skylane.lab.step_response import MANOEUVRES, acceptance, run
 from skylane.schemas import Maneuver, SemanticDirective
 from skylane.sim.drone import load_drone_model
-from skylane.sim.tools.step_response import MANOEUVRES, acceptance, run
 from skylane.uav_agent import decoder as decoder_module
 from skylane.uav_agent.decoder import MotionDecoder
 

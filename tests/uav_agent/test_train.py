@@ -1,4 +1,4 @@
-"""`skylane train ddqn` end to end on a tiny budget: real episodes in-process, a checkpoint that loads."""
+"""`skylane lab train ddqn` end to end on a tiny budget: real episodes in-process, a checkpoint that loads."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 import pytest
 from typer.testing import CliRunner
 
+from skylane.lab.train import app
 from skylane.uav_agent.ddqn import DdqnPool
-from skylane.uav_agent.train import app
 
 
 @pytest.mark.slow

@@ -1,7 +1,7 @@
 """``skylane``: run the stack locally, inspect it, export the contract.
 
-Subcommands from other packages (episodes, training) are imported lazily so that this package
-needs none of their dependencies.
+Subcommands of other packages (the lab's ``skylane lab …``) are plugins found through entry points
+(:data:`PLUGIN_GROUP`), so this package needs none of their dependencies.
 """
 
 from __future__ import annotations
@@ -118,15 +118,20 @@ def schemas(check: bool = typer.Option(False, help="Fail if schemas/json is stal
     raise typer.Exit(main(["--check"] if check else []))
 
 
+#: Entry-point group of CLI plugins: each entry is a callable ``register(app: typer.Typer)``. The lab
+#: (``skylane-lab``) registers ``skylane lab …`` and the in-process deployment this way, so this package
+#: never imports it and a service image without the lab still has a working ``skylane``.
+PLUGIN_GROUP = "skylane.cli"
+
+
 def _register_optional() -> None:
+    from importlib.metadata import entry_points
+
     from . import episodes
 
     episodes.register(app)
-    try:  # the training commands live with the agent (torch); absent when only the core is installed
-        from skylane.uav_agent.train import app as train_app
-    except ImportError:
-        return
-    app.add_typer(train_app, name="train")
+    for ep in entry_points(group=PLUGIN_GROUP):
+        ep.load()(app)
 
 
 _register_optional()

@@ -6,6 +6,8 @@ import json
 import threading
 import time
 import uuid
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
 
 import typer
@@ -101,6 +103,17 @@ def run_over_bus(bus: Bus, start: EpisodeStart, progress: bool = True) -> Episod
     return final[0]
 
 
+#: The in-process deployment (every tier on one session in this process): a callable returning a context
+#: manager whose value is the shared :class:`Bus`. The lab plugin provides it (``skylane.lab.stack``);
+#: without the lab, ``--inprocess`` says what to install.
+_inprocess_stack: Callable[[], AbstractContextManager[Bus]] | None = None
+
+
+def set_inprocess_stack(factory: Callable[[], AbstractContextManager[Bus]]) -> None:
+    global _inprocess_stack
+    _inprocess_stack = factory
+
+
 def new_episode_id(prefix: str) -> str:
     return f"{prefix}-{time.strftime('%Y%m%d-%H%M%S')}-{uuid.uuid4().hex[:6]}"
 
@@ -114,14 +127,15 @@ def run_episode(
     replicas: int = 1,
     progress: bool = True,
 ) -> EpisodeStatus:
-    from skylane.launcher import Launcher
-    from skylane.launcher.inprocess import EPISODE_SERVICES, InProcessStack
+    from skylane.launcher import EPISODE_SERVICES, Launcher
 
     ep = episode_id or new_episode_id(scenario.name)
     start = EpisodeStart(episode_id=ep, scenario=scenario, runs_dir=str(runs_dir))
     if inprocess:
-        with InProcessStack() as stack:
-            return run_over_bus(stack.bus, start, progress)
+        if _inprocess_stack is None:
+            raise typer.BadParameter("--inprocess needs the lab package (pip install -e libs/lab, or make install)")
+        with _inprocess_stack() as bus:
+            return run_over_bus(bus, start, progress)
     import socket
 
     with socket.socket() as s:  # a free loopback port, so a demo never collides with a running stack

@@ -24,6 +24,8 @@ log = logging.getLogger("skylane.launcher")
 
 #: Start order: what others call first. The sim (the episode clock) and the gateway come last.
 SERVICES: tuple[str, ...] = ("memory-store", "channel", "haps-meta", "uav-agent", "sim", "gateway")
+#: What an episode needs, in start order; the gateway is the human-facing front and is left out.
+EPISODE_SERVICES: tuple[str, ...] = SERVICES[:-1]
 
 
 def module_of(service: str) -> str:

@@ -181,7 +181,7 @@ class AgentHost:
         self.host_id = host_id
         self.memory: Memory = memory if memory is not None else InProcessMemory()
         self.ddqn = ddqn
-        #: Set by an RL environment in this process (skylane.uav_agent.env): episodes with
+        #: Set by an RL environment in this process (skylane.lab.env): episodes with
         #: agents.tele_selector = external take their tele actions from it; None refuses such episodes.
         self.external: ExternalSelector | None = None
         self.checkpoint_dir = Path(checkpoint_dir)
@@ -203,7 +203,7 @@ class AgentHost:
             if self.external is None:
                 raise ValueError(
                     "agents.tele_selector=external needs an RL environment attached to this host "
-                    "(skylane.uav_agent.env.SkylaneParallelEnv); a host without one cannot fly the episode"
+                    "(skylane.lab.env.SkylaneParallelEnv); a host without one cannot fly the episode"
                 )
             return self.external, None
         pool = self.ddqn

@@ -93,7 +93,7 @@ class TeleRequest:
 
 
 class ExternalSelector:
-    """The actions come from outside the host (an RL environment's ``step()``, skylane.uav_agent.env).
+    """The actions come from outside the host (an RL environment's ``step()``, skylane.lab.env).
 
     ``select`` hands a :class:`TeleRequest` to ``deliver`` and blocks until :meth:`answer` gives that tick's
     actions: the episode runner's thread is inside ``AgentHost.act`` meanwhile, so the closed loop waits for

@@ -1,6 +1,6 @@
 """Step responses of the motion decoder on the real physics: hover, 50 m climb, 200 m leg at 15 m/s, lane change.
 
-``python -m skylane.sim.tools.step_response [--backend pybullet] [--out docs/decoder-step-response.png]``
+``python -m skylane.lab.step_response [--backend pybullet] [--out docs/decoder-step-response.png]``
 flies the four manoeuvres side by side (one UAV each, 40 s, decoder fed the *noisy* observations as an
 agent would be), prints the acceptance figures as JSON and saves the plot. The decoder test calls
 :func:`run` and :func:`acceptance` on the same flights.
@@ -18,11 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from skylane.schemas import Maneuver, PhysicsBackend, SemanticDirective, SimConfig
+from skylane.sim.world import World
 from skylane.uav_agent.decoder import MotionDecoder
 
-from ..world import World
-
-log = logging.getLogger("skylane.sim.step_response")
+log = logging.getLogger("skylane.lab.step_response")
 
 MANOEUVRES = ("hover", "climb_50m", "leg_200m_15mps", "lane_change_15m")
 ORIGIN_X_M, ORIGIN_Z_M = 100.0, 150.0

@@ -1,4 +1,4 @@
-"""``skylane train ddqn``: train the tele DDQN through real episodes (the sim's episode runner).
+"""``skylane lab train ddqn``: train the tele DDQN through real episodes (the sim's episode runner).
 
 Every tier runs in this process on one Zenoh session (the in-process deployment: the same service
 classes as ``make demo``); the uav-agent host is handed one persistent :class:`DdqnPool` in train mode,
@@ -19,12 +19,11 @@ from pathlib import Path
 import typer
 
 from skylane.schemas import EpisodeStart, ScenarioConfig, TeleSelector, scenarios
+from skylane.uav_agent.ddqn import DdqnConfig, DdqnPool
+from skylane.uav_agent.host import DEFAULT_CHECKPOINT
+from skylane.uav_agent.tele_state import n_tele_actions, tele_state_dim
 
-from .ddqn import DdqnConfig, DdqnPool
-from .host import DEFAULT_CHECKPOINT
-from .tele_state import n_tele_actions, tele_state_dim
-
-log = logging.getLogger("skylane.uav_agent.train")
+log = logging.getLogger("skylane.lab.train")
 
 app = typer.Typer(help="Train the agents' learned parts.", no_args_is_help=True)
 
@@ -74,7 +73,7 @@ def train_ddqn(
     on_episode=None,
 ) -> tuple[DdqnPool, TrainResult]:
     """Train a shared DDQN for ``episodes`` episodes of ``duration_s``; evaluate on ``eval_seeds``."""
-    from skylane.launcher.inprocess import InProcessStack
+    from .stack import InProcessStack
 
     pool = DdqnPool(cfg, shared=True)
     out = TrainResult(config=cfg.to_dict())
@@ -138,7 +137,7 @@ def plot_curve(result: TrainResult, path: Path) -> None:
     ax2 = ax[1].twinx()
     ax2.plot(eps, [r["epsilon"] for r in result.episodes], color="C7", ls="--")
     ax2.set_ylabel("ε (dashed)")
-    fig.suptitle("skylane train ddqn — tele DDQN on the default scenario (rule-based flight)")
+    fig.suptitle("skylane lab train ddqn — tele DDQN on the default scenario (rule-based flight)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -46,11 +46,11 @@ try:
     from gymnasium import spaces
     from pettingzoo import ParallelEnv
 except ImportError as exc:  # an optional extra: say how to get it rather than a bare ModuleNotFoundError
-    raise ImportError(f"skylane.uav_agent.env needs the extra: pip install 'skylane-uav-agent[env]' ({exc})") from exc
+    raise ImportError(f"skylane.lab.env needs PettingZoo: pip install skylane-lab ({exc})") from exc
 
-from .ddqn import DdqnConfig
-from .tele import ExternalSelector, TeleRequest
-from .tele_state import n_tele_actions, tele_state_dim
+from skylane.uav_agent.ddqn import DdqnConfig
+from skylane.uav_agent.tele import ExternalSelector, TeleRequest
+from skylane.uav_agent.tele_state import n_tele_actions, tele_state_dim
 
 #: ``SkylaneParallelEnv()`` without a scenario: the default scenario, small and short (fast tests, smoke runs).
 SMALL_DEFAULT = {"n_uavs": 4, "duration_s": 10.0}
@@ -289,7 +289,7 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
     def _ensure_stack(self) -> None:
         if self._stack is not None:
             return
-        from skylane.launcher.inprocess import InProcessStack
+        from .stack import InProcessStack
 
         self._tmp = Path(tempfile.mkdtemp(prefix="skylane-env-"))
         over = {"memory-store": {"db_path": str(self._tmp / "memory.sqlite")}}
@@ -298,7 +298,7 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
         self._stack = InProcessStack(settings_overrides=over)
         self._stack.start()
         # The selector reaches the host as an attribute of the host object of this process's uav-agent
-        # service (as `skylane train ddqn` hands the host its DdqnPool): no new bus operation, service
+        # service (as `skylane lab train ddqn` hands the host its DdqnPool): no new bus operation, service
         # setting or sim change, and a scenario naming `external` on any other host is refused at assign.
         self._stack["uav-agent"].host.external = self._selector
 
