@@ -25,6 +25,25 @@ def inprocess_bus() -> Iterator[Bus]:
         yield stack.bus
 
 
+@lab.command("methods")
+def methods_cmd() -> None:
+    """List the methods an experiment can compare, with what each changes."""
+    from skylane.schemas import scenarios
+
+    from . import methods
+
+    methods.validate_catalogue()
+    sc = scenarios.load("default")
+    for m in methods.CATALOGUE.values():
+        typer.echo(f"{m.name}  [{m.kind.value}]  {m.label_for(sc)}")
+        typer.echo(f"    {m.description}")
+        typer.echo(f"    changes: {m.changes()}; memory: {m.memory.value}")
+    for name, note in methods.PLANNED.items():
+        if name not in methods.CATALOGUE:
+            typer.echo(f"{name}  [planned]  {note}")
+    typer.echo("(labels shown for the default scenario's reasoners; '{reasoner}' follows each experiment's scenario)")
+
+
 def register(app: typer.Typer) -> None:
     """Entry point: add ``skylane lab`` to the core CLI and provide the in-process deployment."""
     from skylane.cli import episodes

@@ -1,0 +1,188 @@
+"""Methods: the named, documented variants of the system that an experiment compares.
+
+A method is a set of scenario overrides (tier backends, ablation switches, selectors, checkpoints) built
+from the scenario's existing switches, plus how its episodes start their memory (``warm``: the
+experiment's fixed warm-up memory; ``fresh``: empty pools). Two optional hooks cover what a scenario
+field cannot say: ``stack_settings`` (service settings of the worker's in-process stack; methods with
+the same settings share one stack) and ``prepare`` (called in the worker before each episode with the
+stack and the episode's scenario, e.g. to hand the agent host a learned policy; it returns a callable
+that undoes it after the episode, or None).
+
+Adding a method is one entry in :data:`CATALOGUE` (see ``proposed`` below). ``PLANNED`` names methods that
+experiments may list before they exist (the learned baselines): a sweep refuses them with that note.
+
+Labels are truthful: ``{reasoner}`` in a label is filled from the scenario the method runs on, so a run
+with the rule-based reasoners never reads "LLM".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from enum import Enum
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from skylane.schemas import BackendKind, ScenarioConfig
+from skylane.schemas import overrides as ov
+
+
+class MethodKind(str, Enum):
+    framework = "framework"  # the system the paper proposes
+    ablation = "ablation"  # the framework with one part switched off
+    baseline = "baseline"  # another approach to the same task
+
+
+class MemoryMode(str, Enum):
+    warm = "warm"  # every episode starts from the experiment's fixed warm-up memory (docs/lab.md)
+    fresh = "fresh"  # every episode starts from empty pools
+
+
+#: ``prepare(stack, scenario)`` → an undo callable or None; runs in the worker before each episode.
+PrepareHook = Callable[[Any, ScenarioConfig], Callable[[], None] | None]
+
+
+class Method(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(pattern=r"^[a-z0-9][a-z0-9-]{0,31}$", description="Key in experiments and records.")
+    label: str = Field(description="Shown in tables and legends; '{reasoner}' is filled from the scenario.")
+    kind: MethodKind
+    description: str = Field(description="What the method changes, in one or two sentences.")
+    overrides: dict[str, Any] = Field(default_factory=dict, description="Scenario overrides (schemas.overrides).")
+    memory: MemoryMode = MemoryMode.warm
+    stack_settings: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="Settings per service of the in-process stack, on top of the sweep's."
+    )
+    prepare: PrepareHook | None = Field(default=None, exclude=True, description="Per-episode hook (see module).")
+
+    def scenario(self, base: ScenarioConfig) -> ScenarioConfig:
+        """``base`` with this method's overrides; an override that no longer fits the scenario is an
+        :class:`~skylane.schemas.overrides.OverrideError` naming the method and the field."""
+        if not self.overrides:
+            return base
+        try:
+            return ov.apply(ScenarioConfig, base, self.overrides)
+        except ov.OverrideError as exc:
+            raise ov.OverrideError(f"method {self.name!r}: {exc}") from None
+
+    def label_for(self, sc: ScenarioConfig) -> str:
+        return self.label.format(reasoner=reasoner_label(sc))
+
+    def changes(self) -> str:
+        """The overrides as dotted ``key=value`` pairs (for listings), or '(none)'."""
+        pairs = [f"{k}={v!r}" for k, v in _flatten(self.overrides)]
+        if self.memory is MemoryMode.fresh:
+            pairs.append("memory state: fresh pools")
+        if self.stack_settings:
+            pairs.append(f"stack settings: {self.stack_settings}")
+        if self.prepare is not None:
+            pairs.append(f"per-episode hook {getattr(self.prepare, '__qualname__', 'prepare')}")
+        return ", ".join(pairs) or "(none)"
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
+    for k, v in d.items():
+        if isinstance(v, dict) and v:
+            yield from _flatten(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def _tier(cfg) -> str:
+    return "rule-based" if cfg.backend is BackendKind.rule else f"LLM {cfg.model} ({cfg.backend.value})"
+
+
+def reasoner_label(sc: ScenarioConfig) -> str:
+    """Which reasoners the scenario really runs: 'rule-based reasoner' when both tiers (or the only tier
+    left) are the rule backend, else each tier's backend and model."""
+    edge = _tier(sc.agents.edge)
+    if not sc.haps.enabled:
+        return "rule-based reasoner" if sc.agents.edge.backend is BackendKind.rule else f"edge {edge}"
+    haps = _tier(sc.haps.llm)
+    if sc.agents.edge.backend is BackendKind.rule and sc.haps.llm.backend is BackendKind.rule:
+        return "rule-based reasoner"
+    return f"edge {edge}, HAPS {haps}"
+
+
+#: The shipped methods, by name. One entry per method.
+CATALOGUE: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method(
+            name="proposed",
+            label="Proposed ({reasoner})",
+            kind=MethodKind.framework,
+            description="The hierarchical framework as the scenario configures it: HAPS meta-controller, "
+            "UAV edge reasoners with memory retrieval, the scenario's tele selector. No overrides.",
+        ),
+        Method(
+            name="no-memory",
+            label="w/o memory ({reasoner})",
+            kind=MethodKind.ablation,
+            description="The paper's 'w/o Memory Prompt': the UAV edge agents retrieve no memories "
+            "(agents.memory: false); the HAPS tier keeps its own. The rule-based UAV reasoner reads only T(o), "
+            "never its memories, so under it this ablation flies the same as 'proposed'.",
+            overrides={"agents": {"memory": False}},
+        ),
+        Method(
+            name="no-meta",
+            label="w/o meta-controller ({reasoner})",
+            kind=MethodKind.ablation,
+            description="The paper's 'w/o Meta-Controller' (as scenario greedy-m10): the HAPS meta-controller is "
+            "off (haps.enabled: false) and every UAV associates greedily (channel.association_mode: greedy), "
+            "with no HAPS capacity gating.",
+            overrides={"haps": {"enabled": False}, "channel": {"association_mode": "greedy"}},
+        ),
+    )
+}
+
+#: Methods experiments may name before they are registered: name → where they come from.
+PLANNED: dict[str, str] = {
+    "ddqn-joint": "the learned DDQN baseline (issue 14: learned baselines), not registered yet",
+    "envelope-morl": "the Envelope MORL baseline (issue 14: learned baselines), not registered yet",
+}
+
+
+class UnknownMethod(KeyError):
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
+def register(method: Method) -> Method:
+    """Add ``method`` to the catalogue (a second method of the same name is an error)."""
+    if method.name in CATALOGUE:
+        raise ValueError(f"method {method.name!r} is registered already")
+    CATALOGUE[method.name] = method
+    return method
+
+
+def known() -> list[str]:
+    """Every name an experiment may list: registered and planned."""
+    return [*CATALOGUE, *(n for n in PLANNED if n not in CATALOGUE)]
+
+
+def check_name(name: str) -> None:
+    """Raise :class:`UnknownMethod` unless ``name`` is registered or planned."""
+    if name not in CATALOGUE and name not in PLANNED:
+        raise UnknownMethod(f"unknown method {name!r}; known: {', '.join(known())}")
+
+
+def get(name: str) -> Method:
+    """The registered method ``name``; a planned one or an unknown name is :class:`UnknownMethod`."""
+    if name in CATALOGUE:
+        return CATALOGUE[name]
+    if name in PLANNED:
+        raise UnknownMethod(f"method {name!r} is {PLANNED[name]}; run the others with --methods")
+    check_name(name)
+    raise AssertionError  # unreachable
+
+
+def validate_catalogue() -> None:
+    """Every method's overrides name real scenario fields (run by the tests and ``skylane lab methods``)."""
+    base = ScenarioConfig()
+    for m in CATALOGUE.values():
+        try:
+            m.scenario(base)
+        except (ov.OverrideError, ValidationError) as exc:
+            raise ValueError(str(exc)) from None

@@ -1,0 +1,53 @@
+"""The method catalogue: every entry applies to a scenario, labels follow the reasoners truthfully, names
+are checked with the known ones listed."""
+
+from __future__ import annotations
+
+import pytest
+
+from skylane.lab import methods
+from skylane.schemas import ScenarioConfig, scenarios
+from skylane.schemas import overrides as ov
+
+
+def test_catalogue_applies_and_ablations_change_what_they_say() -> None:
+    methods.validate_catalogue()
+    base = scenarios.load("paper-m10")
+    assert methods.get("proposed").scenario(base) == base
+    nm = methods.get("no-memory").scenario(base)
+    assert nm.agents.memory is False and nm.haps.memory is True
+    meta = methods.get("no-meta").scenario(base)
+    greedy = scenarios.load("greedy-m10")
+    assert meta.haps.enabled is greedy.haps.enabled is False
+    assert meta.channel.association_mode == greedy.channel.association_mode
+
+
+def test_labels_are_truthful_about_the_reasoner() -> None:
+    rule = scenarios.load("default")
+    assert methods.get("proposed").label_for(rule) == "Proposed (rule-based reasoner)"
+    for m in methods.CATALOGUE.values():
+        assert "LLM" not in m.label_for(rule)
+    llm = ov.apply(ScenarioConfig, rule, {"agents": {"edge": {"backend": "ollama", "model": "qwen3.5:9b"}}})
+    label = methods.get("proposed").label_for(llm)
+    assert "LLM qwen3.5:9b (ollama)" in label and "HAPS rule-based" in label
+    # no meta-controller: only the edge tier is left to name
+    assert methods.get("no-meta").label_for(rule) == "w/o meta-controller (rule-based reasoner)"
+
+
+def test_unknown_and_planned_names() -> None:
+    with pytest.raises(methods.UnknownMethod, match="unknown method 'propsed'; known: proposed, no-memory"):
+        methods.check_name("propsed")
+    methods.check_name("ddqn-joint")  # planned: an experiment may list it
+    if "ddqn-joint" not in methods.CATALOGUE:
+        with pytest.raises(methods.UnknownMethod, match="not registered yet"):
+            methods.get("ddqn-joint")
+
+
+def test_a_bad_override_names_the_method_and_field() -> None:
+    bad = methods.Method(name="bad", label="x", kind="ablation", description="d", overrides={"agents": {"memroy": 1}})
+    with pytest.raises(
+        ov.OverrideError, match=r"method 'bad': unknown field 'agents.memroy'; did you mean 'agents.memory'"
+    ):
+        bad.scenario(ScenarioConfig())
+    with pytest.raises(ValueError, match="registered already"):
+        methods.register(methods.get("proposed"))
