@@ -229,16 +229,18 @@ def test_quat_to_euler_is_bit_equal_to_the_numpy_formula() -> None:
         assert quat_to_euler(q).tobytes() == ref.tobytes()
 
 
-def test_uav_rewards_equal_the_numpy_formula() -> None:
+@pytest.mark.parametrize("progress", ["normalised", "paper_exp"])
+def test_uav_rewards_equal_the_numpy_formula(progress: str) -> None:
     """To 1e-13: the row einsums of the formula sum in an order that depends on the CPU's SIMD width."""
     from skylane.schemas import RewardConfig
     from skylane.sim.rewards import uav_rewards
 
     rng = np.random.default_rng(14)
-    cfg = RewardConfig()
+    cfg = RewardConfig(transport_progress=progress)
     for m in (1, 3, 30, 200):
         dist = rng.uniform(0, 800, m)
         dist[0] = 0.3
+        length = rng.uniform(400, 750, m)
         rpm = rng.uniform(0, 12000, (m, 4))
         euler = rng.normal(0, 0.3, (m, 3))
         wr = rng.uniform(0, 5e7, m)
@@ -246,7 +248,8 @@ def test_uav_rewards_equal_the_numpy_formula() -> None:
         a1, a2, a3 = cfg.alpha
         scaled = rpm * cfg.rpm_scale
         effort, tilt = np.einsum("ij,ij->i", scaled, scaled), np.einsum("ij,ij->i", euler, euler)
-        r_tran = a1 * np.exp(-dist) - a2 * effort - a3 * tilt
+        p = np.exp(-dist) if progress == "paper_exp" else np.clip(1.0 - dist / length, 0.0, 1.0)
+        r_tran = a1 * p - a2 * effort - a3 * tilt
         ref = np.stack(
             [
                 r_tran,
@@ -256,5 +259,5 @@ def test_uav_rewards_equal_the_numpy_formula() -> None:
             ],
             axis=1,
         )
-        got = uav_rewards(dist, rpm, euler, wr, collided, handover, cfg)
+        got = uav_rewards(dist, rpm, euler, wr, collided, handover, cfg, length)
         np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())

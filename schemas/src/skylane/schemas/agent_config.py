@@ -102,8 +102,24 @@ class HapsConfig(Model):
     )
 
 
+class TransportProgress(str, Enum):
+    """The progress factor P that R_tran's α1 multiplies (docs/metrics.md, "The reward vector")."""
+
+    # P = clip(1 − d/L, 0, 1): d the distance to the target (m), L the mission's straight-line length
+    # origin → target (m); 0 at the origin, 1 at the target, linear in between (a deviation from the paper)
+    normalised = "normalised"
+    # P = exp(−d) with d in metres: the paper's literal term, ≈ 0 until the last few metres (exp(−10) ≈ 4.5e-5)
+    paper_exp = "paper_exp"
+
+
 class RewardConfig(Model):
     alpha: tuple[float, float, float] = Field(default=(1.0, 0.1, 0.2), description="α1..α3 of R_tran.")
+    transport_progress: TransportProgress = Field(
+        default=TransportProgress.normalised,
+        description="R_tran's progress factor (dimensionless, in [0, 1]): 'normalised' = clip(1 − d/L, 0, 1) with d "
+        "the distance to the target and L the mission's straight-line length (m), varying over the whole mission; "
+        "'paper_exp' = exp(−d / 1 m), the paper's form, ≈ 0 beyond ~10 m from the target.",
+    )
     rpm_scale: float = Field(default=1e-4, gt=0, description="RPMs are scaled by this before ‖a_mot‖² (documented).")
     rate_scale_bps: float = Field(default=1e6, gt=0, description="R_tele is WR in units of this (Mb/s).")
     rho_crash: float = -100.0

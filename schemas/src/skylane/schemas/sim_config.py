@@ -14,6 +14,13 @@ class PhysicsBackend(str, Enum):
     vectorized = "vectorized"
 
 
+class Traffic(str, Enum):
+    """How missions are generated from the seed (docs/metrics.md, "Traffic")."""
+
+    corridor = "corridor"  # every UAV west → east along one corridor (the original generator, bit for bit)
+    mixed = "mixed"  # both directions on shared lanes, a crossing north-south corridor, lane/altitude changes
+
+
 class NoFlyZone(Model):
     """A static vertical cylinder from the ground up to ``height_m``."""
 
@@ -72,6 +79,32 @@ class SimConfig(Model):
     drone_model: str = Field(default="default", pattern=r"^[A-Za-z0-9_.-]{1,64}$", description="Drone parameters file.")
     missions: list[Mission] | None = Field(
         default=None, description="Explicit missions, one per UAV (None: generated from the seed)."
+    )
+    traffic: Traffic = Field(
+        default=Traffic.corridor,
+        description="Generated missions: 'corridor' = all west → east in the x corridor (the original generator); "
+        "'mixed' = both directions on lanes shared by the two directions, a north-south corridor crossing it "
+        "(crossing_share of the UAVs), and lane changes with altitude changes between origin and target.",
+    )
+    lanes_per_corridor: int = Field(
+        default=3,
+        ge=1,
+        le=32,
+        description="Traffic 'mixed': lanes per corridor, each at its own lateral offset and altitude and flown in "
+        "both directions; a UAV starts on one lane and ends on a lane drawn independently (so it may change lane "
+        "and altitude). Fewer lanes: more head-on conflicts.",
+    )
+    crossing_share: float = Field(
+        default=0.5,
+        ge=0.0,
+        le=1.0,
+        description="Traffic 'mixed': fraction of the UAVs (rounded) on the north-south corridor, centred on x = X/2, "
+        "corridor_width_m wide, crossing the east-west one.",
+    )
+    record_uav_series: bool = Field(
+        default=False,
+        description="Write runs/<episode>/uav_series.csv: one row per UAV per tick (position, attitude, body rates, "
+        "serving node, SINR, rate, distance to target; docs/metrics.md). Off: nothing is recorded.",
     )
 
     @model_validator(mode="after")

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from skylane.bus import Bus, BusError, InvalidReply, LiveSet
+from skylane.runtime.version import code_version
 from skylane.schemas import (
     ActionBatch,
     ChannelInfo,
@@ -51,9 +52,9 @@ from skylane.schemas import (
 )
 
 from .hosts import HostPool, host_live_set
-from .metrics import EpisodeMetrics
+from .metrics import EpisodeMetrics, UavSeries
 from .obs_messages import TickObservations
-from .rewards import collided_mask, uav_rewards
+from .rewards import collided_mask, mission_lengths, uav_rewards
 from .world import World, warm_up
 
 log = logging.getLogger("skylane.sim.episode")
@@ -168,6 +169,7 @@ class EpisodeRunner:
             summary["reason"] = reason
             summary["scenario"] = self.sc.name
             summary["seed"] = self.sc.seed
+            summary["code_version"] = code_version().model_dump()  # the code that made these numbers
             self.metrics.write(self.out_dir, summary)
             (self.out_dir / "scenario.json").write_text(self.sc.model_dump_json(indent=2))
         final = EpisodeStatus(
@@ -214,7 +216,12 @@ class EpisodeRunner:
         self._targets = np.asarray(self.world.targets_m, dtype=float).tolist()  # fixed for the episode
         self.hosts = HostPool(self.bus, self.ep, sc, self.world.drone, targets, self.n_bs)
         self.hosts.start(self.live or host_live_set(self.bus))
-        self.metrics = EpisodeMetrics(sc.n_uavs, sc.sim.tick_s, self.info.haps_capacity_bps)
+        self.metrics = EpisodeMetrics(
+            sc.n_uavs, sc.sim.tick_s, self.info.haps_capacity_bps, close_distance_m=2.0 * sc.sim.d_safe_m
+        )
+        if sc.sim.record_uav_series:
+            self.metrics.series = UavSeries(sc.n_uavs, sc.sim.tick_s, np.asarray(self.world.targets_m, dtype=float))
+        self._mission_len = mission_lengths(self.world.origins_m, self.world.targets_m, sc.sim.target_radius_m)
         self.metrics.events = self.hosts.events  # one list: host events land in the metrics
         self.pub_world = self.bus.publisher(keys.world(self.ep)) if self.publish_world else None
         self.pub_net = self.bus.publisher(keys.net(self.ep)) if self.publish_world else None
@@ -285,6 +292,8 @@ class EpisodeRunner:
             net_k = pending_net.one()
             m.add_latency("channel", (t_sent - t) + (time.perf_counter() - t_sensed))
             m.add_latency("observe", t_sensed - t_sent)
+            if m.series is not None:
+                m.series.add(k, st, net_k)
             # the reward of k−1 completes now: its WR and handover flags are those of k
             if prev is not None:
                 prev_reward = self._rewards(prev.terms, prev.step, net_k)
@@ -416,6 +425,8 @@ class EpisodeRunner:
             fallback_actions=prev.fallbacks,
             deadline_misses=prev.misses,
             haps_action=prev.directive.action.value if prev.directive is not None else "",
+            serving=net.serving_node,
+            positions_m=self.world.state().positions_m,  # x(k+1): the world steps after this is booked
         )
 
     def _publish(self, k: int, net: NetworkState) -> None:
@@ -491,4 +502,5 @@ class EpisodeRunner:
             collided,
             np.asarray(net.handover),
             self.sc.rewards,
+            self._mission_len,
         )

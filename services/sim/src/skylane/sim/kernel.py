@@ -450,7 +450,7 @@ def euler_args(q: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, fastmath=False)
 def reward_rows(
-    exp_neg_distance: np.ndarray,  # (M,) exp(−‖x − x_target‖), numpy's exp (see euler_args on why)
+    progress: np.ndarray,  # (M,) R_tran's progress factor (rewards.transport_progress; numpy's exp, see euler_args)
     rpm: np.ndarray,  # (M, 4)
     euler: np.ndarray,  # (M, 3)
     wr_bps: np.ndarray,  # (M,)
@@ -458,7 +458,7 @@ def reward_rows(
     handover: np.ndarray,  # (M,) bool
     consts: np.ndarray,  # (7,) α1, α2, α3, rpm_scale, rate_scale_bps, ρ_crash, β_ho
 ) -> np.ndarray:
-    """:func:`.rewards.uav_rewards` after its exp, bit for bit: numpy's row einsums add in two lanes,
+    """:func:`.rewards.uav_rewards` after its progress factor, bit for bit: numpy's row einsums add in two lanes,
     (0 + 2) + (1 + 3) for four terms and (0 + 2) + 1 for three, and −β·0 is −0."""
     a1, a2, a3, scale = consts[0], consts[1], consts[2], consts[3]
     rate_scale, rho, neg_beta = consts[4], consts[5], -consts[6]
@@ -469,7 +469,7 @@ def reward_rows(
         effort = (s0 * s0 + s2 * s2) + (s1 * s1 + s3 * s3)
         e0, e1, e2 = euler[i, 0], euler[i, 1], euler[i, 2]
         tilt = (e0 * e0 + e2 * e2) + e1 * e1
-        out[i, 0] = a1 * exp_neg_distance[i] - a2 * effort - a3 * tilt
+        out[i, 0] = a1 * progress[i] - a2 * effort - a3 * tilt
         out[i, 1] = wr_bps[i] / rate_scale
         out[i, 2] = rho if collided[i] else 0.0
         out[i, 3] = neg_beta * (1.0 if handover[i] else 0.0)

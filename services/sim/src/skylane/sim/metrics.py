@@ -1,4 +1,5 @@
-"""Episode metrics: per-tick rows (ticks.csv) and the episode summary (metrics.json).
+"""Episode metrics: per-tick rows (ticks.csv), the episode summary (metrics.json) and, when asked for, the
+per-UAV time series (uav_series.csv).
 
 Every metric is defined in docs/metrics.md; the names here are the names there.
 """
@@ -13,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .kernel import neighbour_lists
 
 TICK_COLUMNS = (
     "tick",
@@ -37,7 +40,15 @@ TICK_COLUMNS = (
     "fallback_actions",
     "deadline_misses",
     "haps_action",
+    "aggregate_rate_mbps",
+    "all_handovers",
+    "vertical_handovers",
+    "close_pairs",
+    "close_encounters",
 )
+
+#: NetworkState's serving node of the HAPS (0..B−1 are the BSs, None no node).
+HAPS_NODE = -1
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -51,6 +62,8 @@ class EpisodeMetrics:
     n_uavs: int
     tick_s: float
     haps_capacity_bps: float
+    close_distance_m: float = 10.0
+    """Pairs closer than this are a close encounter (the runner passes 2·d_safe)."""
     rows: list[dict] = field(default_factory=list)
     uav_ticks: int = 0
     r_tran_sum: float = 0.0
@@ -60,6 +73,10 @@ class EpisodeMetrics:
     handovers: int = 0
     separation_violations: int = 0
     collision_events: int = 0
+    close_encounters: int = 0
+    close_pair_ticks: int = 0
+    all_handovers: int = 0
+    vertical_handovers: int = 0
     no_fly_entries: int = 0
     out_of_airspace: int = 0
     ground_contacts: int = 0
@@ -79,13 +96,18 @@ class EpisodeMetrics:
     return_per_uav: np.ndarray | None = None
     collided_ever: np.ndarray | None = None
     completed_ever: np.ndarray | None = None
+    close_ever: np.ndarray | None = None
+    series: UavSeries | None = None
     _pairs_prev: set = field(default_factory=set)
+    _close_prev: set = field(default_factory=set)
+    _serving_prev: np.ndarray | None = None
     _completed_total: int = 0
 
     def __post_init__(self) -> None:
         self.return_per_uav = np.zeros((self.n_uavs, 4))
         self.collided_ever = np.zeros(self.n_uavs, dtype=bool)
         self.completed_ever = np.zeros(self.n_uavs, dtype=bool)
+        self.close_ever = np.zeros(self.n_uavs, dtype=bool)
 
     def record_tick(
         self,
@@ -108,8 +130,15 @@ class EpisodeMetrics:
         fallback_actions: int,
         deadline_misses: int,
         haps_action: str = "",
+        serving=None,
+        positions_m: np.ndarray | None = None,
     ) -> None:
-        """Record tick k. Arrays are (M, …); ``active`` marks the UAVs that flew during k."""
+        """Record tick k. Arrays are (M, …); ``active`` marks the UAVs that flew during k.
+
+        ``serving`` (M,): NetworkState.serving_node of the state that completed tick k (None: no node), compared
+        with the previous tick's for the handover counts that include the HAPS's offloads and recalls;
+        ``positions_m`` (M, 3): where the UAVs are at the end of tick k, for the close encounters (pairs of
+        ``active`` UAVs closer than ``close_distance_m``). Either left out: that count stays 0."""
         act = np.asarray(active, dtype=bool)
         n_act = int(np.count_nonzero(act))
         self.uav_ticks += n_act
@@ -135,6 +164,34 @@ class EpisodeMetrics:
         self.collision_events += len(new_pairs)
         for a, b in pairs_now:
             self.collided_ever[a] = self.collided_ever[b] = True
+        n_close = n_close_new = 0
+        if positions_m is not None:
+            offsets, ids = neighbour_lists(
+                np.ascontiguousarray(positions_m, dtype=np.float64), act, self.close_distance_m
+            )
+            if ids.size:  # pairs i < j from i's ascending neighbour list
+                rows = np.repeat(np.arange(self.n_uavs), np.diff(offsets))
+                keep = ids > rows
+                close_now = set(zip(rows[keep].tolist(), ids[keep].tolist(), strict=True))
+                self.close_ever[ids] = True
+            else:
+                close_now = set()
+            n_close, n_close_new = len(close_now), len(close_now - self._close_prev)
+            self._close_prev = close_now
+            self.close_pair_ticks += n_close
+            self.close_encounters += n_close_new
+        n_all = n_vertical = 0
+        if serving is not None:
+            srv = np.asarray(serving, dtype=np.float64)  # None → NaN: no node
+            prev = self._serving_prev
+            if prev is not None:
+                changed = (srv != prev) & ~np.isnan(srv) & ~np.isnan(prev) & act
+                n_all = int(np.count_nonzero(changed))
+                if n_all:
+                    n_vertical = int(np.count_nonzero(changed & ((srv == HAPS_NODE) != (prev == HAPS_NODE))))
+            self._serving_prev = srv
+            self.all_handovers += n_all
+            self.vertical_handovers += n_vertical
         self.no_fly_entries += len(no_fly)
         self.out_of_airspace += len(out_of_airspace)
         self.ground_contacts += len(ground)
@@ -173,6 +230,11 @@ class EpisodeMetrics:
                 "fallback_actions": fallback_actions,
                 "deadline_misses": deadline_misses,
                 "haps_action": haps_action,
+                "aggregate_rate_mbps": rate / 1e6,
+                "all_handovers": n_all,
+                "vertical_handovers": n_vertical,
+                "close_pairs": n_close,
+                "close_encounters": n_close_new,
             }
         )
 
@@ -204,7 +266,15 @@ class EpisodeMetrics:
             "separation_violations": self.separation_violations,
             "handover_probability": self.handovers / ut,
             "handovers": self.handovers,
+            "all_handover_probability": self.all_handovers / ut,
+            "all_handovers": self.all_handovers,
+            "vertical_handover_probability": self.vertical_handovers / ut,
+            "vertical_handovers": self.vertical_handovers,
+            "close_encounters": self.close_encounters,
+            "close_encounter_rate": float(self.close_ever.mean()),
+            "close_pair_ticks": self.close_pair_ticks,
             "avg_data_rate_mbps": self.rate_sum_bps / ut / 1e6,
+            "aggregate_rate_gbps": self.rate_sum_bps / max(ticks, 1) / 1e9,
             "avg_weighted_rate_mbps": self.wr_sum_bps / ut / 1e6,
             "haps_capacity_violation_pct": 100.0 * self.haps_violation_ticks / max(ticks, 1),
             "mission_completion": float(self.completed_ever.mean()),
@@ -245,6 +315,7 @@ class EpisodeMetrics:
         return {
             "ticks": len(self.rows),
             "collision_events": self.collision_events,
+            "close_encounters": self.close_encounters,
             "handovers": self.handovers,
             "avg_data_rate_mbps": self.rate_sum_bps / ut / 1e6,
             "haps_capacity_violation_pct": 100.0 * self.haps_violation_ticks / max(len(self.rows), 1),
@@ -259,6 +330,79 @@ class EpisodeMetrics:
             w = csv.DictWriter(fh, fieldnames=TICK_COLUMNS)
             w.writeheader()
             w.writerows(self.rows)
+        if self.series is not None:
+            self.series.write(out_dir / "uav_series.csv")
+
+
+#: Columns of uav_series.csv, one row per UAV per tick (docs/metrics.md, "Per-UAV time series").
+SERIES_COLUMNS = (
+    "tick",
+    "sim_time_s",
+    "uav",
+    "active",
+    "x_m",
+    "y_m",
+    "z_m",
+    "vx_mps",
+    "vy_mps",
+    "vz_mps",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    "p_radps",
+    "q_radps",
+    "r_radps",
+    "serving_node",
+    "sinr_db",
+    "rate_mbps",
+    "distance_to_target_m",
+)
+
+
+@dataclass
+class UavSeries:
+    """The per-UAV time series of one episode: row (k, m) = UAV m at time k·T, after k ticks of flight, with the
+    network state computed from those positions (the one the UAVs observe at tick k). Filled only when the
+    scenario sets ``sim.record_uav_series``."""
+
+    n_uavs: int
+    tick_s: float
+    targets_m: np.ndarray  # (M, 3)
+    _blocks: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, tick: int, state, net) -> None:
+        """Tick ``tick``'s rows from a KinematicState and the NetworkState of the same tick."""
+        n = self.n_uavs
+        block = np.empty((n, len(SERIES_COLUMNS)))
+        block[:, 0] = tick
+        block[:, 1] = tick * self.tick_s
+        block[:, 2] = np.arange(n)
+        block[:, 3] = state.active
+        block[:, 4:7] = state.positions_m
+        block[:, 7:10] = state.velocities_mps
+        block[:, 10:13] = state.euler_rad
+        block[:, 13:16] = state.angular_velocity_radps
+        block[:, 16] = np.asarray(net.serving_node, dtype=np.float64)  # None → NaN
+        block[:, 17] = np.asarray(net.sinr_db, dtype=np.float64)
+        block[:, 18] = np.asarray(net.rate_bps, dtype=np.float64) / 1e6
+        block[:, 19] = np.linalg.norm(state.positions_m - self.targets_m, axis=1)
+        self._blocks.append(block)
+
+    def array(self) -> np.ndarray:
+        """All rows (ticks × M, len(SERIES_COLUMNS)), tick-major."""
+        return np.concatenate(self._blocks) if self._blocks else np.empty((0, len(SERIES_COLUMNS)))
+
+    def write(self, path: Path) -> None:
+        """CSV with SERIES_COLUMNS, floats to 7 significant digits (mm at the airspace's scale); an empty field
+        where a UAV has no serving node (serving_node, sinr_db)."""
+        ints = np.array([c in ("tick", "uav", "active", "serving_node") for c in SERIES_COLUMNS])
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(SERIES_COLUMNS)
+            for row in self.array().tolist():
+                w.writerow(
+                    ["" if v != v else (str(int(v)) if i else f"{v:.7g}") for v, i in zip(row, ints, strict=True)]
+                )
 
 
 def _finite(obj):

@@ -19,10 +19,10 @@ from .backend_pybullet import PyBulletBackend
 from .backend_vectorized import VectorizedBackend
 from .drone import hover_rpm, load_drone_model
 from .dynamics import quat_to_euler
-from .kernel import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, tick_checks
+from .kernel import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, neighbour_lists, tick_checks
 from .missions import generate_missions, validate_scenario
 from .observation import Observations, observe
-from .rewards import uav_rewards
+from .rewards import mission_lengths, uav_rewards
 from .state import KinematicState, StepEvents
 
 
@@ -183,7 +183,7 @@ class World:
         return observe(self.state(), self.config, rng)
 
     def transport_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(distance to target (M,), rpm (M, 4), euler (M, 3)) for R_tran = α1·e^(−d) − α2‖a_mot‖² − α3‖θ‖²."""
+        """(distance to target (M,), rpm (M, 4), euler (M, 3)) for R_tran = α1·P(d) − α2‖a_mot‖² − α3‖θ‖² (rewards)."""
         s = self.state()
         return np.linalg.norm(s.positions_m - self.targets_m, axis=1), s.rpm, s.euler_rad
 
@@ -243,4 +243,7 @@ def warm_up(backend: PhysicsBackend, drone_model: str) -> None:
         w.observe(np.random.default_rng(0))
         w.step(np.full((2, 4), w.hover_rpm))
         dist, rpm, euler = w.transport_terms()
-        uav_rewards(dist, rpm, euler, np.zeros(2), np.zeros(2, dtype=bool), np.asarray([False, False]), RewardConfig())
+        neighbour_lists(w.state().positions_m, w.state().active, 2.0 * cfg.d_safe_m)  # metrics: close encounters
+        length = mission_lengths(w.origins_m, w.targets_m, cfg.target_radius_m)
+        no = np.zeros(2, dtype=bool)
+        uav_rewards(dist, rpm, euler, np.zeros(2), no, np.asarray([False, False]), RewardConfig(), length)
