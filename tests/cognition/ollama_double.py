@@ -1,7 +1,9 @@
 """A small HTTP server that speaks Ollama's documented wire format, for the backend tests.
 
 ``POST /api/generate`` and ``POST /api/chat`` (non-streaming) answer with the documented response
-objects; ``POST /v1/chat/completions`` answers like Ollama's OpenAI-compatible endpoint. The answer
+objects; ``POST /v1/chat/completions`` answers like Ollama's OpenAI-compatible endpoint. The model
+checks of the preflight: ``POST /api/show`` (404 ``model 'x' not found`` for a model not pulled),
+``GET /api/tags`` and ``GET /v1/models`` (the pulled models). The answer
 text is built from the request's structured-output schema (``format`` / ``response_format``), so a
 well-behaved request gets a schema-valid answer, as a grammar-constrained server would give.
 
@@ -60,9 +62,28 @@ class _Handler(BaseHTTPRequestHandler):
         self.end_headers()
         self.wfile.write(raw)
 
+    def do_GET(self) -> None:
+        srv = self.server
+        with srv.lock:
+            srv.requests.append((self.path, {}))
+        if self.path == "/api/tags":
+            self._send(200, {"models": [{"name": m, "model": m} for m in sorted(srv.models)]})
+        elif self.path == "/v1/models":
+            self._send(200, {"object": "list", "data": [{"id": m, "object": "model"} for m in sorted(srv.models)]})
+        else:
+            self._send(404, {"error": f"unknown path {self.path}"})
+
     def do_POST(self) -> None:
         body = json.loads(self.rfile.read(int(self.headers.get("Content-Length", 0))) or b"{}")
         srv = self.server
+        if self.path == "/api/show":
+            with srv.lock:
+                srv.requests.append((self.path, body))
+            if body.get("model") in srv.models:
+                self._send(200, {"modelfile": f"FROM {body['model']}", "details": {"format": "gguf"}})
+            else:
+                self._send(404, {"error": f"model '{body.get('model')}' not found"})
+            return
         with srv.lock:
             srv.requests.append((self.path, body))
             srv.in_flight += 1

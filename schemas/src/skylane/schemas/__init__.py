@@ -14,7 +14,16 @@ from .agent import (
     TeleHints,
     UavAction,
 )
-from .agent_config import AgentConfig, BackendKind, HapsConfig, LlmConfig, RewardConfig, TeleSelector
+from .agent_config import (
+    AgentConfig,
+    AnswerStyle,
+    BackendKind,
+    HapsConfig,
+    LlmConfig,
+    ReplayMode,
+    RewardConfig,
+    TeleSelector,
+)
 from .base import HAPS_NODE_ID, SCHEMA_VERSION, EpisodeMessage, Message, Model, TickMessage
 from .channel_config import AerialScenario, ChannelConfig, FullNodePolicy, LosMode
 from .episode import EpisodeAck, EpisodeQuery, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop, TickRequest

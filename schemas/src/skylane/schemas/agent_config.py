@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import Enum
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from .base import Model
 
@@ -23,6 +23,18 @@ class OllamaApi(str, Enum):
 class OpenAiResponseFormat(str, Enum):
     json_schema = "json_schema"  # {"type": "json_schema", "json_schema": {...}}: vLLM, SGLang, Ollama /v1
     json_object = "json_object"  # {"type": "json_object", "schema": {...}}: llama-cpp-python's server
+
+
+class AnswerStyle(str, Enum):
+    full = "full"  # UAV: the directive menu (manoeuvre, speed, altitude, lane) + rationale; HAPS: + rationale
+    compact = "compact"  # UAV: one intent name of skylane.schemas.intents; HAPS: action + ids, no free text
+
+
+class ReplayMode(str, Enum):
+    off = "off"
+    record = "record"  # ask the model, write every exchange to replay_dir
+    replay = "replay"  # answer from replay_dir only: no model calls, a missing exchange is an error
+    replay_or_live = "replay_or_live"  # answer from replay_dir; a missing exchange asks the model and is recorded
 
 
 class LlmConfig(Model):
@@ -57,6 +69,26 @@ class LlmConfig(Model):
     rationale_max_chars: int = Field(
         default=80, ge=0, le=200, description="Bound on free text in the LLM's schema (cut answers are invalid)."
     )
+    answer_style: AnswerStyle = Field(
+        default=AnswerStyle.full,
+        description="full: directive menu + rationale; compact: an intent name (UAV) / action + ids (HAPS), "
+        "no free text (reflections keep theirs). compact needs a prompt version with an intent menu (v2).",
+    )
+    replay: ReplayMode = Field(
+        default=ReplayMode.off, description="Replay cache of model exchanges in replay_dir (docs/llm.md)."
+    )
+    replay_dir: str | None = Field(
+        default=None, description="Directory of the replay cache: one JSONL file per policy (tier, episode, host)."
+    )
+    preflight_timeout_s: float = Field(
+        default=10.0, gt=0, description="Seconds the episode set-up waits for the server's model list."
+    )
+
+    @model_validator(mode="after")
+    def _replay_needs_dir(self) -> LlmConfig:
+        if self.replay is not ReplayMode.off and not self.replay_dir:
+            raise ValueError(f"replay={self.replay.value!r} needs replay_dir (a directory for the exchanges)")
+        return self
 
 
 class TeleSelector(str, Enum):

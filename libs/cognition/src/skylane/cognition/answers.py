@@ -19,6 +19,7 @@ from typing import Generic, TypeVar
 from pydantic import ValidationError
 
 from skylane.schemas import HapsActionKind, HapsDecision, HapsMetaObservation, Maneuver, SemanticDirective
+from skylane.schemas.intents import INTENT_NAMES, INTENTS
 
 T = TypeVar("T")
 
@@ -97,13 +98,37 @@ def directive_spec(rationale_max_chars: int = 80) -> AnswerSpec[SemanticDirectiv
     return AnswerSpec(schema=schema, parse=parse, name="SemanticDirective")
 
 
+def intent_spec() -> AnswerSpec[SemanticDirective]:
+    """The compact UAV answer: one intent name of :mod:`skylane.schemas.intents` (``{"intent": "cruise"}``).
+
+    A handful of generated tokens instead of a directive with free text; the intent's directive is the
+    catalogue's, so the motion decoder sees the same directives as every other intent-based method.
+    """
+    schema = _obj({"intent": {"type": "string", "enum": list(INTENT_NAMES)}})
+
+    def parse(text: str) -> SemanticDirective:
+        obj = _json_object(text)
+        extra = sorted(set(obj) - {"intent"})
+        if extra:
+            raise AnswerError(f'schema violation: unexpected field(s) {extra}; answer only {{"intent": ...}}')
+        name = obj.get("intent")
+        if name not in INTENTS:
+            raise AnswerError(f"schema violation at intent: {name!r} is not one of {', '.join(INTENT_NAMES)}")
+        return INTENTS[name]
+
+    return AnswerSpec(schema=schema, parse=parse, name="Intent")
+
+
 # --- HAPS -------------------------------------------------------------------------------------
-def haps_spec(obs: HapsMetaObservation, rationale_max_chars: int = 80) -> AnswerSpec[HapsDecision]:
-    """Idle takes no ids; offload names HAPS users; recall names offloaded UAVs (one branch per action)."""
+def haps_spec(
+    obs: HapsMetaObservation, rationale_max_chars: int = 80, rationale: bool = True
+) -> AnswerSpec[HapsDecision]:
+    """Idle takes no ids; offload names HAPS users; recall names offloaded UAVs (one branch per action).
+    ``rationale=False`` (the compact answer style) leaves the free-text field out."""
     users = sorted({u.uav_id for u in obs.haps_users})
     offloaded = sorted(set(obs.offloaded))
-    why = _text(rationale_max_chars)
-    branches = [_obj({"action": {"const": "idle"}, "uav_ids": {"type": "array", "maxItems": 0}, "rationale": why})]
+    why = {"rationale": _text(rationale_max_chars)} if rationale else {}
+    branches = [_obj({"action": {"const": "idle"}, "uav_ids": {"type": "array", "maxItems": 0}, **why})]
     for action, ids in (("offload", users), ("recall", offloaded)):
         if ids:
             arr = {
@@ -112,7 +137,7 @@ def haps_spec(obs: HapsMetaObservation, rationale_max_chars: int = 80) -> Answer
                 "minItems": 1,
                 "maxItems": min(len(ids), MAX_HAPS_IDS),
             }
-            branches.append(_obj({"action": {"const": action}, "uav_ids": arr, "rationale": why}))
+            branches.append(_obj({"action": {"const": action}, "uav_ids": arr, **why}))
     schema = branches[0] if len(branches) == 1 else {"anyOf": branches}
 
     def parse(text: str) -> HapsDecision:

@@ -34,6 +34,9 @@ class Outcome(BaseModel, Generic[T]):
     prompt: str | None = None
     answer: str | None = Field(default=None, description="Raw model text (None for rule).")
     error: str | None = Field(default=None, description="Why the fallback or retry happened.")
+    prompt_tokens: int = Field(default=0, description="Prompt tokens of the model calls (all attempts).")
+    completion_tokens: int = Field(default=0, description="Generated tokens of the model calls (all attempts).")
+    cached_tokens: int = Field(default=0, description="Prompt tokens the server took from its prefix cache.")
 
 
 class UavContext(BaseModel):

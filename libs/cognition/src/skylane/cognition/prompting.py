@@ -14,7 +14,8 @@ from functools import cache
 from importlib import resources
 from string import Template
 
-from skylane.schemas import HAPS_NODE_ID, MemoryHit
+from skylane.schemas import HAPS_NODE_ID, AnswerStyle, MemoryHit
+from skylane.schemas.intents import INTENTS
 
 from .policy import HapsContext, ReflectionContext, UavContext
 
@@ -43,6 +44,14 @@ class PromptSet:
             "answer",
         ):
             self._t[name] = Template((root / f"{name}.txt").read_text(encoding="utf-8"))
+        # The UAV answer menus of a version with a $answer_menu placeholder in uav_static (v2 on); a version
+        # without them (v1) has the full menu written into uav_static and offers no compact answer.
+        self._menus: dict[AnswerStyle, str] = {}
+        for style in AnswerStyle:
+            f = root / f"uav_answer_{style.value}.txt"
+            if f.is_file():
+                menu = Template(f.read_text(encoding="utf-8").rstrip("\n"))
+                self._menus[style] = menu.substitute(intents=intent_menu())
         words = json.loads((root / "words.json").read_text(encoding="utf-8"))
         self.names: dict[str, str] = words["names"]
         self.values: dict[str, str] = words["values"]
@@ -80,9 +89,25 @@ class PromptSet:
     def retry(self, error: str) -> str:
         return self._sub("retry", error=error[:300])
 
+    def check_style(self, style: AnswerStyle) -> None:
+        """ValueError unless this version can ask for answers of ``style``."""
+        if style is AnswerStyle.full or style in self._menus:
+            return
+        have = [s.value for s in self._menus] or ["full (menu inline)"]
+        raise ValueError(
+            f"prompt version {self.version!r} has no {style.value!r} answer menu (uav_answer_{style.value}.txt; "
+            f"it offers {', '.join(have)}): set prompt_version to 'v2' or answer_style to 'full'"
+        )
+
     # --- whole prompts -----------------------------------------------------------------------
-    def uav(self, ctx: UavContext, schema: dict) -> str:
-        stat = self._sub("uav_static", agent_id=ctx.agent_id, schema=_compact(schema))
+    def uav_static(self, schema: dict, style: AnswerStyle = AnswerStyle.full, agent_id: str = "") -> str:
+        """P_stat of a UAV prompt. From v2 on it names no UAV, so it is byte-identical for every UAV and
+        tick of an episode: the prefix a server with prompt caching computes once."""
+        menu = self._menus.get(style, "")
+        return self._sub("uav_static", agent_id=agent_id, schema=_compact(schema), answer_menu=menu)
+
+    def uav(self, ctx: UavContext, schema: dict, style: AnswerStyle = AnswerStyle.full) -> str:
+        stat = self.uav_static(schema, style, ctx.agent_id)
         dyn = self._sub(
             "uav_dynamic",
             agent_id=ctx.agent_id,
@@ -94,7 +119,13 @@ class PromptSet:
 
     def haps(self, ctx: HapsContext, schema: dict) -> str:
         stat = self._sub("haps_static", schema=_compact(schema))
-        dyn = self._sub("haps_dynamic", tick=ctx.tick, features=self.features(ctx.features), numbers=haps_numbers(ctx))
+        dyn = self._sub(
+            "haps_dynamic",
+            tick=ctx.tick,
+            features=self.features(ctx.features),
+            numbers=haps_numbers(ctx),
+            schema=_compact(schema),
+        )
         return stat + dyn + self.memory(ctx.memories) + self._t["answer"].template
 
     def reflection(self, ctx: ReflectionContext, schema: dict) -> str:
@@ -114,6 +145,11 @@ class PromptSet:
 @cache
 def prompt_set(version: str = "v1") -> PromptSet:
     return PromptSet(version)
+
+
+def intent_menu() -> str:
+    """One '- name: what it does' line per intent of the catalogue (skylane.schemas.intents), in order."""
+    return "\n".join(f"- {name}: {d.rationale.removeprefix('intent: ')}" for name, d in INTENTS.items())
 
 
 def _compact(schema: dict) -> str:

@@ -47,7 +47,8 @@ POOL = "haps"
 def _default_policy(sc: ScenarioConfig) -> HapsPolicy:
     from skylane.cognition.factory import make_haps_policy
 
-    return make_haps_policy(sc.haps.llm)
+    # preflight: an LLM backend whose server or model is missing refuses the episode (PreflightError)
+    return make_haps_policy(sc.haps.llm, preflight=True)
 
 
 def haps_reward(

@@ -76,7 +76,8 @@ def _default_decoder(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=None):
 def _default_policy(sc) -> UavPolicy:
     from skylane.cognition.factory import make_uav_policy
 
-    return make_uav_policy(sc.agents.edge)
+    # preflight: an LLM backend whose server or model is missing refuses the episode (PreflightError)
+    return make_uav_policy(sc.agents.edge, preflight=True)
 
 
 def resolve_checkpoint(name: str | None) -> Path | None:
