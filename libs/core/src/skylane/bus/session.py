@@ -11,6 +11,8 @@ Rules this module enforces, so services cannot get them wrong:
 * a payload that does not validate is dropped, logged with its key expression and the validation error,
   and counted in :class:`BusStats` — the callback never sees it and the service keeps running;
 * a handler that raises is logged and counted; a queryable then answers with an error reply;
+* a queryable finishes each query (``Query.drop``) as soon as its handler returns, so a requester never
+  waits past the answer for Zenoh's end-of-replies (see ``Bus.queryable``);
 * the session is closed on ``close()`` / context exit, which also undeclares every callback, so the
   process (and pytest) can exit;
 * a request answered by a queryable of this same session skips the wire (:mod:`skylane.bus.local`):
@@ -288,6 +290,18 @@ class Bus:
         run = self._runner(key, handler)
 
         def on_query(query: zenoh.Query) -> None:
+            try:
+                answer(query)
+            finally:
+                # Zenoh tells the requester "no more replies" when the query is dropped, and a requester
+                # (consolidation AUTO) holds the replies back until then or until its own timeout. Left to
+                # reference counting, the drop waits for the garbage collector whenever the handler caught
+                # an exception (its traceback's frames keep this frame and the query alive in a cycle): a
+                # memory request that timed out inside the agent host's handler held the sim's reply for
+                # the whole LLM-tick deadline (tests/bus/test_nested_query.py). Finish it now.
+                query.drop()
+
+        def answer(query: zenoh.Query) -> None:
             k = str(query.key_expr)
             raw = query.payload.to_bytes() if query.payload is not None else b""
             try:
