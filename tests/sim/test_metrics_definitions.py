@@ -59,6 +59,15 @@ def test_vertical_handovers_are_the_bs_haps_switches_among_all_handovers() -> No
     assert s["handovers"] == 0  # the channel's flags (none were given here) stay a separate count
 
 
+def test_the_first_network_state_is_the_baseline_of_tick_0() -> None:
+    """Tick 0's row holds the network state of tick 1; the HAPS's first Offload lands between the two."""
+    m = EpisodeMetrics(2, 0.05, 1e8)
+    m.on_network_state(0, None, SimpleNamespace(serving_node=[H, H]))
+    m.on_network_state(1, None, SimpleNamespace(serving_node=[0, H]))  # later states are no baseline
+    _tick(m, 0, serving=[0, H], rate=[1e6, 1e6])
+    assert m.rows[0]["all_handovers"] == m.rows[0]["vertical_handovers"] == 1
+
+
 def test_aggregate_rate_sums_the_uavs_and_averages_over_ticks() -> None:
     m = EpisodeMetrics(3, 0.05, 1e8)
     _tick(m, 0, serving=[0, 0, 0], rate=[100e6, 200e6, 300e6])  # 600 Mb/s

@@ -292,8 +292,7 @@ class EpisodeRunner:
             net_k = pending_net.one()
             m.add_latency("channel", (t_sent - t) + (time.perf_counter() - t_sensed))
             m.add_latency("observe", t_sensed - t_sent)
-            if m.series is not None:
-                m.series.add(k, st, net_k)
+            m.on_network_state(k, st, net_k)
             # the reward of k−1 completes now: its WR and handover flags are those of k
             if prev is not None:
                 prev_reward = self._rewards(prev.terms, prev.step, net_k)

@@ -238,6 +238,15 @@ class EpisodeMetrics:
             }
         )
 
+    def on_network_state(self, tick: int, state, net) -> None:
+        """The network state of tick k as it arrives, with the kinematic state it was computed from: the first
+        one is the baseline the handover counts compare tick 0's serving nodes with (so the HAPS's first
+        offloads count); the series, when recorded, takes its rows."""
+        if self._serving_prev is None:
+            self._serving_prev = np.asarray(net.serving_node, dtype=np.float64)
+        if self.series is not None:
+            self.series.add(tick, state, net)
+
     def add_latency(self, tier: str, seconds: float, accumulate: bool = False) -> None:
         """One call of ``tier``; ``accumulate`` adds to the tier's last call (a tier done in two parts)."""
         if accumulate and self.latency_s[tier]:
