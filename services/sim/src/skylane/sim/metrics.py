@@ -47,8 +47,13 @@ TICK_COLUMNS = (
     "close_encounters",
 )
 
-#: NetworkState's serving node of the HAPS (0..B−1 are the BSs, None no node).
-HAPS_NODE = -1
+#: NetworkState's serving node of the HAPS (0..B−1 are the BSs, None no node), and no node as an integer.
+HAPS_NODE, NO_NODE = -1, -2
+
+
+def _nodes(serving) -> np.ndarray:
+    """NetworkState.serving_node (M,) as int64, None → NO_NODE."""
+    return np.array([NO_NODE if s is None else s for s in serving], dtype=np.int64)
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -182,13 +187,15 @@ class EpisodeMetrics:
             self.close_encounters += n_close_new
         n_all = n_vertical = 0
         if serving is not None:
-            srv = np.asarray(serving, dtype=np.float64)  # None → NaN: no node
+            srv = _nodes(serving)
             prev = self._serving_prev
             if prev is not None:
-                changed = (srv != prev) & ~np.isnan(srv) & ~np.isnan(prev) & act
-                n_all = int(np.count_nonzero(changed))
-                if n_all:
-                    n_vertical = int(np.count_nonzero(changed & ((srv == HAPS_NODE) != (prev == HAPS_NODE))))
+                changed = srv != prev
+                if changed.any():  # most ticks: nobody moved
+                    changed &= (srv != NO_NODE) & (prev != NO_NODE) & act
+                    n_all = int(np.count_nonzero(changed))
+                    if n_all:
+                        n_vertical = int(np.count_nonzero(changed & ((srv == HAPS_NODE) != (prev == HAPS_NODE))))
             self._serving_prev = srv
             self.all_handovers += n_all
             self.vertical_handovers += n_vertical
@@ -243,7 +250,7 @@ class EpisodeMetrics:
         one is the baseline the handover counts compare tick 0's serving nodes with (so the HAPS's first
         offloads count); the series, when recorded, takes its rows."""
         if self._serving_prev is None:
-            self._serving_prev = np.asarray(net.serving_node, dtype=np.float64)
+            self._serving_prev = _nodes(net.serving_node)
         if self.series is not None:
             self.series.add(tick, state, net)
 
