@@ -7,6 +7,7 @@ from enum import Enum
 from pydantic import Field, model_validator
 
 from .base import Model
+from .joint_config import JointPolicyConfig, MotionSelector
 
 
 class BackendKind(str, Enum):
@@ -106,8 +107,20 @@ class AgentConfig(Model):
     ddqn_checkpoint: str | None = Field(
         default="default", description="'default' = the committed checkpoint; a path; None = untrained."
     )
-    ddqn_train: bool = Field(default=False, description="Update the DDQN online during the episode.")
+    ddqn_train: bool = Field(
+        default=False,
+        description="Update the episode's learned policy online (Algorithm 2): the tele DDQN, or the joint policy "
+        "under motion_selector joint; it starts from its checkpoint in every episode (episodes stay independent).",
+    )
     ddqn_shared: bool = Field(default=True, description="One network for all UAVs of a host (else per UAV).")
+    motion_selector: MotionSelector = Field(
+        default=MotionSelector.directive,
+        description="directive: the edge policy's directives fly the UAVs (the framework); joint: the learned "
+        "policy agents.joint picks intent × tele action per UAV (the learned baselines; tele_selector unused).",
+    )
+    joint: JointPolicyConfig = Field(
+        default_factory=JointPolicyConfig, description="The joint policy of motion_selector joint."
+    )
     memory: bool = Field(default=True, description="Ablation 'w/o memory prompt' when False.")
     memory_k: int = Field(default=5, ge=1, le=50)
     memory_fresh: bool = Field(default=False, description="Start from empty pools instead of accumulated memory.")

@@ -171,6 +171,7 @@ class DdqnLearner:
         self.train_mode = False
         self.env_steps = 0
         self.grad_steps = 0
+        self.resumed = False  # loaded from a trained checkpoint: learning starts after one batch (load_state)
         self._since_update = 0
         self.reward_sum = 0.0
         self.last_metrics: dict[str, float] = {}
@@ -264,7 +265,8 @@ class DdqnLearner:
         self.env_steps += len(a)
         self._since_update += len(a)
         metrics: dict[str, float] = {}
-        if self.replay.size >= max(self.cfg.learning_starts, self.cfg.batch_size):
+        starts = self.cfg.batch_size if self.resumed else max(self.cfg.learning_starts, self.cfg.batch_size)
+        if self.replay.size >= starts:
             while self._since_update >= self.cfg.train_frequency:
                 self._since_update -= self.cfg.train_frequency
                 metrics = self.update()
@@ -295,11 +297,23 @@ class DdqnLearner:
 
     # persistence ------------------------------------------------------------------------------------
     def state(self) -> dict:
-        return {"q": self.q.state_dict(), "q_target": self.q_target.state_dict()}
+        return {
+            "q": self.q.state_dict(),
+            "q_target": self.q_target.state_dict(),
+            "env_steps": self.env_steps,
+            "grad_steps": self.grad_steps,
+        }
 
     def load_state(self, state: dict) -> None:
+        """Weights and the schedule position: a loaded learner in train mode continues its ε schedule where
+        the checkpoint left it, and (having trained) starts learning once it holds one batch, not after
+        learning_starts (which protects a fresh network). A checkpoint saved before the counters were stored
+        counts as trained to the end of its ε schedule."""
         self.q.load_state_dict(state["q"])
         self.q_target.load_state_dict(state.get("q_target", state["q"]))
+        self.env_steps = int(state.get("env_steps", self.cfg.eps_decay_steps))
+        self.grad_steps = int(state.get("grad_steps", 0))
+        self.resumed = "env_steps" not in state or self.grad_steps > 0
 
 
 class DdqnPool:

@@ -4,6 +4,8 @@ Per episode the host keeps, for its UAVs (rows, in assignment order):
 
 * a :class:`~skylane.uav_agent.decoder.MotionDecoder` G for all rows (directive → 4 RPMs, every tick);
 * the tele selector (ddqn | greedy | stay | external, AgentConfig.tele_selector) on s = f(o, a_mot, hints);
+  or, under ``agents.motion_selector: joint``, a learned joint policy (:mod:`.joint`) that picks each UAV's
+  intent (a catalogue directive for G) and tele action together every ``agents.joint.period_ticks``;
 * the edge policy (rule / LLM backends) asked on LLM ticks and HAPS ticks with T(o) and the top-K
   memories of pool ``uav-<id>``;
 * the current *directive epoch* of each UAV (T(o), φ(o), directive, reward sum) for memory and reflection.
@@ -54,9 +56,13 @@ from skylane.schemas import (
     SemanticDirective,
     TeleSelector,
 )
+from skylane.schemas.intents import intent
+from skylane.schemas.joint_config import MotionSelector
 
 from .ddqn import DdqnConfig, DdqnPool
 from .host_kernel import book_rows, warm_up
+from .joint import JointPolicy, load_joint_policy
+from .joint_state import joint_inputs, joint_state_dim
 from .tele import DdqnSelector, ExternalSelector, GreedySelector, StaySelector
 from .tele_state import action_table, n_tele_actions, tele_inputs, tele_state_dim
 
@@ -120,7 +126,22 @@ class _Episode:
         self.decoder = None
         self.policy: UavPolicy = host._policy_factory(self.sc)
         self.rule = RuleUavPolicy()
-        self.selector, self.ddqn = host._selector_for(self.sc, self.n_bs)
+        self.joint: JointPolicy | None = None
+        self.selector, self.ddqn = None, None
+        if self.sc.agents.motion_selector is MotionSelector.joint:
+            self.joint = host._joint_for(self.sc, self.n_bs)
+            self.period = self.sc.agents.joint.period_ticks or self.sc.agents.llm_period_ticks
+        else:
+            self.selector, self.ddqn = host._selector_for(self.sc, self.n_bs)
+        # joint policy, per row: the intent flown (−1: none yet), the RPMs of the last tick, and the open
+        # decision step (state, action, reward-vector sum and ticks since the decision)
+        self.intent = np.zeros(0, dtype=np.int64)
+        self.last_rpm = np.zeros((0, 4))
+        self.jp_s = np.zeros((0, joint_state_dim(self.n_bs)), dtype=np.float32)
+        self.jp_a = np.zeros(0, dtype=np.int64)
+        self.jp_r = np.zeros((0, 4))
+        self.jp_n = np.zeros(0, dtype=np.int64)
+        self.jp_open = np.zeros(0, dtype=bool)
         warm_up(self.n_bs)
         self.table = action_table(self.n_bs)
         self.w = np.asarray(self.sc.rewards.weights, dtype=np.float64)
@@ -152,6 +173,13 @@ class _Episode:
         self.pend_s = np.vstack([self.pend_s, np.zeros((k, self.pend_s.shape[1]), dtype=np.float32)])
         self.pend_a = np.concatenate([self.pend_a, np.zeros(k, dtype=np.int64)])
         self.pend_tick = np.concatenate([self.pend_tick, np.full(k, -2, dtype=np.int64)])
+        self.intent = np.concatenate([self.intent, np.full(k, -1, dtype=np.int64)])
+        self.last_rpm = np.vstack([self.last_rpm, np.zeros((k, 4))])
+        self.jp_s = np.vstack([self.jp_s, np.zeros((k, self.jp_s.shape[1]), dtype=np.float32)])
+        self.jp_a = np.concatenate([self.jp_a, np.zeros(k, dtype=np.int64)])
+        self.jp_r = np.vstack([self.jp_r, np.zeros((k, 4))])
+        self.jp_n = np.concatenate([self.jp_n, np.zeros(k, dtype=np.int64)])
+        self.jp_open = np.concatenate([self.jp_open, np.zeros(k, dtype=bool)])
         # The decoder is sized at construction: rebuild it for the grown set and replay the directives.
         sim = self.sc.sim
         zones = [(*z.center_xy_m, z.radius_m, z.height_m) for z in sim.no_fly_zones]  # the geofence map
@@ -182,6 +210,9 @@ class AgentHost:
         self.host_id = host_id
         self.memory: Memory = memory if memory is not None else InProcessMemory()
         self.ddqn = ddqn
+        #: A joint policy that persists across episodes (training, ``skylane lab train``); None: each episode
+        #: under motion_selector joint loads agents.joint's checkpoint.
+        self.joint: JointPolicy | None = None
         #: Set by an RL environment in this process (skylane.lab.env): episodes with
         #: agents.tele_selector = external take their tele actions from it; None refuses such episodes.
         self.external: ExternalSelector | None = None
@@ -222,6 +253,17 @@ class AgentHost:
                 f"{n_bs}: set agents.ddqn_checkpoint to null or to a checkpoint trained for B={n_bs}"
             )
         return DdqnSelector(pool), pool
+
+    def _joint_for(self, sc, n_bs: int) -> JointPolicy:
+        """The episode's joint policy: the persistent one (training), else loaded from agents.joint, in train
+        mode when agents.ddqn_train (learning within the episode from its checkpoint)."""
+        if self.joint is not None:
+            return self.joint
+        policy = load_joint_policy(
+            sc.agents.joint, n_bs, seed=sc.seed, shared=sc.agents.ddqn_shared, external=self.external
+        )
+        policy.set_train(sc.agents.ddqn_train)
+        return policy
 
     def episodes(self) -> list[str]:
         with self._lock:
@@ -300,6 +342,8 @@ class AgentHost:
                 f"UAV {exc.args[0]} is not assigned to host {self.host_id!r} in episode {ep.id!r}"
             ) from None
         with ep.lock:
+            if ep.joint is not None:
+                return self._act_joint(ep, batch, rows, t0)
             return self._act(ep, batch, rows, t0)
 
     def _act(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, t0: float) -> ActionBatch:
@@ -322,10 +366,7 @@ class AgentHost:
             )
         kin = batch_kinematics(batch)
         ep.kin[rows] = kin
-        if batch.haps_directive is not None:
-            for j, d in enumerate(batch.haps_directive):
-                if d is not None:
-                    ep.offloaded[rows[j]] = d == "offload"
+        _note_haps_directives(ep, batch, rows)
         reflections, exchanges, outcomes = [], [], Counter()
         j_r, r = self._book_rewards(ep, batch, rows, k, reflections, exchanges)
 
@@ -394,6 +435,117 @@ class AgentHost:
             outcomes=dict(outcomes),
             decision_latency_s=time.perf_counter() - t0,
         )
+
+    # --- the joint policy (motion_selector: joint) ------------------------------------------------
+    def _act_joint(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, t0: float) -> ActionBatch:
+        """One tick under a joint policy: book the rewards into the open decision steps; every
+        ``ep.period`` ticks (and for a UAV without an intent yet) close the steps with the new state, ask the
+        policy for intent × tele, hand changed intents to G; every tick G gives the RPMs. No edge policy, no
+        memory and no reflection run (the joint policy is not a reasoner)."""
+        k, n = batch.tick, batch.n
+        if batch.final_uav_ids:
+            self._joint_finals(ep, batch)
+        if n == 0:
+            hook = getattr(ep.joint, "finals", None)  # the env's hand-off reports the last rewards outward
+            if hook is not None and batch.final_uav_ids:
+                hook(batch)
+            return ActionBatch(
+                episode_id=ep.id, tick=k, uav_ids=[], rpm=[], tele=[], decision_latency_s=time.perf_counter() - t0
+            )
+        kin = batch_kinematics(batch)
+        ep.kin[rows] = kin
+        _note_haps_directives(ep, batch, rows)
+        if batch.last_reward is not None:
+            ep.jp_r[rows] += np.asarray(batch.last_reward, dtype=np.float64).reshape(n, -1)[:, :4]
+            ep.jp_n[rows] += 1
+        full = rows is ep.all_rows
+        cur = ep.intent[rows]
+        decide = np.arange(n) if k % ep.period == 0 else np.flatnonzero(cur < 0)
+        tele = np.zeros(n, dtype=np.int64)
+        directives: list[DirectiveChange] = []
+        outcomes: Counter = Counter()
+        if len(decide):
+            t_dec = time.perf_counter()
+            states, mask = joint_inputs(
+                batch,
+                ep.last_rpm[rows],
+                ep.offloaded[rows],
+                cur,
+                n_bs=ep.n_bs,
+                rpm_max=ep.drone.rpm_max,
+                sim=ep.sc.sim,
+                quota_per_node=ep.sc.channel.quota_per_node,
+                kinematics=kin,
+            )
+            if len(decide) < n:
+                states, mask = states[decide], mask[decide]
+            rr = rows[decide]
+            ids = [batch.uav_ids[j] for j in decide.tolist()]
+            op = np.flatnonzero(ep.jp_open[rr])
+            if len(op):  # the previous decision step of these UAVs ends in this state
+                ro = rr[op]
+                r_mean = ep.jp_r[ro] / np.maximum(ep.jp_n[ro], 1)[:, None]
+                ep.joint.observe(
+                    [ids[j] for j in op.tolist()], ep.jp_s[ro], ep.jp_a[ro], r_mean, states[op],
+                    np.zeros(len(op), dtype=np.float32),
+                )  # fmt: skip
+            fresh = [ids[j] for j in np.flatnonzero(cur[decide] < 0).tolist()]
+            if fresh:
+                ep.joint.start(fresh)
+            actions = np.asarray(ep.joint.act(ids, states, mask, batch), dtype=np.int64)
+            intents, tele[decide] = np.divmod(actions, ep.n_bs + 2)
+            ep.jp_s[rr], ep.jp_a[rr], ep.jp_r[rr], ep.jp_n[rr], ep.jp_open[rr] = states, actions, 0.0, 0, True
+            latency = time.perf_counter() - t_dec
+            for j, i, it in zip(decide.tolist(), rr.tolist(), intents.tolist(), strict=True):
+                if ep.intent[i] == it:  # an intent chosen again is held, not restarted (docs/agents.md)
+                    continue
+                d = intent(it)
+                ep.intent[i], ep.directive[i] = it, d
+                ep.decoder.set_directive(i, d, ep.kin[i, 0:3], ep.targets[i])
+                change = DirectiveChange(
+                    uav_id=batch.uav_ids[j], directive=d, source=ep.joint.label, decision_latency_s=latency
+                )
+                directives.append(change)
+            outcomes[ep.joint.label] += len(decide)
+        rpm_all = np.asarray(
+            ep.decoder.act(ep.kin[:, 0:3], ep.kin[:, 3:6], ep.kin[:, 6:9], ep.kin[:, 9:12]), dtype=np.float64
+        )
+        ep.last_rpm[:] = rpm_all
+        rpm = rpm_all if full else rpm_all[rows]
+        self.totals["ticks"] += 1
+        return ActionBatch.model_construct(
+            episode_id=ep.id,
+            tick=k,
+            uav_ids=list(batch.uav_ids),
+            rpm=rpm.tolist(),
+            tele=[ep.table[a] for a in tele.tolist()],
+            directives=directives,
+            reflections=[],
+            exchanges=[],
+            outcomes=dict(outcomes),
+            decision_latency_s=time.perf_counter() - t0,
+        )
+
+    def _joint_finals(self, ep: _Episode, batch: ObservationBatch) -> None:
+        """UAVs that stopped flying: their last reward closes their open decision step. Before the episode's
+        last tick the stop is the UAV's own end (crash, mission done, out of the airspace): a terminal
+        transition; at the episode's end it is a truncation and the step is dropped unfinished."""
+        try:
+            fr = np.asarray([ep.row[u] for u in batch.final_uav_ids], dtype=np.int64)
+        except KeyError as exc:
+            raise ValueError(f"final UAV {exc.args[0]} is not assigned to host {self.host_id!r}") from None
+        r_f = np.asarray(batch.final_rewards, dtype=np.float64).reshape(len(fr), -1)[:, :4]
+        ep.jp_r[fr] += r_f
+        ep.jp_n[fr] += 1
+        op = np.flatnonzero(ep.jp_open[fr])
+        if len(op) and batch.tick < ep.sc.n_ticks:
+            ro = fr[op]
+            r_mean = ep.jp_r[ro] / np.maximum(ep.jp_n[ro], 1)[:, None]
+            ep.joint.observe(
+                [batch.final_uav_ids[j] for j in op.tolist()], ep.jp_s[ro], ep.jp_a[ro], r_mean, ep.jp_s[ro],
+                np.ones(len(op), dtype=np.float32),
+            )  # fmt: skip
+        ep.jp_open[fr] = False
 
     # --- rewards, reflection, memory -------------------------------------------------------------
     def _book_rewards(self, ep: _Episode, batch: ObservationBatch, rows: np.ndarray, k: int, reflections, exchanges):
@@ -609,6 +761,14 @@ class AgentHost:
                 latency_s=max(res.latency_s, 0.0),
             )
         )
+
+
+def _note_haps_directives(ep: _Episode, batch: ObservationBatch, rows: np.ndarray) -> None:
+    """Keep each UAV's 'offloaded' flag from the HAPS directives in the batch (offload sets, recall clears)."""
+    if batch.haps_directive is not None:
+        for j, d in enumerate(batch.haps_directive):
+            if d is not None:
+                ep.offloaded[rows[j]] = d == "offload"
 
 
 def _source(res: Outcome) -> str:

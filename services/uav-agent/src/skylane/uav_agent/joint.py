@@ -1,0 +1,254 @@
+"""The learned joint policies of ``agents.motion_selector: joint``: each UAV's intent × tele action.
+
+* ``ddqn-joint`` (:class:`DdqnJoint`): the tele DDQN's Double DQN (:mod:`.ddqn`, one implementation) over
+  the joint space, one network shared by the UAVs of a host, on the scalar reward w·R with
+  w = ``DdqnConfig.reward_weights`` of its checkpoint (:data:`JOINT_REWARD_WEIGHTS` when trained here).
+* ``envelope-morl`` (:class:`EnvelopeJoint`): Envelope Q-learning (:mod:`.envelope`) on the objectives of its
+  checkpoint (default [R_tran, −C_HO]), acting at a preference vector.
+* ``external`` (:class:`ExternalJoint`): the actions come from an RL environment's ``step()``.
+
+The host (:mod:`.host`) asks the policy every ``period_ticks`` (T_LLM by default) with the joint state of
+:mod:`.joint_state`, hands each chosen intent to the motion decoder G and applies the tele action on that
+tick, and completes each decision step's transition with the mean per-tick reward vector over the ticks it
+covered and the next decision's state (terminated when the UAV stopped flying: a crash, its mission done,
+out of the airspace; dropped unfinished at the episode's end, a truncation).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from skylane.schemas import ObservationBatch
+from skylane.schemas.intents import CATALOGUE_VERSION, joint_action_count
+from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
+
+from .ddqn import DdqnConfig, DdqnPool
+from .envelope import EnvelopeConfig, EnvelopeLearner, check_preference
+from .joint_state import JOINT_STATE_VERSION, joint_state_dim
+from .tele import ExternalSelector
+
+DATA = Path(__file__).parent / "data"
+#: The shipped checkpoints behind ``agents.joint.checkpoint: default``, by algorithm; the JSON beside each
+#: (same stem) records how it was trained (the command, budget, seeds, B, action space, versions).
+DEFAULT_CHECKPOINTS: dict[JointAlgorithm, Path] = {
+    JointAlgorithm.ddqn: DATA / "ddqn_joint_default.pt",
+    JointAlgorithm.envelope: DATA / "envelope_default.pt",
+}
+
+#: w of ddqn-joint's scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO]: all ones, the total reward
+#: Σ R the paper plots in Fig. 8 (the paper gives α inside R_tran and η for the HAPS, no w for the 4-vector).
+#: It is stored in the checkpoint as DdqnConfig.reward_weights, which is what the learner reads.
+JOINT_REWARD_WEIGHTS = (1.0, 1.0, 1.0, 1.0)
+
+#: The decision-step discount of both joint learners: 0.9 per decision (at T_LLM = 1 s an effective horizon
+#: of ~10 s, which holds a lane change and the approach of a crossing UAV).
+JOINT_GAMMA = 0.9
+
+LABELS = {
+    JointAlgorithm.ddqn: "ddqn-joint",
+    JointAlgorithm.envelope: "envelope-morl",
+    JointAlgorithm.external: "external",
+}
+
+
+class JointPolicy(Protocol):
+    label: str
+
+    def start(self, uav_ids: list[int]) -> None:
+        """These UAVs make their first decision of an episode."""
+
+    def act(self, uav_ids: list[int], states: np.ndarray, mask: np.ndarray, batch: ObservationBatch) -> np.ndarray:
+        """Joint action indices (n,) int64 for states (n, joint_state_dim(B)), mask (n, N_INTENTS·(B+2))."""
+        ...
+
+    def observe(
+        self, uav_ids: list[int], s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray, terminated: np.ndarray
+    ) -> None:
+        """n finished decision steps: r (n, 4) the mean reward vector [R_tran, R_tele, −C_safe, −C_HO]."""
+
+    def set_train(self, train: bool) -> None: ...
+
+
+def joint_ddqn_config(n_bs: int, seed: int = 0, **overrides) -> DdqnConfig:
+    """The ddqn-joint learner's configuration: DdqnConfig's defaults except for the joint space, the reward
+    weights, the decision-step discount, one gradient step per transition (decisions are 20× rarer than
+    ticks) and an ε schedule over 10k decisions."""
+    base = {
+        "obs_dim": joint_state_dim(n_bs),
+        "n_actions": joint_action_count(n_bs),
+        "reward_weights": JOINT_REWARD_WEIGHTS,
+        "gamma": JOINT_GAMMA,
+        "train_frequency": 1,
+        "eps_decay_steps": 10_000,
+        "seed": seed,
+    }
+    return DdqnConfig(**{**base, **overrides})
+
+
+def envelope_config(n_bs: int, seed: int = 0, **overrides) -> EnvelopeConfig:
+    """The envelope-morl learner's configuration (EnvelopeConfig's defaults on the joint space)."""
+    base = {"obs_dim": joint_state_dim(n_bs), "n_actions": joint_action_count(n_bs), "gamma": JOINT_GAMMA, "seed": seed}
+    return EnvelopeConfig(**{**base, **overrides})
+
+
+def checkpoint_meta(n_bs: int, algorithm: JointAlgorithm, **extra) -> dict:
+    """What every joint checkpoint records about the space it acts in (checked by :func:`load_joint_policy`)."""
+    return {
+        "action_space": "joint",
+        "algorithm": algorithm.value,
+        "n_bs": n_bs,
+        "n_actions": joint_action_count(n_bs),
+        "catalogue_version": CATALOGUE_VERSION,
+        "state_version": JOINT_STATE_VERSION,
+        **extra,
+    }
+
+
+class DdqnJoint:
+    """ddqn-joint: argmax_a Q(s, a) over the allowed joint actions (ε-greedy in train mode)."""
+
+    label = LABELS[JointAlgorithm.ddqn]
+
+    def __init__(self, pool: DdqnPool) -> None:
+        self.pool = pool
+        self.w = np.asarray(pool.cfg.reward_weights, dtype=np.float64)
+
+    def start(self, uav_ids: list[int]) -> None:
+        pass
+
+    def act(self, uav_ids, states, mask, batch) -> np.ndarray:
+        out = np.zeros(len(uav_ids), dtype=np.int64)
+        for learner, rows in self.pool.groups(list(uav_ids)):
+            out[rows] = learner.act(states[rows], mask[rows])
+        return out
+
+    def observe(self, uav_ids, s, a, r, s2, terminated) -> None:
+        scalar = (np.asarray(r, dtype=np.float64) @ self.w).astype(np.float32)
+        for learner, g in self.pool.groups(list(uav_ids)):
+            learner.observe(s[g], a[g], scalar[g], s2[g], np.asarray(terminated, dtype=np.float32)[g])
+
+    def set_train(self, train: bool) -> None:
+        self.pool.set_train(train)
+
+
+class EnvelopeJoint:
+    """envelope-morl: argmax_a w·Q(s, a, w) at each UAV's preference w.
+
+    ``explore_preferences`` (training from scratch, ``skylane lab train envelope-morl``): in train mode every
+    UAV draws its own w uniformly on the simplex when it starts an episode, so the network learns the whole
+    front. Otherwise every UAV acts on ``preference`` (default: the checkpoint's eval_preference), also while
+    it learns online within an episode."""
+
+    label = LABELS[JointAlgorithm.envelope]
+
+    def __init__(self, learner: EnvelopeLearner, preference=None, *, explore_preferences: bool = False) -> None:
+        self.learner = learner
+        k = learner.cfg.n_objectives
+        pref = learner.cfg.eval_preference if preference is None else preference
+        self.preference = check_preference(pref, k, "agents.joint.preference").astype(np.float32)
+        self.explore_preferences = explore_preferences
+        self._w: dict[int, np.ndarray] = {}
+        self.objectives = np.asarray(learner.cfg.objectives, dtype=np.int64)
+
+    def start(self, uav_ids: list[int]) -> None:
+        if self.explore_preferences and self.learner.train_mode:
+            draws = self.learner.draw_preferences(len(uav_ids))
+        else:
+            draws = np.tile(self.preference, (len(uav_ids), 1))
+        for u, w in zip(uav_ids, draws, strict=True):
+            self._w[u] = w
+
+    def prefs(self, uav_ids) -> np.ndarray:
+        """(n, k) the preference each UAV acts on."""
+        if not len(uav_ids):
+            return np.zeros((0, len(self.preference)), dtype=np.float32)
+        return np.stack([self._w.get(u, self.preference) for u in uav_ids]).reshape(len(uav_ids), -1)
+
+    def act(self, uav_ids, states, mask, batch) -> np.ndarray:
+        return np.asarray(self.learner.act(states, self.prefs(uav_ids), mask), dtype=np.int64)
+
+    def observe(self, uav_ids, s, a, r, s2, terminated) -> None:
+        rk = np.asarray(r, dtype=np.float32)[:, self.objectives]
+        self.learner.observe(s, a, rk, s2, np.asarray(terminated, dtype=np.float32))
+
+    def set_train(self, train: bool) -> None:
+        self.learner.train_mode = train
+
+
+class ExternalJoint:
+    """The joint actions come from an RL environment's ``step()`` (skylane.lab.env, action_space 'joint'),
+    through the same hand-off as the tele actions (:class:`~skylane.uav_agent.tele.ExternalSelector`)."""
+
+    label = LABELS[JointAlgorithm.external]
+
+    def __init__(self, selector: ExternalSelector) -> None:
+        self.selector = selector
+
+    def start(self, uav_ids) -> None:
+        pass
+
+    def act(self, uav_ids, states, mask, batch) -> np.ndarray:
+        return self.selector.select(uav_ids, states, mask, batch, None)
+
+    def observe(self, uav_ids, s, a, r, s2, terminated) -> None:
+        pass
+
+    def set_train(self, train: bool) -> None:
+        pass
+
+    def finals(self, batch: ObservationBatch) -> None:
+        self.selector.finals(batch)
+
+
+def resolve_joint_checkpoint(cfg: JointPolicyConfig) -> Path | None:
+    """agents.joint.checkpoint → a file: 'default' = the shipped one of the algorithm, None = untrained."""
+    if cfg.checkpoint is None:
+        return None
+    path = DEFAULT_CHECKPOINTS[cfg.algorithm] if cfg.checkpoint == "default" else Path(cfg.checkpoint)
+    if not path.is_file():
+        raise ValueError(
+            f"joint checkpoint {str(path)!r} not found (agents.joint.checkpoint={cfg.checkpoint!r}, algorithm "
+            f"{cfg.algorithm.value}); train one with 'skylane lab train {LABELS[cfg.algorithm]}' or set it to null"
+        )
+    return path
+
+
+def _check_meta(meta: dict, path: Path, n_bs: int, algorithm: JointAlgorithm) -> None:
+    want = checkpoint_meta(n_bs, algorithm)
+    bad = [f"{k} {meta.get(k)!r} (episode: {want[k]!r})" for k in want if meta.get(k) != want[k]]
+    if bad:
+        raise ValueError(
+            f"joint checkpoint {path} does not fit this episode: {', '.join(bad)}; set agents.joint.checkpoint "
+            f"to null or to a checkpoint trained for B={n_bs} ('skylane lab train {LABELS[algorithm]}')"
+        )
+
+
+def load_joint_policy(
+    cfg: JointPolicyConfig, n_bs: int, *, seed: int, shared: bool = True, external: ExternalSelector | None = None
+) -> JointPolicy:
+    """The joint policy an episode's ``agents.joint`` names, in eval mode (the host sets train mode)."""
+    if cfg.algorithm is JointAlgorithm.external:
+        if external is None:
+            raise ValueError(
+                "agents.joint.algorithm=external needs an RL environment attached to this host "
+                "(skylane.lab.env.SkylaneParallelEnv with action_space 'joint')"
+            )
+        return ExternalJoint(external)
+    path = resolve_joint_checkpoint(cfg)
+    if cfg.algorithm is JointAlgorithm.ddqn:
+        if path is None:
+            return DdqnJoint(DdqnPool(joint_ddqn_config(n_bs, seed), shared=shared))
+        pool = DdqnPool.load(path, shared=shared, seed=seed)
+        _check_meta(pool.meta, path, n_bs, cfg.algorithm)
+        return DdqnJoint(pool)
+    if path is None:
+        return EnvelopeJoint(EnvelopeLearner(envelope_config(n_bs, seed)), cfg.preference)
+    try:
+        learner = EnvelopeLearner.load(path, seed=seed)
+    except ValueError as exc:
+        raise ValueError(f"{exc} (agents.joint.checkpoint={cfg.checkpoint!r})") from None
+    _check_meta(learner.meta, path, n_bs, cfg.algorithm)
+    return EnvelopeJoint(learner, cfg.preference)
