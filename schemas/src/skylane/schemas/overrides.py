@@ -83,15 +83,21 @@ def _model_of(annotation: Any) -> type[BaseModel] | None:
     return None
 
 
-def apply(model: type[BaseModel], base: BaseModel | Mapping[str, Any], over: Mapping[str, Any]) -> Any:
+def apply(
+    model: type[BaseModel], base: BaseModel | Mapping[str, Any], over: Mapping[str, Any], source: str = ""
+) -> Any:
     """``model`` validated from ``base`` with ``over`` merged in. Unknown fields and invalid values raise
-    :class:`OverrideError` naming the dotted field; ``base`` itself is not changed."""
-    check_fields(model, over)
+    :class:`OverrideError` naming the dotted field (after ``source: `` when given, e.g. the file the
+    overrides came from); ``base`` itself is not changed."""
+    try:
+        check_fields(model, over)
+    except OverrideError as exc:
+        raise OverrideError(f"{source}: {exc}" if source else str(exc)) from None
     data = base.model_dump() if isinstance(base, BaseModel) else dict(base)
     try:
         return model.model_validate(merge(data, over))
     except ValidationError as exc:
-        raise OverrideError(describe(exc)) from None
+        raise OverrideError(describe(exc, source)) from None
 
 
 def describe(exc: ValidationError, source: str = "") -> str:
@@ -99,9 +105,12 @@ def describe(exc: ValidationError, source: str = "") -> str:
     further errors."""
     errs = exc.errors()
     first = errs[0]
-    loc = ".".join(str(p) for p in first["loc"]) or "(top level)"
+    loc = ".".join(str(p) for p in first["loc"])
     got = first.get("input")
-    shown = "" if isinstance(got, Mapping | list) else f" (got {got!r})"
-    head = f"{source}: " if source else ""
+    msg = first["msg"]
+    if first["type"] == "value_error":  # a validator's own sentence: without pydantic's "Value error, " prefix
+        msg = msg.removeprefix("Value error, ")
+    shown = "" if isinstance(got, Mapping | list) or not loc else f" (got {got!r})"
+    head = "".join(f"{part}: " for part in (source, loc) if part)
     more = f"\n  and {len(errs) - 1} more error(s)" if len(errs) > 1 else ""
-    return f"{head}{loc}: {first['msg']}{shown}{more}"
+    return f"{head}{msg}{shown}{more}"

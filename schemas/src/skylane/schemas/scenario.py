@@ -37,7 +37,11 @@ class ScenarioConfig(Model):
     def _duration_whole_ticks(self) -> ScenarioConfig:
         ticks = self.duration_s * self.sim.decision_hz
         if abs(ticks - round(ticks)) > 1e-6:
-            raise ValueError(f"duration_s ({self.duration_s}) must be a whole number of ticks of {self.sim.tick_s} s")
+            near = max(1, round(ticks)) / self.sim.decision_hz
+            raise ValueError(
+                f"duration_s ({self.duration_s:g}) must be a whole number of ticks of {self.sim.tick_s:g} s "
+                f"(nearest: {near:g})"
+            )
         return self
 
     @model_validator(mode="after")

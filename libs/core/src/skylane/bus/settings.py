@@ -41,6 +41,12 @@ class BusSettings(BaseSettings):
         description="Endpoints to listen on. None: peers listen on a random loopback port, clients on none.",
     )
     config_file: Path | None = Field(default=None, description="Zenoh JSON5 config file; overrides the fields above.")
+    connect_timeout_s: float | None = Field(
+        default=None,
+        gt=0,
+        description="Client mode: seconds to reach an endpoint in ``connect`` before opening the session fails "
+        "(BusError). None: keep trying (a service whose router is not up yet).",
+    )
     lease_ms: int = Field(default=2000, ge=500, description="Link lease: how fast a frozen peer is declared dead.")
     query_timeout_s: float = Field(default=5.0, gt=0, description="Default timeout of a request.")
     local_dispatch: LocalDispatch = Field(
@@ -64,7 +70,11 @@ class BusSettings(BaseSettings):
             "scouting": {"multicast": {"enabled": False}},
             "transport": {"link": {"tx": {"lease": self.lease_ms}}},
         }
-        if self.mode is BusMode.client:
+        if self.mode is BusMode.client and self.connect_timeout_s is not None:
+            # A caller that only asks (``skylane status``) fails fast when no router is there.
+            cfg["connect"]["timeout_ms"] = round(self.connect_timeout_s * 1000)
+            cfg["connect"]["exit_on_failure"] = True
+        elif self.mode is BusMode.client:
             # A client that cannot reach its router should keep trying rather than fail the service at start.
             cfg["connect"]["timeout_ms"] = -1
             cfg["connect"]["exit_on_failure"] = False

@@ -7,19 +7,50 @@ Subcommands of other packages (the lab's ``skylane lab …``) are plugins found 
 from __future__ import annotations
 
 import json
+import os
+import secrets
 from pathlib import Path
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from skylane.bus import DEFAULT_ROUTER_ENDPOINT, Bus, BusSettings, LiveSet
+from skylane.bus import DEFAULT_ROUTER_ENDPOINT, Bus, BusError, BusSettings, LiveSet
+from skylane.runtime.version import code_version
 from skylane.schemas import HealthQuery, HealthReport, keys
 
+from . import scenarios_cmd
+from .errors import DEBUG_KEY, CliError, ShortErrors
+
 app = typer.Typer(
-    help="Skylane: hierarchical LLM-driven UAV control over HAPS and terrestrial BSs.", no_args_is_help=True
+    cls=ShortErrors,
+    help="Skylane: hierarchical LLM-driven UAV control over HAPS and terrestrial BSs.",
+    no_args_is_help=True,
 )
+app.add_typer(scenarios_cmd.app, name="scenarios")
 console = Console()
+
+#: How long ``skylane status`` tries to reach the router before it says there is no stack, seconds.
+STATUS_CONNECT_TIMEOUT_S = 2.0
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"skylane {code_version().label}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    ctx: typer.Context,
+    version: bool = typer.Option(
+        False, "--version", callback=_print_version, is_eager=True, help="Print the version and git commit, exit."
+    ),
+    debug: bool = typer.Option(
+        False, "--debug", help="Show the traceback of an error (default: one or two lines; or SKYLANE_DEBUG=1)."
+    ),
+) -> None:
+    ctx.meta[DEBUG_KEY] = debug
 
 
 def health_table(reports: list[HealthReport], alive: list[str]) -> Table:
@@ -63,6 +94,11 @@ def up(
     services: str = typer.Option("", help="Comma-separated subset of services (default: all six)."),
     replicas: list[str] = typer.Option([], help="SERVICE=N, e.g. uav-agent=2."),
     log_dir: Path = typer.Option(Path("runs/logs"), help="One log file per service instance."),
+    data_dir: Path = typer.Option(
+        Path("runs/memory"),
+        help="This stack's data directory: its memory database (DATA_DIR/memory.sqlite3), kept across episodes "
+        "and restarts. One stack per directory: a second stack on it stops at start, naming it.",
+    ),
     once: bool = typer.Option(False, help="Print health and stop instead of waiting for Ctrl-C."),
 ) -> None:
     """Start every service as its own process, wait until each is live, and keep them up until Ctrl-C."""
@@ -72,12 +108,28 @@ def up(
     unknown = set(chosen) - set(SERVICES)
     if unknown:
         raise typer.BadParameter(f"unknown services {sorted(unknown)}; known: {', '.join(SERVICES)}")
-    launcher = Launcher(services=chosen, router_endpoint=router, log_dir=log_dir, replicas=_replicas(replicas))
+    env: dict[str, str] = {}
+    token_note = "from $SKYLANE_GATEWAY_AUTH_TOKEN"
+    if "gateway" in chosen and not os.environ.get("SKYLANE_GATEWAY_AUTH_TOKEN", "").strip():
+        # Generated here (not by the gateway) so that it can be printed: a local stack's console is its owner's.
+        token = env["SKYLANE_GATEWAY_AUTH_TOKEN"] = secrets.token_urlsafe(24)
+        token_note = f"{token}   (generated for this stack; set SKYLANE_GATEWAY_AUTH_TOKEN to choose one)"
+    launcher = Launcher(
+        services=chosen,
+        router_endpoint=router,
+        log_dir=log_dir,
+        data_dir=data_dir,
+        env=env,
+        replicas=_replicas(replicas),
+    )
 
     def ready(lz: Launcher) -> None:
         assert lz.bus is not None
-        console.print(health_table(lz.health(), lz.bus.alive(keys.alive_all())))
-        console.print(f"router: {router}   logs: {log_dir}/")
+        reports = lz.health()
+        console.print(health_table(reports, lz.bus.alive(keys.alive_all())))
+        console.print(f"router: {router}   logs: {log_dir}/   data: {data_dir}/")
+        for line in where_things_are(reports, token_note):
+            console.print(line, highlight=False, soft_wrap=True)
         if not once:
             console.print("[bold]stack is up[/bold] — Ctrl-C stops every service")
 
@@ -89,13 +141,37 @@ def up(
     raise typer.Exit(run_until_signal(launcher, ready))
 
 
+def where_things_are(reports: list[HealthReport], token_note: str) -> list[str]:
+    """The lines ``skylane up`` prints under the table: API, its docs, the viewer and the token (from the
+    gateway's health report; nothing when no gateway runs)."""
+    gw = next((r for r in reports if r.service == "gateway"), None)
+    if gw is None or not gw.detail.get("url"):
+        return []
+    url = gw.detail["url"]
+    viewer = gw.detail.get("viewer_url") or "off (SKYLANE_GATEWAY_RERUN_WEB_PORT unset)"
+    return [
+        f"API:    {url}        (uvicorn; GET {url}/health)",
+        f"docs:   {url}/docs   (OpenAPI, works offline)",
+        f"viewer: {viewer}   (an episode's link: GET {url}/episodes/<id>/viewer)",
+        f"token:  {token_note}",
+    ]
+
+
 @app.command()
 def status(
     connect: str = typer.Option(DEFAULT_ROUTER_ENDPOINT, help="Router (or peer) endpoint to join."),
     as_json: bool = typer.Option(False, "--json", help="Print the health reports as JSON."),
 ) -> None:
-    """List live services with their health."""
-    with Bus(BusSettings(mode="client", connect=[connect]), name="status") as bus:
+    """List live services with their health (exit 1 when no stack answers)."""
+    settings = BusSettings(mode="client", connect=[connect], connect_timeout_s=STATUS_CONNECT_TIMEOUT_S)
+    try:
+        bus = Bus(settings, name="status")
+    except BusError:
+        raise CliError(
+            f"no stack at {connect} (nothing answered within {STATUS_CONNECT_TIMEOUT_S:g} s)\n"
+            "  start one with: skylane up   (or point at yours: skylane status --connect tcp/HOST:PORT)"
+        ) from None
+    with bus:
         live = LiveSet(bus).start()
         live.wait_for(lambda ks: False, 0.5)  # let the subscriber's history arrive
         alive = live.snapshot()
@@ -104,6 +180,11 @@ def status(
             for _, r in bus.request_all(keys.health_all(), HealthQuery(), HealthReport, 2.0)
             if isinstance(r, HealthReport)
         ]
+    if not reports and not alive:
+        raise CliError(
+            f"a router answers at {connect}, but no Skylane service is live there\n"
+            "  start the services with: skylane up"
+        )
     if as_json:
         typer.echo(json.dumps([r.model_dump(mode="json") for r in reports], indent=2))
     else:

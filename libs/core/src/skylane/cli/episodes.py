@@ -18,7 +18,12 @@ from rich.table import Table
 from skylane.bus import Bus
 from skylane.schemas import EpisodeAck, EpisodeStart, EpisodeState, EpisodeStatus, ScenarioConfig, keys, scenarios
 
-console = Console()
+from .scenario_input import load_scenario
+
+__all__ = ["load_scenario", "metrics_table", "new_episode_id", "run_episode", "run_over_bus"]
+
+console = Console()  # results (stdout: a table, or JSON with --json)
+progress_console = Console(stderr=True)  # progress and notes (stderr: stdout stays parseable)
 
 SUMMARY_ROWS = (
     ("transport_reward", "transportation reward (mean per UAV-tick)", "{:.4f}"),
@@ -34,20 +39,6 @@ SUMMARY_ROWS = (
     ("deadline_misses", "host deadline misses", "{}"),
     ("real_time_factor", "speed (× real time)", "{:.1f}"),
 )
-
-
-def load_scenario(name_or_path: str, overrides: dict) -> ScenarioConfig:
-    p = Path(name_or_path)
-    if p.suffix in (".yaml", ".yml") or p.exists():
-        sc = ScenarioConfig.from_yaml(p)
-    else:
-        try:
-            sc = scenarios.load(name_or_path)
-        except KeyError as exc:
-            raise typer.BadParameter(str(exc.args[0])) from None
-    data = sc.model_dump()
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    return ScenarioConfig.model_validate(data)
 
 
 def metrics_table(summary: dict, title: str) -> Table:
@@ -76,7 +67,7 @@ def run_over_bus(bus: Bus, start: EpisodeStart, progress: bool = True) -> Episod
         TextColumn("{task.completed}/{task.total} ticks"),
         TextColumn("{task.fields[info]}"),
         TimeElapsedColumn(),
-        console=console,
+        console=progress_console,
         disable=not progress,
     )
     task = bar.add_task(start.episode_id, total=start.scenario.n_ticks, info="")
@@ -126,7 +117,10 @@ def run_episode(
     episode_id: str | None = None,
     replicas: int = 1,
     progress: bool = True,
+    data_dir: Path | None = None,
 ) -> EpisodeStatus:
+    """Run ``scenario`` to its end. In processes, the stack's memory database lives in ``data_dir``
+    (default: ``RUNS_DIR/<episode>/memory/``, so an episode never shares a running stack's database)."""
     from skylane.launcher import EPISODE_SERVICES, Launcher
 
     ep = episode_id or new_episode_id(scenario.name)
@@ -146,9 +140,12 @@ def run_episode(
         router_endpoint=f"tcp/127.0.0.1:{port}",
         log_dir=runs_dir / "logs" / ep,
         replicas={"uav-agent": replicas},
+        data_dir=data_dir or runs_dir / ep / "memory",
     )
     with launcher:
-        console.print(f"{len(launcher.children)} service processes live on tcp/127.0.0.1:{port}")
+        progress_console.print(
+            f"{len(launcher.children)} service processes live on tcp/127.0.0.1:{port}   data: {launcher.data_dir}/"
+        )
         return run_over_bus(launcher.bus, start, progress)
 
 
@@ -161,16 +158,33 @@ def register(app: typer.Typer) -> None:
         scenario: str = typer.Argument("default", help="A shipped scenario name or a YAML file."),
         inprocess: bool = typer.Option(False, help="All tiers in this process on one session."),
         seed: int | None = typer.Option(None, help="Override the scenario's seed."),
-        n_uavs: int | None = typer.Option(None, help="Override M."),
-        duration_s: float | None = typer.Option(None, help="Override the flight time."),
+        n_uavs: int | None = typer.Option(None, min=1, help="Override M (UAVs, ≥ 1)."),
+        duration_s: float | None = typer.Option(
+            None, help="Override the flight time, seconds (> 0, a whole number of ticks)."
+        ),
+        sets: list[str] = typer.Option(
+            [],
+            "--set",
+            metavar="KEY=VALUE",
+            help="Override any scenario field, dotted, the value read as YAML; repeatable "
+            "(e.g. --set agents.edge.backend=ollama --set haps.enabled=false). Applied after the flags above.",
+        ),
         runs_dir: Path = typer.Option(Path("runs"), help="Artifacts go to RUNS_DIR/<episode>/."),
+        data_dir: Path | None = typer.Option(
+            None,
+            help="The stack's data directory (its memory database, DATA_DIR/memory.sqlite3). Default: "
+            "RUNS_DIR/<episode>/memory/, fresh per episode. Name a directory to keep memory across episodes; "
+            "a directory a running stack holds is refused.",
+        ),
         episode_id: str | None = typer.Option(None, help="Episode id (default: generated)."),
-        replicas: int = typer.Option(1, help="uav-agent host processes."),
-        as_json: bool = typer.Option(False, "--json", help="Print the final metrics as JSON."),
+        replicas: int = typer.Option(1, min=1, help="uav-agent host processes."),
+        as_json: bool = typer.Option(False, "--json", help="Print the final metrics as JSON (progress: stderr)."),
     ) -> None:
         """Run one episode and print its metrics."""
-        sc = load_scenario(scenario, {"seed": seed, "n_uavs": n_uavs, "duration_s": duration_s})
-        st = run_episode(sc, inprocess=inprocess, runs_dir=runs_dir, episode_id=episode_id, replicas=replicas)
+        sc = load_scenario(scenario, {"seed": seed, "n_uavs": n_uavs, "duration_s": duration_s}, sets)
+        st = run_episode(
+            sc, inprocess=inprocess, runs_dir=runs_dir, episode_id=episode_id, replicas=replicas, data_dir=data_dir
+        )
         if as_json:
             typer.echo(json.dumps(st.metrics, indent=2))
         else:

@@ -52,13 +52,34 @@ class Child:
     log_path: Path
 
 
+class ServiceStartError(RuntimeError):
+    """A child exited while the stack was starting. ``str()`` is two lines: the instance, its exit code and the
+    last line of its log (a service that refuses its settings says why there), then the log's path; ``tail``
+    holds the log's last 2000 characters."""
+
+    def __init__(self, child: Child) -> None:
+        self.child = child
+        self.tail = child.log_path.read_text(errors="replace")[-2000:]
+        lines = [ln for ln in self.tail.splitlines() if ln.strip()]
+        last = lines[-1].strip() if lines else "(empty log)"
+        super().__init__(
+            f"{child.instance} exited with code {child.proc.returncode} at start: {last}\n  log: {child.log_path}"
+        )
+
+
 @dataclass
 class Launcher:
-    """Start, watch and stop a local stack. Use as a context manager."""
+    """Start, watch and stop a local stack. Use as a context manager.
+
+    ``data_dir``: the stack's own state (the memory database, ``DATA_DIR/memory.sqlite3``); None leaves it to
+    the services' settings (``SKYLANE_MEMORY_STORE_DB_PATH``, default ``runs/memory/memory.sqlite3``). ``env``
+    wins over both. One memory-store per database: a stack started on a data directory that another stack
+    holds stops at start, naming it."""
 
     services: tuple[str, ...] = SERVICES
     router_endpoint: str = "tcp/127.0.0.1:7447"
     log_dir: Path = Path("runs/logs")
+    data_dir: Path | None = None
     env: dict[str, str] = field(default_factory=dict)
     replicas: dict[str, int] = field(default_factory=dict)
     children: list[Child] = field(default_factory=list)
@@ -88,12 +109,14 @@ class Launcher:
     def spawn(self, service: str, instance: str, extra_env: dict[str, str] | None = None) -> Child:
         env = {
             **os.environ,
+            **self.data_env(),
             **self.env,
             **(extra_env or {}),
             "SKYLANE_INSTANCE": instance,
             "SKYLANE_BUS_MODE": "peer",
             "SKYLANE_BUS_CONNECT": json.dumps([self.router_endpoint]),
             "SKYLANE_PARENT_PID": str(os.getpid()),
+            "SKYLANE_LOG_FORMAT": "json",  # log files are for tools (SKYLANE_LOG_FORMAT=text: a service by hand)
             "PYTHONUNBUFFERED": "1",
         }
         log_path = self.log_dir / f"{instance}.log"
@@ -110,6 +133,12 @@ class Launcher:
         self.children.append(child)
         return child
 
+    def data_env(self) -> dict[str, str]:
+        """The services' settings that put their state into ``data_dir``."""
+        if self.data_dir is None:
+            return {}
+        return {"SKYLANE_MEMORY_STORE_DB_PATH": str(self.data_dir / "memory.sqlite3")}
+
     def expected_tokens(self) -> set[str]:
         return {keys.alive(c.service, c.instance) for c in self.children if c.proc.poll() is None}
 
@@ -122,8 +151,7 @@ class Launcher:
         while True:
             for c in self.children:
                 if c.proc.poll() is not None:
-                    tail = c.log_path.read_text(errors="replace")[-2000:]
-                    raise RuntimeError(f"{c.instance} exited with code {c.proc.returncode} at start:\n{tail}")
+                    raise ServiceStartError(c)
             missing = self.expected_tokens() - set(self._live.snapshot())
             if not missing:
                 return

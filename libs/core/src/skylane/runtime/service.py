@@ -33,6 +33,7 @@ from skylane.schemas import HealthQuery, HealthReport, HealthStatus, keys
 from .config import load_settings
 from .logs import configure_logging
 from .threads import limit_blas_threads
+from .version import code_version
 
 log = logging.getLogger("skylane.runtime")
 
@@ -89,6 +90,7 @@ class Service:
         self.instance = settings.instance
         self.started_at = time.monotonic()
         self.status = HealthStatus.ok
+        self.version = code_version().label  # once a process (git is asked at the first call)
         self._stopping = threading.Event()
 
     # hooks ---------------------------------------------------------------------------------------
@@ -135,7 +137,7 @@ class Service:
             service=self.name,
             instance=self.instance,
             status=self.status,
-            version=VERSION,
+            version=self.version,
             uptime_s=time.monotonic() - self.started_at,
             pid=os.getpid(),
             messages_in=s["messages_in"],

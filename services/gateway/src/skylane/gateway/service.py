@@ -100,8 +100,11 @@ class GatewayService(Service):
 
     def health_detail(self) -> dict:
         m = self.manager
+        web = self.settings.rerun_web_port
         return {
             "url": self.url,
+            "docs_url": f"{self.url}/docs" if self.url else "",
+            "viewer_url": f"http://{self.settings.viewer_host()}:{web}" if web else None,
             "token_generated": self.token_generated,
             "live_episodes": m.live_episodes() if m else [],
             **(m.stats if m else {}),
