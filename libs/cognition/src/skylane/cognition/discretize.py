@@ -406,6 +406,16 @@ def features_text(features: dict[str, str]) -> str:
     return "; ".join(f"{k}={v}" for k, v in features.items())
 
 
+def features_of_text(text: str) -> dict[str, str]:
+    """The inverse of :func:`features_text`: T(o) back from a memory record's text (malformed parts skipped)."""
+    out = {}
+    for part in text.split("; "):
+        k, sep, v = part.partition("=")
+        if sep:
+            out[k] = v
+    return out
+
+
 def describe_uav_action(directive: SemanticDirective | None, tele: TeleAction | None = None) -> str:
     """a^m as text, e.g. 'lane_change_right offset 10 m at 5 m/s; tele stay'."""
     parts = []

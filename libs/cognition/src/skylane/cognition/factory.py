@@ -29,15 +29,24 @@ def _checked(policy, preflight: bool):
     return policy
 
 
-def make_uav_policy(cfg: LlmConfig, *, fallback: UavPolicy | None = None, preflight: bool = False) -> UavPolicy:
-    from .rule import RuleUavPolicy
+def make_uav_policy(
+    cfg: LlmConfig,
+    *,
+    fallback: UavPolicy | None = None,
+    preflight: bool = False,
+    reward_weights: tuple[float, float, float, float] | None = None,
+) -> UavPolicy:
+    """``reward_weights``: the scenario's w (``rewards.weights``), by which the rule reasoner (the backend or
+    the fallback) compares retrieved cases in its memory-grounded mode; None: RuleUavParams' default."""
+    from .rule import RuleUavParams, RuleUavPolicy
 
+    params = RuleUavParams(reward_weights=tuple(reward_weights)) if reward_weights is not None else None
     if cfg.backend is BackendKind.rule:
-        return RuleUavPolicy()
+        return RuleUavPolicy(params)
     from .llm_policy import LlmUavPolicy
     from .transport import make_transport
 
-    return _checked(LlmUavPolicy(cfg, make_transport(cfg), fallback or RuleUavPolicy()), preflight)
+    return _checked(LlmUavPolicy(cfg, make_transport(cfg), fallback or RuleUavPolicy(params)), preflight)
 
 
 def make_haps_policy(cfg: LlmConfig, *, fallback: HapsPolicy | None = None, preflight: bool = False) -> HapsPolicy:

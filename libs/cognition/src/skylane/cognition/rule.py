@@ -19,7 +19,15 @@ HAPS (:class:`RuleHapsPolicy`) = the paper's Algorithm 1:
   while the predicted load stays ≤ C_max and the HAPS stays within its quota;
 * else Idle.
 
-Both answer :class:`~skylane.cognition.policy.Outcome` with kind ``rule`` and backend ``rule``.
+Memory-grounded (both, on by default: ``memory_grounded`` in their params): where the table allows more
+than one answer (UAV: the other escape moves while evading, another speed or a lane change while
+cruising; HAPS: Idle instead of a Recall), the retrieved memories choose among them case by case
+(:mod:`skylane.cognition.cases`): an answer that led to a crash (UAV) or a capacity violation (HAPS) in a
+retrieved record of the same situation is avoided, and the one whose records had the better scalarised
+reward is preferred. Without memories (``agents.memory: false``, an empty pool) each is the plain table.
+
+Both answer :class:`~skylane.cognition.policy.Outcome` with kind ``rule`` and backend ``rule``: rule-based
+reasoners, memory-grounded, never a model.
 """
 
 from __future__ import annotations
@@ -27,8 +35,10 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from skylane.schemas import HapsActionKind, HapsDecision, Maneuver, SemanticDirective
+from skylane.schemas import HapsActionKind, HapsDecision, Maneuver, MemoryHit, SemanticDirective
 
+from .cases import choose, failed_candidates
+from .discretize import describe_uav_action, features_of_text
 from .policy import HapsContext, Outcome, OutcomeKind, ReflectionContext, UavContext
 
 RULE_MODEL = "rule-v1"
@@ -48,6 +58,34 @@ class RuleUavParams:
     """Signed altitude change of one climb/descend directive (+ up, − down)."""
     lane_offset_m: float = 10.0
     """Lateral offset of one lane change (2·d_safe by default)."""
+    memory_grounded: bool = True
+    """Choose among the table's allowed directives by the retrieved memories (module docstring); False:
+    the table alone, whatever is retrieved."""
+    reward_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    """w of the scalarised reward w·R by which retrieved cases are compared (the scenario's rewards.weights,
+    the same w as reflection)."""
+
+
+#: The five features the UAV rule table reads: its memo key, and what "the same situation" means for a case.
+TABLE_FEATURES = ("progress", "risk", "threat", "altitude", "traffic")
+_Key = tuple[str, str, str, str, str]
+#: Situations parsed from memory records' T(o) texts, kept at most this many (texts repeat heavily).
+_SITUATION_CACHE = 65536
+
+
+class _Candidates:
+    """The directives the table allows in one situation (0 = the table's own), and their action texts."""
+
+    __slots__ = ("directives", "grounded", "index")
+
+    def __init__(self, directives: tuple[SemanticDirective, ...]) -> None:
+        self.directives = directives
+        texts = [describe_uav_action(d) for d in directives]
+        # the first of equal texts wins (an alternative never repeats the table's answer)
+        self.index: dict[str, int] = {}
+        for i, t in enumerate(texts):
+            self.index.setdefault(t, i)
+        self.grounded: dict[tuple[int, bool], SemanticDirective] = {}
 
 
 def _outcome(value, t0: float) -> Outcome:
@@ -66,13 +104,20 @@ class RuleUavPolicy:
         self.p = params or RuleUavParams()
         # The table reads five categorical features, so it has a few hundred possible answers: each is built
         # once and shared (directives are never mutated), not rebuilt per UAV and LLM tick.
-        self._memo: dict[tuple[str, str, str, str, str], SemanticDirective] = {}
+        self._memo: dict[_Key, SemanticDirective] = {}
+        self._cands: dict[_Key, _Candidates] = {}
+        self._situations: dict[str, _Key | None] = {}
 
     def decide(self, contexts: list[UavContext]) -> list[Outcome[SemanticDirective]]:
         out = []
+        grounded = self.p.memory_grounded
         for ctx in contexts:
             t0 = time.perf_counter()
-            out.append(_outcome(self.directive(ctx.features), t0))
+            if grounded and ctx.memories:
+                d = self.grounded_directive(ctx.features, ctx.memories)
+            else:
+                d = self.directive(ctx.features)
+            out.append(_outcome(d, t0))
         return out
 
     def directive(self, f: dict[str, str]) -> SemanticDirective:
@@ -82,6 +127,116 @@ class RuleUavPolicy:
         if d is None:
             d = self._memo[key] = self._table(f)
         return d
+
+    # --- memory-grounded choice -------------------------------------------------------------------
+    def grounded_directive(self, f: dict[str, str], hits: list[MemoryHit]) -> SemanticDirective:
+        """The table's directive, or the allowed alternative the retrieved cases favour
+        (:mod:`skylane.cognition.cases`). A case is a hit of the same situation (the table's five features of
+        its T(o)) whose action is one of the allowed directives; it failed if its −C_safe was negative."""
+        key = (f["progress"], f["risk"], f["threat"], f["altitude"], f["traffic"])
+        cands = self._cands.get(key) or self.candidates(f)
+        if len(cands.directives) == 1:
+            return cands.directives[0]
+        w0, w1, w2, w3 = self.p.reward_weights
+        index, situations = cands.index, self._situations
+        idx: list[int] = []
+        scalar: list[float] = []
+        failed: list[bool] = []
+        for h in hits:
+            rec = h.record
+            i = index.get(rec.action)
+            if i is None:
+                continue
+            seen = situations.get(rec.observation, _MISSING)
+            if seen is _MISSING:
+                seen = self._situation(rec.observation)
+            r = rec.reward
+            if seen != key or len(r) < 4:  # a UAV record carries the 4-vector R
+                continue
+            idx.append(i)
+            scalar.append(w0 * r[0] + w1 * r[1] + w2 * r[2] + w3 * r[3])
+            failed.append(r[2] < 0.0)
+        j = choose(len(cands.directives), idx, scalar, failed)
+        if j == 0:
+            return cands.directives[0]
+        table_failed = failed_candidates(len(cands.directives), idx, failed)[0]
+        d = cands.grounded.get((j, table_failed))
+        if d is None:
+            table, alt = describe_uav_action(cands.directives[0]), describe_uav_action(cands.directives[j])
+            why = "led to a crash in a similar case" if table_failed else "did worse in similar cases"
+            d = cands.grounded[(j, table_failed)] = cands.directives[j].model_copy(
+                update={"rationale": f"rule, memory-grounded: '{table}' {why}; {alt}"[:200]}
+            )
+        return d
+
+    def candidates(self, f: dict[str, str]) -> _Candidates:
+        """The directives the table allows for T(o) = f, its own first (memoised like the table)."""
+        key = (f["progress"], f["risk"], f["threat"], f["altitude"], f["traffic"])
+        c = self._cands.get(key)
+        if c is None:
+            first = self.directive(f)
+            c = self._cands[key] = _Candidates((first, *self._alternatives(f, first)))
+        return c
+
+    def _situation(self, text: str) -> _Key | None:
+        """The table's five features of a memory record's T(o) text (None if it lacks one)."""
+        key = self._situations.get(text, _MISSING)
+        if key is _MISSING:
+            f = features_of_text(text)
+            key = tuple(f[n] for n in TABLE_FEATURES) if all(n in f for n in TABLE_FEATURES) else None
+            if len(self._situations) >= _SITUATION_CACHE:
+                self._situations.clear()
+            self._situations[text] = key
+        return key  # type: ignore[return-value]
+
+    def _alternatives(self, f: dict[str, str], first: SemanticDirective) -> list[SemanticDirective]:
+        """What the table also allows where it answered ``first``: none when the answer is forced (hold at the
+        target, back into the band); while evading, the other escape moves (never toward the neighbour,
+        vertical ones only inside the band, no left turn head-on so that a head-on pair never mixes sides);
+        while cruising, a lane change or another speed."""
+        p = self.p
+        if f["progress"] == "arrived":
+            return []
+        risk, threat, alt = f["risk"], f["threat"], f["altitude"]
+        if risk in ("high", "imminent") and threat != "behind":
+            away = {
+                "ahead": (Maneuver.lane_change_right, Maneuver.climb, Maneuver.descend),
+                "left": (Maneuver.lane_change_right, Maneuver.climb, Maneuver.descend),
+                "right": (Maneuver.lane_change_left, Maneuver.climb, Maneuver.descend),
+                "above": (Maneuver.lane_change_right, Maneuver.lane_change_left, Maneuver.descend),
+                "below": (Maneuver.lane_change_right, Maneuver.lane_change_left, Maneuver.climb),
+            }.get(threat, (Maneuver.lane_change_right,))
+            ok = [
+                m
+                for m in away
+                if m is not first.maneuver
+                and not (m is Maneuver.climb and alt in ("high", "above_band"))
+                and not (m is Maneuver.descend and alt in ("low", "below_band"))
+            ]
+            return [self._move(m, first.speed_mps) for m in ok]
+        if alt in ("below_band", "above_band"):
+            return []
+        if risk in ("medium", "high", "imminent"):  # slowed down for a risk (or a neighbour behind)
+            return [
+                self._move(Maneuver.lane_change_right, p.slow_speed_mps),
+                self._move(Maneuver.lane_change_left, p.slow_speed_mps),
+                self._move(Maneuver.cruise, p.cruise_speed_mps),
+            ]
+        if f["traffic"] == "dense":
+            return [self._move(Maneuver.cruise, p.slow_speed_mps)]
+        return [self._move(Maneuver.cruise, p.dense_speed_mps)]
+
+    def _move(self, m: Maneuver, speed_mps: float) -> SemanticDirective:
+        p = self.p
+        return SemanticDirective(
+            maneuver=m,
+            speed_mps=speed_mps,
+            altitude_change_m=p.altitude_step_m
+            if m is Maneuver.climb
+            else (-p.altitude_step_m if m is Maneuver.descend else 0.0),
+            lane_offset_m=p.lane_offset_m if m.value.startswith("lane_change") else 0.0,
+            rationale=f"rule, memory-grounded: {m.value}",
+        )
 
     def _table(self, f: dict[str, str]) -> SemanticDirective:
         p = self.p
@@ -158,10 +313,19 @@ class RuleUavPolicy:
         return _outcome(("rule reflection: " + "; ".join(notes))[:600], t0)
 
 
+_MISSING = object()
+
+#: What "the same situation" means for a HAPS case: these features of T(o^HAPS) equal.
+HAPS_SITUATION = ("load", "haps_users", "offloaded", "bs_congestion")
+
+
 @dataclass(frozen=True)
 class RuleHapsParams:
     recall_margin: float = 0.0
     """Recall only while the predicted load stays ≤ (1 − recall_margin)·C_max (0 = Algorithm 1 as printed)."""
+    memory_grounded: bool = True
+    """A Recall that retrieved records of the same situation (HAPS_SITUATION) say was followed by a capacity
+    violation (or did worse than Idle) becomes Idle (module docstring); False: Algorithm 1 alone."""
 
 
 class RuleHapsPolicy:
@@ -207,12 +371,45 @@ class RuleHapsPolicy:
                 chosen.append(uav)
                 predicted += rate_of(uav)
             if chosen:
-                return HapsDecision(
+                recall = HapsDecision(
                     action=HapsActionKind.recall,
                     uav_ids=chosen,
                     rationale=f"rule: room for {len(chosen)} (predicted load {predicted / 1e6:.1f} Mb/s), recall",
                 )
+                if self.p.memory_grounded and context.memories:
+                    return self._grounded_recall(recall, context)
+                return recall
         return HapsDecision(action=HapsActionKind.idle, rationale="rule: load within capacity, keep associations")
+
+    @staticmethod
+    def _grounded_recall(recall: HapsDecision, context: HapsContext) -> HapsDecision:
+        """Recall (candidate 0) or Idle (1) by the retrieved cases: records of the same situation (HAPS_SITUATION
+        features of T(o)) whose action was a recall or idle; a case failed if its next observation's load was
+        ``violated``. Scalar: R_HAPS."""
+        f = context.features
+        situation = tuple(f.get(n) for n in HAPS_SITUATION)
+        band = f.get("load")
+        idx: list[int] = []
+        scalar: list[float] = []
+        failed: list[bool] = []
+        for h in context.memories:
+            rec = h.record
+            kind = rec.action.split(" ", 1)[0]
+            if kind not in ("recall", "idle") or not rec.reward:
+                continue
+            seen = features_of_text(rec.observation)
+            if tuple(seen.get(n) for n in HAPS_SITUATION) != situation:
+                continue
+            idx.append(0 if kind == "recall" else 1)
+            scalar.append(float(rec.reward[0]))
+            failed.append(features_of_text(rec.next_observation).get("load") == "violated")
+        if choose(2, idx, scalar, failed) == 0:
+            return recall
+        why = "led to a capacity violation" if failed_candidates(2, idx, failed)[0] else "did worse than idle"
+        return HapsDecision(
+            action=HapsActionKind.idle,
+            rationale=f"rule, memory-grounded: recall {why} in a similar case (load {band}); idle",
+        )
 
     def reflect(self, context: ReflectionContext) -> Outcome[str]:
         t0 = time.perf_counter()

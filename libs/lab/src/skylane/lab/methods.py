@@ -121,8 +121,9 @@ CATALOGUE: dict[str, Method] = {
             label="w/o memory ({reasoner})",
             kind=MethodKind.ablation,
             description="The paper's 'w/o Memory Prompt': the UAV edge agents retrieve no memories "
-            "(agents.memory: false); the HAPS tier keeps its own. The rule-based UAV reasoner reads only T(o), "
-            "never its memories, so under it this ablation flies the same as 'proposed'.",
+            "(agents.memory: false); the HAPS tier keeps its own. Under the rule backend the UAV reasoner then "
+            "flies its table alone, without the memory-grounded choice among the directives the table allows "
+            "(docs/agents.md).",
             overrides={"agents": {"memory": False}},
         ),
         Method(

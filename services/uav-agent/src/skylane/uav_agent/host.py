@@ -82,8 +82,9 @@ def _default_decoder(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=None):
 def _default_policy(sc) -> UavPolicy:
     from skylane.cognition.factory import make_uav_policy
 
-    # preflight: an LLM backend whose server or model is missing refuses the episode (PreflightError)
-    return make_uav_policy(sc.agents.edge, preflight=True)
+    # preflight: an LLM backend whose server or model is missing refuses the episode (PreflightError);
+    # the rule reasoner (backend or fallback) compares retrieved cases by the scenario's w·R
+    return make_uav_policy(sc.agents.edge, preflight=True, reward_weights=sc.rewards.weights)
 
 
 def resolve_checkpoint(name: str | None) -> Path | None:
