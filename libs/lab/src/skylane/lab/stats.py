@@ -18,6 +18,7 @@ Degenerate samples never crash: n = 0 gives no estimate (``flag="empty"``), n = 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -50,16 +51,20 @@ EMPTY = Estimate(mean=None, lo=None, hi=None, n=0, flag="empty")
 
 
 def _ci(samples: tuple[np.ndarray, ...], statistic: Callable[..., float], paired: bool) -> tuple[float, float]:
-    res = stats.bootstrap(
-        samples,
-        statistic,
-        paired=paired,
-        vectorized=True,
-        n_resamples=N_RESAMPLES,
-        confidence_level=CONFIDENCE,
-        method=METHOD,
-        rng=np.random.default_rng(SEED),
-    )
+    with warnings.catch_warnings():
+        # a resample whose statistic is NaN (a relative difference over a zero mean) makes scipy warn about
+        # BCa even for the percentile method; the caller reports such an interval as undefined
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        res = stats.bootstrap(
+            samples,
+            statistic,
+            paired=paired,
+            vectorized=True,
+            n_resamples=N_RESAMPLES,
+            confidence_level=CONFIDENCE,
+            method=METHOD,
+            rng=np.random.default_rng(SEED),
+        )
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
