@@ -13,7 +13,8 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 
 def chromium() -> str | None:
@@ -46,10 +47,9 @@ class _Cdp:
         raise TimeoutError(method)
 
 
-def screenshot_when(
-    url: str, ready: Callable[[bytes], bool], timeout_s: float = 90.0, size: tuple[int, int] = (1600, 900)
-) -> tuple[bytes, bool]:
-    """(last PNG, whether ``ready`` accepted it)."""
+@contextmanager
+def _page(url: str, size: tuple[int, int], extra_args: tuple[str, ...] = ()) -> Iterator[tuple[_Cdp, str]]:
+    """Headless Chromium with one page navigated to ``url``: (DevTools connection, the page's session id)."""
     exe = chromium()
     if exe is None:
         raise RuntimeError("chromium is not installed (Debian: apt-get install -y chromium)")
@@ -59,7 +59,7 @@ def screenshot_when(
     args = [
         exe, "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
         "--remote-debugging-pipe", "--no-first-run", "--hide-scrollbars", f"--user-data-dir={profile}",
-        f"--window-size={size[0]},{size[1]}", "about:blank",
+        f"--window-size={size[0]},{size[1]}", *extra_args, "about:blank",
     ]  # fmt: skip
     # Chromium reads DevTools commands on fd 3 and writes replies on fd 4.
     cmd = " ".join(f"'{a}'" for a in args) + f" 3<&{to_r} 4>&{from_w}"
@@ -81,6 +81,20 @@ def screenshot_when(
             sid,
         )
         cdp.call("Page.navigate", {"url": url}, sid)
+        yield cdp, sid
+    finally:
+        proc.kill()
+        proc.wait()
+        os.close(to_w)
+        os.close(from_r)
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def screenshot_when(
+    url: str, ready: Callable[[bytes], bool], timeout_s: float = 90.0, size: tuple[int, int] = (1600, 900)
+) -> tuple[bytes, bool]:
+    """(last PNG, whether ``ready`` accepted it)."""
+    with _page(url, size) as (cdp, sid):
         deadline = time.monotonic() + timeout_s
         png = b""
         while time.monotonic() < deadline:
@@ -89,9 +103,24 @@ def screenshot_when(
             if ready(png):
                 return png, True
         return png, False
-    finally:
-        proc.kill()
-        proc.wait()
-        os.close(to_w)
-        os.close(from_r)
-        shutil.rmtree(profile, ignore_errors=True)
+
+
+#: Chromium resolves no host name but 127.0.0.1: a page that needs anything from the internet (a CDN) breaks.
+OFFLINE = ("--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",)
+
+
+def evaluate_when(
+    url: str, expression: str, timeout_s: float = 60.0, offline: bool = True, size: tuple[int, int] = (1280, 900)
+) -> tuple[object, bool]:
+    """Evaluate the JavaScript ``expression`` in the page every half second until it is truthy: (its last value,
+    whether it became truthy). ``offline``: no host but 127.0.0.1 resolves (:data:`OFFLINE`)."""
+    with _page(url, size, OFFLINE if offline else ()) as (cdp, sid):
+        deadline = time.monotonic() + timeout_s
+        value: object = None
+        while time.monotonic() < deadline:
+            time.sleep(0.5)
+            res = cdp.call("Runtime.evaluate", {"expression": expression, "returnByValue": True}, sid)
+            value = res.get("result", {}).get("value")
+            if value:
+                return value, True
+        return value, False

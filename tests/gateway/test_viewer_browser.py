@@ -14,7 +14,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from gw_browser import chromium, screenshot_when
+from gw_browser import chromium, evaluate_when, screenshot_when
 from gw_helpers import free_port
 from PIL import Image
 from test_service_process import TOKEN, spawn_gateway, stop, wait_live
@@ -32,6 +32,35 @@ def shows_scene(png: bytes) -> bool:
 
     bs_colours = [(31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207)]
     return near((255, 127, 14)) > 40 and sum(near(c) > 20 for c in bs_colours) >= 2
+
+
+#: What Swagger UI draws once its JS ran and it rendered the gateway's OpenAPI document: the title and the
+#: operations (none of it is in the HTML the server sends).
+SWAGGER_RENDERED = """(() => {
+  const title = document.querySelector('.swagger-ui .info .title');
+  const ops = document.querySelectorAll('.swagger-ui .opblock').length;
+  return title && title.textContent.includes('Skylane gateway') && ops >= 5 ? `${title.textContent} / ${ops}` : '';
+})()"""
+
+
+def test_docs_render_offline(router_endpoint, client_bus, tmp_path):
+    """/docs in a browser that can resolve no host but 127.0.0.1 (issue 17, defect 6): Swagger UI comes from the
+    gateway (fastapi-offline's assets), not a CDN, and renders every operation."""
+    if chromium() is None:
+        pytest.fail("chromium is needed for this test: apt-get install -y chromium (scripts/ci-system-deps.sh)")
+    port = free_port()
+    proc = spawn_gateway(router_endpoint, tmp_path, port)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        wait_live(client_bus, "gw-test", proc, tmp_path)
+        html = httpx.get(f"{url}/docs").text
+        assert "/docs-static/swagger-ui-bundle.js" in html and "cdn." not in html
+        assert httpx.get(f"{url}/docs-static/swagger-ui-bundle.js").status_code == 200
+        value, ok = evaluate_when(f"{url}/docs", SWAGGER_RENDERED, timeout_s=60, offline=True)
+        assert ok, f"Swagger UI did not render offline (last: {value!r})"
+    finally:
+        if proc.poll() is None:
+            stop(proc)
 
 
 @pytest.mark.slow

@@ -25,6 +25,7 @@ from skylane.bus import BusError
 from skylane.schemas import EpisodeState, HealthQuery, HealthReport, ScenarioConfig, keys, scenarios
 from skylane.schemas.base import EpisodeId
 
+from .docs import add_offline_docs
 from .episodes import EpisodeError, EpisodeManager
 from .registry import FINAL, EpisodeRecord
 from .settings import GatewaySettings
@@ -115,7 +116,10 @@ def create_app(
         title="Skylane gateway",
         version="0.1.0",
         description="Launch, follow and stop Skylane episodes; fetch their metrics and Rerun recordings.",
+        docs_url=None,  # add_offline_docs: Swagger UI from this server, not a CDN
+        redoc_url=None,
     )
+    add_offline_docs(app)
     if settings.rerun_web_port:
         app.add_middleware(
             CORSMiddleware,
