@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: install install-llm demo test test-fast lint schemas bench train step-response up clean
+.PHONY: install install-llm system-deps demo test test-fast lint schemas bench train step-response up clean
 
 install:
 	@bash scripts/dev-install.sh
@@ -16,7 +16,12 @@ install-llm: install
 demo: install
 	$(PY) -m skylane.cli demo
 
-test: install-llm
+# System packages the tests need (chromium for the browser tests, g++ for the llama.cpp build): installed
+# when run as root, else it stops at once with the exact command.
+system-deps:
+	@bash scripts/ci-system-deps.sh
+
+test: system-deps install-llm
 	$(PY) -m skylane.schemas.export --check
 	$(VENV)/bin/ruff check .
 	SKYLANE_REQUIRE_LLM=1 $(PY) -m pytest $(PYTEST_ARGS)
