@@ -55,7 +55,11 @@ class InProcessMemory:
     def insert(self, pool: str, records: list[MemoryRecord]) -> int:
         if not records:
             return self.count(pool)
-        new = np.asarray([r.embedding for r in records], dtype=np.float32)
+        with np.errstate(over="ignore"):  # an overflow is refused just below, by name
+            new = np.asarray([r.embedding for r in records], dtype=np.float32)
+        if not np.isfinite(new).all():  # as the memory-store: what float32 cannot hold would break every query
+            j = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
+            raise ValueError(f"pool {pool!r}: record {j}'s embedding does not fit float32 (what the pool stores)")
         with self._lock:
             if pool in self._vecs and self._vecs[pool].shape[1] != new.shape[1]:
                 raise ValueError(

@@ -26,8 +26,9 @@ The grid is chosen from the pool's range (with a margin) once it outgrows ``SMAL
 that the grid cannot hold within its worst in-grid error (‖x − x̃‖ > √d·s/2, i.e. clipped) is an
 *outlier*: kept out of ``err`` and re-ranked exactly on every query. Once outliers exceed
 ``max(MAX_OUTLIERS, n/64)`` the grid is rebuilt from the whole pool's range and every code re-encoded (the
-data drifted). A pool whose grid cannot be built (non-finite values, or a dimension beyond 33 025, where
-an int32 sum could overflow) is re-ranked whole. Pools of at most ``SMALL_POOL`` records skip the scan.
+data drifted). A pool whose grid cannot be built (no finite record, or a dimension beyond 33 025, where
+an int32 sum could overflow) is re-ranked whole; a non-finite record is an outlier at distance inf.
+Pools of at most ``SMALL_POOL`` records skip the scan.
 
 Exact means: the K records with the smallest (:func:`distances`, insertion seq), the order the store
 answers in. ``IndexFlatL2`` ranks by its float32 sums instead, which can only differ on distances equal to
@@ -260,9 +261,16 @@ class ExactIndex:
                 self._grid(self.vectors)
 
     def _grid(self, vecs: np.ndarray) -> None:
-        """A grid over ``vecs``' range with a margin, and every stored record re-encoded on it."""
-        lo, hi = vecs.min(axis=0).astype(np.float64), vecs.max(axis=0).astype(np.float64)
-        span = float(np.max(hi - lo))
+        """A grid over the range of ``vecs``' finite rows with a margin, and every stored record re-encoded on
+        it. A non-finite row (a store inserts none; one written before it checked could be loaded) cannot be on
+        any grid: it is an outlier, re-ranked exactly (at distance inf), and the pool keeps its scan."""
+        finite = np.isfinite(vecs).all(axis=1)
+        rows = vecs if finite.all() else vecs[finite]
+        if len(rows):
+            lo, hi = rows.min(axis=0).astype(np.float64), rows.max(axis=0).astype(np.float64)
+        else:
+            lo = hi = np.full(self.d, np.inf)
+        span = float(np.max(hi - lo)) if len(rows) else np.inf
         self._gridded = True
         self._grid_ok = bool(np.isfinite(lo).all() and np.isfinite(hi).all() and span < 1e300 and self._clip >= 0)
         self.err, self._out = 0.0, []

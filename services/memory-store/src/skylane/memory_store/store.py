@@ -58,6 +58,8 @@ _POOL = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 MAX_K = 100
 #: Version of the persisted index file layout (a JSON header line, then the FAISS serialization).
 _FILE_FORMAT = 1
+#: The largest magnitude an embedding component may have: what float32 (the index's dtype) holds.
+_F32_MAX = float(np.finfo(np.float32).max)
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS pools (name TEXT PRIMARY KEY, dim INTEGER NOT NULL, n INTEGER NOT NULL);
@@ -437,9 +439,21 @@ class MemoryStore:
         prepared = []
         for i, (pool, records) in enumerate(items):
             _check_pool(pool)
-            vecs = np.asarray([r.embedding for r in records], dtype=np.float32) if records else None
+            if records:
+                with np.errstate(over="ignore"):  # an overflow is refused just below, by name
+                    vecs = np.asarray([r.embedding for r in records], dtype=np.float32)
+            else:
+                vecs = None
             if vecs is not None and vecs.ndim != 2:
                 raise ValueError(f"{where(i, pool)}: every embedding of one insert must have the same dimension")
+            if vecs is not None and not np.isfinite(vecs).all():
+                # finite in the request (float64 JSON) but not as the float32 the index holds: such a vector
+                # is at distance inf from every query and would break the pool's answers
+                j = int(np.flatnonzero(~np.isfinite(vecs).all(axis=1))[0])
+                raise ValueError(
+                    f"{where(i, pool)}: record {j}'s embedding does not fit float32 (|x| ≤ {_F32_MAX:.4g}, "
+                    "what the index stores): normalise φ(o)"
+                )
             prepared.append((i, pool, records, vecs))
         with self._lock:
             batch_dims: dict[str, int] = {}  # the batch's pools: dimension, size after the batch
@@ -546,6 +560,10 @@ class MemoryStore:
             dist = distances(idx.reconstruct_batch(found), q)
             order = np.lexsort((found, dist))
             seqs, dist = found[order], dist[order]
+        if not np.isfinite(dist).all():
+            # a record stored before inserts were checked (non-finite float32): never anyone's neighbour
+            keep = np.isfinite(dist)
+            seqs, dist = seqs[keep], dist[keep]
         hits = self._hits(pool, seqs.tolist(), dist.tolist())
         if with_embeddings:
             vecs = idx.vectors[seqs] if isinstance(idx, ExactIndex) else idx.reconstruct_batch(seqs)
