@@ -12,6 +12,12 @@ Agents ``uav-<i>``. Observation: s, float32 (tele_state_dim(B),). Action: Discre
 1..B = handover to BS b−1, B+1 = request HAPS (``tele_state.action_table``); the allowed ones are in
 ``infos[agent]["action_mask"]``. ``step(a_k)`` returns s_{k+1} and the reward of tick k, w·R (w from
 :class:`EnvConfig`), with the vector R = [R_tran, R_tele, −C_safe, −C_HO] in ``infos[agent]["reward_vector"]``.
+
+``EnvConfig.action_space = "joint"``: the policy flies the UAVs too. Observation: the joint state
+(``joint_state.joint_state_dim(B)``), action: Discrete(N_INTENTS · (B + 2)), a = intent · (B + 2) + tele
+(``skylane.schemas.intents``), every tick; the host hands a changed intent to the motion decoder G (the
+host's joint path, ``agents.joint.algorithm: external``). ``EnvConfig.vector_reward``: the rewards are the
+float32 vectors R themselves (MOMAland's multi-objective contract, ``reward_space``).
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import tempfile
 import uuid
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -48,7 +54,10 @@ try:
 except ImportError as exc:  # an optional extra: say how to get it rather than a bare ModuleNotFoundError
     raise ImportError(f"skylane.lab.env needs PettingZoo: pip install skylane-lab ({exc})") from exc
 
+from skylane.schemas.intents import N_INTENTS, joint_action_count
 from skylane.uav_agent.ddqn import DdqnConfig
+from skylane.uav_agent.joint import JOINT_REWARD_WEIGHTS
+from skylane.uav_agent.joint_state import joint_state_dim
 from skylane.uav_agent.tele import ExternalSelector, TeleRequest
 from skylane.uav_agent.tele_state import n_tele_actions, tele_state_dim
 
@@ -63,10 +72,21 @@ class EnvConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    action_space: Literal["tele", "joint"] = Field(
+        default="tele",
+        description="tele: Discrete(2 + B) tele actions, motion stays with the host's edge policy; joint: "
+        "Discrete(N_INTENTS·(B + 2)) intent × tele actions every tick (the learned baselines' space).",
+    )
     reward_weights: tuple[float, float, float, float] | None = Field(
         default=None,
         description="w of the scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO]; None = the tele DDQN's "
-        "(DdqnConfig.reward_weights = (0, 1, 0, 1): R_tele − C_HO).",
+        "(DdqnConfig.reward_weights = (0, 1, 0, 1): R_tele − C_HO) for 'tele', ddqn-joint's "
+        "(JOINT_REWARD_WEIGHTS = (1, 1, 1, 1): Σ R) for 'joint'.",
+    )
+    vector_reward: bool = Field(
+        default=False,
+        description="The rewards of step() are the float32 vectors R (shape reward_space(agent).shape), as "
+        "MOMAland's multi-objective environments return them; False = the scalar w·R.",
     )
     step_timeout_s: float = Field(
         default=600.0,
@@ -130,8 +150,15 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
         if self.scenario.mode is not EpisodeMode.lockstep:
             raise ValueError("SkylaneParallelEnv needs mode: lockstep (real-time mode does not wait for step())")
         self.n_bs = self.scenario.channel.n_bs
-        dim, n_act = tele_state_dim(self.n_bs), n_tele_actions(self.n_bs)
-        w = self.config.reward_weights or DdqnConfig(obs_dim=dim, n_actions=n_act).reward_weights
+        self.joint = self.config.action_space == "joint"
+        if self.joint:
+            dim, n_act = joint_state_dim(self.n_bs), joint_action_count(self.n_bs)
+            w = self.config.reward_weights or JOINT_REWARD_WEIGHTS
+            self.metadata = {**self.metadata, "name": "skylane_joint_v0"}
+        else:
+            dim, n_act = tele_state_dim(self.n_bs), n_tele_actions(self.n_bs)
+            w = self.config.reward_weights or DdqnConfig(obs_dim=dim, n_actions=n_act).reward_weights
+        self._n_actions = n_act
         self.reward_weights = np.asarray(w, dtype=np.float64)
         self.possible_agents = [f"uav-{i}" for i in range(self.scenario.n_uavs)]
         self.agents: list[str] = []
@@ -229,7 +256,7 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
         agents = self.agents
         zero = np.zeros(4, dtype=np.float32)
         obs = {a: self._last_obs[a] for a in agents}
-        rewards = dict.fromkeys(agents, 0.0)
+        rewards = {a: self._reward(None) for a in agents}
         terms, truncs = dict.fromkeys(agents, False), dict.fromkeys(agents, False)
         # A UAV that stops flying gets its last tick's reward with the next batch (final_rewards), or at the
         # episode's end with a batch of only those; a reward still missing (a stop from outside) is 0, flagged.
@@ -245,7 +272,7 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
             for a in agents:
                 if a in last:
                     vec = np.asarray(last[a], dtype=np.float64)[:4]
-                    rewards[a] = float(vec @ self.reward_weights)
+                    rewards[a] = self._reward(vec)
                     infos[a] = {**infos[a], "reward_vector": vec.astype(np.float32), "reward_missing": False}
             self.agents = []
             return obs, rewards, terms, truncs, infos
@@ -258,16 +285,22 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
                 terms[a] = True
                 if a in final:  # its last tick's reward (a crash's penalty included) came with this batch
                     vec = np.asarray(final[a], dtype=np.float64)[:4]
-                    rewards[a] = float(vec @ self.reward_weights)
+                    rewards[a] = self._reward(vec)
                     infos[a] = {**infos[a], "reward_vector": vec.astype(np.float32), "reward_missing": False}
                 continue
             obs[a] = event.states[j].copy()
-            rewards[a] = float(r[j] @ self.reward_weights) if len(r) else 0.0
+            rewards[a] = self._reward(r[j] if len(r) else None)
             infos[a] = self._info(event, j, r[j] if len(r) else None)
         self._request = event
         self.agents = [a for a in agents if a in row]
         self._last_obs = {a: obs[a] for a in self.agents}
         return obs, rewards, terms, truncs, infos
+
+    def _reward(self, vec: np.ndarray | None) -> float | np.ndarray:
+        """The reward step() returns for a vector R (None: no reward, 0): w·R, or R as float32 (vector_reward)."""
+        if self.config.vector_reward:
+            return np.zeros(4, dtype=np.float32) if vec is None else np.asarray(vec, dtype=np.float32)
+        return 0.0 if vec is None else float(vec @ self.reward_weights)
 
     def close(self) -> None:
         """Stop the episode and the stack; nothing of it keeps running. Safe to call twice."""
@@ -307,6 +340,12 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
         agents = {
             "tele_selector": TeleSelector.external,
             "memory_fresh": self.config.fresh_memory,
+            # joint: the host's joint path asks this environment every tick (it holds a repeated intent)
+            **(
+                {"motion_selector": "joint", "joint": {"algorithm": "external", "checkpoint": None, "period_ticks": 1}}
+                if self.joint
+                else {}
+            ),
             # The runner waits for the host's answer, which now includes the user's time until step().
             "decision_deadline_s": sc.agents.decision_deadline_s + self.config.step_timeout_s,
             "llm_decision_deadline_s": sc.agents.llm_decision_deadline_s + self.config.step_timeout_s,
@@ -328,7 +367,7 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
         extra = [a for a in actions if a not in self.agents]
         if extra:
             raise ValueError(f"step() got actions for agents that are not live: {extra} (live: {self.agents})")
-        n = n_tele_actions(self.n_bs)
+        n = self._n_actions
         out = np.zeros(len(self.agents), dtype=np.int64)
         for j, a in enumerate(self.agents):
             try:
@@ -336,10 +375,11 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
             except TypeError:
                 v = None
             if v is None or not 0 <= v < n:
-                raise ValueError(
-                    f"action for {a!r} is {actions[a]!r}: expected an integer in [0, {n - 1}] "
-                    f"(0 = stay, 1..{self.n_bs} = handover to BS b−1, {n - 1} = request HAPS)"
-                )
+                if self.joint:
+                    meaning = f"intent · {self.n_bs + 2} + tele, {N_INTENTS} intents of skylane.schemas.intents"
+                else:
+                    meaning = f"0 = stay, 1..{self.n_bs} = handover to BS b−1, {n - 1} = request HAPS"
+                raise ValueError(f"action for {a!r} is {actions[a]!r}: expected an integer in [0, {n - 1}] ({meaning})")
             out[j] = v
         return out
 

@@ -1,56 +1,200 @@
-"""``skylane lab train ddqn``: train the tele DDQN through real episodes (the sim's episode runner).
+"""``skylane lab train METHOD``: train a learned policy through real episodes (the sim's episode runner).
 
-Every tier runs in this process on one Zenoh session (the in-process deployment: the same service
-classes as ``make demo``); the uav-agent host is handed one persistent :class:`DdqnPool` in train mode,
-so the network, its replay buffer and ε carry over from episode to episode. Each training episode uses
-its own seed (new missions and fading); after training, the greedy policy (ε = 0) is evaluated on
-held-out seeds beside the ``greedy`` and ``stay`` selectors. Writes the checkpoint, the curve as JSON
-and as a PNG.
+METHOD is one of :data:`METHODS`:
+
+* ``tele-ddqn``: the framework's tele DDQN (rule-based flight, the DDQN picks the tele action every tick);
+* ``ddqn-joint``: the DDQN baseline over intents × tele actions (:mod:`skylane.uav_agent.joint`);
+* ``envelope-morl``: the Envelope MORL baseline on the same space.
+
+Every tier runs in this process on one bus session (the in-process deployment: the same service classes as
+``make demo``); the uav-agent host is handed one persistent learner in train mode, so the network, its replay
+buffer and ε carry over from episode to episode. Training episode e of training seed S flies scenario seed
+:func:`train_seed` (S, e), far from every evaluation seed an experiment uses; after training the greedy
+policy (ε = 0) flies held-out seeds (:func:`heldout_seed`). Each run writes ``<out>/checkpoint.pt``,
+``<out>/curve.json`` (one row per episode: the per-UAV episode return Σ_k R of each component and their
+total, per-tick means, learner state; the budget; convergence) and ``<out>/curve.png``; ``--ship`` also
+installs the checkpoint as the method's shipped one (package data) with its record beside it. ``skylane lab
+train plot`` draws Fig. 8 (total, transport and telecom reward vs episode, mean and band over seeds) from
+several curve files. Outputs go under ``runs/`` by default; nothing is written into ``docs/`` or over a
+shipped checkpoint without ``--ship``.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import shlex
+import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import typer
 
-from skylane.schemas import EpisodeStart, ScenarioConfig, TeleSelector, scenarios
+from skylane.runtime.version import code_version
+from skylane.schemas import EpisodeStart, ScenarioConfig, scenarios
+from skylane.schemas import overrides as ov
+from skylane.schemas.intents import CATALOGUE_VERSION, INTENT_NAMES, joint_action_count
+from skylane.schemas.joint_config import JointAlgorithm
 from skylane.uav_agent.ddqn import DdqnConfig, DdqnPool
+from skylane.uav_agent.envelope import REWARD_NAMES, EnvelopeLearner
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
+from skylane.uav_agent.joint import (
+    DEFAULT_CHECKPOINTS,
+    DdqnJoint,
+    EnvelopeJoint,
+    checkpoint_meta,
+    envelope_config,
+    joint_ddqn_config,
+)
+from skylane.uav_agent.joint_state import JOINT_STATE_VERSION, joint_state_dim
 from skylane.uav_agent.tele_state import n_tele_actions, tele_state_dim
+
+from .experiments import WARMUP_SEED_BASE
 
 log = logging.getLogger("skylane.lab.train")
 
-app = typer.Typer(help="Train the agents' learned parts.", no_args_is_help=True)
+app = typer.Typer(help="Train the learned policies (tele-ddqn, ddqn-joint, envelope-morl).", no_args_is_help=True)
+
+METHODS = ("tele-ddqn", "ddqn-joint", "envelope-morl")
+#: The shipped checkpoint each method's --ship installs (the one its episodes load as 'default').
+SHIPPED = {
+    "tele-ddqn": DEFAULT_CHECKPOINT,
+    "ddqn-joint": DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn],
+    "envelope-morl": DEFAULT_CHECKPOINTS[JointAlgorithm.envelope],
+}
 
 #: Services an episode needs besides the runner (no memory-store: the agents keep their pools in-process).
 SERVICES = ("channel", "haps-meta", "uav-agent")
 IN_PROCESS_MEMORY = {"uav-agent": {"memory": "inprocess"}, "haps-meta": {"memory": "inprocess"}}
 
-METRICS = ("telecom_reward", "handover_probability", "avg_data_rate_mbps", "haps_capacity_violation_pct")
+#: Scenario seeds of training episodes: TRAIN_SEED_BASE + SEED_SPAN·S + e (training seed S, episode e);
+#: held-out seeds after training: the same + HELDOUT_OFFSET + i. Experiments' evaluation seeds stay below
+#: WARMUP_SEED_BASE (1e9) and their warm-up seeds below 2e9, so no training seed is an evaluation seed.
+TRAIN_SEED_BASE = 2_000_000_000
+SEED_SPAN = 100_000
+HELDOUT_OFFSET = 50_000
+assert TRAIN_SEED_BASE >= 2 * WARMUP_SEED_BASE
+
+#: Per-episode metrics copied into each curve row (per UAV-tick means and rates, docs/metrics.md).
+METRICS = (
+    "transport_reward",
+    "telecom_reward",
+    "handover_probability",
+    "vertical_handover_probability",
+    "collision_rate",
+    "mission_completion",
+    "avg_data_rate_mbps",
+    "haps_capacity_violation_pct",
+)
+
+#: The training scenario when none is given: the default scenario (M = 10, mixed traffic, rule reasoners)
+#: with the vectorized physics and short episodes, the budget this machine affords (docs/agents.md).
+DEFAULT_OVERRIDES = {"sim": {"backend": "vectorized"}}
 
 
+def train_seed(seed: int, episode: int) -> int:
+    if not 0 <= episode < HELDOUT_OFFSET:
+        raise ValueError(f"at most {HELDOUT_OFFSET} training episodes per seed")
+    return TRAIN_SEED_BASE + SEED_SPAN * seed + episode
+
+
+def heldout_seed(seed: int, index: int) -> int:
+    return TRAIN_SEED_BASE + SEED_SPAN * seed + HELDOUT_OFFSET + index
+
+
+# --- one learner per method ----------------------------------------------------------------------------
 @dataclass
-class TrainResult:
-    episodes: list[dict] = field(default_factory=list)
-    evaluation: dict[str, dict] = field(default_factory=dict)
-    checkpoint: str = ""
-    config: dict = field(default_factory=dict)
+class Learner:
+    """What training needs of a method's policy, whatever its algorithm."""
+
+    method: str
+    attach: Callable[[Any], None]  # hand the policy to the agent host (persists across episodes)
+    detach: Callable[[Any], None]
+    set_train: Callable[[bool], None]
+    stats: Callable[[], dict]  # env_steps, grad_steps, epsilon, loss
+    save: Callable[[Path, dict], Path]
+    agents: dict  # scenario overrides under 'agents' that make an episode use this learner
+    config: dict
+    action_space: str
+    n_actions: int
+    obs_dim: int
 
 
-def _scenario(
-    base: ScenarioConfig, seed: int, duration_s: float, selector: TeleSelector, train: bool
-) -> ScenarioConfig:
-    d = base.model_dump()
-    d["seed"], d["duration_s"] = seed, duration_s
-    d["agents"].update(tele_selector=selector.value, ddqn_train=train, ddqn_checkpoint=None)
-    return ScenarioConfig.model_validate(d)
+def make_learner(method: str, n_bs: int, seed: int, *, objectives: tuple[int, ...] = (0, 3)) -> Learner:
+    if method == "tele-ddqn":
+        cfg = DdqnConfig(obs_dim=tele_state_dim(n_bs), n_actions=n_tele_actions(n_bs), seed=seed)
+        pool = DdqnPool(cfg, shared=True)
+
+        def attach(host):
+            host.ddqn = pool
+
+        def detach(host):
+            host.ddqn = None
+
+        return Learner(
+            method, attach, detach, pool.set_train, lambda: _ddqn_stats(pool.learner(0)), pool.save,
+            {"motion_selector": "directive", "tele_selector": "ddqn", "ddqn_checkpoint": None},
+            cfg.to_dict(), "tele", cfg.n_actions, cfg.obs_dim,
+        )  # fmt: skip
+    if method == "ddqn-joint":
+        cfg = joint_ddqn_config(n_bs, seed)
+        pol = DdqnJoint(DdqnPool(cfg, shared=True))
+        algorithm = JointAlgorithm.ddqn
+        stats = lambda: _ddqn_stats(pol.pool.learner(0))  # noqa: E731
+        save = lambda path, meta: pol.pool.save(path, meta={**checkpoint_meta(n_bs, algorithm), **meta})  # noqa: E731
+        cfg_dict = cfg.to_dict()
+    elif method == "envelope-morl":
+        ecfg = envelope_config(n_bs, seed, objectives=objectives, eval_preference=_even(len(objectives)))
+        pol = EnvelopeJoint(EnvelopeLearner(ecfg), explore_preferences=True)
+        algorithm = JointAlgorithm.envelope
+        stats = lambda: _envelope_stats(pol.learner)  # noqa: E731
+        save = lambda path, meta: pol.learner.save(path, meta={**checkpoint_meta(n_bs, algorithm), **meta})  # noqa: E731
+        cfg_dict = ecfg.to_dict()
+    else:
+        raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+
+    def attach_joint(host):
+        host.joint = pol
+
+    def detach_joint(host):
+        host.joint = None
+
+    return Learner(
+        method, attach_joint, detach_joint, pol.set_train, stats, save,
+        {"motion_selector": "joint", "joint": {"algorithm": algorithm.value, "checkpoint": None}},
+        cfg_dict, "joint", joint_action_count(n_bs), joint_state_dim(n_bs),
+    )  # fmt: skip
 
 
+def _even(k: int) -> tuple[float, ...]:
+    return tuple([1.0 / k] * k)
+
+
+def _ddqn_stats(ln) -> dict:
+    return {
+        "env_steps": ln.env_steps,
+        "grad_steps": ln.grad_steps,
+        "epsilon": ln.epsilon,
+        "loss": ln.last_metrics.get("losses/td_loss"),
+    }
+
+
+def _envelope_stats(ln) -> dict:
+    return {
+        "env_steps": ln.env_steps,
+        "grad_steps": ln.grad_steps,
+        "epsilon": ln.epsilon,
+        "loss": ln.last_metrics.get("losses/loss"),
+        "homotopy": ln.homotopy,
+    }
+
+
+# --- episodes ------------------------------------------------------------------------------------------
 def run_one(stack, sc: ScenarioConfig, episode_id: str, runs_dir: Path) -> dict:
     from skylane.sim.episode import EpisodeRunner
 
@@ -62,145 +206,353 @@ def run_one(stack, sc: ScenarioConfig, episode_id: str, runs_dir: Path) -> dict:
     return res.metrics
 
 
-def train_ddqn(
+def episode_row(m: dict) -> dict:
+    """Fig. 8's quantities of one episode: the per-UAV episode return Σ_k R of each component (mean over
+    UAVs, metrics.json's episode_return_mean) and their total, plus the per-tick metrics of METRICS."""
+    ret = [float(x) for x in m["episode_return_mean"]]
+    return {
+        "total_return": float(sum(ret)),
+        "transport_return": ret[0],
+        "telecom_return": ret[1],
+        "safety_return": ret[2],
+        "handover_return": ret[3],
+        **{k: m.get(k) for k in METRICS},
+    }
+
+
+def convergence(values: list[float], share: float = 0.1, tol: float = 0.05) -> dict:
+    """Converged: the mean of the last ``share`` of the episodes is within ``tol`` (relative) of the mean of
+    the ``share`` before it. Needs at least 2/share episodes (20 for 10 %)."""
+    n = len(values)
+    w = int(n * share)
+    if w < 1 or 2 * w > n:
+        return {"converged": False, "reason": f"{n} episodes: too few for two windows of {share:.0%}"}
+    last, before = float(np.mean(values[n - w :])), float(np.mean(values[n - 2 * w : n - w]))
+    rel = abs(last - before) / max(abs(before), 1e-9)
+    return {"converged": bool(rel <= tol), "window": w, "last": last, "before": before, "relative_change": rel}
+
+
+@dataclass
+class TrainResult:
+    method: str
+    seed: int
+    episodes: list[dict] = field(default_factory=list)
+    evaluation: dict = field(default_factory=dict)
+    budget: dict = field(default_factory=dict)
+    convergence: dict = field(default_factory=dict)
+    config: dict = field(default_factory=dict)
+    scenario: dict = field(default_factory=dict)
+    checkpoint: str = ""
+    command: str = ""
+    code_version: str = ""
+
+
+def training_scenario(
+    base: ScenarioConfig, learner: Learner, seed: int, duration_s: float, train: bool
+) -> ScenarioConfig:
+    agents = {**learner.agents, "ddqn_train": train}
+    return ov.apply(ScenarioConfig, base, {"seed": seed, "duration_s": duration_s, "agents": agents})
+
+
+def train(
+    method: str,
     base: ScenarioConfig,
-    cfg: DdqnConfig,
     *,
     episodes: int,
+    seed: int,
     duration_s: float,
-    eval_seeds: list[int],
     runs_dir: Path,
-    on_episode=None,
-) -> tuple[DdqnPool, TrainResult]:
-    """Train a shared DDQN for ``episodes`` episodes of ``duration_s``; evaluate on ``eval_seeds``."""
+    eval_episodes: int = 2,
+    objectives: tuple[int, ...] = (0, 3),
+    on_episode: Callable[[dict], None] | None = None,
+    learner: Learner | None = None,
+) -> tuple[Learner, TrainResult]:
+    """Train ``method`` for ``episodes`` episodes of ``duration_s`` on ``base``; evaluate on held-out seeds."""
     from .stack import InProcessStack
 
-    pool = DdqnPool(cfg, shared=True)
-    out = TrainResult(config=cfg.to_dict())
+    n_bs = base.channel.n_bs
+    learner = learner or make_learner(method, n_bs, seed, objectives=objectives)
+    out = TrainResult(method=method, seed=seed, config=learner.config)
+    t_start = time.monotonic()
     with InProcessStack(services=SERVICES, settings_overrides=IN_PROCESS_MEMORY) as stack:
         host = stack["uav-agent"].host
-        host.ddqn = pool
-        for e in range(episodes):
-            pool.set_train(True)
-            ln = pool.learner(0)
-            r0, n0, t0 = ln.reward_sum, ln.env_steps, time.monotonic()
-            sc = _scenario(base, base.seed + 1000 + e, duration_s, TeleSelector.ddqn, train=True)
-            m = run_one(stack, sc, f"train-ddqn-{e:04d}", runs_dir)
-            n = ln.env_steps - n0
-            row = {
-                "episode": e,
-                "seed": sc.seed,
-                "ddqn_reward": (ln.reward_sum - r0) / max(n, 1),
-                "transitions": n,
-                "grad_steps": ln.grad_steps,
-                "epsilon": ln.epsilon,
-                "td_loss": ln.last_metrics.get("losses/td_loss"),
-                "wall_s": time.monotonic() - t0,
-                **{k: m.get(k) for k in METRICS},
-            }
-            out.episodes.append(row)
-            if on_episode:
-                on_episode(row)
-        pool.set_train(False)
-        for selector in (TeleSelector.ddqn, TeleSelector.greedy, TeleSelector.stay):
+        learner.attach(host)
+        try:
+            for e in range(episodes):
+                learner.set_train(True)
+                before, t0 = learner.stats(), time.monotonic()
+                sc = training_scenario(base, learner, train_seed(seed, e), duration_s, True)
+                m = run_one(stack, sc, f"train-{method}-s{seed}-{e:05d}", runs_dir)
+                after = learner.stats()
+                row = {
+                    "episode": e,
+                    "seed": sc.seed,
+                    **episode_row(m),
+                    **after,
+                    "transitions": after["env_steps"] - before["env_steps"],
+                    "wall_s": time.monotonic() - t0,
+                }
+                out.episodes.append(row)
+                if on_episode:
+                    on_episode(row)
+            learner.set_train(False)
             rows = []
-            for s in eval_seeds:
-                sc = _scenario(base, s, duration_s, selector, train=False)
-                host.ddqn = pool if selector is TeleSelector.ddqn else None
-                rows.append(run_one(stack, sc, f"eval-{selector.value}-{s}", runs_dir))
-            out.evaluation[selector.value] = {k: sum(r[k] for r in rows) / len(rows) for k in METRICS}
-        host.ddqn = None
-    return pool, out
+            for i in range(eval_episodes):
+                sc = training_scenario(base, learner, heldout_seed(seed, i), duration_s, False)
+                rows.append(episode_row(run_one(stack, sc, f"eval-{method}-s{seed}-{i:03d}", runs_dir)))
+            if rows:
+                out.evaluation = {
+                    "seeds": [heldout_seed(seed, i) for i in range(eval_episodes)],
+                    **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if rows[0][k] is not None},
+                }
+        finally:
+            learner.detach(host)
+    wall = time.monotonic() - t_start
+    last = learner.stats()
+    out.budget = {
+        "episodes": episodes,
+        "duration_s": duration_s,
+        "n_uavs": base.n_uavs,
+        "simulated_s": episodes * duration_s,
+        "simulated_uav_s": episodes * duration_s * base.n_uavs,
+        "transitions": last["env_steps"],
+        "grad_steps": last["grad_steps"],
+        "wall_s": wall,
+        "physics": base.sim.backend.value,
+        "training_seeds": [train_seed(seed, 0), train_seed(seed, episodes - 1)] if episodes else [],
+        "heldout_seeds": out.evaluation.get("seeds", []),
+    }
+    out.convergence = convergence([r["total_return"] for r in out.episodes])
+    out.scenario = {"name": base.name, "n_uavs": base.n_uavs, "n_bs": n_bs, "traffic": base.sim.traffic.value}
+    return learner, out
 
 
-def plot_curve(result: TrainResult, path: Path) -> None:
+# --- plots ---------------------------------------------------------------------------------------------
+PANELS = (
+    ("total_return", "total reward Σ R"),
+    ("transport_return", "transport Σ R_tran"),
+    ("telecom_return", "telecom Σ R_tele"),
+)
+
+
+def plot_curves(curves: list[dict], path: Path, smooth: int = 1) -> Path:
+    """Fig. 8: one line per method (mean over its curve files' seeds) with a min–max band, three panels."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    eps = [r["episode"] for r in result.episodes]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    ax[0].plot(eps, [r["ddqn_reward"] for r in result.episodes], marker="o", label="DDQN reward R_tele − C_HO")
-    ax[0].plot(eps, [r["telecom_reward"] for r in result.episodes], marker=".", label="telecom reward WR (Mb/s)")
-    for name, style in (("greedy", "--"), ("stay", ":")):
-        if name in result.evaluation:
-            ax[0].axhline(result.evaluation[name]["telecom_reward"], ls=style, color="gray", label=f"{name} WR (eval)")
-    if "ddqn" in result.evaluation:
-        ax[0].axhline(result.evaluation["ddqn"]["telecom_reward"], ls="-", color="C2", label="trained DDQN WR (eval)")
-    ax[0].set_xlabel("training episode")
-    ax[0].set_ylabel("mean per UAV-tick")
-    ax[0].legend(fontsize=7)
-    ax[1].plot(eps, [r["handover_probability"] for r in result.episodes], marker="o", color="C3")
-    ax[1].set_xlabel("training episode")
-    ax[1].set_ylabel("handover probability (per UAV-tick)")
-    ax2 = ax[1].twinx()
-    ax2.plot(eps, [r["epsilon"] for r in result.episodes], color="C7", ls="--")
-    ax2.set_ylabel("ε (dashed)")
-    fig.suptitle("skylane lab train ddqn — tele DDQN on the default scenario (rule-based flight)")
+    by_method: dict[str, list[dict]] = {}
+    for c in curves:
+        by_method.setdefault(c["method"], []).append(c)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    for (key, title), ax in zip(PANELS, axes, strict=True):
+        for i, (method, cs) in enumerate(sorted(by_method.items())):
+            n = min(len(c["episodes"]) for c in cs)
+            ys = np.array([[r[key] for r in c["episodes"][:n]] for c in cs], dtype=float)
+            if smooth > 1:
+                kernel = np.ones(smooth) / smooth
+                ys = np.array([np.convolve(y, kernel, mode="valid") for y in ys])
+            x = np.arange(ys.shape[1]) + (smooth - 1)
+            mean = ys.mean(axis=0)
+            ax.plot(x, mean, color=f"C{i}", label=f"{method} ({len(cs)} seeds)")
+            if len(cs) > 1:
+                ax.fill_between(x, ys.min(axis=0), ys.max(axis=0), color=f"C{i}", alpha=0.2, lw=0)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("training episode")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("per-UAV episode return")
+    axes[0].legend(fontsize=8)
+    d = curves[0]["budget"]
+    fig.suptitle(
+        f"skylane lab train — M = {d['n_uavs']}, {d['duration_s']:g} s episodes, {d['physics']} physics; "
+        f"line: mean over seeds, band: min–max" + (f", moving average of {smooth}" if smooth > 1 else ""),
+        fontsize=10,
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return path
 
 
-@app.command("ddqn")
-def ddqn_cmd(
-    scenario: str = typer.Option("default", help="Shipped scenario name or YAML file to train on."),
-    episodes: int = typer.Option(16, min=1, help="Training episodes."),
-    duration_s: float = typer.Option(30.0, help="Flight time per episode, s."),
-    eval_seeds: int = typer.Option(2, min=1, help="Held-out evaluation episodes per selector."),
-    seed: int = typer.Option(0, help="Seeds the network, ε draws and replay sampling."),
-    out: Path = typer.Option(DEFAULT_CHECKPOINT, help="Checkpoint to write."),
-    curve: Path = typer.Option(Path("docs/ddqn-training.png"), help="Training curve PNG; JSON beside it."),
-    runs_dir: Path = typer.Option(Path("runs/train"), help="Per-episode artifacts."),
-    eps_decay_steps: int = typer.Option(20_000, help="Transitions over which ε falls to its end value."),
-) -> None:
-    """Train the DDQN tele selector through real episodes and write checkpoint + training curve."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
+# --- CLI -----------------------------------------------------------------------------------------------
+def _load_base(scenario: str, n_uavs: int | None, physics: str | None) -> ScenarioConfig:
     p = Path(scenario)
     base = ScenarioConfig.from_yaml(p) if p.suffix in (".yaml", ".yml") else scenarios.load(scenario)
-    n_bs = base.channel.n_bs
-    cfg = DdqnConfig(
-        obs_dim=tele_state_dim(n_bs), n_actions=n_tele_actions(n_bs), seed=seed, eps_decay_steps=eps_decay_steps
-    )
-    console = Console()
-    bar = Progress(
-        TextColumn("[bold]train ddqn"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total} episodes"),
-        TextColumn("{task.fields[info]}"),
-        TimeElapsedColumn(),
-        console=console,
-    )
-    task = bar.add_task("train", total=episodes, info="")
+    over: dict = {"sim": {"backend": physics or DEFAULT_OVERRIDES["sim"]["backend"]}}
+    if n_uavs is not None:
+        over["n_uavs"] = n_uavs
+    return ov.apply(ScenarioConfig, base, over)
+
+
+def _check_out(out: Path) -> None:
+    """The shipped checkpoints' folder is written only by --ship (with each checkpoint's record)."""
+    res, data = out.resolve(), DEFAULT_CHECKPOINT.parent.resolve()
+    if res == data or data in res.parents:
+        raise typer.BadParameter(f"{out} is the shipped checkpoints' folder: use --ship", param_hint="--out")
+
+
+def _write_json(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def record(result: TrainResult, learner: Learner, n_bs: int) -> dict:
+    """What is stored next to a checkpoint: how it was made and for which space."""
+    return {
+        "method": result.method,
+        "command": result.command,
+        "code_version": result.code_version,
+        "trained_at": datetime.now(UTC).isoformat(timespec="seconds"),
+        "budget": result.budget,
+        "network_seed": result.seed,
+        "converged": result.convergence.get("converged", False),
+        "convergence": result.convergence,
+        "evaluation": result.evaluation,
+        "scenario": result.scenario,
+        "n_bs": n_bs,
+        "action_space": learner.action_space,
+        "n_actions": learner.n_actions,
+        "obs_dim": learner.obs_dim,
+        "intents": list(INTENT_NAMES) if learner.action_space == "joint" else None,
+        "catalogue_version": CATALOGUE_VERSION if learner.action_space == "joint" else None,
+        "state_version": JOINT_STATE_VERSION if learner.action_space == "joint" else None,
+        "reward_names": list(REWARD_NAMES),
+        "config": result.config,
+    }
+
+
+def _train_cmd(
+    method: str,
+    episodes: int,
+    seed: int,
+    duration_s: float,
+    out: Path | None,
+    scenario: str,
+    n_uavs: int | None,
+    physics: str | None,
+    eval_episodes: int,
+    ship: bool,
+    objectives: str = "0,3",
+) -> None:
+    from rich.console import Console
+
+    console = Console(stderr=True, soft_wrap=True)
+    out = out or Path("runs") / "train" / f"{method}-seed{seed}"
+    _check_out(out)
+    base = _load_base(scenario, n_uavs, physics)
+    objs = tuple(int(x) for x in objectives.split(","))
+    t0 = time.monotonic()
+    curve_path = out / "curve.json"
+    partial = TrainResult(method=method, seed=seed)
 
     def on_episode(row: dict) -> None:
-        bar.update(
-            task,
-            advance=1,
-            info=f"R {row['ddqn_reward']:.2f}  WR {row['telecom_reward']:.2f} Mb/s  "
-            f"HO {row['handover_probability']:.4f}  ε {row['epsilon']:.2f}",
+        partial.episodes.append(row)
+        _write_json(curve_path, {**partial.__dict__, "partial": True})  # a killed run leaves its curve
+        loss = "-" if row["loss"] is None else f"{row['loss']:.4g}"
+        console.print(
+            f"[{method} s{seed}] episode {row['episode'] + 1}/{episodes}  total {row['total_return']:.1f}  "
+            f"tran {row['transport_return']:.2f}  tele {row['telecom_return']:.1f}  "
+            f"HO {row['handover_probability']:.4f}  ε {row['epsilon']:.2f}  loss {loss}  {row['wall_s']:.1f} s  "
+            f"(elapsed {time.monotonic() - t0:.0f} s)",
+            highlight=False,
         )
 
-    with bar:
-        pool, result = train_ddqn(
-            base,
-            cfg,
-            episodes=episodes,
-            duration_s=duration_s,
-            eval_seeds=[base.seed + 10_000 + i for i in range(eval_seeds)],
-            runs_dir=runs_dir,
-            on_episode=on_episode,
-        )
-    meta = {"scenario": base.name, "episodes": episodes, "duration_s": duration_s, "evaluation": result.evaluation}
-    result.checkpoint = str(pool.save(out, meta=meta))
-    curve_json = curve.with_suffix(".json")
-    curve_json.parent.mkdir(parents=True, exist_ok=True)
-    curve_json.write_text(json.dumps(result.__dict__, indent=2) + "\n")
-    plot_curve(result, curve)
-    for name, m in result.evaluation.items():
-        console.print(f"eval {name:6s}: " + "  ".join(f"{k}={v:.4f}" for k, v in m.items()))
-    console.print(f"checkpoint {result.checkpoint}; curve {curve} and {curve_json}")
+    learner, result = train(
+        method,
+        base,
+        episodes=episodes,
+        seed=seed,
+        duration_s=duration_s,
+        runs_dir=out / "episodes",
+        eval_episodes=eval_episodes,
+        objectives=objs,
+        on_episode=on_episode,
+    )
+    args = [method, "--episodes", episodes, "--seed", seed, "--duration-s", duration_s, "--scenario", scenario]
+    args += ["--physics", base.sim.backend.value, "--eval-episodes", eval_episodes]
+    if n_uavs is not None:
+        args += ["--n-uavs", n_uavs]
+    if method == "envelope-morl":
+        args += ["--objectives", objectives]
+    result.command = "skylane lab train " + " ".join(shlex.quote(str(a)) for a in args)
+    result.code_version = code_version().label
+    meta = record(result, learner, base.channel.n_bs)
+    result.checkpoint = str(learner.save(out / "checkpoint.pt", {"record": meta}))
+    _write_json(curve_path, result.__dict__)
+    plot_curves([result.__dict__], out / "curve.png")
+    console.print(f"checkpoint {result.checkpoint}; curve {curve_path} and {out / 'curve.png'}")
+    console.print(f"convergence: {result.convergence}")
+    if ship:
+        dest = SHIPPED[method]
+        shutil.copyfile(result.checkpoint, dest)
+        _write_json(dest.with_suffix(".json"), {**meta, "checkpoint": dest.name, "curve": str(curve_path)})
+        console.print(f"shipped as {dest} (record {dest.with_suffix('.json')})")
+    print(json.dumps({"checkpoint": result.checkpoint, "budget": result.budget, "convergence": result.convergence}))
+
+
+_EPISODES = typer.Option(200, min=1, help="Training episodes.")
+_SEED = typer.Option(0, min=0, help="Training seed: the network, ε draws, replay sampling and the episodes' seeds.")
+_DURATION = typer.Option(20.0, help="Flight time per training episode, s.")
+_OUT = typer.Option(None, help="Output folder (default runs/train/<method>-seed<S>).")
+_SCENARIO = typer.Option("default", help="Shipped scenario name or YAML file to train on.")
+_N_UAVS = typer.Option(None, help="M (default: the scenario's).")
+_PHYSICS = typer.Option(None, help="Physics backend (default vectorized).")
+_EVAL = typer.Option(2, min=0, help="Held-out episodes flown by the greedy policy after training.")
+_SHIP = typer.Option(False, help="Also install the checkpoint as the method's shipped one (package data).")
+
+
+@app.command("tele-ddqn")
+def tele_ddqn_cmd(
+    episodes: int = _EPISODES, seed: int = _SEED, duration_s: float = _DURATION, out: Path | None = _OUT,
+    scenario: str = _SCENARIO, n_uavs: int | None = _N_UAVS, physics: str | None = _PHYSICS,
+    eval_episodes: int = _EVAL, ship: bool = _SHIP,
+) -> None:  # fmt: skip
+    """The framework's tele DDQN (rule-based flight; the DDQN picks the tele action every tick)."""
+    _train_cmd("tele-ddqn", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship)
+
+
+@app.command("ddqn-joint")
+def ddqn_joint_cmd(
+    episodes: int = _EPISODES, seed: int = _SEED, duration_s: float = _DURATION, out: Path | None = _OUT,
+    scenario: str = _SCENARIO, n_uavs: int | None = _N_UAVS, physics: str | None = _PHYSICS,
+    eval_episodes: int = _EVAL, ship: bool = _SHIP,
+) -> None:  # fmt: skip
+    """The DDQN baseline: one shared Double DQN over intents × tele actions, reward w·R (w = 1)."""
+    _train_cmd("ddqn-joint", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship)
+
+
+@app.command("envelope-morl")
+def envelope_cmd(
+    episodes: int = _EPISODES, seed: int = _SEED, duration_s: float = _DURATION, out: Path | None = _OUT,
+    scenario: str = _SCENARIO, n_uavs: int | None = _N_UAVS, physics: str | None = _PHYSICS,
+    eval_episodes: int = _EVAL, ship: bool = _SHIP,
+    objectives: str = typer.Option("0,3", help="Reward components as objectives (0 R_tran, 1 R_tele, 2 −C_safe, "
+                                   "3 −C_HO); evaluated at equal weights."),
+) -> None:  # fmt: skip
+    """The Envelope MORL baseline on intents × tele actions (objectives [R_tran, −C_HO] by default)."""
+    _train_cmd(
+        "envelope-morl", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship, objectives
+    )
+
+
+@app.command("plot")
+def plot_cmd(
+    curves: list[Path] = typer.Argument(..., help="curve.json files of 'skylane lab train' runs (several seeds)."),
+    out: Path = typer.Option(Path("runs/train/fig8.png"), help="PNG to write."),
+    smooth: int = typer.Option(1, min=1, help="Moving average over this many episodes."),
+) -> None:
+    """Fig. 8 from several training runs: mean and min–max band over seeds, one line per method."""
+    data = [json.loads(p.read_text()) for p in curves]
+    plot_curves(data, out, smooth)
+    summary = {
+        m: {
+            "seeds": sorted(d["seed"] for d in data if d["method"] == m),
+            "converged": [d.get("convergence", {}).get("converged") for d in data if d["method"] == m],
+        }
+        for m in sorted({d["method"] for d in data})
+    }
+    print(json.dumps({"figure": str(out), "methods": summary}))

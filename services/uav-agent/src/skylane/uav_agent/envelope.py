@@ -55,8 +55,8 @@ class EnvelopeConfig:
     """Adam learning rate."""
     gamma: float = 0.8
     """Discount per decision step."""
-    batch_size: int = 64
-    """Transitions per gradient step (each paired with every sampled preference)."""
+    batch_size: int = 32
+    """Transitions per gradient step (each paired with every sampled preference: 128 rows with |W| = 4)."""
     n_weight_samples: int = 4
     """|W|: preferences sampled per gradient step (uniform on the simplex)."""
     buffer_size: int = 50_000

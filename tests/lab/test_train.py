@@ -1,0 +1,89 @@
+"""`skylane lab train METHOD` end to end on tiny budgets (real episodes in-process): each method writes a
+checkpoint that loads into an episode, a curve with its budget, a PNG; Fig. 8 from several curves; the
+convergence rule; the shipped folder is refused without --ship; training seeds are never evaluation seeds."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from skylane.lab import experiments as xp
+from skylane.lab.train import METHODS, app, convergence, heldout_seed, train_seed
+from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
+from skylane.uav_agent.ddqn import DdqnPool
+from skylane.uav_agent.host import DEFAULT_CHECKPOINT
+from skylane.uav_agent.joint import DdqnJoint, EnvelopeJoint, load_joint_policy
+
+TINY = ["--episodes", "2", "--duration-s", "2", "--eval-episodes", "1", "--n-uavs", "4"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", METHODS)
+def test_train_writes_checkpoint_curve_png_and_budget(method, tmp_path):
+    out = tmp_path / method
+    res = CliRunner().invoke(app, [method, *TINY, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    curve = json.loads((out / "curve.json").read_text())
+    assert curve["method"] == method and [r["episode"] for r in curve["episodes"]] == [0, 1]
+    row = curve["episodes"][0]
+    assert row["seed"] == train_seed(0, 0) and row["transitions"] > 0
+    assert row["total_return"] == pytest.approx(
+        row["transport_return"] + row["telecom_return"] + row["safety_return"] + row["handover_return"]
+    )
+    b = curve["budget"]
+    assert (b["episodes"], b["duration_s"], b["n_uavs"], b["simulated_s"]) == (2, 2.0, 4, 4.0) and b["wall_s"] > 0
+    assert curve["evaluation"]["seeds"] == [heldout_seed(0, 0)]
+    assert curve["command"].startswith(f"skylane lab train {method} --episodes 2 --seed 0 --duration-s 2.0")
+    assert (out / "curve.png").stat().st_size > 10_000
+    ckpt = out / "checkpoint.pt"
+    if method == "tele-ddqn":
+        pool = DdqnPool.load(ckpt)
+        assert pool.meta["record"]["action_space"] == "tele" and pool.cfg.obs_dim == 37
+        return
+    algorithm = JointAlgorithm.ddqn if method == "ddqn-joint" else JointAlgorithm.envelope
+    policy = load_joint_policy(JointPolicyConfig(algorithm=algorithm, checkpoint=str(ckpt)), 4, seed=1)
+    assert isinstance(policy, DdqnJoint if method == "ddqn-joint" else EnvelopeJoint)
+    rec = (policy.pool.meta if method == "ddqn-joint" else policy.learner.meta)["record"]
+    assert rec["action_space"] == "joint" and rec["n_actions"] == 60 and rec["intents"][0] == "hold"
+
+
+@pytest.mark.slow
+def test_plot_draws_fig8_from_several_curves(tmp_path):
+    paths = []
+    for seed in (0, 1):
+        out = tmp_path / f"s{seed}"
+        res = CliRunner().invoke(
+            app, ["ddqn-joint", *TINY, "--eval-episodes", "0", "--seed", str(seed), "--out", str(out)]
+        )
+        assert res.exit_code == 0, res.output
+        paths.append(str(out / "curve.json"))
+    res = CliRunner().invoke(app, ["plot", *paths, "--out", str(tmp_path / "fig8.png")])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output.splitlines()[-1])["methods"]["ddqn-joint"]["seeds"] == [0, 1]
+    assert (tmp_path / "fig8.png").stat().st_size > 10_000
+
+
+def test_the_shipped_folder_needs_ship(tmp_path):
+    res = CliRunner().invoke(app, ["ddqn-joint", *TINY, "--out", str(DEFAULT_CHECKPOINT.parent / "x")])
+    assert res.exit_code != 0 and "use --ship" in res.output
+
+
+def test_convergence_rule():
+    flat = [10.0] * 18 + [10.2, 10.3]
+    c = convergence(flat)
+    assert c["converged"] and c["window"] == 2 and c["relative_change"] == pytest.approx(0.025)
+    rising = list(range(1, 21))
+    assert not convergence([float(x) for x in rising])["converged"]  # 19.5 vs 17.5: 11 %
+    assert convergence([1.0] * 19)["window"] == 1  # 10 % of 19 episodes rounds down to 1 per window
+    assert convergence([1.0] * 5)["reason"].startswith("5 episodes")
+
+
+def test_training_seeds_are_never_evaluation_or_warmup_seeds():
+    top_eval = xp.episode_seed(xp.WARMUP_SEED_BASE - 1, 0, 0)  # any experiment seed is below the warm-up base
+    top_warmup = xp.warmup_seed(1000, xp.SEED_STRIDE - 1)
+    assert train_seed(0, 0) > max(top_eval, top_warmup)
+    assert heldout_seed(0, 0) not in {train_seed(s, e) for s in range(3) for e in range(0, 50_000, 997)}
+    with pytest.raises(ValueError):
+        train_seed(0, 50_000)
