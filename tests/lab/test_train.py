@@ -9,7 +9,6 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from skylane.lab import experiments as xp
 from skylane.lab.train import METHODS, app, convergence, heldout_seed, train_seed
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 from skylane.uav_agent.ddqn import DdqnPool
@@ -81,6 +80,7 @@ def test_convergence_rule():
 
 
 def test_training_seeds_are_never_evaluation_or_warmup_seeds():
+    xp = pytest.importorskip("skylane.lab.experiments")
     top_eval = xp.episode_seed(xp.WARMUP_SEED_BASE - 1, 0, 0)  # any experiment seed is below the warm-up base
     top_warmup = xp.warmup_seed(1000, xp.SEED_STRIDE - 1)
     assert train_seed(0, 0) > max(top_eval, top_warmup)

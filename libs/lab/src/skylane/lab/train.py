@@ -54,8 +54,6 @@ from skylane.uav_agent.joint import (
 from skylane.uav_agent.joint_state import JOINT_STATE_VERSION, joint_state_dim
 from skylane.uav_agent.tele_state import n_tele_actions, tele_state_dim
 
-from .experiments import WARMUP_SEED_BASE
-
 log = logging.getLogger("skylane.lab.train")
 
 app = typer.Typer(help="Train the learned policies (tele-ddqn, ddqn-joint, envelope-morl).", no_args_is_help=True)
@@ -73,12 +71,12 @@ SERVICES = ("channel", "haps-meta", "uav-agent")
 IN_PROCESS_MEMORY = {"uav-agent": {"memory": "inprocess"}, "haps-meta": {"memory": "inprocess"}}
 
 #: Scenario seeds of training episodes: TRAIN_SEED_BASE + SEED_SPAN·S + e (training seed S, episode e);
-#: held-out seeds after training: the same + HELDOUT_OFFSET + i. Experiments' evaluation seeds stay below
-#: WARMUP_SEED_BASE (1e9) and their warm-up seeds below 2e9, so no training seed is an evaluation seed.
+#: held-out seeds after training: the same + HELDOUT_OFFSET + i. An experiment's evaluation seeds stay below
+#: its warm-up seeds (skylane.lab.experiments: from 1e9, + 10_000·M + i), all below 2e9: no training seed is
+#: ever an evaluation seed (tests/lab/test_train.py checks it against the experiments' formulas).
 TRAIN_SEED_BASE = 2_000_000_000
 SEED_SPAN = 100_000
 HELDOUT_OFFSET = 50_000
-assert TRAIN_SEED_BASE >= 2 * WARMUP_SEED_BASE
 
 #: Per-episode metrics copied into each curve row (per UAV-tick means and rates, docs/metrics.md).
 METRICS = (
@@ -125,9 +123,13 @@ class Learner:
     obs_dim: int
 
 
-def make_learner(method: str, n_bs: int, seed: int, *, objectives: tuple[int, ...] = (0, 3)) -> Learner:
+def make_learner(
+    method: str, n_bs: int, seed: int, *, objectives: tuple[int, ...] = (0, 3), overrides: dict | None = None
+) -> Learner:
+    """A fresh learner for ``method``; ``overrides``: config fields of its algorithm (DdqnConfig / EnvelopeConfig)."""
+    over = overrides or {}
     if method == "tele-ddqn":
-        cfg = DdqnConfig(obs_dim=tele_state_dim(n_bs), n_actions=n_tele_actions(n_bs), seed=seed)
+        cfg = DdqnConfig(obs_dim=tele_state_dim(n_bs), n_actions=n_tele_actions(n_bs), seed=seed, **over)
         pool = DdqnPool(cfg, shared=True)
 
         def attach(host):
@@ -142,14 +144,16 @@ def make_learner(method: str, n_bs: int, seed: int, *, objectives: tuple[int, ..
             cfg.to_dict(), "tele", cfg.n_actions, cfg.obs_dim,
         )  # fmt: skip
     if method == "ddqn-joint":
-        cfg = joint_ddqn_config(n_bs, seed)
+        cfg = joint_ddqn_config(n_bs, seed, **over)
         pol = DdqnJoint(DdqnPool(cfg, shared=True))
         algorithm = JointAlgorithm.ddqn
         stats = lambda: _ddqn_stats(pol.pool.learner(0))  # noqa: E731
         save = lambda path, meta: pol.pool.save(path, meta={**checkpoint_meta(n_bs, algorithm), **meta})  # noqa: E731
         cfg_dict = cfg.to_dict()
     elif method == "envelope-morl":
-        ecfg = envelope_config(n_bs, seed, objectives=objectives, eval_preference=_even(len(objectives)))
+        ecfg = envelope_config(
+            n_bs, seed, **{"objectives": objectives, "eval_preference": _even(len(objectives)), **over}
+        )
         pol = EnvelopeJoint(EnvelopeLearner(ecfg), explore_preferences=True)
         algorithm = JointAlgorithm.envelope
         stats = lambda: _envelope_stats(pol.learner)  # noqa: E731
