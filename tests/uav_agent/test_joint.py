@@ -247,3 +247,21 @@ def test_loading_checks_the_checkpoint_against_the_episode(tmp_path):
     ack = host.assign(assignment(sc))
     assert not ack.accepted and "does not fit this episode" in ack.detail
     assert INTENT_NAMES[0] == "hold"
+
+
+def test_a_joint_episode_never_builds_the_edge_llm_policy():
+    """Under a joint policy the edge backend is never asked: an LLM scenario whose server is unreachable
+    flies (the directive path refuses it at assign, after its server check)."""
+    from skylane.schemas import LlmConfig
+
+    edge = LlmConfig(backend="ollama", base_url="http://127.0.0.1:9", preflight_timeout_s=0.5)
+    joint = AgentConfig(edge=edge, motion_selector="joint", joint={"algorithm": "ddqn", "checkpoint": None})
+    sc = scenario().model_copy(update={"agents": joint})
+    host = AgentHost("h1", InProcessMemory(), decoder_factory=RecordingDecoder)  # the real policy factory
+    assert host.assign(assignment(sc)).accepted
+    assert host.act(batch([0, 1], 0)).outcomes == {"ddqn-joint": 2}
+    directive = sc.model_copy(update={"agents": joint.model_copy(update={"motion_selector": "directive"})})
+    ack = AgentHost("h2", InProcessMemory(), decoder_factory=RecordingDecoder).assign(
+        assignment(directive).model_copy(update={"host_id": "h2"})
+    )
+    assert not ack.accepted

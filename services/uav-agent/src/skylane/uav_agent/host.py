@@ -125,11 +125,13 @@ class _Episode:
         self.pend_a = np.zeros(0, dtype=np.int64)
         self.pend_tick = np.zeros(0, dtype=np.int64)
         self.decoder = None
-        self.policy: UavPolicy = host._policy_factory(self.sc)
         self.rule = RuleUavPolicy()
+        joint = self.sc.agents.motion_selector is MotionSelector.joint
+        # under a joint policy the edge policy is never asked: no model client, no server check
+        self.policy: UavPolicy = self.rule if joint else host._policy_factory(self.sc)
         self.joint: JointPolicy | None = None
         self.selector, self.ddqn = None, None
-        if self.sc.agents.motion_selector is MotionSelector.joint:
+        if joint:
             self.joint = host._joint_for(self.sc, self.n_bs)
             self.period = self.sc.agents.joint.period_ticks or self.sc.agents.llm_period_ticks
         else:
