@@ -133,6 +133,13 @@ class AgentConfig(Model):
         gt=0,
         description="Lockstep: deadline on LLM/HAPS ticks, when directives are refreshed (model latency), seconds.",
     )
+    max_fallback_share: float = Field(
+        default=0.1,
+        ge=0,
+        le=1,
+        description="Share (0..1) of a tier's directives that may come from the policy's safe fallback (invalid, "
+        "refused, late or unreachable model) before the episode is marked degraded (docs/reliability.md).",
+    )
 
 
 class HapsConfig(Model):

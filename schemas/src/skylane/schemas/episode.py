@@ -35,6 +35,18 @@ class EpisodeStatus(EpisodeMessage):
     reason: str = ""
     metrics: dict = Field(default_factory=dict, description="Live metrics so far (final ones when finished).")
     events: list[str] = Field(default_factory=list, description="Notable events (host lost, reassignment, ...).")
+    degraded: bool = Field(
+        default=False,
+        description="The episode ran (or is running) without part of its stack: see degraded_reasons. Set by the "
+        "sim from counted causes (docs/reliability.md); the same pair is in metrics.json.",
+    )
+    degraded_reasons: list[str] = Field(
+        default_factory=list,
+        max_length=50,
+        description="One line per cause, naming what was missing and what stood in for it (host lost with its "
+        "UAVs, UAVs on the sim's hold-position fallback, HAPS directives missing, memory calls that failed, an "
+        "LLM fallback share above agents.max_fallback_share).",
+    )
 
 
 class EpisodeAck(Message):

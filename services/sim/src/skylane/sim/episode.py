@@ -7,7 +7,9 @@ For tick k (lockstep):
      before any UAV decides;
   3. every agent host gets only its own UAVs' partial observations (noisy kinematics, neighbours,
      serving link, last reward, HAPS directive naming it) and answers with RPMs + tele actions;
-     a host that misses the deadline gets the safe fallback (hover RPMs, keep association), counted;
+     a host that misses the deadline gets the safe fallback (hover RPMs, keep association), counted; a UAV
+     with no controller (its host lost, dropped or missing again and again) flies the sim's hold-position
+     law (:mod:`.hold`) until a host takes it over, and the episode is marked degraded (:mod:`.degraded`);
   4. physics integrates one slot; safety events for k are recorded.
 
 Real-time mode paces the same loop on the wall clock (× speed factor); a host that has not answered
@@ -51,7 +53,9 @@ from skylane.schemas import (
     keys,
 )
 
-from .hosts import HostPool, host_live_set
+from .degraded import degraded_reasons
+from .hold import HoldLaw
+from .hosts import ASSIGN_TIMEOUT_S, HostPool, Unanswering, host_live_set
 from .metrics import EpisodeMetrics, UavSeries
 from .obs_messages import TickObservations
 from .rewards import collided_mask, mission_lengths, uav_rewards
@@ -61,6 +65,11 @@ log = logging.getLogger("skylane.sim.episode")
 
 #: Consecutive missed deadlines after which a host is treated as dead and its UAVs reassigned.
 MAX_MISSES = 3
+#: The same in real-time mode, where a tick's deadline is what is left of its wall-clock slot (20 = 1 s at
+#: 0.05 s ticks and speed 1): a host that misses that long has stopped flying its UAVs.
+MAX_MISSES_REALTIME = 20
+#: Consecutive misses of a host after which its UAVs fly the hold-position law instead of the fallback RPMs.
+HOLD_AFTER_MISSES = 2
 #: The default tele action (stay), shared by every UAV a host did not answer for.
 STAY = TeleAction()
 
@@ -102,6 +111,8 @@ class EpisodeRunner:
         on_status: Callable[[EpisodeStatus], None] | None = None,
         publish_world: bool = True,
         live: LiveSet | None = None,
+        unanswering: Unanswering | None = None,
+        assign_timeout_s: float = ASSIGN_TIMEOUT_S,
     ) -> None:
         self.bus = bus
         self.start = start
@@ -110,6 +121,8 @@ class EpisodeRunner:
         self.on_status = on_status
         self.publish_world = publish_world
         self.live = live
+        self.unanswering = unanswering
+        self.assign_timeout_s = assign_timeout_s
         self._stop = threading.Event()
         self._stop_reason = ""
         self.state = EpisodeState.queued
@@ -118,6 +131,8 @@ class EpisodeRunner:
         self.out_dir = Path(start.runs_dir) / self.ep
         self.setup_s = 0.0
         self.loop_s: float | None = None
+        self._hold_uavs: set[int] = set()  # UAVs that flew the hold-position law at least once
+        self._hold_uav_ticks = 0
 
     # ------------------------------------------------------------------------------------------
     def stop(self, reason: str = "stopped by request") -> None:
@@ -132,6 +147,7 @@ class EpisodeRunner:
             total_ticks=self.sc.n_ticks,
             metrics=self.metrics.live() if self.metrics else {},
             events=list(self.metrics.events[-20:]) if self.metrics else [],
+            **self._degraded(self._live_counts()),
         )
 
     def _publish_status(self, st: EpisodeStatus) -> None:
@@ -170,6 +186,8 @@ class EpisodeRunner:
             summary["scenario"] = self.sc.name
             summary["seed"] = self.sc.seed
             summary["code_version"] = code_version().model_dump()  # the code that made these numbers
+            summary.update(self._degraded(summary))
+            summary["hold_fallback"] = {"uavs": sorted(self._hold_uavs), "uav_ticks": self._hold_uav_ticks}
             self.metrics.write(self.out_dir, summary)
             (self.out_dir / "scenario.json").write_text(self.sc.model_dump_json(indent=2))
         final = EpisodeStatus(
@@ -180,6 +198,7 @@ class EpisodeRunner:
             reason=reason,
             metrics=summary,
             events=list(self.metrics.events) if self.metrics else [],
+            **self._degraded(summary),
         )
         self._publish_status(final)
         log.info("episode ended", extra={"episode": self.ep, "state": self.state.value, "reason": reason})
@@ -215,7 +234,10 @@ class EpisodeRunner:
         targets = [tuple(map(float, t)) for t in self.world.targets_m]
         self._targets = np.asarray(self.world.targets_m, dtype=float).tolist()  # fixed for the episode
         self.hosts = HostPool(self.bus, self.ep, sc, self.world.drone, targets, self.n_bs)
-        self.hosts.start(self.live or host_live_set(self.bus))
+        if self.unanswering is not None:
+            self.hosts.unanswering = self.unanswering
+        self.hold = HoldLaw(self.world.drone, sc.sim, sc.n_uavs)
+        self.hosts.start(self.live or host_live_set(self.bus), timeout_s=self.assign_timeout_s)
         self.metrics = EpisodeMetrics(
             sc.n_uavs, sc.sim.tick_s, self.info.haps_capacity_bps, close_distance_m=2.0 * sc.sim.d_safe_m
         )
@@ -386,6 +408,7 @@ class EpisodeRunner:
         m.add_latency(
             "agents_compute", max((r.decision_latency_s for r in replies if not isinstance(r, BusError)), default=0.0)
         )
+        uncontrolled = list(self.hosts.orphans)
         for (h, u), rep in zip(hosts, replies, strict=True):
             if isinstance(rep, BusError):
                 if isinstance(rep, InvalidReply):
@@ -394,13 +417,52 @@ class EpisodeRunner:
                 n_miss += 1
                 self._misses[h] = self._misses.get(h, 0) + 1
                 log.warning("host missed its deadline", extra={"episode": self.ep, "tick": k, "host": h})
-                if self._misses[h] >= MAX_MISSES and not realtime:
+                if self._misses[h] >= HOLD_AFTER_MISSES:
+                    uncontrolled += u
+                if self._misses[h] >= (MAX_MISSES_REALTIME if realtime else MAX_MISSES):
                     self.hosts.fail_host(h, k, str(rep))
                 continue
             self._misses[h] = 0
             self._take_actions(rep, set(u), rpm, tele, answered)
+        self._fly_hold(uncontrolled, rpm, answered, active)
         self._last_rpm = rpm
         return rpm, tele, int((~answered & active).sum()), n_miss
+
+    def _fly_hold(self, uncontrolled: list[int], rpm: np.ndarray, answered: np.ndarray, active: np.ndarray) -> None:
+        """UAVs without a controller this tick fly the hold-position law (:mod:`.hold`); the ones a host
+        answered for again are released from it."""
+        hold = self.hold
+        if hold.holding().size:
+            hold.release([u for u in hold.holding().tolist() if answered[u]])
+        ids = [u for u in uncontrolled if active[u] and not answered[u]]
+        if not ids:
+            return
+        rpm[ids] = hold.rpm(ids, self.world.state())
+        self._hold_uavs.update(ids)
+        self._hold_uav_ticks += len(ids)
+
+    def _live_counts(self) -> dict:
+        """What :func:`.degraded.degraded_reasons` reads from a summary, taken from the running metrics."""
+        m = self.metrics
+        if m is None:
+            return {}
+        return {
+            "haps_fallbacks": m.haps_fallbacks,
+            "memory_unavailable": getattr(m, "memory_unavailable", 0),
+            "decision_outcomes": {tier: dict(c) for tier, c in m.outcomes.items()},
+        }
+
+    def _degraded(self, summary: dict) -> dict:
+        """``degraded`` and ``degraded_reasons`` from what was counted so far (:mod:`.degraded`)."""
+        hosts = getattr(self, "hosts", None)
+        reasons = degraded_reasons(
+            summary,
+            hosts_lost=hosts.lost if hosts is not None else (),
+            hold_uavs=self._hold_uavs,
+            hold_uav_ticks=self._hold_uav_ticks,
+            max_fallback_share=self.sc.agents.max_fallback_share,
+        )
+        return {"degraded": bool(reasons), "degraded_reasons": reasons[:50]}
 
     def _record(self, prev: _Pending, reward: np.ndarray, net: NetworkState) -> None:
         """Tick ``prev.tick`` into the metrics, with the network state that completed its reward."""

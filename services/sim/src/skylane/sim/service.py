@@ -28,7 +28,7 @@ from skylane.schemas import (
 )
 
 from .episode import EpisodeResult, EpisodeRunner
-from .hosts import host_live_set
+from .hosts import ASSIGN_TIMEOUT_S, Unanswering, host_live_set
 from .world import warm_up
 
 log = logging.getLogger("skylane.sim.service")
@@ -42,6 +42,12 @@ class SimSettings(ServiceSettings):
         default=None, description="Override for EpisodeStart.runs_dir (a container's mounted volume)."
     )
     publish_world: bool = Field(default=True, description="Publish WorldState/NetworkState every tick.")
+    assign_timeout_s: float = Field(
+        default=ASSIGN_TIMEOUT_S,
+        gt=0,
+        description="Seconds an agent host has to accept its UAVs at an episode's start; one that does not answer "
+        "is dropped and its UAVs go to the others (skipped at later starts while its token stays).",
+    )
 
 
 class SimService(Service):
@@ -62,6 +68,7 @@ class SimService(Service):
         for backend in PhysicsBackend:
             warm_up(backend, "default")
         self.hosts_live = host_live_set(self.bus)
+        self.unanswering = Unanswering().watch(self.hosts_live)  # shared by this sim's episodes
         self.bus.queryable(keys.ctl("start"), EpisodeStart, self._start)
         self.bus.queryable(keys.ctl("stop"), EpisodeStop, self._stop)
         self.bus.queryable(keys.ctl("status"), EpisodeQuery, self._status)
@@ -92,7 +99,14 @@ class SimService(Service):
                 )
             if self.settings.runs_dir is not None:
                 req = req.model_copy(update={"runs_dir": str(self.settings.runs_dir)})
-            runner = EpisodeRunner(self.bus, req, publish_world=self.settings.publish_world, live=self.hosts_live)
+            runner = EpisodeRunner(
+                self.bus,
+                req,
+                publish_world=self.settings.publish_world,
+                live=self.hosts_live,
+                unanswering=self.unanswering,
+                assign_timeout_s=self.settings.assign_timeout_s,
+            )
             self.runners[req.episode_id] = runner
             t = threading.Thread(target=self._run, args=(runner,), name=f"episode-{req.episode_id}", daemon=True)
             self._threads[req.episode_id] = t
