@@ -129,6 +129,8 @@ def test_order_claim_needs_every_density(tmp_path: Path) -> None:
     assert r.status == cl.NOT_REPRODUCED and r.note.startswith("1/2 densities")
     res2 = _results(tmp_path, better | {("no-meta", m): _tran(BASE) for m in (5, 10)})
     assert cl.evaluate(c, res2).status == cl.REPRODUCED
+    small = _results(tmp_path, {("proposed", 2): _tran([v + 0.5 for v in BASE]), ("no-meta", 2): _tran(BASE)})
+    assert cl.evaluate(c, small).status == cl.NOT_EVALUATED  # M = 2 is not one of Fig. 9's densities
 
 
 def test_order_claim_on_a_lower_is_better_metric(tmp_path: Path) -> None:

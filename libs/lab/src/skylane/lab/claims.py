@@ -7,8 +7,8 @@ sweep's results. The rule is documented in docs/results.md ("How a claim is mark
   value, lower end ≤ a negative one); otherwise *not reproduced*. ``absolute=True`` claims compare
   differences in the metric's unit (a relative change over a baseline of 0 % is undefined).
 * **value** (Table I's numbers): *reproduced* when the paper's value is inside our 95 % CI of the mean.
-* **order** (Fig. 9: "A is better than B at every M"): *reproduced* when at every M of the results both
-  methods share, the paired CI of A − B excludes 0 on A's better side.
+* **order** (Fig. 9: "A is better than B at every M"): *reproduced* when at every M of Fig. 9 (5 … 30)
+  that the results hold for both methods, the paired CI of A − B excludes 0 on A's better side.
 * **trend** (Fig. 9a: "declines from M = 5 to 15"): *reproduced* when the CI of the difference of the two
   densities' means (independent samples: different scenarios) excludes 0 on the claimed side.
 * **count** (Fig. 7: HAPS keeps 5 users, offloads 2 / 5): *reproduced* when every episode at that M shows
@@ -351,7 +351,9 @@ def _evaluate_order(res: Results, c: Claim) -> ClaimResult:
     assert c.metric and c.baseline
     higher = METRICS[c.metric].better != "lower"
     supported, parts, n = 0, [], 0
-    common = [m for m in res.densities if res.cell(c.method, m) and res.cell(c.baseline, m)]
+    common = [m for m in res.densities if m in FIG9_M and res.cell(c.method, m) and res.cell(c.baseline, m)]
+    if not common:
+        return ClaimResult(claim=c, status=NOT_EVALUATED, note="no density of Fig. 9 (M = 5 … 30) in the results")
     for m in common:
         a, b = res.paired(c.metric, c.method, c.baseline, m)
         if not a:
