@@ -84,3 +84,13 @@ def spawn_service(router: Bus, router_endpoint: str):
     finally:
         for p in procs:
             stop_process(p)
+
+
+@pytest.fixture(autouse=True)
+def _own_memory_database(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test's stacks get their own memory database unless the test names one: one memory-store per
+    database file (a second one refuses to start), so a test must not share the checkout's runs/memory with
+    a `skylane up` left running, or with another test run in the same checkout."""
+    if "SKYLANE_MEMORY_STORE_DB_PATH" not in os.environ:
+        db = tmp_path_factory.mktemp("memory") / "memory.sqlite3"
+        monkeypatch.setenv("SKYLANE_MEMORY_STORE_DB_PATH", str(db))

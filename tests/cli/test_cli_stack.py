@@ -30,6 +30,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def is_commit(rev: str) -> bool:
+    """A commit of this checkout (the stamp is read at each process's start: others may commit meanwhile)."""
+    out = subprocess.run(["git", "cat-file", "-e", f"{rev}^{{commit}}"], cwd=REPO, capture_output=True)
+    return len(rev) >= 12 and out.returncode == 0
+
+
 def cli_env(**extra: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("SKYLANE_")}
     return {**env, "COLUMNS": "200", "TERM": "dumb", **extra}
@@ -128,7 +134,8 @@ def test_up_prints_the_api_docs_viewer_and_a_working_token(tmp_path: Path) -> No
         )
         assert st.returncode == 0, st.stderr
         (gw,) = json.loads(st.stdout)
-        assert gw["service"] == "gateway" and gw["version"] == code_version().label
+        assert gw["service"] == "gateway" and gw["version"].startswith(f"{code_version().version}+")
+        assert is_commit(gw["version"].split("+")[1][:12])
         assert gw["detail"]["viewer_url"] == f"http://127.0.0.1:{web}"
     finally:
         up.send_signal(signal.SIGINT)
@@ -160,9 +167,10 @@ def test_episode_json_parses_carries_the_version_and_gets_its_own_data_dir(tmp_p
     assert out.returncode == 0, out.stderr[-3000:]
     metrics = json.loads(out.stdout)  # stdout is the JSON alone; the progress went to stderr
     assert "ticks" in out.stderr and metrics["ticks"] == 20 and metrics["seed"] == 3
-    assert metrics["code_version"] == code_version().model_dump()
+    stamp = metrics["code_version"]
+    assert stamp["version"] == code_version().version and is_commit(stamp["commit"])
     on_disk = json.loads((runs / "cli-json" / "metrics.json").read_text())
-    assert on_disk["code_version"] == code_version().model_dump()
+    assert on_disk["code_version"] == stamp
     scenario = json.loads((runs / "cli-json" / "scenario.json").read_text())
     assert scenario["seed"] == 3 and scenario["agents"]["memory_k"] == 4 and scenario["n_uavs"] == 2
     assert (runs / "cli-json" / "memory" / "memory.sqlite3").is_file()  # its own, not runs/memory
