@@ -38,7 +38,7 @@ def test_a_second_store_on_the_same_file_is_refused_and_the_first_keeps_working(
         MemoryStore(db)
     msg = str(err.value)
     assert str(db) in msg and f"pid {os.getpid()}" in msg and "--data-dir" in msg
-    assert len(msg.splitlines()) <= 2
+    assert len(msg.splitlines()) == 1
     # The refused store wrote nothing and took nothing: the first numbers on, and its index is whole.
     assert first.insert("uav-0", recs(2, "b")) == 5
     assert [h.record.observation for h in first.query("uav-0", first.export("uav-0")[1][4].embedding, 1)] == ["b1"]
@@ -95,9 +95,9 @@ def test_a_second_memory_store_service_stops_at_start_naming_the_file(tmp_path, 
         cmd = [sys.executable, "-m", "skylane.memory_store"]
         out = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=60)
         assert out.returncode == 1 and time.monotonic() - t0 < 30
-        last = out.stderr.strip().splitlines()[-2:]  # the service's own words, after its JSON log lines
-        assert last[0].startswith(f"memory database {db} is in use by another memory-store (pid {first.proc.pid} ")
-        assert "--data-dir" in last[1] and "Traceback" not in out.stderr
+        last = out.stderr.strip().splitlines()[-1]  # the service's own words, after its JSON log lines
+        assert last.startswith(f"memory database {db} is in use by another memory-store (pid {first.proc.pid} ")
+        assert "--data-dir" in last and "Traceback" not in out.stderr
         assert client_bus.alive(f"skylane/alive/memory-store/test-{port}", timeout_s=1.0)  # the first serves on
     finally:
         first.stop()

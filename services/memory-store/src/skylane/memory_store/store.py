@@ -115,7 +115,8 @@ class UnknownPool(ValueError):
 
 class StoreInUse(RuntimeError):
     """The database file is open in another :class:`MemoryStore` (another stack's memory-store, or another
-    store in this process). The message names the file, the holder and how to give a stack its own."""
+    store in this process). The message (one line: a launcher shows a service's last line) names the file,
+    the holder and how to give a stack its own."""
 
 
 def _hold_exclusive(db_path: str) -> TextIO:
@@ -130,8 +131,8 @@ def _hold_exclusive(db_path: str) -> TextIO:
         holder = fh.read().strip() or "unknown holder"
         fh.close()
         raise StoreInUse(
-            f"memory database {db_path} is in use by another memory-store ({holder}).\n"
-            "Give this stack its own: --data-dir DIR (skylane up / episode run) or SKYLANE_MEMORY_STORE_DB_PATH."
+            f"memory database {db_path} is in use by another memory-store ({holder}); give this stack its own: "
+            "--data-dir DIR (skylane up / episode run) or SKYLANE_MEMORY_STORE_DB_PATH"
         ) from None
     fh.seek(0)
     fh.truncate()
