@@ -1,6 +1,7 @@
 """Step responses of the motion decoder on the real physics: hover, 50 m climb, 200 m leg at 15 m/s, lane change.
 
-``python -m skylane.lab.step_response [--backend pybullet] [--out docs/decoder-step-response.png]``
+``python -m skylane.lab.step_response [--backend pybullet] [--out runs/step-response.png]`` (the figure in
+docs/physics.md is ``--out docs/decoder-step-response.png``)
 flies the four manoeuvres side by side (one UAV each, 40 s, decoder fed the *noisy* observations as an
 agent would be), prints the acceptance figures as JSON and saves the plot. The decoder test calls
 :func:`run` and :func:`acceptance` on the same flights.
@@ -165,7 +166,12 @@ def plot(flights: dict[str, Flight], out: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backend", default="pybullet", choices=[b.value for b in PhysicsBackend])
-    ap.add_argument("--out", type=Path, default=Path("docs/decoder-step-response.png"))
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/step-response.png"),
+        help="PNG path (a tracked docs/ file only when asked).",
+    )
     ap.add_argument("--duration-s", type=float, default=40.0)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
