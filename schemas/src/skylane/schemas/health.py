@@ -16,8 +16,8 @@ class HealthStatus(str, Enum):
 
 
 class HealthReport(Message):
-    service: str
-    instance: str
+    service: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="Service name, as in its liveliness key.")
+    instance: str = Field(pattern=r"^[A-Za-z0-9_-]{1,64}$", description="Instance id, as in its liveliness key.")
     status: HealthStatus = HealthStatus.ok
     version: str
     uptime_s: float = Field(ge=0)

@@ -21,7 +21,11 @@ recorder can subscribe to ``skylane/ep/<episode>/**``.
 
 from __future__ import annotations
 
+import re
+
 ROOT = "skylane"
+#: What a service name or instance id inside a liveliness key may be (ServiceSettings.instance's pattern).
+NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
 def _seg(value: str | int, what: str) -> str:
@@ -48,11 +52,21 @@ def health_all(service: str | None = None) -> str:
 
 
 def parse_alive(key: str) -> tuple[str, str]:
-    """(service, instance) of a liveliness key."""
+    """(service, instance) of a liveliness key; ValueError for anything else (see :func:`is_alive_key`)."""
     parts = key.split("/")
-    if len(parts) != 4 or parts[0] != ROOT or parts[1] != "alive":
+    if len(parts) != 4 or parts[0] != ROOT or parts[1] != "alive" or not all(map(NAME_RE.match, parts[2:])):
         raise ValueError(f"not a liveliness key: {key!r}")
     return parts[2], parts[3]
+
+
+def is_alive_key(key: str) -> bool:
+    """Whether ``key`` is ``skylane/alive/<service>/<instance>`` with names a service could have: tokens
+    under ``skylane/alive`` that are not (a foreign or buggy client's) are ignored and counted."""
+    try:
+        parse_alive(key)
+    except ValueError:
+        return False
+    return True
 
 
 def ctl(op: str) -> str:

@@ -3,12 +3,17 @@
 A one-shot liveliness query (``Bus.alive``) routed through a router can answer with an empty list for a
 session that has only just joined, while the tokens exist; a subscriber with history sees every join
 and leave. Long-lived readers (the sim's host pool, the gateway's /health) use this set.
+
+Under ``skylane/alive`` only well-formed keys (``keys.is_alive_key``) are kept: a token with a malformed
+key (a foreign or buggy client's) is ignored and counted (``ignored``, the last few in ``ignored_keys``),
+so no reader has to cope with it.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 
 from skylane.schemas import keys
@@ -25,6 +30,9 @@ class LiveSet:
         self._keys: set[str] = set()
         self._cond = threading.Condition()
         self._on_leave: list[Callable[[str], None]] = []
+        self._checked = key_expr.startswith(f"{keys.ROOT}/alive")
+        self.ignored = 0
+        self.ignored_keys: deque[str] = deque(maxlen=5)
 
     def start(self) -> LiveSet:
         self.bus.watch_liveliness(self.key_expr, self._join, self._leave, history=True)
@@ -39,11 +47,18 @@ class LiveSet:
             self._on_leave.remove(callback)
 
     def _join(self, key: str) -> None:
+        if self._checked and not keys.is_alive_key(key):
+            with self._cond:
+                self.ignored += 1
+                self.ignored_keys.append(key[:200])
+            return
         with self._cond:
             self._keys.add(key)
             self._cond.notify_all()
 
     def _leave(self, key: str) -> None:
+        if self._checked and not keys.is_alive_key(key):
+            return
         with self._cond:
             self._keys.discard(key)
             self._cond.notify_all()

@@ -30,6 +30,7 @@ from typing import Generic, TypeVar
 import zenoh
 from pydantic import BaseModel, ValidationError
 
+from skylane.schemas import keys
 from skylane.schemas.network import ErrorReply
 
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
@@ -487,9 +488,13 @@ class Bus:
         return self._keep(self._session.liveliness().declare_token(key))
 
     def alive(self, key_expr: str, timeout_s: float = 1.0) -> list[str]:
-        """Keys of the liveliness tokens currently declared under ``key_expr``."""
+        """Keys of the liveliness tokens currently declared under ``key_expr`` (under ``skylane/alive``: the
+        well-formed ones only, as in :class:`~skylane.bus.LiveSet`)."""
         replies = self._session.liveliness().get(key_expr, timeout=timeout_s)
-        return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+        found = (str(r.ok.key_expr) for r in replies if r.ok is not None)
+        if key_expr.startswith(f"{keys.ROOT}/alive"):
+            found = (k for k in found if keys.is_alive_key(k))
+        return sorted(found)
 
     def watch_liveliness(
         self,

@@ -107,6 +107,7 @@ class GatewayService(Service):
             "viewer_url": f"http://{self.settings.viewer_host()}:{web}" if web else None,
             "token_generated": self.token_generated,
             "live_episodes": m.live_episodes() if m else [],
+            "ignored_liveliness_keys": getattr(getattr(self, "live", None), "ignored", 0),  # malformed tokens
             **(m.stats if m else {}),
         }
 

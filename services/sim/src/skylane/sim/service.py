@@ -84,6 +84,7 @@ class SimService(Service):
             return {
                 "running": sorted(self.runners),
                 "finished": len(self.results),
+                "ignored_liveliness_keys": getattr(getattr(self, "hosts_live", None), "ignored", 0),
             }
 
     # ------------------------------------------------------------------------------------------
