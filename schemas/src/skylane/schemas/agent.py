@@ -332,6 +332,12 @@ class ActionBatch(TickMessage):
     outcomes: dict[str, int] = Field(
         default_factory=dict, description="Directives decided in this batch by outcome kind (rule/valid/fallback/...)."
     )
+    memory_unavailable: int = Field(
+        default=0,
+        ge=0,
+        description="Directives of this batch decided without memories because the memory request failed or "
+        "passed its deadline (the uav-agent's memory_timeout_s); counted in metrics.json memory_unavailable.",
+    )
     decision_latency_s: float = Field(default=0.0, ge=0, description="Wall time the host spent on this batch.")
 
     @model_validator(mode="after")

@@ -52,6 +52,11 @@ class HapsDirective(TickMessage):
     uav_ids: list[UavId] = Field(default_factory=list)
     rationale: str = Field(default="", max_length=400)
     source: str = Field(default="rule", description="Which backend produced it: rule / ollama / openai / fallback.")
+    memory_unavailable: bool = Field(
+        default=False,
+        description="Decided without memories: the memory request failed or passed its deadline (haps-meta's "
+        "memory_timeout_s); counted in metrics.json memory_unavailable.",
+    )
 
     @model_validator(mode="after")
     def _ids_match_action(self) -> HapsDirective:

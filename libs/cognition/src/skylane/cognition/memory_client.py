@@ -38,6 +38,11 @@ from .memory import InProcessMemory, Memory
 
 #: Records per insert request: bounds one message (~1 KiB per record) while keeping round trips few.
 INSERT_CHUNK = 500
+#: Seconds a deciding tier (uav-agent, haps-meta) waits for one memory request before it decides without
+#: memories (counted: ActionBatch / HapsDirective ``memory_unavailable``, metrics.json ``memory_unavailable``).
+#: The default of both services' ``memory_timeout_s`` (SKYLANE_UAV_AGENT_MEMORY_TIMEOUT_S,
+#: SKYLANE_HAPS_META_MEMORY_TIMEOUT_S). An LLM tick's 30-pool batch takes a few ms, p99 ≤ 14 ms (docs/memory.md).
+DECISION_MEMORY_TIMEOUT_S = 0.5
 _OPS = ("insert", "insert_batch", "query", "query_batch", "count", "clear", "export")
 
 
@@ -48,8 +53,9 @@ class BusMemory:
         self.bus = bus
         self.timeout_s = timeout_s
         self._q = {op: bus.querier(keys.memory(op), timeout_s) for op in _OPS}
-        # Only ask when a memory-store is alive: a query with no responder issued from inside another
-        # query's handler (the agents' case) holds back that outer reply until its timeout (Zenoh 1.10).
+        # Only ask when a memory-store is alive: with none, fail at once instead of asking the network. (That
+        # a failed request inside another query's handler held the outer reply back until the outer timeout
+        # was the bus's doing, fixed there: skylane.bus.session, Bus.queryable.)
         self._stores = LiveSet(bus, keys.alive_all("memory-store")).start()
         self._stores.wait_for(bool, 0.5)
 

@@ -9,7 +9,8 @@ Per decision (``decide``):
    ΣWR falls back to the HAPS users' WR and ΣI(HO) to the number of UAVs the previous directive moved;
 2. when R_HAPS < HapsConfig.reflection_threshold: the policy reflects → correction note c;
 3. memory: (o, a, R_HAPS, o', c) into pool 'haps';
-4. T(o), top-K retrieval from 'haps' (HapsConfig.memory), ``policy.decide``;
+4. T(o), top-K retrieval from 'haps' (HapsConfig.memory), ``policy.decide``; a retrieval that fails or
+   passes the service's memory_timeout_s decides without memories (``HapsDirective.memory_unavailable``);
 5. the decision is checked against the observation: Offload only names current HAPS users, Recall only
    offloaded UAVs (others are dropped and counted); nothing left → Idle.
 """
@@ -141,13 +142,15 @@ class MetaController:
         if ep.prev is not None:
             self._score_previous(ep, meta, feats)
         ep.prev_ho_total = meta.handover_count_total
-        hits = []
+        hits, unavailable = [], False
         if sc.haps.memory:
             try:
                 hits = self.memory.query(POOL, emb, sc.haps.memory_k)
-            except Exception as exc:  # memory is advisory: decide without it
+            except Exception as exc:  # memory is advisory: decide without it (past memory_timeout_s: the same)
+                unavailable = True
                 self.totals["memory_errors"] += 1
-                log.warning("memory query failed", extra={"error": str(exc)})
+                self.totals["memory_unavailable"] += 1
+                log.warning("memory query failed; deciding without memories", extra={"error": str(exc)})
         out = ep.policy.decide(HapsContext(tick=meta.tick, observation=meta, features=feats, memories=hits))
         self._exchange(ep, out, meta.tick)
         decision = self._checked(out.value, meta)
@@ -158,6 +161,7 @@ class MetaController:
             uav_ids=decision.uav_ids,
             rationale=decision.rationale[:400],
             source="fallback" if out.kind is OutcomeKind.fallback else out.backend,
+            memory_unavailable=unavailable,
         )
         ep.counts[directive.action.value] += 1
         self.totals[f"outcome_{out.kind.value}"] += 1

@@ -517,6 +517,8 @@ class EpisodeRunner:
         m.add_latency("haps", time.perf_counter() - t)
         m.haps_actions[directive.action.value] += 1
         m.add_outcomes("haps", {directive.source: 1})
+        if directive.memory_unavailable:
+            m.memory_unavailable["haps"] += 1
         self.bus.publish(keys.events(self.ep, "haps"), directive)
         if directive.action is not HapsActionKind.idle:
             net = self.q_apply.request(directive, NetworkState)
@@ -546,6 +548,8 @@ class EpisodeRunner:
         """What a host reports besides its actions: directive outcomes, reflections, LLM exchanges."""
         m = self.metrics
         m.add_outcomes("uav", batch.outcomes)
+        if batch.memory_unavailable:
+            m.memory_unavailable["uav"] += batch.memory_unavailable
         for r in batch.reflections:
             m.reflections[r.tier] += 1
             self.bus.publish(keys.events(self.ep, "reflection"), r)

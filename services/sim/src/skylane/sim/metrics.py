@@ -92,6 +92,8 @@ class EpisodeMetrics:
     deadline_misses: int = 0
     rejected_replies: int = 0
     haps_fallbacks: int = 0
+    memory_unavailable: Counter = field(default_factory=lambda: Counter({"uav": 0, "haps": 0}))
+    """Decisions per tier made without memories (the tier's memory request failed or passed its deadline)."""
     haps_actions: Counter = field(default_factory=Counter)
     rpm_clips: int = 0
     reflections: Counter = field(default_factory=Counter)
@@ -303,6 +305,7 @@ class EpisodeMetrics:
             "deadline_misses": self.deadline_misses,
             "rejected_replies": self.rejected_replies,
             "haps_fallbacks": self.haps_fallbacks,
+            "memory_unavailable": dict(self.memory_unavailable),
             "haps_actions": dict(self.haps_actions),
             "rpm_clips": self.rpm_clips,
             "reflections": dict(self.reflections),

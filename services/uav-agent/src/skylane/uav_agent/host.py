@@ -436,6 +436,7 @@ class AgentHost:
             reflections=reflections,
             exchanges=exchanges,
             outcomes=dict(outcomes),
+            memory_unavailable=ep.counts.pop("memory_unavailable", 0),
             decision_latency_s=time.perf_counter() - t0,
         )
 
@@ -675,6 +676,15 @@ class AgentHost:
             self.totals["memory_errors"] += 1
             log.warning("memory insert failed", extra={"pools": len(records), "error": str(exc)})
 
+    def _memory_unavailable(self, ep: _Episode, n: int, exc: Exception) -> None:
+        """The memory request of ``n`` deciding UAVs failed or passed its deadline (the service's
+        memory_timeout_s): they decide without memories; counted in the host's totals and, through the next
+        ActionBatch's ``memory_unavailable``, in the episode's metrics."""
+        self.totals["memory_errors"] += 1
+        self.totals["memory_unavailable"] += n
+        ep.counts["memory_unavailable"] += n
+        log.warning("memory query failed; deciding without memories", extra={"uavs": n, "error": str(exc)})
+
     # --- directives -----------------------------------------------------------------------------
     def _is_async(self, ep: _Episode) -> bool:
         return ep.sc.mode == EpisodeMode.realtime and ep.policy.label != "rule"
@@ -710,8 +720,7 @@ class AgentHost:
                 )
                 self.totals["memory_inserts"] += sum(len(r) for r in closed.values())
             except Exception as exc:  # memory is advisory: a dead store must not stop the UAVs
-                self.totals["memory_errors"] += 1
-                log.warning("memory query failed", extra={"uavs": len(refresh), "error": str(exc)})
+                self._memory_unavailable(ep, len(refresh), exc)
         else:
             self._insert(closed)
         for j, f, text, emb, hits in zip(refresh, feats, texts, embs, all_hits, strict=True):

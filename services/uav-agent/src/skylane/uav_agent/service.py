@@ -11,7 +11,7 @@ from pydantic import Field
 from pydantic_settings import SettingsConfigDict
 
 from skylane.bus import Bus
-from skylane.cognition.memory_client import MemoryBackend, make_memory
+from skylane.cognition.memory_client import DECISION_MEMORY_TIMEOUT_S, MemoryBackend, make_memory
 from skylane.runtime import Service, ServiceSettings, episode_scoped, run_service
 from skylane.schemas import AgentAssignment, EpisodeStop, ObservationBatch, keys
 
@@ -25,7 +25,12 @@ class UavAgentSettings(ServiceSettings):
         default=MemoryBackend.bus,
         description="Where the agents' pools live: the memory-store service (bus) or this process.",
     )
-    memory_timeout_s: float = Field(default=5.0, gt=0, description="Per memory request (bus backend).")
+    memory_timeout_s: float = Field(
+        default=DECISION_MEMORY_TIMEOUT_S,
+        gt=0,
+        description="Deadline of one memory request (bus backend), seconds: past it the tier decides without "
+        "memories, counted (memory_unavailable in metrics.json).",
+    )
     checkpoint_dir: str = Field(default="runs/checkpoints", description="Where DDQN train mode saves checkpoints.")
 
 
