@@ -57,14 +57,14 @@ def test_v1_prompt_is_unchanged_and_names_the_uav_first():
 
 def test_compact_menu_and_schema_come_from_the_intent_catalogue():
     spec = intent_spec()
-    assert spec.schema["properties"] == {"intent": {"type": "string", "enum": list(INTENT_NAMES)}}
+    assert spec.schema == {"type": "string", "enum": list(INTENT_NAMES)}
     stat = prompt_set("v2").uav_static(spec.schema, AnswerStyle.compact)
     for name, d in INTENTS.items():
         assert f"- {name}: {d.rationale.removeprefix('intent: ')}" in stat
-    assert spec.parse('{"intent": "climb_10"}') == INTENTS["climb_10"]
+    assert spec.parse('"climb_10"') == INTENTS["climb_10"] and spec.parse(' "hold"\n') == INTENTS["hold"]
     for bad, why in (
-        ('{"intent": "loop"}', "'loop' is not one of"),
-        ('{"intent": "hold", "rationale": "x"}', "unexpected field"),
+        ('"loop"', "'loop' is not one of"),
+        ('{"intent": "hold"}', "is not one of"),
         ("hold", "not JSON"),
     ):
         with pytest.raises(AnswerError, match=why):
@@ -75,17 +75,17 @@ def test_compact_uav_answer_is_an_intent_from_the_model(server):
     pol = make_uav_policy(cfg(server, answer_style="compact"))
     outs = pol.decide([uav_ctx(i, x_m=10.0 + 40 * i) for i in range(3)])
     assert [o.kind for o in outs] == [OutcomeKind.valid] * 3
-    assert [json.loads(o.answer) for o in outs] == [{"intent": INTENT_NAMES[0]}] * 3  # the double picks enum[0]
+    assert [json.loads(o.answer) for o in outs] == [INTENT_NAMES[0]] * 3  # the double picks enum[0]
     assert all(o.value == INTENTS[INTENT_NAMES[0]] for o in outs)
     sent = [b for p, b in server.requests if p == "/api/generate"]
-    assert sent[0]["format"]["properties"]["intent"]["enum"] == list(INTENT_NAMES)
+    assert sent[0]["format"]["enum"] == list(INTENT_NAMES)
     # every request starts with the same bytes: the part a prompt-caching server computes once
     stat = prompt_set("v2").uav_static(intent_spec().schema, AnswerStyle.compact)
     assert all(b["prompt"].startswith(stat) for b in sent)
 
 
 def test_unknown_intent_is_retried_then_falls_back(server):
-    server.script = [("ok", '{"intent": "barrel_roll"}'), ("ok", '{"intent": "dive"}')]
+    server.script = [("ok", '"barrel_roll"'), ("ok", '"dive"')]
     [out] = make_uav_policy(cfg(server, answer_style="compact")).decide([uav_ctx()])
     assert out.kind is OutcomeKind.fallback and "'barrel_roll' is not one of" in out.error
 

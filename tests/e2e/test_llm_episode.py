@@ -1,5 +1,5 @@
 """End to end with a real model: a short lockstep episode (M = 3) with both tiers on the ``openai``
-backend against the real llama.cpp server (llama-cpp-python) loading Gemma 3 270M.
+backend against the real llama.cpp server (`llama-server`, prompts v1, full answers) loading Gemma 3 270M.
 
 Every tier runs as the real service on one shared bus session (the in-process deployment, one code
 path with the multi-process one); the memory-store keeps its SQLite file in the test's tmp folder.

@@ -46,15 +46,19 @@ class AnswerSpec(Generic[T]):
     name: str
 
 
-def _json_object(text: str) -> dict:
+def _json_value(text: str):
     t = text.strip()
     if t.startswith("```"):  # a fenced answer from a server that ignored the format
         t = t.strip("`").removeprefix("json").strip()
     try:
-        obj = json.loads(t)
+        return json.loads(t)
     except json.JSONDecodeError as exc:
         snippet = t[:80].replace("\n", " ")
         raise AnswerError(f"not JSON ({exc.msg} at char {exc.pos}): {snippet!r}") from None
+
+
+def _json_object(text: str) -> dict:
+    obj = _json_value(text)
     if not isinstance(obj, dict):
         raise AnswerError(f"expected a JSON object, got {type(obj).__name__}")
     return obj
@@ -99,21 +103,21 @@ def directive_spec(rationale_max_chars: int = 80) -> AnswerSpec[SemanticDirectiv
 
 
 def intent_spec() -> AnswerSpec[SemanticDirective]:
-    """The compact UAV answer: one intent name of :mod:`skylane.schemas.intents` (``{"intent": "cruise"}``).
+    """The compact UAV answer: one intent name of :mod:`skylane.schemas.intents` as a JSON string
+    (``"cruise"``).
 
-    A handful of generated tokens instead of a directive with free text; the intent's directive is the
-    catalogue's, so the motion decoder sees the same directives as every other intent-based method.
+    A bare string, not an object: measured on llama.cpp with Gemma 3 270M, ``"hold"`` is 5 generated
+    tokens (with the end token) and ``{"intent": "hold"}`` 13, because the grammar lets the model
+    pretty-print an object. The directive used is the catalogue's, so the motion decoder sees the same
+    directives as every other intent-based method. A server must accept a schema whose root is a
+    string (llama.cpp, Ollama, vLLM and SGLang do).
     """
-    schema = _obj({"intent": {"type": "string", "enum": list(INTENT_NAMES)}})
+    schema = {"type": "string", "enum": list(INTENT_NAMES)}
 
     def parse(text: str) -> SemanticDirective:
-        obj = _json_object(text)
-        extra = sorted(set(obj) - {"intent"})
-        if extra:
-            raise AnswerError(f'schema violation: unexpected field(s) {extra}; answer only {{"intent": ...}}')
-        name = obj.get("intent")
-        if name not in INTENTS:
-            raise AnswerError(f"schema violation at intent: {name!r} is not one of {', '.join(INTENT_NAMES)}")
+        name = _json_value(text)
+        if not isinstance(name, str) or name not in INTENTS:
+            raise AnswerError(f"schema violation: {name!r} is not one of {', '.join(INTENT_NAMES)}")
         return INTENTS[name]
 
     return AnswerSpec(schema=schema, parse=parse, name="Intent")
