@@ -135,14 +135,36 @@ CATALOGUE: dict[str, Method] = {
             "with no HAPS capacity gating.",
             overrides={"haps": {"enabled": False}, "channel": {"association_mode": "greedy"}},
         ),
+        Method(
+            name="ddqn-joint",
+            label="DDQN (learned, joint intent × tele)",
+            kind=MethodKind.baseline,
+            description="The paper's DDQN baseline: one Double DQN, shared by the UAVs, picks each UAV's motion "
+            "intent (skylane.schemas.intents, flown by the same motion decoder G) and tele action together every "
+            "T_LLM, on w·R with w = (1, 1, 1, 1); no edge reasoner, no memory. The HAPS tier is the scenario's. "
+            "Acts greedily from the shipped checkpoint uav_agent/data/ddqn_joint_default.pt (its training record "
+            "beside it); agents.ddqn_train: true learns online within each episode from it.",
+            overrides={"agents": {"motion_selector": "joint", "joint": {"algorithm": "ddqn", "checkpoint": "default"}}},
+            memory=MemoryMode.fresh,
+        ),
+        Method(
+            name="envelope-morl",
+            label="Envelope MORL (learned, joint intent × tele)",
+            kind=MethodKind.baseline,
+            description="The paper's Envelope-MORL baseline (Yang et al. 2019): envelope Q-learning over [R_tran, "
+            "−C_HO] on the same joint space, acting at the preference w = (0.5, 0.5); no edge reasoner, no memory. "
+            "The HAPS tier is the scenario's. Shipped checkpoint uav_agent/data/envelope_default.pt (record "
+            "beside it); agents.ddqn_train: true learns online within each episode from it.",
+            overrides={
+                "agents": {"motion_selector": "joint", "joint": {"algorithm": "envelope", "checkpoint": "default"}}
+            },
+            memory=MemoryMode.fresh,
+        ),
     )
 }
 
 #: Methods experiments may name before they are registered: name → where they come from.
-PLANNED: dict[str, str] = {
-    "ddqn-joint": "the learned DDQN baseline (issue 14: learned baselines), not registered yet",
-    "envelope-morl": "the Envelope MORL baseline (issue 14: learned baselines), not registered yet",
-}
+PLANNED: dict[str, str] = {}
 
 
 class UnknownMethod(KeyError):
