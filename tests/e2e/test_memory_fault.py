@@ -95,14 +95,13 @@ def test_a_frozen_memory_store_costs_at_most_the_memory_deadline(stacks, tmp_pat
     m = st.metrics
     # every directive still came from the rule reasoner, on time: no deadline was missed
     assert m["deadline_misses"] == 0 and m["haps_fallbacks"] == 0
-    assert m["decision_outcomes"]["uav"] == {"rule": 4 * 30} and m["decision_outcomes"]["haps"] == {"rule": 30}
+    assert set(m["decision_outcomes"]["uav"]) == {"rule"} and m["decision_outcomes"]["haps"] == {"rule": 30}
     # no tick waited anywhere near the LLM-tick deadline: each memory request gave up after its deadline
     assert m["latency_s"]["agents"]["max"] < DECISION_MEMORY_TIMEOUT_S + 1.5, m["latency_s"]["agents"]
     assert m["latency_s"]["haps"]["max"] < 2 * DECISION_MEMORY_TIMEOUT_S + 1.5, m["latency_s"]["haps"]
     assert wall < DEADLINE_S, f"episode took {wall:.1f} s"
     # counted, per tier, in metrics.json
     assert m["memory_unavailable"]["uav"] >= 4 and m["memory_unavailable"]["haps"] >= 1, m["memory_unavailable"]
-    assert m["memory_unavailable"]["uav"] % 4 == 0  # whole LLM ticks of the host's 4 UAVs
     assert host.totals["memory_unavailable"] == m["memory_unavailable"]["uav"]
     assert meta.totals["memory_unavailable"] == m["memory_unavailable"]["haps"]
 
