@@ -15,6 +15,7 @@ from skylane.lab.train import IN_PROCESS_MEMORY, SERVICES, run_one
 from skylane.schemas import ScenarioConfig, scenarios
 from skylane.schemas import overrides as ov
 from skylane.schemas.joint_config import JointAlgorithm
+from skylane.uav_agent.host import DEFAULT_CHECKPOINT
 from skylane.uav_agent.joint import DEFAULT_CHECKPOINTS
 
 BASELINES = {"ddqn-joint": JointAlgorithm.ddqn, "envelope-morl": JointAlgorithm.envelope}
@@ -34,10 +35,11 @@ def test_baselines_are_registered_truthfully(name):
     assert sc.agents.joint.checkpoint == "default" and m.memory is methods.MemoryMode.fresh
 
 
-@pytest.mark.parametrize("path", list(DEFAULT_CHECKPOINTS.values()))
+@pytest.mark.parametrize("path", [*DEFAULT_CHECKPOINTS.values(), DEFAULT_CHECKPOINT])
 def test_every_shipped_checkpoint_has_its_training_record(path):
     rec = json.loads(path.with_suffix(".json").read_text())
-    assert rec["command"].startswith("skylane lab train ") and rec["n_bs"] == 4
+    # the tele DDQN's predates 'skylane lab train' and names the command of its time
+    assert rec["command"].startswith(("skylane lab train ", "skylane train ddqn ")) and rec["n_bs"] == 4
     b = rec["budget"]
     assert b["episodes"] > 0 and b["simulated_s"] > 0 and b["wall_s"] > 0 and b["training_seeds"]
     assert isinstance(rec["converged"], bool) and rec["action_space"] in ("tele", "joint")
