@@ -48,8 +48,10 @@ bench: install-llm
 	$(PY) bench/ddqn.py
 	$(PY) bench/agent_host.py
 
+# The shipped learned baselines (docs/agents.md, "Training"): ~6 and ~8 min on 2 cores; outputs in runs/train/.
 train: install
-	$(VENV)/bin/skylane lab train ddqn --episodes 20 --duration-s 30 --eval-seeds 3
+	$(VENV)/bin/skylane lab train ddqn-joint --episodes 200 --seed 0 --ship
+	$(VENV)/bin/skylane lab train envelope-morl --episodes 200 --seed 0 --ship
 
 step-response: install
 	$(PY) -m skylane.lab.step_response --out runs/step-response.png
