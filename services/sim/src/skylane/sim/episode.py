@@ -70,6 +70,9 @@ MAX_MISSES = 3
 MAX_MISSES_REALTIME = 20
 #: Consecutive misses of a host after which its UAVs fly the hold-position law instead of the fallback RPMs.
 HOLD_AFTER_MISSES = 2
+#: Seconds after a stop request by which the episode is reported stopped even if the tick in progress is
+#: still waiting for a slow answer (an LLM tick's deadline is 120 s); the full final status follows.
+STOP_GRACE_S = 1.0
 #: The default tele action (stay), shared by every UAV a host did not answer for.
 STAY = TeleAction()
 
@@ -133,11 +136,27 @@ class EpisodeRunner:
         self.loop_s: float | None = None
         self._hold_uavs: set[int] = set()  # UAVs that flew the hold-position law at least once
         self._hold_uav_ticks = 0
+        self._final_lock = threading.Lock()
+        self._final_sent = False  # a stopped status went out before the loop ended (stop())
 
     # ------------------------------------------------------------------------------------------
     def stop(self, reason: str = "stopped by request") -> None:
+        """Stop at the next tick; reported stopped within STOP_GRACE_S even if this tick waits longer."""
         self._stop_reason = reason
         self._stop.set()
+        t = threading.Timer(STOP_GRACE_S, self._stop_overdue)
+        t.daemon = True
+        t.start()
+
+    def _stop_overdue(self) -> None:
+        with self._final_lock:
+            if self._final_sent or self.state in (EpisodeState.completed, EpisodeState.failed, EpisodeState.stopped):
+                return
+            self._final_sent = True
+            self.state = EpisodeState.stopped
+            st = self.status().model_copy(update={"reason": self._stop_reason})
+        log.info("episode reported stopped before its tick ended", extra={"episode": self.ep, "tick": self.tick})
+        self._publish_status(st)
 
     def status(self) -> EpisodeStatus:
         return EpisodeStatus(
@@ -176,7 +195,10 @@ class EpisodeRunner:
             log.exception("episode failed", extra={"episode": self.ep, "tick": self.tick})
             self.state, reason = EpisodeState.failed, f"{type(exc).__name__}: {exc}"
         finally:
-            self._teardown()
+            try:
+                self._teardown()
+            except Exception:  # the episode's end must still be reported
+                log.exception("episode teardown failed", extra={"episode": self.ep})
         summary = {}
         if self.metrics is not None:
             summary = self.metrics.summary(wall_time_s=time.monotonic() - t0, loop_s=self.loop_s)
@@ -188,8 +210,10 @@ class EpisodeRunner:
             summary["code_version"] = code_version().model_dump()  # the code that made these numbers
             summary.update(self._degraded(summary))
             summary["hold_fallback"] = {"uavs": sorted(self._hold_uavs), "uav_ticks": self._hold_uav_ticks}
-            self.metrics.write(self.out_dir, summary)
-            (self.out_dir / "scenario.json").write_text(self.sc.model_dump_json(indent=2))
+            unwritable = self._write_outputs(summary)
+            if unwritable:
+                self.state, reason = EpisodeState.failed, unwritable
+                summary["state"], summary["reason"] = self.state.value, reason
         final = EpisodeStatus(
             episode_id=self.ep,
             state=self.state,
@@ -201,12 +225,33 @@ class EpisodeRunner:
             **self._degraded(summary),
         )
         self._publish_status(final)
+        with self._final_lock:
+            self._final_sent = True
         log.info("episode ended", extra={"episode": self.ep, "state": self.state.value, "reason": reason})
         return EpisodeResult(self.ep, self.state, reason, summary, self.out_dir if self.metrics else None)
+
+    def _prepare_output(self) -> None:
+        """Create the output directory and write the exact scenario first: an unwritable directory fails the
+        episode at its start with the reason, not after it has flown."""
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            (self.out_dir / "scenario.json").write_text(self.sc.model_dump_json(indent=2))
+        except OSError as exc:
+            raise RuntimeError(f"cannot write the episode's output directory {self.out_dir}: {exc}") from None
+
+    def _write_outputs(self, summary: dict) -> str:
+        """metrics.json and ticks.csv; the reason the episode fails when they cannot be written ('' if written)."""
+        try:
+            self.metrics.write(self.out_dir, summary)
+        except OSError as exc:
+            log.error("cannot write the episode's outputs", extra={"episode": self.ep, "error": str(exc)})
+            return f"cannot write the episode's outputs to {self.out_dir}: {exc}"
+        return ""
 
     # ------------------------------------------------------------------------------------------
     def _setup(self) -> None:
         sc = self.sc
+        self._prepare_output()
         warm_up(sc.sim.backend, sc.sim.drone_model)
         self.world = World(sc.sim, sc.n_uavs, sc.seed)
         if sc.sim.missions is not None:

@@ -33,6 +33,9 @@ from .world import warm_up
 
 log = logging.getLogger("skylane.sim.service")
 
+#: Finished episodes whose final status this sim still answers on ctl/status (the gateway's reconciler asks).
+MAX_RESULTS = 1000
+
 
 class SimSettings(ServiceSettings):
     model_config = SettingsConfigDict(env_prefix="SKYLANE_SIM_", extra="forbid", env_nested_delimiter="__")
@@ -115,11 +118,16 @@ class SimService(Service):
         return EpisodeAck(episode_id=req.episode_id, accepted=True, detail=f"{req.scenario.n_ticks} ticks")
 
     def _run(self, runner: EpisodeRunner) -> None:
-        result = runner.run()
-        with self._lock:
-            self.results[runner.ep] = result
-            self.runners.pop(runner.ep, None)
-            self._threads.pop(runner.ep, None)
+        result = EpisodeResult(runner.ep, EpisodeState.failed, "the episode's thread ended without a result", {}, None)
+        try:
+            result = runner.run()
+        finally:  # whatever happened, the slot is freed and the outcome can be asked for
+            with self._lock:
+                self.results[runner.ep] = result
+                while len(self.results) > MAX_RESULTS:  # oldest first: a sim that runs for months stays bounded
+                    self.results.pop(next(iter(self.results)))
+                self.runners.pop(runner.ep, None)
+                self._threads.pop(runner.ep, None)
 
     def _stop(self, req: EpisodeStop, _key: str) -> EpisodeAck:
         with self._lock:
