@@ -27,6 +27,7 @@ from skylane.schemas import (
     keys,
 )
 
+from .reconcile import Reconciler
 from .recorder import EpisodeRecorder
 from .registry import ACTIVE, FINAL, EpisodeRecord, EpisodeRegistry
 from .settings import GatewaySettings
@@ -75,6 +76,12 @@ class EpisodeManager:
         self._live: dict[str, _Live] = {}
         self._lock = threading.RLock()
         self.stats = {"launched": 0, "refused": 0, "status_messages": 0, "recordings": 0, "interrupted": 0}
+        # The sims are asked about every running episode (skylane.gateway.reconcile); off: trust the messages.
+        self.reconciler: Reconciler | None = None
+        if settings.reconcile_period_s > 0:
+            self.reconciler = Reconciler(
+                bus, registry, self._apply, self._lost, period_s=settings.reconcile_period_s
+            ).start()
 
     # --- launching ------------------------------------------------------------------------------
     def check_limits(self, sc: ScenarioConfig) -> None:
@@ -160,7 +167,16 @@ class EpisodeManager:
 
     # --- following ------------------------------------------------------------------------------
     def _on_status(self, st: EpisodeStatus, _key: str) -> None:
+        """A status message: progress is taken as it comes; a final state only once a sim confirms it (anyone
+        can publish on the status key), which the reconciler asks for at once."""
         self.stats["status_messages"] += 1
+        if st.state in FINAL and self.reconciler is not None:
+            self.reconciler.wake()
+            return
+        self._apply(st)
+
+    def _apply(self, st: EpisodeStatus) -> None:
+        """An episode's status as its sim reports it."""
         self.registry.update(
             st.episode_id,
             st.state,
@@ -173,6 +189,9 @@ class EpisodeManager:
         if st.state in FINAL:
             # The recorder's own subscriber may still hold the last messages: close it off the bus thread.
             threading.Thread(target=self._release, args=(st.episode_id,), daemon=True).start()
+
+    def _lost(self, ep: str, reason: str) -> None:
+        self._finish(ep, EpisodeState.failed, reason)
 
     def _finish(self, ep: str, state: EpisodeState, reason: str) -> None:
         self.registry.update(ep, state, reason=reason)
@@ -207,6 +226,8 @@ class EpisodeManager:
                 keys.ctl("stop"), EpisodeStop(episode_id=ep, reason=reason), EpisodeAck, self.settings.sim_timeout_s
             )
         except BusError as exc:
+            if self.reconciler is not None and self.reconciler.check(ep) in FINAL:
+                return self.get(ep)  # its sim is gone: the episode is marked failed ("sim lost") now
             raise SimUnavailable(f"the sim did not answer the stop request: {exc}") from None
         if not ack.accepted:
             raise EpisodeConflict(f"the sim refused to stop {ep!r}: {ack.detail}")
@@ -249,12 +270,12 @@ class EpisodeManager:
                 self._interrupt(rec.id, f"gateway restarted and the sim did not answer ({exc})")
                 continue
             if st.state in FINAL:
-                self._on_status(st, "")
+                self._apply(st)
             else:
                 # Still running in the sim: follow it again (its recording was the old gateway's).
                 with self._lock:
                     self._follow(rec.id, self.registry.scenario(rec.id), record=False)
-                self._on_status(st, "")
+                self._apply(st)
                 log.info("re-attached to a running episode", extra={"episode": rec.id})
 
     def _interrupt(self, ep: str, reason: str) -> None:
@@ -263,5 +284,7 @@ class EpisodeManager:
         log.warning("episode marked interrupted", extra={"episode": ep, "reason": reason})
 
     def close(self) -> None:
+        if self.reconciler is not None:
+            self.reconciler.close()
         for ep in list(self._live):
             self._release(ep, wait_s=0.0)

@@ -114,7 +114,8 @@ class EpisodeRegistry:
         metrics: dict | None = None,
         events: list[str] | None = None,
     ) -> None:
-        """Record a new state; a row already in a final state keeps it (late messages change nothing)."""
+        """Record a new state; a row already in a final state keeps it (late messages change nothing but the
+        metrics of that same final state)."""
         now = time.time()
         sets, args = ["state = ?", "updated_at = ?"], [state.value, now]
         for col, val in (("reason", reason), ("tick", tick), ("total_ticks", total_ticks)):
@@ -128,12 +129,15 @@ class EpisodeRegistry:
             sets.append("events_json = ?")
             args.append(json.dumps(events[-200:]))
         if state in FINAL:
-            sets.append("finished_at = ?")
+            sets.append("finished_at = COALESCE(finished_at, ?)")
             args.append(now)
         final = ",".join(f"'{s.value}'" for s in FINAL)
+        # A final row keeps its state; the same final state may still bring its metrics (a sim that reported
+        # "stopped" at once and its full final status when the tick in progress had ended).
         with self._lock:
             self._db.execute(
-                f"UPDATE episodes SET {', '.join(sets)} WHERE id = ? AND state NOT IN ({final})", (*args, episode_id)
+                f"UPDATE episodes SET {', '.join(sets)} WHERE id = ? AND (state NOT IN ({final}) OR state = ?)",
+                (*args, episode_id, state.value if state in FINAL else ""),
             )
 
     def get(self, episode_id: str) -> EpisodeRecord | None:

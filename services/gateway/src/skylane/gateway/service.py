@@ -108,6 +108,7 @@ class GatewayService(Service):
             "token_generated": self.token_generated,
             "live_episodes": m.live_episodes() if m else [],
             "ignored_liveliness_keys": getattr(getattr(self, "live", None), "ignored", 0),  # malformed tokens
+            "reconcile": dict(m.reconciler.stats) if m and m.reconciler else {},
             **(m.stats if m else {}),
         }
 

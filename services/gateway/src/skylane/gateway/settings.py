@@ -51,6 +51,13 @@ class GatewaySettings(ServiceSettings):
         "read at each launch; a missing file is skipped. compose's llm profile writes the ollama backends here.",
     )
     sim_timeout_s: float = Field(default=5.0, gt=0, description="How long to wait for the sim's control plane.")
+    reconcile_period_s: float = Field(
+        default=1.0,
+        ge=0,
+        description="Seconds between asking the sims about every running episode (and at once when a sim's token "
+        "leaves): an episode no sim knows is marked failed 'sim lost'; a final status is believed once a sim "
+        "confirms it. 0: off (the status messages are trusted).",
+    )
 
     @field_validator("auth_token", mode="before")
     @classmethod
