@@ -5,8 +5,10 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import typer
+import typer.core
 
 from skylane.bus import Bus
 
@@ -42,6 +44,94 @@ def methods_cmd() -> None:
         if name not in methods.CATALOGUE:
             typer.echo(f"{name}  [planned]  {note}")
     typer.echo("(labels shown for the default scenario's reasoners; '{reasoner}' follows each experiment's scenario)")
+
+
+class _SweepCommand(typer.core.TyperCommand):
+    """``--ray`` takes an optional ADDRESS: bare ``--ray`` (next token not an address) means a local cluster."""
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        out = []
+        for i, a in enumerate(args):
+            nxt = args[i + 1] if i + 1 < len(args) else None
+            if a == "--ray" and not (nxt is not None and (nxt == "auto" or ":" in nxt)):
+                a = "--ray=local"
+            out.append(a)
+        return super().parse_args(ctx, out)
+
+
+@lab.command("sweep", cls=_SweepCommand)
+def sweep_cmd(
+    experiment: str = typer.Argument(..., help="Shipped experiment name (smoke, paper-fig9, …) or a YAML file."),
+    episodes: int | None = typer.Option(None, "--episodes", min=1, help="Episodes per (method, M) cell."),
+    workers: int = typer.Option(2, "--workers", min=1, help="Episodes at a time (worker processes / Ray CPUs)."),
+    results: Path | None = typer.Option(None, "--results", help="Results folder [default: results/<experiment>]."),
+    methods_: str | None = typer.Option(None, "--methods", help="Comma-separated subset of the experiment's methods."),
+    ray: str | None = typer.Option(
+        None,
+        "--ray",
+        help="Run as Ray tasks: bare --ray starts a local cluster; --ray ADDRESS joins one (auto, host:port).",
+    ),
+    allow_mixed_versions: bool = typer.Option(
+        False, "--allow-mixed-versions", help="Resume results written by another code version."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress on stderr."),
+) -> None:
+    """Run every episode of EXPERIMENT (methods × densities × seeds); resumes what a previous run left."""
+    import json
+
+    from . import experiments as xp
+    from .sweep import SweepError, run_sweep
+
+    try:
+        exp = xp.load(experiment)
+        if episodes is not None:
+            exp = exp.model_copy(update={"episodes": episodes})
+            exp = xp.Experiment.model_validate(exp.model_dump())
+        exp = exp.select(methods_.split(",") if methods_ else None)
+        res = run_sweep(
+            exp,
+            results=results,
+            workers=workers,
+            ray=ray is not None,
+            ray_address=None if ray in (None, "local") else ray,
+            allow_mixed_versions=allow_mixed_versions,
+            progress=not quiet,
+        )
+    except (xp.ExperimentError, SweepError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(json.dumps(res.to_dict(), indent=2))
+    if res.failed_episodes:
+        raise typer.Exit(1)
+
+
+@lab.command("warmup")
+def warmup_cmd(
+    experiment: str = typer.Argument(..., help="Shipped experiment name or a YAML file."),
+    results: Path | None = typer.Option(None, "--results", help="Results folder [default: results/<experiment>]."),
+    workers: int = typer.Option(2, "--workers", min=1, help="Densities built at a time."),
+) -> None:
+    """Build the fixed warm-up memory of every density of EXPERIMENT (a sweep builds missing ones itself)."""
+    import json
+
+    from . import experiments as xp
+    from . import methods
+    from .sweep import PoolExecutor, Progress, SweepError, _warm_up, plan, results_dir_for
+
+    try:
+        exp = xp.load(experiment)
+        exp = exp.select([m for m in exp.methods if m in methods.CATALOGUE])  # planned ones are not run
+        rdir = results_dir_for(exp, results)
+        tasks = [t for t in plan(exp, rdir) if t.seed_index == 0]
+        ex = PoolExecutor(min(workers, len({t.n_uavs for t in tasks}) or 1))
+        try:
+            out = _warm_up(exp, rdir, tasks, ex, Progress(exp.name, 0, 0))
+        finally:
+            ex.close()
+    except (xp.ExperimentError, SweepError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(json.dumps({str(k): v for k, v in out.items()}, indent=2))
 
 
 def register(app: typer.Typer) -> None:

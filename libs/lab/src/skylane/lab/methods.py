@@ -196,7 +196,7 @@ def get(name: str) -> Method:
     if name in CATALOGUE:
         return CATALOGUE[name]
     if name in PLANNED:
-        raise UnknownMethod(f"method {name!r} is {PLANNED[name]}; run the others with --methods")
+        raise UnknownMethod(f"method {name!r} is {PLANNED[name]}")
     check_name(name)
     raise AssertionError  # unreachable
 

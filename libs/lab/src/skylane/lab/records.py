@@ -51,6 +51,10 @@ class EpisodeRecord(BaseModel):
     metrics: dict[str, Any] = Field(default_factory=dict, description="The episode's metrics.json summary.")
     wall_s: float = Field(default=0.0, ge=0, description="Wall time of the episode in its worker, set-up included.")
     artifacts: str | None = Field(default=None, description="Folder of the episode's files, relative to the results.")
+    memory: str | None = Field(
+        default=None, description="Memory state it started from: 'fresh' or 'warmup:<snapshot sha>' (docs/lab.md)."
+    )
+    worker: str | None = Field(default=None, description="host:pid of the worker process (diagnostics only).")
 
 
 def read_records(results_dir: Path) -> Iterator[EpisodeRecord]:
