@@ -9,6 +9,7 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
 from skylane.lab.records import EPISODES_FILE, EpisodeKey, EpisodeRecord
 from skylane.lab.report import SERIES_NEEDS, build_report
@@ -297,3 +298,20 @@ def test_the_experiment_copy_picks_figures_and_snapshot_times(tmp_path: Path) ->
     assert {r.claim.id: r.status for r in rep.claims}["f7-m7"] == "reproduced"  # from the last snapshot
     text = (tmp_path / "out" / "summary.md").read_text()
     assert "of 5 asked for" in text and "experiment.json" in text
+
+
+def test_cli_report_and_its_one_line_error(tmp_path: Path) -> None:
+    from skylane.cli import app
+
+    runner = CliRunner()
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / EPISODES_FILE).write_text(_record("proposed", 5, 0).model_dump_json() + "\n{bad\n\n")
+    res = runner.invoke(app, ["lab", "report", str(d)])
+    assert res.exit_code == 2
+    err = res.output.strip().splitlines()
+    assert len(err) == 1 and f"{d / EPISODES_FILE}:2" in err[0], res.output
+    (d / EPISODES_FILE).write_text(_record("proposed", 5, 0).model_dump_json() + "\n")
+    res = runner.invoke(app, ["lab", "report", str(d), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "o" / "summary.md").is_file() and (tmp_path / "o" / "fig9a.png").is_file()

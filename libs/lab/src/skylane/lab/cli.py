@@ -134,6 +134,26 @@ def warmup_cmd(
     typer.echo(json.dumps({str(k): v for k, v in out.items()}, indent=2))
 
 
+@lab.command("report")
+def report_cmd(
+    results_dir: Path = typer.Argument(..., help="A sweep's results folder (holding episodes.jsonl)."),
+    out: Path | None = typer.Option(None, "--out", help="Output folder [default: DIR/report]."),
+) -> None:
+    """CSVs with 95 % CIs, the paper's figures and the claims summary (summary.md) of a sweep's results."""
+    from .report import build_report
+    from .results import ReportError
+
+    try:
+        rep = build_report(results_dir, out)
+    except ReportError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    for p in rep.written:
+        typer.echo(str(p))
+    for name, why in rep.skipped.items():
+        typer.echo(f"{name}: not drawn ({why})", err=True)
+
+
 def register(app: typer.Typer) -> None:
     """Entry point: add ``skylane lab`` to the core CLI and provide the in-process deployment."""
     from skylane.cli import episodes
