@@ -9,7 +9,7 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from skylane.lab.train import METHODS, app, convergence, heldout_seed, train_seed
+from skylane.lab.train import COMPACT_FIELDS, METHODS, app, convergence, heldout_seed, train_seed
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 from skylane.uav_agent.ddqn import DdqnPool
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
@@ -58,10 +58,15 @@ def test_plot_draws_fig8_from_several_curves(tmp_path):
         )
         assert res.exit_code == 0, res.output
         paths.append(str(out / "curve.json"))
-    res = CliRunner().invoke(app, ["plot", *paths, "--out", str(tmp_path / "fig8.png")])
+    data = tmp_path / "fig8.json"
+    res = CliRunner().invoke(app, ["plot", *paths, "--out", str(tmp_path / "fig8.png"), "--data", str(data)])
     assert res.exit_code == 0, res.output
     assert json.loads(res.output.splitlines()[-1])["methods"]["ddqn-joint"]["seeds"] == [0, 1]
     assert (tmp_path / "fig8.png").stat().st_size > 10_000
+    runs = json.loads(data.read_text())  # the compact curves redraw the same figure
+    assert [r["seed"] for r in runs] == [0, 1] and set(runs[0]["episodes"][0]) == set(COMPACT_FIELDS)
+    res = CliRunner().invoke(app, ["plot", str(data), "--out", str(tmp_path / "again.png")])
+    assert res.exit_code == 0 and json.loads(res.output.splitlines()[-1])["methods"]["ddqn-joint"]["seeds"] == [0, 1]
 
 
 def test_the_shipped_folder_needs_ship(tmp_path):

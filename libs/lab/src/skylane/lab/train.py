@@ -397,7 +397,7 @@ def _check_out(out: Path) -> None:
         raise typer.BadParameter(f"{out} is the shipped checkpoints' folder: use --ship", param_hint="--out")
 
 
-def _write_json(path: Path, data: dict) -> None:
+def _write_json(path: Path, data: dict | list) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(data, indent=2) + "\n")
@@ -543,15 +543,48 @@ def envelope_cmd(
     )
 
 
+#: What ``plot --data`` keeps of each episode row (the figure's inputs and the exploration rate).
+COMPACT_FIELDS = (
+    "episode",
+    "seed",
+    "total_return",
+    "transport_return",
+    "telecom_return",
+    "handover_probability",
+    "epsilon",
+)
+
+
+def read_curves(paths: list[Path]) -> list[dict]:
+    """Curves from curve.json files (one run each) or from a ``plot --data`` file (a list of runs)."""
+    out: list[dict] = []
+    for p in paths:
+        d = json.loads(Path(p).read_text())
+        out.extend(d if isinstance(d, list) else [d])
+    return out
+
+
+def compact(curve: dict) -> dict:
+    """A run without its per-episode details beyond :data:`COMPACT_FIELDS` (rounded): what a figure needs."""
+    keep = ("method", "seed", "command", "code_version", "budget", "convergence", "evaluation", "scenario")
+    rows = [
+        {k: (round(r[k], 4) if isinstance(r[k], float) else r[k]) for k in COMPACT_FIELDS} for r in curve["episodes"]
+    ]
+    return {**{k: curve.get(k) for k in keep}, "episodes": rows}
+
+
 @app.command("plot")
 def plot_cmd(
-    curves: list[Path] = typer.Argument(..., help="curve.json files of 'skylane lab train' runs (several seeds)."),
+    curves: list[Path] = typer.Argument(..., help="curve.json files of 'skylane lab train' runs, or a --data file."),
     out: Path = typer.Option(Path("runs/train/fig8.png"), help="PNG to write."),
     smooth: int = typer.Option(1, min=1, help="Moving average over this many episodes."),
+    data_out: Path | None = typer.Option(None, "--data", help="Also write the runs' compact curves here (JSON)."),
 ) -> None:
     """Fig. 8 from several training runs: mean and min–max band over seeds, one line per method."""
-    data = [json.loads(p.read_text()) for p in curves]
+    data = read_curves(curves)
     plot_curves(data, out, smooth)
+    if data_out is not None:
+        _write_json(data_out, [compact(c) for c in data])
     summary = {
         m: {
             "seeds": sorted(d["seed"] for d in data if d["method"] == m),
