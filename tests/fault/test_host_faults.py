@@ -48,7 +48,7 @@ def test_a_host_frozen_mid_episode_leaves_its_uavs_holding_and_the_episode_degra
     assert st.degraded and m["degraded"]
     reasons = "\n".join(st.degraded_reasons)
     # dropped after 3 missed deadlines, or lost when its lease ran out (2 s), whichever came first
-    assert ("agent host host-a unresponsive" in reasons or "agent host host-a lost" in reasons), reasons
+    assert "agent host host-a unresponsive" in reasons or "agent host host-a lost" in reasons, reasons
     assert "flying UAVs [0, 1, 2, 3]" in reasons
     assert "hold-position fallback" in reasons
     assert m["hold_fallback"]["uavs"] == [0, 1, 2, 3] and m["hold_fallback"]["uav_ticks"] > 4 * 250

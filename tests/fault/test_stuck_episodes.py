@@ -76,6 +76,16 @@ def test_a_sim_killed_mid_episode_is_failed_within_5_s_and_the_next_episode_runs
         assert client.get("/episodes", params={"status": "running"}).json() == []
         events = client.get("/episodes/doomed/events", params={"poll_s": 0.05}).text  # ends: the state is final
         assert '"state":"failed"' in events
+        # the services that served it drop its state (skylane.runtime.janitor): no sim knows it any more
+        held = {
+            "channel": stack["channel"]._episode_ids,
+            "uav-agent": stack["uav-agent"].host.episodes,
+            "haps-meta": lambda: stack["haps-meta"].controller.stats()["episodes"],
+        }
+        deadline = time.monotonic() + 10.0
+        while any("doomed" in f() for f in held.values()) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [svc for svc, f in held.items() if "doomed" in f()], "a service kept the dead episode's state"
         # the slot is free and a restarted sim serves the next episode
         spawn_service([sys.executable, "-m", "skylane.sim"], "sim", "sim-p2", env=sim_env)
         launch(client, {**QUICK, "duration_s": 2}, "after")

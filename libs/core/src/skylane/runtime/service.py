@@ -92,6 +92,7 @@ class Service:
         self.status = HealthStatus.ok
         self.version = code_version().label  # once a process (git is asked at the first call)
         self._stopping = threading.Event()
+        self._janitor = None
 
     # hooks ---------------------------------------------------------------------------------------
     def on_start(self) -> None:
@@ -118,10 +119,19 @@ class Service:
             return
         self._stopping.set()
         self.status = HealthStatus.stopping
+        if self._janitor is not None:
+            self._janitor.close()
         try:
             self.on_stop()
         except Exception:
             log.exception("on_stop failed")
+
+    def drop_orphaned_episodes(self, episodes: Callable[[], list[str]], end: Callable[[str, str], None]) -> None:
+        """Drop the state of held episodes whose sim is gone (:class:`~skylane.runtime.janitor.EpisodeJanitor`):
+        ``episodes()`` lists them, ``end(episode_id, reason)`` drops one. Call from ``on_start``."""
+        from .janitor import EpisodeJanitor
+
+        self._janitor = EpisodeJanitor(self.bus, episodes, end).start()
 
     @property
     def stopping(self) -> bool:

@@ -83,6 +83,13 @@ class ChannelService(Service):
         }
         for op, (model, fn) in ops.items():
             self.bus.queryable(keys.channel_any(op), model, self._counted(op, fn))
+        self.drop_orphaned_episodes(
+            self._episode_ids, lambda ep, why: self.handle_end(EpisodeStop(episode_id=ep, reason=why))
+        )
+
+    def _episode_ids(self) -> list[str]:
+        with self._lock:
+            return list(self._episodes)
 
     def health_detail(self) -> dict:
         with self._lock:

@@ -47,6 +47,9 @@ class HapsMetaService(Service):
         self.bus.queryable(keys.haps_any("reset"), EpisodeStart, episode_scoped(c.reset))
         self.bus.queryable(keys.haps_any("decide"), HapsMetaObservation, episode_scoped(c.decide))
         self.bus.queryable(keys.haps_any("end"), EpisodeStop, episode_scoped(c.end))
+        self.drop_orphaned_episodes(
+            lambda: c.stats()["episodes"], lambda ep, why: c.end(EpisodeStop(episode_id=ep, reason=why))
+        )
 
     def health_detail(self) -> dict:
         return self.controller.stats()

@@ -50,6 +50,9 @@ class UavAgentService(Service):
         self.bus.queryable(keys.host_any(inst, "assign"), AgentAssignment, episode_scoped(self.host.assign))
         self.bus.queryable(keys.host_any(inst, "act"), ObservationBatch, episode_scoped(self.host.act))
         self.bus.queryable(keys.host_any(inst, "end"), EpisodeStop, episode_scoped(self.host.end))
+        self.drop_orphaned_episodes(
+            self.host.episodes, lambda ep, why: self.host.end(EpisodeStop(episode_id=ep, reason=why))
+        )
 
     def on_stop(self) -> None:
         self.host.close()
