@@ -82,7 +82,10 @@ class LlmConfig(Model):
         default=None, description="Directory of the replay cache: one JSONL file per policy (tier, episode, host)."
     )
     preflight_timeout_s: float = Field(
-        default=10.0, gt=0, description="Seconds the episode set-up waits for the server's model list."
+        default=5.0,
+        gt=0,
+        description="Seconds the episode set-up waits for the server's model check (below the sim's 10 s "
+        "set-up requests to haps-meta and the hosts, so a hanging server is refused with its message).",
     )
 
     @model_validator(mode="after")
