@@ -119,8 +119,9 @@ class PoolExecutor(Executor):
 
         from .worker import init_worker
 
+        cv = code_version()
         self.workers = self.slots = workers
-        self._args = (log_level,)
+        self._args = (log_level, cv.commit, cv.dirty)
         self._init = init_worker
         self._ctx = mp.get_context("spawn")  # no fork of a process that holds Zenoh sessions and threads
         self._pool = self._new()
@@ -162,8 +163,18 @@ class RayExecutor(Executor):
         self.ray = ray
         self._own = not ray.is_initialized()
         if self._own:
-            if address is None:
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+            if address is None:  # a local cluster runs this checkout: its workers report the driver's version
+                cv = code_version()
+                env = {"SKYLANE_GIT_COMMIT": cv.commit} if cv.commit else {}
+                if cv.commit and cv.dirty is not None:
+                    env["SKYLANE_GIT_DIRTY"] = "1" if cv.dirty else "0"
+                ray.init(
+                    num_cpus=workers,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    logging_level="WARNING",
+                    runtime_env={"env_vars": env} if env else None,
+                )
             else:
                 ray.init(address=address, log_to_driver=False, logging_level="WARNING")
         self.slots = max(1, int(ray.cluster_resources().get("CPU", workers)))
@@ -269,6 +280,7 @@ class SweepResult:
     failed_attempts: int = 0
     failed_episodes: int = 0
     warmups: dict[int, dict] = field(default_factory=dict)
+    warmup_wall_s: float = 0.0  # from the start until the warm-up memory was ready (worker start included)
     wall_s: float = 0.0
     code: str = ""
 
@@ -404,6 +416,7 @@ def run_sweep(
         if todo:
             assert ex is not None
             res.warmups = _warm_up(exp, results_dir, todo, ex, prog)
+        res.warmup_wall_s = time.monotonic() - t0
         queue = list(reversed(todo))  # pop() from the end: the planned order
         inflight: dict[object, EpisodeTask] = {}
         window = 2 * ex.slots if ex is not None else 0

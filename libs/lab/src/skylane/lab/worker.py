@@ -62,8 +62,23 @@ _SNAPSHOTS: dict[tuple[str, str], Snapshot] = {}
 _WORKER = f"{socket.gethostname()}:{os.getpid()}"
 
 
-def init_worker(log_level: str = "WARNING") -> None:
-    """Process-pool initializer: JSON logs at ``log_level`` (the services log every episode at INFO)."""
+def pin_code_version(commit: str | None, dirty: bool | None) -> None:
+    """Make this process report the driver's code version (the version source reads these variables first):
+    a local worker runs the driver's checkout, and a commit made in it while the sweep runs must not split
+    the sweep's records into two versions. The label is the one taken when the sweep started."""
+    if commit is None:
+        return
+    os.environ["SKYLANE_GIT_COMMIT"] = commit
+    if dirty is None:
+        os.environ.pop("SKYLANE_GIT_DIRTY", None)
+    else:
+        os.environ["SKYLANE_GIT_DIRTY"] = "1" if dirty else "0"
+    code_version.cache_clear()
+
+
+def init_worker(log_level: str = "WARNING", commit: str | None = None, dirty: bool | None = None) -> None:
+    """Process-pool initializer: JSON logs at ``log_level`` (the services log every episode at INFO) and the
+    driver's code version (:func:`pin_code_version`)."""
     from multiprocessing import util
 
     from skylane.runtime.logs import configure_logging
@@ -71,6 +86,7 @@ def init_worker(log_level: str = "WARNING") -> None:
     global _WORKER
     _WORKER = f"{socket.gethostname()}:{os.getpid()}"
     configure_logging("lab-sweep", f"worker-{os.getpid()}", log_level)
+    pin_code_version(commit, dirty)
     # A pool worker joins its non-daemon threads before it exits (the stack's Zenoh session, the host's
     # thread pool): stop the stacks first, in multiprocessing's exit hook, or the process never ends.
     util.Finalize(None, close_worker, exitpriority=100)
