@@ -367,7 +367,13 @@ def _warm_up(
             for h, res in ex.wait(list(handles)):
                 wt = handles.pop(h)
                 if isinstance(res, BaseException):
-                    raise SweepError(f"warm-up memory for M = {wt.n_uavs} failed: {type(res).__name__}: {res}")
+                    first = str(res).strip().splitlines()[-1] if str(res).strip() else ""
+                    if wt.attempt < 2:  # retried once, as an episode is
+                        prog.note(f"warm-up memory for M = {wt.n_uavs} failed ({type(res).__name__}); retrying once")
+                        wt = wt.model_copy(update={"attempt": 2})
+                        handles[ex.submit(wt.model_dump_json())] = wt
+                        continue
+                    raise SweepError(f"warm-up memory for M = {wt.n_uavs} failed twice: {type(res).__name__}: {first}")
                 out[wt.n_uavs] = {**json.loads(res), "reused": False}
     for t in tasks:
         if t.memory is not None:

@@ -59,6 +59,7 @@ class EpisodeTask(BaseModel):
 # --- per-process state ------------------------------------------------------------------------------
 _STACKS: dict[str, object] = {}
 _SNAPSHOTS: dict[tuple[str, str], Snapshot] = {}
+_PRIMED: set[tuple[str, str]] = set()
 _WORKER = f"{socket.gethostname()}:{os.getpid()}"
 
 
@@ -110,6 +111,8 @@ def _stack(settings: dict[str, dict]):
 
 
 def _drop_stack(key: str) -> None:
+    for k in [k for k in _PRIMED if k[0] == key]:
+        _PRIMED.discard(k)
     st = _STACKS.pop(key, None)
     if st is not None:
         try:
@@ -132,6 +135,23 @@ def _snapshot(path: str, sha: str | None) -> Snapshot:
         _SNAPSHOTS.clear()  # one density's snapshot at a time is enough: tasks come ordered by seed, then M
         _SNAPSHOTS[(path, sha or "")] = snap
     return snap
+
+
+def _prime(stack, key: str, sc: ScenarioConfig, method: mth.Method) -> None:
+    """Once per stack and method: a one-tick episode of ``sc`` (artifacts and memory thrown away), so that
+    lazy imports, checkpoint formats and kernels load outside a real episode's deadlines (a fresh worker's
+    first host assignment can otherwise miss the runner's assignment timeout on a loaded machine)."""
+    import tempfile
+
+    if (key, method.name) in _PRIMED:
+        return
+    _PRIMED.add((key, method.name))
+    one = sc.model_copy(update={"duration_s": sc.sim.tick_s, "seed": 0})
+    install(stack, EpisodeMemory())
+    with tempfile.TemporaryDirectory(prefix="skylane-prime-") as tmp:
+        res = _run(stack, one, "prime", Path(tmp), method)
+    if res.state.value != "completed":
+        log.warning("priming episode did not complete", extra={"method": method.name, "reason": res.reason})
 
 
 def _run(stack, sc: ScenarioConfig, episode_id: str, runs_dir: Path, method: mth.Method):
@@ -169,6 +189,7 @@ def run_episode(task: EpisodeTask) -> EpisodeRecord:
     try:
         method = mth.get(task.method)
         stack, key = _stack(method.stack_settings)
+        _prime(stack, key, sc, method)
         if task.memory is None:
             mem, rec["memory"] = EpisodeMemory(), "fresh"
         else:
@@ -185,6 +206,7 @@ def run_episode(task: EpisodeTask) -> EpisodeRecord:
             rec["status"] = "ok"
         else:
             rec["status"], rec["error"] = "failed", f"episode {res.state.value}: {res.reason}"
+            _drop_stack(key)  # whatever failed (a host that missed its assignment, …) does not outlive it
     except Exception as exc:
         rec["status"] = "failed"
         rec["error"] = f"{type(exc).__name__}: {exc}".strip()[:2000]
@@ -203,6 +225,7 @@ def run_warmup(task: EpisodeTask) -> dict:
     assert task.memory is not None
     method = mth.get(task.method)
     stack, key = _stack(method.stack_settings)
+    _prime(stack, key, task.scenarios[0], method)
     mem = EpisodeMemory()
     runs = Path(task.results_dir) / "memory" / "episodes" / f"M{task.n_uavs}"
     try:
