@@ -143,9 +143,11 @@ services:
       start_period: 20s
 
   # --- profile llm: Ollama on a GPU, both tiers switched to it ------------------------------------------
+  # Qwen 3.5 needs Ollama >= 0.17.5 (release notes: 0.17.4 adds Qwen 3.5, 0.17.5 the 0.8B-9B sizes and a
+  # repetition fix, 0.17.6 Qwen 3.5 tool calls; older servers answer `pull` with HTTP 412, ollama#14431).
   ollama:
     profiles: [llm]
-    image: ollama/ollama:${SKYLANE_OLLAMA_TAG:-0.12.6}
+    image: ollama/ollama:${SKYLANE_OLLAMA_TAG:-0.17.7}
     restart: unless-stopped
     environment:
       OLLAMA_NUM_PARALLEL: "8"
@@ -170,7 +172,7 @@ services:
   # succeeded, and lives on a tmpfs volume, so a stack started without the profile stays on the rule backends.
   ollama-pull:
     profiles: [llm]
-    image: ollama/ollama:${SKYLANE_OLLAMA_TAG:-0.12.6}
+    image: ollama/ollama:${SKYLANE_OLLAMA_TAG:-0.17.7}
     restart: "no"
     depends_on:
       ollama:
