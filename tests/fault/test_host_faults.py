@@ -14,6 +14,7 @@ import numpy as np
 from fault_helpers import Episode, agent_cmd, scenario
 
 from skylane.bus import Bus, BusMode, BusSettings
+from skylane.lab.stack import InProcessStack
 from skylane.schemas import AgentAssignment, EpisodeAck, EpisodeState, keys
 
 #: Deadlines short enough for a test, long enough for a loaded 2-core machine.
@@ -104,3 +105,31 @@ def test_a_refusing_host_still_fails_the_episode_with_its_reason(tiers, router: 
     finally:
         refuser.close()
     assert st.state is EpisodeState.failed and "refused its UAVs: no LLM server at http://x" in st.reason
+
+
+def test_uavs_holding_for_want_of_a_host_go_to_a_host_that_comes_up(
+    tiers, router: Bus, router_endpoint: str, spawn_service, tmp_path: Path
+) -> None:
+    host = spawn_service(agent_cmd(), "uav-agent", "host-c")
+    sc = scenario(n_uavs=3, duration_s=60, agents=AGENTS, haps={"memory": False})
+    ep = Episode(router, sc, "host-comes-up", tmp_path / "runs")
+    ep.wait_tick(40)
+    os.kill(host.pid, signal.SIGKILL)
+    ep.wait_tick(100)  # holding meanwhile
+    # a host that comes up while the UAVs hold: on its own session, started here (a process would start
+    # slower than the sim flies UAVs that no host slows down)
+    bus = Bus(BusSettings(mode=BusMode.peer, connect=[router_endpoint]), name="host-d")
+    late = InProcessStack(services=("uav-agent",), bus=bus, settings_overrides={"uav-agent": {"instance": "host-d"}})
+    late.start()
+    try:
+        st = ep.result(240)
+    finally:
+        late.stop()
+        bus.close()
+    assert st.state is EpisodeState.completed, st.reason
+    events = "\n".join(st.events)
+    assert "host host-c lost (liveliness)" in events
+    assert "UAVs [0, 1, 2] reassigned to host host-d" in events
+    hold = st.metrics["hold_fallback"]
+    assert hold["uavs"] == [0, 1, 2] and 0 < hold["uav_ticks"] < 3 * (sc.n_ticks - 100)
+    assert st.degraded and any("host-c lost" in r for r in st.degraded_reasons)

@@ -55,7 +55,7 @@ def degraded_reasons(
     n_mem = _count(mem)
     if n_mem:
         per = f" ({', '.join(f'{k}: {_count(v)}' for k, v in sorted(mem.items()))})" if isinstance(mem, dict) else ""
-        out.append(f"{n_mem} decisions made without memories (memory calls failed or late){per}")
+        out.append(f"{n_mem} decisions made without memories (memory-store calls failed or late){per}")
     for tier, counts in sorted((summary.get("decision_outcomes") or {}).items()):
         total = sum(int(v) for v in counts.values())
         fallback = int(counts.get("fallback", 0))

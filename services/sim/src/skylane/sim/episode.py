@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from skylane.bus import Bus, BusError, InvalidReply, LiveSet
+from skylane.bus import Bus, BusError, InvalidReply, LiveSet, RemoteError
 from skylane.runtime.version import code_version
 from skylane.schemas import (
     ActionBatch,
@@ -79,6 +79,21 @@ STAY = TeleAction()
 
 class EpisodeStopped(Exception):
     pass
+
+
+#: Which service answers a per-episode key's segment, for the reason an episode fails with.
+_SERVICE_OF = {"channel": "channel", "haps": "haps-meta", "host": "uav-agent"}
+
+
+def _failure_reason(exc: Exception) -> str:
+    """The reason a failed episode reports: a bus error on another service's key names that service
+    ("channel lost: …"), anything else its type and message."""
+    if isinstance(exc, BusError):
+        parts = str(exc).split("/")
+        for seg, svc in _SERVICE_OF.items():
+            if seg in parts[3:5]:
+                return f"{svc} lost: {exc}"
+    return f"{type(exc).__name__}: {exc}"
 
 
 @dataclass
@@ -138,6 +153,7 @@ class EpisodeRunner:
         self._hold_uav_ticks = 0
         self._final_lock = threading.Lock()
         self._final_sent = False  # a stopped status went out before the loop ended (stop())
+        self._final_status: EpisodeStatus | None = None
 
     # ------------------------------------------------------------------------------------------
     def stop(self, reason: str = "stopped by request") -> None:
@@ -150,15 +166,16 @@ class EpisodeRunner:
 
     def _stop_overdue(self) -> None:
         with self._final_lock:
-            if self._final_sent or self.state in (EpisodeState.completed, EpisodeState.failed, EpisodeState.stopped):
+            if self._final_sent:
                 return
-            self._final_sent = True
-            self.state = EpisodeState.stopped
-            st = self.status().model_copy(update={"reason": self._stop_reason})
+            st = self.status().model_copy(update={"state": EpisodeState.stopped, "reason": self._stop_reason})
+            self._final_status, self.state, self._final_sent = st, EpisodeState.stopped, True
         log.info("episode reported stopped before its tick ended", extra={"episode": self.ep, "tick": self.tick})
         self._publish_status(st)
 
     def status(self) -> EpisodeStatus:
+        if self._final_status is not None:  # ended (or reported stopped): the final word
+            return self._final_status
         return EpisodeStatus(
             episode_id=self.ep,
             state=self.state,
@@ -178,7 +195,9 @@ class EpisodeRunner:
     def run(self) -> EpisodeResult:
         t0 = time.monotonic()
         self.state = EpisodeState.running
-        reason = ""
+        # The outcome is held back here and becomes self.state only with the final status: until then a
+        # status query sees the episode running (its teardown may still ask the services for seconds).
+        state, reason = EpisodeState.failed, ""
         try:
             self._setup()
             self._publish_status(self.status())
@@ -186,14 +205,14 @@ class EpisodeRunner:
             self._loop()
             self.loop_s = time.monotonic() - t0 - self.setup_s
             if self._stop.is_set():
-                self.state, reason = EpisodeState.stopped, self._stop_reason
+                state, reason = EpisodeState.stopped, self._stop_reason
             else:
-                self.state, reason = EpisodeState.completed, self._end_reason
+                state, reason = EpisodeState.completed, self._end_reason
         except EpisodeStopped:
-            self.state, reason = EpisodeState.stopped, self._stop_reason
+            state, reason = EpisodeState.stopped, self._stop_reason
         except Exception as exc:
             log.exception("episode failed", extra={"episode": self.ep, "tick": self.tick})
-            self.state, reason = EpisodeState.failed, f"{type(exc).__name__}: {exc}"
+            state, reason = EpisodeState.failed, _failure_reason(exc)
         finally:
             try:
                 self._teardown()
@@ -203,7 +222,7 @@ class EpisodeRunner:
         if self.metrics is not None:
             summary = self.metrics.summary(wall_time_s=time.monotonic() - t0, loop_s=self.loop_s)
             summary["setup_s"] = self.setup_s
-            summary["state"] = self.state.value
+            summary["state"] = state.value
             summary["reason"] = reason
             summary["scenario"] = self.sc.name
             summary["seed"] = self.sc.seed
@@ -212,11 +231,11 @@ class EpisodeRunner:
             summary["hold_fallback"] = {"uavs": sorted(self._hold_uavs), "uav_ticks": self._hold_uav_ticks}
             unwritable = self._write_outputs(summary)
             if unwritable:
-                self.state, reason = EpisodeState.failed, unwritable
-                summary["state"], summary["reason"] = self.state.value, reason
+                state, reason = EpisodeState.failed, unwritable
+                summary["state"], summary["reason"] = state.value, reason
         final = EpisodeStatus(
             episode_id=self.ep,
-            state=self.state,
+            state=state,
             tick=self.tick,
             total_ticks=self.sc.n_ticks,
             reason=reason,
@@ -224,9 +243,9 @@ class EpisodeRunner:
             events=list(self.metrics.events) if self.metrics else [],
             **self._degraded(summary),
         )
-        self._publish_status(final)
         with self._final_lock:
-            self._final_sent = True
+            self._final_status, self.state, self._final_sent = final, state, True
+        self._publish_status(final)
         log.info("episode ended", extra={"episode": self.ep, "state": self.state.value, "reason": reason})
         return EpisodeResult(self.ep, self.state, reason, summary, self.out_dir if self.metrics else None)
 
@@ -550,9 +569,14 @@ class EpisodeRunner:
         t = time.perf_counter()
         meta = self.q_meta.request(TickRequest(episode_id=self.ep, tick=k), HapsMetaObservation)
         try:
-            directive = self.bus.request(
-                keys.haps(self.ep, "decide"), meta, HapsDirective, self.sc.haps.decision_deadline_s
-            )
+            try:
+                directive = self.bus.request(
+                    keys.haps(self.ep, "decide"), meta, HapsDirective, self.sc.haps.decision_deadline_s
+                )
+            except RemoteError as exc:
+                if "was not reset" not in exc.detail:
+                    raise
+                directive = self._haps_again(k, meta)
         except BusError as exc:
             m.haps_fallbacks += 1
             m.events.append(f"tick {k}: HAPS directive missing ({exc}); Idle")
@@ -568,6 +592,14 @@ class EpisodeRunner:
         if directive.action is not HapsActionKind.idle:
             net = self.q_apply.request(directive, NetworkState)
         return directive, net
+
+    def _haps_again(self, k: int, meta: HapsMetaObservation) -> HapsDirective:
+        """haps-meta restarted and lost the episode: reset it there (its policy starts afresh) and ask again."""
+        ack = self.bus.request(keys.haps(self.ep, "reset"), self.start, EpisodeAck, 10.0)
+        if not ack.accepted:
+            raise RemoteError(keys.haps(self.ep, "reset"), "refused", ack.detail)
+        self.metrics.events.append(f"tick {k}: haps-meta had lost the episode (restarted?); reset it again")
+        return self.bus.request(keys.haps(self.ep, "decide"), meta, HapsDirective, self.sc.haps.decision_deadline_s)
 
     def _take_actions(
         self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: list, answered: np.ndarray
