@@ -171,7 +171,7 @@ class EpisodeManager:
         can publish on the status key), which the reconciler asks for at once."""
         self.stats["status_messages"] += 1
         if st.state in FINAL and self.reconciler is not None:
-            self.reconciler.wake()
+            self.reconciler.confirm(st.episode_id)
             return
         self._apply(st)
 

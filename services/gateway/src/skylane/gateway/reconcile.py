@@ -55,6 +55,8 @@ class Reconciler:
         self.period_s, self.query_timeout_s, self.stale_queued_s = period_s, query_timeout_s, stale_queued_s
         self.stats = {"reconciled": 0, "lost": 0, "unconfirmed_finals": 0}
         self._unknown: dict[str, int] = {}
+        self._confirm: set[str] = set()
+        self._confirm_lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._lock = threading.Lock()  # one reconciliation at a time
@@ -69,6 +71,13 @@ class Reconciler:
         return self
 
     def wake(self) -> None:
+        self._wake.set()
+
+    def confirm(self, ep: str) -> None:
+        """A final status of ``ep`` came over pub/sub: ask its sim now (and take its metrics even if the
+        registry already holds the episode as finished)."""
+        with self._confirm_lock:
+            self._confirm.add(ep)
         self._wake.set()
 
     def close(self) -> None:
@@ -90,16 +99,21 @@ class Reconciler:
 
     def check_all(self) -> None:
         """Every running episode, and any queued one whose launch has hung (older than ``stale_queued_s``)."""
+        with self._confirm_lock:
+            confirm, self._confirm = self._confirm, set()
+        for ep in sorted(confirm):
+            self.check(ep, refresh=True)
         now = time.time()
         for rec in self.registry.unfinished():
             if rec.state is EpisodeState.running or now - rec.created_at > self.stale_queued_s:
                 self.check(rec.id)
 
-    def check(self, ep: str) -> EpisodeState | None:
-        """Ask every sim about ``ep`` and act on the answers; the state the registry holds after."""
+    def check(self, ep: str, refresh: bool = False) -> EpisodeState | None:
+        """Ask every sim about ``ep`` and act on the answers; the state the registry holds after. ``refresh``:
+        also for an episode already finished in the registry (a sim's final status then brings its metrics)."""
         with self._lock:
             rec = self.registry.get(ep)
-            if rec is None or rec.state in FINAL:
+            if rec is None or (rec.state in FINAL and not refresh):
                 return rec.state if rec else None
             try:
                 replies = self.bus.request_all(
@@ -113,8 +127,11 @@ class Reconciler:
             if statuses:
                 self._unknown.pop(ep, None)
                 final = [s for s in statuses if s.state in FINAL]
-                self.apply(final[0] if final else max(statuses, key=lambda s: s.tick))
+                if final or rec.state not in FINAL:
+                    self.apply(final[0] if final else max(statuses, key=lambda s: s.tick))
                 return self.registry.get(ep).state  # type: ignore[union-attr]
+            if rec.state in FINAL:
+                return rec.state
             if any(isinstance(r, RequestTimeout) for _k, r in replies):
                 return rec.state  # a sim is there but slow: its liveliness will tell
             unknown = [r.detail for _k, r in replies if isinstance(r, RemoteError)]
