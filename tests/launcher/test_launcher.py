@@ -13,7 +13,7 @@ import time
 import psutil
 import pytest
 
-from skylane.launcher import SERVICES, Launcher
+from skylane.launcher import SERVICES, Launcher, RestartPolicy
 from skylane.schemas import keys
 
 
@@ -77,3 +77,41 @@ def test_skylane_up_stops_everything_on_sigterm(router_endpoint: str, tmp_path) 
         # after SIGKILL of the launcher the services notice their parent is gone and stop by themselves
         _gone, alive = psutil.wait_procs(children, timeout=8)
         assert not alive, f"orphans after {how.name}: {[p.pid for p in alive]}"
+
+
+def test_a_supervised_stack_restarts_a_dead_service_and_keeps_the_others(
+    router_endpoint: str, tmp_path, caplog
+) -> None:
+    """Under supervision (what `skylane up` runs) a kill -9 of one service is logged and the service comes back
+    after its backoff; the other services keep their processes."""
+    launcher = Launcher(
+        services=("channel", "haps-meta"),
+        router_endpoint=router_endpoint,
+        log_dir=tmp_path / "logs",
+        restart=RestartPolicy(initial_s=0.5),
+    )
+    launcher.start(ready_timeout_s=90)
+    try:
+        launcher.start_supervisor(period_s=0.1)
+        channel = next(c for c in launcher.children if c.service == "channel")
+        victim = next(c for c in launcher.children if c.service == "haps-meta")
+        key = keys.alive("haps-meta", victim.instance)
+        back = threading.Event()
+        launcher.bus.watch_liveliness(keys.alive_all(), on_join=lambda k: k == key and back.set(), history=False)
+        with caplog.at_level("WARNING", logger="skylane.launcher"):
+            t0 = time.monotonic()
+            os.kill(victim.proc.pid, signal.SIGKILL)
+            assert back.wait(60), "haps-meta never came back"
+            back_s = time.monotonic() - t0
+        now = next(c for c in launcher.children if c.service == "haps-meta")
+        assert now.proc.pid != victim.proc.pid and now.restarts == 1 and now.proc.poll() is None
+        assert channel.proc.poll() is None and channel in launcher.children  # untouched
+        assert sorted(r.service for r in launcher.health()) == ["channel", "haps-meta"]
+        messages = [r.getMessage() for r in caplog.records]
+        assert "service exited; restarting it" in messages and "service restarted" in messages
+        print(f"haps-meta kill -9 -> live again after {back_s:.2f} s")
+    finally:
+        launcher.stop()
+    assert (
+        RestartPolicy().delay_s(0) == 1.0 and RestartPolicy().delay_s(3) == 8.0 and RestartPolicy().delay_s(9) == 30.0
+    )

@@ -2,6 +2,12 @@
 
 It is the local twin of ``compose.yaml``: both start services the same way (``python -m
 skylane.<service>``), so there is one way to start a service.
+
+Under ``skylane up`` the launcher supervises (:meth:`Launcher.supervise`, as compose's restart policies do):
+a service that exits is logged with its exit code and the last line of its log, and started again after a
+backoff (:class:`RestartPolicy`: 1 s, doubling to 30 s, back to 1 s once it has stayed up 60 s); the others
+keep running. What a running episode does meanwhile is each service's own fault handling
+(docs/reliability.md): it carries on degraded, or ends with a reason naming the service.
 """
 
 from __future__ import annotations
@@ -50,6 +56,23 @@ class Child:
     instance: str
     proc: subprocess.Popen
     log_path: Path
+    started_at: float = field(default_factory=time.monotonic)
+    restarts: int = 0  # how often this instance was started again after exiting
+    restart_at: float | None = None  # when a supervised restart is due (None: running, or not yet noticed)
+    extra_env: dict[str, str] | None = None
+
+
+@dataclass(frozen=True)
+class RestartPolicy:
+    """Backoff of supervised restarts, seconds: ``initial_s`` doubling per restart up to ``max_s``; a child that
+    stayed up ``reset_after_s`` starts from ``initial_s`` again."""
+
+    initial_s: float = 1.0
+    max_s: float = 30.0
+    reset_after_s: float = 60.0
+
+    def delay_s(self, restarts: int) -> float:
+        return min(self.max_s, self.initial_s * 2.0**restarts)
 
 
 class ServiceStartError(RuntimeError):
@@ -84,7 +107,10 @@ class Launcher:
     replicas: dict[str, int] = field(default_factory=dict)
     children: list[Child] = field(default_factory=list)
     bus: Bus | None = None
+    restart: RestartPolicy = field(default_factory=RestartPolicy)
     _live: LiveSet | None = None
+    _supervisor: threading.Thread | None = None
+    _stopping: threading.Event = field(default_factory=threading.Event)
 
     def __enter__(self) -> Launcher:
         self.start()
@@ -129,9 +155,59 @@ class Launcher:
             stderr=subprocess.STDOUT,
         )
         fh.close()
-        child = Child(service, instance, proc, log_path)
+        child = Child(service, instance, proc, log_path, extra_env=extra_env)
         self.children.append(child)
         return child
+
+    # --- supervision ---------------------------------------------------------------------------
+    def supervise(self, now: float | None = None) -> list[Child]:
+        """One supervision pass: note children that exited, restart those whose backoff has passed; the
+        children started again. Call it periodically (``run_until_signal`` does, every 0.5 s), or let
+        :meth:`start_supervisor` do it on a thread."""
+        now = time.monotonic() if now is None else now
+        restarted = []
+        for i, c in enumerate(list(self.children)):
+            if self._stopping.is_set() or c.proc.poll() is None:
+                continue
+            if c.restart_at is None:
+                n = 0 if now - c.started_at >= self.restart.reset_after_s else c.restarts
+                delay = self.restart.delay_s(n)
+                c.restarts, c.restart_at = n, now + delay
+                log.error(
+                    "service exited; restarting it",
+                    extra={
+                        "instance": c.instance,
+                        "code": c.proc.returncode,
+                        "restart_in_s": delay,
+                        "restarts": n,
+                        "last_log_line": _last_line(c.log_path),
+                    },
+                )
+                continue
+            if now < c.restart_at:
+                continue
+            new = self.spawn(c.service, c.instance, c.extra_env)
+            self.children.remove(new)
+            new.restarts = c.restarts + 1
+            self.children[i] = new
+            restarted.append(new)
+            log.warning(
+                "service restarted", extra={"instance": c.instance, "pid": new.proc.pid, "restarts": new.restarts}
+            )
+        return restarted
+
+    def start_supervisor(self, period_s: float = 0.5) -> None:
+        """Supervise on a daemon thread until :meth:`stop`."""
+
+        def loop() -> None:
+            while not self._stopping.wait(period_s):
+                try:
+                    self.supervise()
+                except Exception:  # keep supervising whatever one pass ran into
+                    log.exception("supervision pass failed")
+
+        self._supervisor = threading.Thread(target=loop, name="launcher-supervisor", daemon=True)
+        self._supervisor.start()
 
     def data_env(self) -> dict[str, str]:
         """The services' settings that put their state into ``data_dir``."""
@@ -168,6 +244,10 @@ class Launcher:
         return sorted(out, key=lambda r: (r.service, r.instance))
 
     def stop(self, grace_s: float = 5.0) -> None:
+        self._stopping.set()
+        if self._supervisor is not None:
+            self._supervisor.join(2.0)
+            self._supervisor = None
         for c in self.children:
             if c.proc.poll() is None:
                 c.proc.send_signal(signal.SIGTERM)
@@ -184,10 +264,20 @@ class Launcher:
             self.bus.close()
             self.bus = None
             self._live = None
+        self._stopping.clear()
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [ln for ln in path.read_text(errors="replace")[-2000:].splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1].strip()[:500] if lines else ""
 
 
 def run_until_signal(launcher: Launcher, on_ready=None) -> int:
-    """Start the stack, call ``on_ready``, wait for Ctrl-C / SIGTERM or a dying child, stop everything."""
+    """Start the stack, call ``on_ready``, supervise it (a service that exits is restarted with backoff, the
+    others keep running) until Ctrl-C / SIGTERM, then stop everything."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -195,8 +285,5 @@ def run_until_signal(launcher: Launcher, on_ready=None) -> int:
         if on_ready:
             on_ready(launcher)
         while not stop.wait(0.5):
-            dead = [c for c in launcher.children if c.proc.poll() is not None]
-            if dead:
-                log.error("a service exited", extra={"instance": dead[0].instance, "code": dead[0].proc.returncode})
-                return 1
+            launcher.supervise()
     return 0
