@@ -24,7 +24,9 @@ class ScenarioConfig(Model):
     description: str = ""
     n_uavs: int = Field(default=10, ge=1, le=1000, description="M.")
     seed: int = 0
-    duration_s: float = Field(default=60.0, gt=0, description="Simulated flight time.")
+    duration_s: float = Field(
+        default=60.0, gt=0, le=1e7, description="Simulated flight time, s (at most 1e7 s, about 116 days)."
+    )
     mode: EpisodeMode = EpisodeMode.lockstep
     speed_factor: float = Field(default=1.0, gt=0, description="Real-time mode: simulated seconds per wall second.")
     sim: SimConfig = Field(default_factory=SimConfig)

@@ -12,6 +12,7 @@ import asyncio
 import json
 import secrets
 from collections.abc import Callable
+from pathlib import Path
 from typing import Annotated, Any
 
 import yaml
@@ -27,6 +28,7 @@ from skylane.schemas.base import EpisodeId
 
 from .docs import add_offline_docs
 from .episodes import EpisodeError, EpisodeManager
+from .limits import RequestGuard
 from .registry import FINAL, EpisodeRecord
 from .settings import GatewaySettings
 
@@ -60,20 +62,32 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def resolve_scenario(body: EpisodeCreate, defaults: dict | None = None) -> ScenarioConfig:
+def named_scenario(name: str, directory: Path | None = None) -> dict:
+    """The scenario file ``name`` names, as data: ``<directory>/<name>.yaml`` first (the gateway's
+    scenarios_dir), else a shipped one; HTTP 422 when there is none or it does not validate (a name is never
+    a path)."""
+    path = (scenarios.path_of(name, directory) if directory is not None else None) or scenarios.path_of(name)
+    if path is None:
+        known = sorted(
+            {*scenarios.names(), *(p.stem for p in directory.glob("*.yaml"))} if directory else scenarios.names()
+        )
+        msg = f"no scenario {name!r} (a scenario name, not a path); known: {', '.join(known)}"
+        raise HTTPException(422, [{"loc": ["body", "scenario"], "msg": msg, "type": "unknown_scenario"}])
+    try:
+        return ScenarioConfig.from_yaml(path).model_dump(mode="json")
+    except (ValidationError, yaml.YAMLError, OSError) as exc:
+        msg = f"scenario file {path.name} is not a valid scenario: {str(exc)[:500]}"
+        raise HTTPException(422, [{"loc": ["body", "scenario"], "msg": msg, "type": "invalid_scenario"}]) from None
+
+
+def resolve_scenario(
+    body: EpisodeCreate, defaults: dict | None = None, scenarios_dir: Path | None = None
+) -> ScenarioConfig:
     """The validated scenario of a request; HTTP 422 naming the field and why otherwise.
 
     Merge order: the named (or inline) scenario < ``defaults`` (the gateway's defaults file) < ``overrides``.
     """
-    if isinstance(body.scenario, str):
-        try:
-            data = scenarios.load(body.scenario).model_dump(mode="json")
-        except KeyError as exc:
-            raise HTTPException(
-                422, [{"loc": ["body", "scenario"], "msg": str(exc.args[0]), "type": "unknown_scenario"}]
-            ) from None
-    else:
-        data = body.scenario
+    data = named_scenario(body.scenario, scenarios_dir) if isinstance(body.scenario, str) else body.scenario
     try:
         return ScenarioConfig.model_validate(_merge(_merge(data, defaults or {}), body.overrides))
     except ValidationError as err:
@@ -120,6 +134,8 @@ def create_app(
         redoc_url=None,
     )
     add_offline_docs(app)
+    # outermost (added last): a write without the token, or a body over the limit, is refused before it is read
+    app.add_middleware(RequestGuard, token=token, max_body_bytes=settings.max_body_bytes)
     if settings.rerun_web_port:
         app.add_middleware(
             CORSMiddleware,
@@ -140,17 +156,17 @@ def create_app(
             defaults = settings.scenario_defaults()
         except (ValueError, yaml.YAMLError) as exc:
             raise HTTPException(500, f"gateway scenario_defaults_file is unusable: {exc}") from None
-        return manager.launch(resolve_scenario(body, defaults), body.episode_id)
+        return manager.launch(resolve_scenario(body, defaults, settings.scenarios_dir), body.episode_id)
 
     @episodes.get("", response_model=list[EpisodeRecord], dependencies=reader)
     def list_episodes(
         status: EpisodeState | None = None,
         limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-        offset: Annotated[int, Query(ge=0)] = 0,
+        offset: Annotated[int, Query(ge=0, le=2**63 - 1)] = 0,
     ) -> list[EpisodeRecord]:
         return manager.registry.list(status, limit, offset)
 
-    @episodes.get("/{episode_id}", response_model=EpisodeRecord)
+    @episodes.get("/{episode_id}", response_model=EpisodeRecord, dependencies=reader)
     def get_episode(episode_id: str) -> EpisodeRecord:
         return manager.get(episode_id)
 

@@ -51,6 +51,17 @@ class GatewaySettings(ServiceSettings):
         "read at each launch; a missing file is skipped. compose's llm profile writes the ollama backends here.",
     )
     sim_timeout_s: float = Field(default=5.0, gt=0, description="How long to wait for the sim's control plane.")
+    max_body_bytes: int = Field(
+        default=1 << 20,
+        ge=1024,
+        description="Largest request body, bytes (default 1 MiB): a larger one gets 413, unread; writes without "
+        "the token get 401 before their body is read.",
+    )
+    scenarios_dir: Path | None = Field(
+        default=None,
+        description="Directory of scenario files a launch may name (<dir>/<name>.yaml), besides the shipped ones, "
+        "which it shadows. None: shipped scenarios only. A name is never a path.",
+    )
     reconcile_period_s: float = Field(
         default=1.0,
         ge=0,
