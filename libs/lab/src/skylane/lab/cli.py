@@ -64,7 +64,7 @@ def sweep_cmd(
     experiment: str = typer.Argument(..., help="Shipped experiment name (smoke, paper-fig9, …) or a YAML file."),
     episodes: int | None = typer.Option(None, "--episodes", min=1, help="Episodes per (method, M) cell."),
     workers: int = typer.Option(2, "--workers", min=1, help="Episodes at a time (worker processes / Ray CPUs)."),
-    results: Path | None = typer.Option(None, "--results", help="Results folder [default: results/<experiment>]."),
+    results: Path | None = typer.Option(None, "--results", help="Results folder (default: results/<experiment>)."),
     methods_: str | None = typer.Option(None, "--methods", help="Comma-separated subset of the experiment's methods."),
     ray: str | None = typer.Option(
         None,
@@ -108,7 +108,7 @@ def sweep_cmd(
 @lab.command("warmup")
 def warmup_cmd(
     experiment: str = typer.Argument(..., help="Shipped experiment name or a YAML file."),
-    results: Path | None = typer.Option(None, "--results", help="Results folder [default: results/<experiment>]."),
+    results: Path | None = typer.Option(None, "--results", help="Results folder (default: results/<experiment>)."),
     workers: int = typer.Option(2, "--workers", min=1, help="Densities built at a time."),
 ) -> None:
     """Build the fixed warm-up memory of every density of EXPERIMENT (a sweep builds missing ones itself)."""

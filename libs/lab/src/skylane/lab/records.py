@@ -55,6 +55,9 @@ class EpisodeRecord(BaseModel):
         default=None, description="Memory state it started from: 'fresh' or 'warmup:<snapshot sha>' (docs/lab.md)."
     )
     worker: str | None = Field(default=None, description="host:pid of the worker process (diagnostics only).")
+    cpu_s: float | None = Field(
+        default=None, ge=0, description="CPU time of the worker process (all its threads) during the episode, s."
+    )
 
 
 def read_records(results_dir: Path) -> Iterator[EpisodeRecord]:

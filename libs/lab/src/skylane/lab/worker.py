@@ -168,7 +168,7 @@ def _run(stack, sc: ScenarioConfig, episode_id: str, runs_dir: Path, method: mth
 
 def run_episode(task: EpisodeTask) -> EpisodeRecord:
     """Fly ``task``'s episode and return its record (a failure is a record with status 'failed')."""
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), time.process_time()
     sc = task.scenarios[0]
     rel = Path("episodes") / task.method / f"M{task.n_uavs}"
     rec = dict(
@@ -213,7 +213,7 @@ def run_episode(task: EpisodeTask) -> EpisodeRecord:
         log.warning("episode failed", extra={"method": task.method, "seed": sc.seed, "tb": traceback.format_exc()})
         if key is not None:
             _drop_stack(key)  # the next episode gets a clean stack
-    rec["wall_s"] = time.monotonic() - t0
+    rec["wall_s"], rec["cpu_s"] = time.monotonic() - t0, time.process_time() - c0
     return EpisodeRecord.model_validate(rec)
 
 
