@@ -51,3 +51,18 @@ def test_a_bad_override_names_the_method_and_field() -> None:
         bad.scenario(ScenarioConfig())
     with pytest.raises(ValueError, match="registered already"):
         methods.register(methods.get("proposed"))
+
+
+def test_methods_command_lists_each_method_with_what_it_changes() -> None:
+    from typer.testing import CliRunner
+
+    from skylane.cli import app
+
+    r = CliRunner().invoke(app, ["lab", "methods"])
+    assert r.exit_code == 0, r.output
+    for m in methods.CATALOGUE.values():
+        assert f"{m.name}  [{m.kind.value}]" in r.output and m.changes() in r.output
+    assert "changes: haps.enabled=False, channel.association_mode='greedy'" in r.output
+    heads = [ln for ln in r.output.splitlines() if ln and not ln.startswith(" ")]
+    assert "Proposed (rule-based reasoner)" in heads[0]
+    assert not [h for h in heads if "LLM" in h]  # the default scenario runs the rule-based reasoners
