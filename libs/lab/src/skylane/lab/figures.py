@@ -82,7 +82,7 @@ def table(path: Path, header: Sequence[str], rows: Sequence[Sequence[str]], *, t
     """A table as a PNG (Table I); long headers and cells are wrapped."""
     wrap = 16
     head = ["\n".join(textwrap.wrap(h, wrap)) or h for h in header]
-    body = [[_wrap(str(c), 22) for c in r] for r in rows]
+    body = [[_wrap(str(c), 18) for c in r] for r in rows]
     lines_per_row = [max(str(c).count("\n") + 1 for c in r) for r in body] or [1]
     head_lines = max(h.count("\n") + 1 for h in head)
     height = 0.6 + 0.2 * (head_lines + sum(lines_per_row)) + 0.1 * len(body)
