@@ -62,9 +62,15 @@ def encode(msg: BaseModel) -> bytes:
     return msg.__pydantic_serializer__.to_json(msg)
 
 
-def _schema_of(encoding: zenoh.Encoding) -> str | None:
+def _check_encoding(encoding: zenoh.Encoding, model: type[BaseModel]) -> None:
+    """Only ``application/json`` (optionally ``;<ModelName>``) carries a message: a JSON body under another
+    encoding (``text/plain``, ``zenoh/bytes``: a client that did not say what it sends) is refused."""
     text = str(encoding)
-    return text.split(";", 1)[1] if ";" in text else None
+    mime, _, schema = text.partition(";")
+    if mime != "application/json":
+        raise ValueError(f"encoding {text[:100]!r} is not application/json;{model.__name__}")
+    if schema and schema != model.__name__:
+        raise ValueError(f"expected schema {model.__name__}, got {schema[:100]}")
 
 
 def _short(err: ValidationError) -> str:
@@ -77,11 +83,9 @@ def _short(err: ValidationError) -> str:
 
 
 def decode(model: type[M], payload: bytes, encoding: zenoh.Encoding | None = None) -> M:
-    """Validate a payload as ``model``; raise ``ValueError`` saying what is wrong."""
+    """Validate a payload as ``model`` (and its encoding, if given); raise ``ValueError`` saying what is wrong."""
     if encoding is not None:
-        schema = _schema_of(encoding)
-        if schema is not None and schema != model.__name__:
-            raise ValueError(f"expected schema {model.__name__}, got {schema}")
+        _check_encoding(encoding, model)
     try:
         return model.model_validate_json(payload)
     except ValidationError as err:
@@ -252,10 +256,28 @@ class Bus:
         )
         self.stats.inc_out()
 
-    def publish_raw(self, key: str, payload: bytes, schema: str | None = None) -> None:
-        """Put raw bytes (for tests and foreign clients; services publish models)."""
-        enc = _JSON.with_schema(schema) if schema else _JSON
+    def publish_raw(self, key: str, payload: bytes, schema: str | None = None, encoding: str | None = None) -> None:
+        """Put raw bytes (for tests and foreign clients; services publish models): ``application/json`` with
+        ``schema``, or any ``encoding`` given as text."""
+        enc = zenoh.Encoding(encoding) if encoding else (_JSON.with_schema(schema) if schema else _JSON)
         self._session.put(key, payload, encoding=enc, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def request_raw(
+        self, key: str, payload: bytes | None, encoding: str | None = None, timeout_s: float | None = None
+    ) -> list[tuple[str, bytes, str]]:
+        """Send raw bytes as a query (for tests and foreign clients; services send models): every reply as
+        ``(kind, payload, encoding)``, kind ``ok`` or ``err``; ``[]`` when nobody answered. A timeout is an
+        ``err`` reply whose payload says so."""
+        t = timeout_s or self.settings.query_timeout_s
+        kwargs: dict = {}
+        if payload is not None:
+            kwargs["payload"] = payload
+            kwargs["encoding"] = zenoh.Encoding(encoding) if encoding else _JSON
+        out = []
+        for reply in self._session.get(key, timeout=t, consolidation=zenoh.ConsolidationMode.NONE, **kwargs):
+            r = reply.ok if reply.ok is not None else reply.err
+            out.append(("ok" if reply.ok is not None else "err", r.payload.to_bytes(), str(r.encoding)))
+        return out
 
     def subscribe(self, key: str, model: type[M], callback: Callable[[M, str], None]) -> zenoh.Subscriber:
         """Call ``callback(msg, key)`` for every valid message on ``key`` (which may contain wildcards).

@@ -1,10 +1,19 @@
-"""Message counters kept by a bus and reported in a service's health."""
+"""Message counters kept by a bus and reported in a service's health.
+
+The per-key rejection counts are bounded (``MAX_KEYS`` keys, each cut to ``MAX_KEY_CHARS``): a client that
+sends garbage on thousands of keys grows one "(other keys)" count, not the health report (5,000 keys made a
+199 kB report, issue 18 item 7)."""
 
 from __future__ import annotations
 
 import threading
 from collections import Counter
 from dataclasses import dataclass, field
+
+#: Keys counted one by one in ``rejected_by_key``; rejections on further keys go to ``OTHER_KEYS``.
+MAX_KEYS = 32
+MAX_KEY_CHARS = 200
+OTHER_KEYS = "(other keys)"
 
 
 @dataclass
@@ -28,6 +37,9 @@ class BusStats:
     def reject(self, key: str, why: str) -> None:
         with self._lock:
             self.rejected += 1
+            key = key[:MAX_KEY_CHARS]
+            if key not in self.rejected_by_key and len(self.rejected_by_key) >= MAX_KEYS:
+                key = OTHER_KEYS
             self.rejected_by_key[key] += 1
             self.last_error = f"rejected on {key}: {why}"[:500]
 
