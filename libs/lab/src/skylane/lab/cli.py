@@ -131,7 +131,7 @@ def warmup_cmd(
     except (xp.ExperimentError, SweepError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
-    typer.echo(json.dumps({str(k): v for k, v in out.items()}, indent=2))
+    typer.echo(json.dumps({str(k): v for k, v in sorted(out.items())}, indent=2))
 
 
 @lab.command("report")
