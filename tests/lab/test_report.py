@@ -241,6 +241,17 @@ def test_fig7_counts_at_the_snapshot_and_fig5_from_the_smallest_series(report) -
     assert len(f5) == 4 * 5
     by_id = {r.claim.id: r for r in rep.claims}
     assert by_id["f7-m7"].status == "reproduced" and by_id["f7-m10"].status == "reproduced"
+    cases = _csv(d / "out" / "fig5_episodes.csv")  # every proposed episode with a series
+    assert len(cases) == len(SERIES_M) * len(SEEDS)
+    c4 = _row(cases, n_uavs=4, seed=0)
+    # M = 4, tick k: Σ_u (20 + u + k) Mb/s = 86 + 4k, k = 0..4
+    assert float(c4["aggregate_rate_gbps_mean"]) == pytest.approx(0.094)
+    assert float(c4["aggregate_rate_gbps_min"]) == pytest.approx(0.086)
+    assert float(c4["aggregate_rate_gbps_max"]) == pytest.approx(0.102)
+    assert float(c4["max_abs_body_rate_radps"]) == pytest.approx(0.4)  # p = 0.1·k
+    assert 0 < float(c4["max_abs_roll_deg"]) <= np.degrees(0.01) + 1e-9
+    assert by_id["f5-attitude"].status == "reproduced" and by_id["f5-attitude"].n == 15
+    assert by_id["f5-rate"].status == "not reproducible with the paper's parameters"
 
 
 def test_summary_names_versions_counts_labels_and_claims(report) -> None:

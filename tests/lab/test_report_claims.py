@@ -189,3 +189,18 @@ def test_claim_table_is_complete_and_unique() -> None:
     counts = {c.n_uavs: c.counts for c in cl.CLAIMS if c.kind == "count"}
     assert counts == {4: (4, 0), 7: (5, 2), 10: (5, 5)}
     assert {c.source for c in cl.CLAIMS} >= {"abstract", "Table I (M = 30)", "Fig. 9a", "Fig. 9b", "Fig. 7"}
+
+
+def test_case_claims_from_case_study_statistics() -> None:
+    att = next(c for c in cl.CLAIMS if c.id == "f5-attitude")
+    rate = next(c for c in cl.CLAIMS if c.id == "f5-rate")
+    calm = {"n_uavs": 2, "max_abs_roll_deg": 12.0, "max_abs_pitch_deg": 9.0}
+    wild = {"n_uavs": 3, "max_abs_roll_deg": 16.0, "max_abs_pitch_deg": 9.0}
+    assert cl.evaluate(att, None, cases=[calm]).status == cl.REPRODUCED  # type: ignore[arg-type]
+    r = cl.evaluate(att, None, cases=[calm, wild])  # type: ignore[arg-type]
+    assert r.status == cl.NOT_REPRODUCED and r.note.startswith("1/2 episodes")
+    band = {"n_uavs": 3, "aggregate_rate_gbps_min": 1.16, "aggregate_rate_gbps_max": 1.19}
+    low = {"n_uavs": 2, "aggregate_rate_gbps_min": 0.3, "aggregate_rate_gbps_max": 0.5}
+    assert cl.evaluate(rate, None, cases=[band]).status == cl.REPRODUCED  # type: ignore[arg-type]
+    assert cl.evaluate(rate, None, cases=[low]).status == cl.NOT_REPRODUCIBLE  # type: ignore[arg-type]
+    assert cl.evaluate(rate, None, cases=[]).status == cl.NOT_EVALUATED  # type: ignore[arg-type]

@@ -13,6 +13,9 @@ sweep's results. The rule is documented in docs/results.md ("How a claim is mark
   densities' means (independent samples: different scenarios) excludes 0 on the claimed side.
 * **count** (Fig. 7: HAPS keeps 5 users, offloads 2 / 5): *reproduced* when every episode at that M shows
   exactly the paper's counts in the snapshot.
+* **case** (Fig. 5's case study: "roll and pitch within ±15°", "average data rate between 1.15 and 1.20
+  Gb/s"): *reproduced* when the named statistics of every case-study episode (``report.case_stats``) lie
+  inside the paper's bounds.
 
 A claim that is not reproduced and whose entry names a reason the paper's stated parameters cannot give
 it (``not_reproducible``, e.g. docs/channel-model.md §10 for the 1.15–1.2 Gb/s) is marked *not
@@ -52,7 +55,7 @@ class Claim(BaseModel):
     id: str
     source: str  # where in the paper
     text: str  # the claim, in the paper's terms
-    kind: Literal["relative", "value", "order", "trend", "count"]
+    kind: Literal["relative", "value", "order", "trend", "count", "case"]
     metric: str | None = None  # a METRICS name
     method: str = PROPOSED  # relative/order: the method claimed better; value/trend: the method measured
     baseline: str | None = None  # relative/order: the method compared with
@@ -62,6 +65,8 @@ class Claim(BaseModel):
     densities: tuple[int, int] | None = None  # trend: (from M, to M)
     direction: Literal["increase", "decrease"] | None = None  # trend
     counts: tuple[int, int] | None = None  # count: (HAPS users, TBS users) at n_uavs
+    case_keys: tuple[str, ...] = ()  # case: report.case_stats keys that must lie inside ``bounds``
+    bounds: tuple[float, float] | None = None  # case: [lo, hi]
     interpretation: str = ""  # how an ambiguous sentence is read
     not_reproducible: str | None = None
 
@@ -267,6 +272,26 @@ CLAIMS: tuple[Claim, ...] = (
         )
         for m, h, t in ((4, 4, 0), (7, 5, 2), (10, 5, 5))
     ),
+    # --- Fig. 5: the 20 s case study ----------------------------------------------------------------------
+    Claim(
+        id="f5-attitude",
+        source="Fig. 5",
+        text="roll and pitch stay within ±15°",
+        kind="case",
+        case_keys=("max_abs_roll_deg", "max_abs_pitch_deg"),
+        bounds=(0.0, 15.0),
+    ),
+    Claim(
+        id="f5-rate",
+        source="Fig. 5",
+        text="the average data rate stays between 1.15 and 1.20 Gb/s",
+        kind="case",
+        case_keys=("aggregate_rate_gbps_min", "aggregate_rate_gbps_max"),
+        bounds=(1.15, 1.20),
+        interpretation="'Average Datarate' of the UAVs together (the text: 'sustains the aggregate system data "
+        "rate'): the per-tick sum over the flying UAVs, every tick inside the band",
+        not_reproducible=RATE_OUT_OF_REACH,
+    ),
 )
 
 
@@ -408,10 +433,35 @@ def _evaluate_count(c: Claim, topology: dict[int, list[tuple[int, int]]]) -> Cla
     )
 
 
-def evaluate(c: Claim, res: Results, topology: dict[int, list[tuple[int, int]]] | None = None) -> ClaimResult:
-    """Mark one claim against the results (``topology``: M → (HAPS users, TBS users) per Fig. 7 episode)."""
+def _evaluate_case(c: Claim, cases: list[dict]) -> ClaimResult:
+    assert c.bounds is not None
+    if not cases:
+        return ClaimResult(claim=c, status=NOT_EVALUATED, note="no case-study episode with uav_series.csv")
+    lo, hi = c.bounds
+    inside = [all(lo <= case[k] <= hi for k in c.case_keys) for case in cases]
+    shown = "; ".join(f"M={case['n_uavs']}: " + ", ".join(f"{k} {case[k]:.3g}" for k in c.case_keys) for case in cases)
+    ok = all(inside)
+    return ClaimResult(
+        claim=c,
+        status=REPRODUCED if ok else NOT_REPRODUCED,
+        ours=shown,
+        n=len(cases),
+        note=f"{sum(inside)}/{len(cases)} episodes inside [{lo:g}, {hi:g}]",
+    )
+
+
+def evaluate(
+    c: Claim,
+    res: Results,
+    topology: dict[int, list[tuple[int, int]]] | None = None,
+    cases: list[dict] | None = None,
+) -> ClaimResult:
+    """Mark one claim against the results (``topology``: M → (HAPS users, TBS users) per Fig. 7 episode;
+    ``cases``: report.case_stats of each Fig. 5 case-study episode)."""
     if c.kind == "count":
         r = _evaluate_count(c, topology or {})
+    elif c.kind == "case":
+        r = _evaluate_case(c, cases or [])
     elif (why := _missing(res, c)) is not None:
         r = ClaimResult(claim=c, status=NOT_EVALUATED, note=why)
     elif c.kind == "relative":
@@ -427,5 +477,7 @@ def evaluate(c: Claim, res: Results, topology: dict[int, list[tuple[int, int]]] 
     return r
 
 
-def evaluate_all(res: Results, topology: dict[int, list[tuple[int, int]]] | None = None) -> list[ClaimResult]:
-    return [evaluate(c, res, topology) for c in CLAIMS]
+def evaluate_all(
+    res: Results, topology: dict[int, list[tuple[int, int]]] | None = None, cases: list[dict] | None = None
+) -> list[ClaimResult]:
+    return [evaluate(c, res, topology, cases) for c in CLAIMS]

@@ -21,9 +21,9 @@ DPI = 100
 MARKERS = "osD^v<>ph*"
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, path: Path, dpi: int = DPI) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -160,7 +160,7 @@ def topologies(path: Path, grid: Sequence[Sequence[dict]], *, title: str) -> Pat
             _topology_panel(ax, p, cmap)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, dpi=75)  # up to 3 × 3 panels of 3D scatter: keep the file small
 
 
 def _topology_panel(ax, p: dict, cmap) -> None:

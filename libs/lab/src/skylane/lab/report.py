@@ -262,11 +262,38 @@ def _with_series(res: Results, methods_first: list[str]) -> list[tuple[Cell, int
     return out
 
 
-def fig5(res: Results, out: Path, rep: Report) -> None:
+def case_stats(s: dict[str, np.ndarray]) -> dict[str, float]:
+    """What Fig. 5's text claims about one episode, from its series (flying UAVs only): the largest |roll|
+    and |pitch| (deg), the largest body rate |ω| (rad/s), and the aggregate data rate (the sum over the
+    flying UAVs of their rate, per tick) as mean, min and max over the ticks (Gb/s)."""
+    act = s["active"] > 0
+    ticks, inv = np.unique(s["tick"][act], return_inverse=True)
+    agg = np.bincount(inv, weights=np.nan_to_num(s["rate_mbps"][act])) / 1e3 if ticks.size else np.zeros(1)
+    rates = np.abs(np.column_stack([s["p_radps"], s["q_radps"], s["r_radps"]])[act])
+    return {
+        "max_abs_roll_deg": float(np.degrees(np.nanmax(np.abs(s["roll_rad"][act]), initial=0.0))),
+        "max_abs_pitch_deg": float(np.degrees(np.nanmax(np.abs(s["pitch_rad"][act]), initial=0.0))),
+        "max_abs_body_rate_radps": float(np.nanmax(rates, initial=0.0)),
+        "aggregate_rate_gbps_mean": float(agg.mean()),
+        "aggregate_rate_gbps_min": float(agg.min()),
+        "aggregate_rate_gbps_max": float(agg.max()),
+    }
+
+
+def fig5(res: Results, out: Path, rep: Report) -> list[dict]:
+    """Draw Fig. 5 from the smallest-M episode with a series (proposed first); returns :func:`case_stats`
+    of every such episode (also written to fig5_episodes.csv), for the Fig. 5 claims."""
     eps = _with_series(res, res.methods)
     if not eps:
         rep.skipped["fig5"] = f"no episode with {SERIES_FILE} (run paper-fig5)"
-        return
+        return []
+    cases = [
+        {"method": c.method, "n_uavs": c.n_uavs, "seed": sd, **case_stats(read_series(p))}
+        for c, sd, _r, p in eps
+        if c.method == PROPOSED
+    ]
+    if cases:
+        rep.written.append(write_csv(out / "fig5_episodes.csv", cases))
     cell, seed, rec, path = min(eps, key=lambda e: (e[0].n_uavs, e[0].method != PROPOSED))
     s = read_series(path)
     bs, haps = _node_positions(_scenario(res, rec))
@@ -315,6 +342,7 @@ def fig5(res: Results, out: Path, rep: Report) -> None:
             distance_label=dist_label,
         )
     )
+    return cases
 
 
 def snapshot_tick(ticks_path: Path | None) -> tuple[int, str]:
@@ -622,10 +650,9 @@ def build_report(results_dir: Path | str, out: Path | str | None = None) -> Repo
         )
     if "table1" in wanted:
         _table1(res, out_dir, rep)
-    if "fig5" in wanted:
-        fig5(res, out_dir, rep)
+    cases = fig5(res, out_dir, rep) if "fig5" in wanted else []
     topology = fig7(res, out_dir, rep) if "fig7" in wanted else {}
-    rep.claims = cl.evaluate_all(res, topology)
+    rep.claims = cl.evaluate_all(res, topology, cases)
     rep.written.append(write_csv(out_dir / "claims.csv", _claims_csv(rep.claims)))
     summary = out_dir / "summary.md"
     rep.written.append(summary)
