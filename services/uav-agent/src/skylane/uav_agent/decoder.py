@@ -6,7 +6,10 @@ A cascade, vectorized over the n UAVs a host flies (all arrays are (n, …)):
    goal along the latched track direction, shifted sideways by the lane offset) toward a carrot
    ``lookahead_m`` ahead, at the directive's speed, braking as √(2·decel·d) near the goal; altitude
    holds the latched lane altitude and glides to the goal's altitude on the final approach; every
-   altitude reference is clipped into the altitude band;
+   altitude reference is clipped into the altitude band. No-fly zones are hard constraints: a track that
+   crosses one goes through a via point beside it, a waypoint inside one is moved out, the lane offset is
+   narrowed (when asked, and every tick) wherever the lane would run into a zone's buffer, and a safety net
+   turns a command that still points into a buffer onto its tangent on the side the UAV is passing;
 2. velocity loop — a slew-limited velocity reference, P on velocity error (+ I on the vertical axis),
    model feed-forward of gravity and drag → a world force demand, tilt-limited to ``max_tilt_rad``;
 3. attitude loop — desired roll/pitch from the force direction in the yaw frame (yaw held at 0: the
@@ -90,6 +93,9 @@ class DecoderGains:
     """A zone whose buffer lies farther ahead than this does not bend the command yet."""
     via_clearance_m: float = 15.0
     """Via points sit this far outside a zone's buffer."""
+    lane_clearance_m: float = 0.0
+    """A lane (the track shifted by the lane offset) stays this far outside a zone's buffer: lane changes
+    toward a zone are clipped there (0: lanes may run along the buffer's edge)."""
     via_reached_m: float = 30.0
     """A via point counts as passed within this distance (or once the UAV is beyond it)."""
     accel_feedforward: float = 0.0
@@ -165,6 +171,8 @@ class MotionDecoder:
         zones = np.asarray(no_fly_zones or [], dtype=float).reshape(-1, 4)
         self._zones = zones.copy()
         self._zones[:, 2] += g.geofence_margin_m
+        # the same rows as Python floats, for the per-directive planning (set_directive runs on scalars)
+        self._zone_list = [tuple(map(float, z)) for z in self._zones]
         if implementation not in ("numba", "numpy"):
             raise ValueError(f"implementation must be 'numba' or 'numpy', got {implementation!r}")
         self.implementation = implementation
@@ -189,7 +197,7 @@ class MotionDecoder:
                 d.mass_kg * d.gravity_mps2, self._tan_tilt, self._f_min, self._f_max, self.tick_s,
                 self._inv_kf, d.rpm_min, d.rpm_max, g.position_blend, g.velocity_blend, g.via_reached_m,
                 *self._inertia, *self._drag, *self._neg_k_angle, *self._k_rate, *self._mix_rp.ravel(),
-                *self._mix_yaw,
+                *self._mix_yaw, g.lane_clearance_m,
             ],
             dtype=float,
         )  # fmt: skip
@@ -252,6 +260,7 @@ class MotionDecoder:
                 raise ValueError("a 'waypoint' directive needs waypoint_m")
             wp = np.asarray(directive.waypoint_m, dtype=float)
             wp[2] = _clip1(wp[2], lo, hi)
+            self._out_of_zones(wp)
             self._latch_goal(i, wp, pos)
             self.lane_offset_m[i] = 0.0
             self.alt_ref_m[i] = wp[2]
@@ -270,9 +279,12 @@ class MotionDecoder:
         self.speed_mps[i] = directive.speed_mps
         if kind in (Maneuver.lane_change_left, Maneuver.lane_change_right):
             side = 1.0 if kind == Maneuver.lane_change_left else -1.0
-            self.lane_offset_m[i] = _clip1(
+            offset = _clip1(
                 self.lane_offset_m[i] + side * directive.lane_offset_m, -g.max_lane_offset_m, g.max_lane_offset_m
             )
+            if self._zone_list:  # a lane change never carries the lane into a zone's buffer (_clip_lane_offsets)
+                offset = _clip1(offset, *self._lane_offset_bounds(i, pos))
+            self.lane_offset_m[i] = offset
         elif kind in (Maneuver.climb, Maneuver.descend):
             step = abs(directive.altitude_change_m)
             if kind == Maneuver.climb:
@@ -293,6 +305,44 @@ class MotionDecoder:
         self.via_active[i] = True
         self._extra_m[i] = float(np.hypot(*(goal[:2] - via)))
         self._set_goal(i, np.array([via[0], via[1], goal[2]]), pos)
+
+    def _lane_offset_bounds(self, i: int, pos: np.ndarray) -> tuple[float, float]:
+        """(low, high) of the lane offsets UAV i may fly from ``pos`` without a no-fly zone ahead (the scalar
+        form of the per-tick rule in :meth:`_clip_lane_offsets`; both always contain 0)."""
+        g = self.gains
+        gx, gy = float(self.goal_m[i, 0]), float(self.goal_m[i, 1])
+        dx, dy = float(self.track_dir[i, 0]), float(self.track_dir[i, 1])
+        along_uav = (float(pos[0]) - gx) * dx + (float(pos[1]) - gy) * dy
+        lo, hi = -math.inf, math.inf
+        for cx, cy, r, top in self._zone_list:
+            if float(pos[2]) >= top + g.geofence_margin_m:
+                continue
+            ex, ey = cx - gx, cy - gy
+            reach = r + g.lane_clearance_m
+            along = ex * dx + ey * dy
+            ahead = along - along_uav
+            if along >= reach or ahead <= -reach or ahead >= g.geofence_lookahead_m + reach:
+                continue
+            c = -ex * dy + ey * dx  # the centre's lateral position, left of the lane > 0
+            if c >= 0.0:
+                hi = min(hi, max(c - reach, 0.0))
+            else:
+                lo = max(lo, min(c + reach, 0.0))
+        return lo, hi
+
+    def _out_of_zones(self, point: np.ndarray) -> None:
+        """Move a commanded point (3,) that lies inside a zone's buffer (below its top) radially out of it,
+        to the via clearance beyond the buffer, in place."""
+        g = self.gains
+        for cx, cy, r, top in self._zone_list:
+            if point[2] >= top + g.geofence_margin_m:
+                continue
+            rx, ry = float(point[0]) - cx, float(point[1]) - cy
+            rho = math.hypot(rx, ry)
+            if rho < r:
+                reach = r + g.via_clearance_m
+                ux, uy = (rx / rho, ry / rho) if rho > 1e-6 else (1.0, 0.0)
+                point[0], point[1] = cx + ux * reach, cy + uy * reach
 
     def _via_point(self, i: int, pos: np.ndarray, goal: np.ndarray) -> np.ndarray | None:
         """The via point (2,) abeam the first buffered zone the track pos → goal crosses, or None."""
@@ -402,6 +452,8 @@ class MotionDecoder:
         blend = np.where(self.hold, 0.0, np.minimum(dist_xy / glide_m, 1.0))
         blend = np.where(self.altitude_only, 1.0, blend)
         offset = self.lane_offset_m * np.minimum(dist_xy / g.approach_m, 1.0)
+        if len(self._zones):
+            offset = self._clip_lane_offsets(pos, rx * dx + ry * dy, offset)
         carrot_along = np.minimum(rx * dx + ry * dy + g.lookahead_m, 0.0)
         # carrot = goal + along·d + offset·left, left = (−dy, dx); relative to the UAV:
         cx = carrot_along * dx - offset * dy - rx
@@ -420,6 +472,35 @@ class MotionDecoder:
         if len(self._zones):
             self._geofence(pos, out)
         return out
+
+    def _clip_lane_offsets(self, pos: np.ndarray, along_uav: np.ndarray, offset: np.ndarray) -> np.ndarray:
+        """The lane offsets (n,) clipped so that no lane runs into a no-fly zone's buffer (+ lane_clearance_m).
+
+        Per zone below the UAV's altitude (+ margin) whose centre lies between ``geofence_lookahead_m`` ahead
+        of the UAV (plus the buffer) and the goal, with c its lateral position left of the lane: c ≥ 0 caps
+        the offset at max(c − R, 0), c < 0 floors it at min(c + R, 0). A lane that clears the buffer may move
+        up to its edge; one whose track already runs inside it (the UAV beside the zone) may not move closer;
+        the lane never jumps to the zone's far side. Every tick, so an offset taken far from a zone is
+        narrowed as the zone comes near, whatever set it."""
+        g = self.gains
+        z = self._zones
+        goal, d = self.goal_m, self.track_dir
+        ex = z[None, :, 0] - goal[:, None, 0]  # (n, Z) zone centre relative to the goal
+        ey = z[None, :, 1] - goal[:, None, 1]
+        dx, dy = d[:, 0:1], d[:, 1:2]
+        along = ex * dx + ey * dy
+        ahead = along - along_uav[:, None]
+        c = ey * dx - ex * dy
+        reach = z[None, :, 2] + g.lane_clearance_m
+        near = (
+            (pos[:, None, 2] < z[None, :, 3] + g.geofence_margin_m)
+            & (along < reach)
+            & (ahead > -reach)
+            & (ahead < g.geofence_lookahead_m + reach)
+        )
+        hi = np.where(near & (c >= 0.0), np.maximum(c - reach, 0.0), np.inf).min(axis=1)
+        lo = np.where(near & (c < 0.0), np.minimum(c + reach, 0.0), -np.inf).max(axis=1)
+        return np.minimum(np.maximum(offset, lo), hi)
 
     def _geofence(self, pos: np.ndarray, v: np.ndarray) -> None:
         """Bend the horizontal commands v[:, :2] (in place) around the buffered no-fly circles."""
@@ -444,12 +525,14 @@ class MotionDecoder:
         rows = np.flatnonzero(np.isfinite(gap[np.arange(len(k)), k]))
         kk = k[rows]
         side = np.where(cross[rows, kk] >= 0.0, 1.0, -1.0)  # keep passing on the side already chosen
-        # tangent: the direction to the centre turned by asin(r/ρ); inside the buffer, turn past 90° to exit
+        # tangent: the direction to the centre turned by asin(r/ρ) toward the heading's side (cross > 0: the
+        # heading lies counter-clockwise of the centre, so turn counter-clockwise); inside the buffer, turn
+        # past 90° to exit
         ratio = r[0, kk] / rho[rows, kk]
         turn = np.where(
             ratio < 1.0, np.arcsin(np.minimum(ratio, 1.0)), 0.5 * np.pi + 0.5 * np.minimum(ratio - 1.0, 1.0)
         )
-        ang = np.arctan2(uy[rows, kk], ux[rows, kk]) - side * turn
+        ang = np.arctan2(uy[rows, kk], ux[rows, kk]) + side * turn
         spd = np.maximum(speed[rows], self.gains.hold_speed_mps)
         v[rows, 0] = spd * np.cos(ang)
         v[rows, 1] = spd * np.sin(ang)

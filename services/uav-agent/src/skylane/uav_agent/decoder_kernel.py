@@ -31,7 +31,8 @@ P_K_ANGLE = 40  # negated angle gains
 P_K_RATE = 43
 P_MIX_RP = 46  # (2, 4) row-major
 P_MIX_YAW = 54
-P_LEN = 58
+P_LANE = 58  # lane_clearance_m
+P_LEN = 59
 
 
 @njit(cache=True)
@@ -93,7 +94,7 @@ def step(
     control(
         pos, vel, euler, rates, goal, track_dir, alt_ref, speed_ref, hold, altitude_only, lane_offset, extra,
         zones, v_ref, int_z, acc_cmd, p, p[P_INERTIA:P_DRAG], p[P_DRAG:P_K_ANGLE], p[P_K_ANGLE:P_K_RATE],
-        p[P_K_RATE:P_MIX_RP], p[P_MIX_RP:P_MIX_YAW].reshape(2, 4), p[P_MIX_YAW:P_LEN], out,
+        p[P_K_RATE:P_MIX_RP], p[P_MIX_RP:P_MIX_YAW].reshape(2, 4), p[P_MIX_YAW:P_LANE], out,
     )  # fmt: skip
     return 0
 
@@ -116,7 +117,7 @@ def control(
     v_ref: np.ndarray,  # (n, 3) in/out
     int_z: np.ndarray,  # (n,) in/out
     acc_cmd: np.ndarray,  # (n, 3) out
-    p: np.ndarray,  # (31,) scalar parameters, see MotionDecoder._kernel_params
+    p: np.ndarray,  # (P_LEN,) parameters, see MotionDecoder._kernel_params (31 scalars first)
     inertia: np.ndarray,  # (3,)
     drag: np.ndarray,  # (3,)
     k_angle: np.ndarray,  # (3,) negated angle gains
@@ -196,6 +197,27 @@ def control(
         if altitude_only[i]:
             blend = 1.0
         offset = lane_offset[i] * min(dist_xy / approach, 1.0)
+        if zones.shape[0] > 0:
+            # no lane into a zone's buffer (MotionDecoder._clip_lane_offsets)
+            along_uav = rx * dx + ry * dy
+            lo_o, hi_o = -math.inf, math.inf
+            for k in range(zones.shape[0]):
+                zx, zy = zones[k, 0] - gx, zones[k, 1] - gy
+                reach = zones[k, 2] + p[P_LANE]
+                along_c = zx * dx + zy * dy
+                ahead_c = along_c - along_uav
+                if (
+                    pos[i, 2] < zones[k, 3] + geo_margin
+                    and along_c < reach
+                    and ahead_c > -reach
+                    and ahead_c < geo_lookahead + reach
+                ):
+                    c = zy * dx - zx * dy
+                    if c >= 0.0:
+                        hi_o = min(hi_o, max(c - reach, 0.0))
+                    else:
+                        lo_o = max(lo_o, min(c + reach, 0.0))
+            offset = min(max(offset, lo_o), hi_o)
         along = min(rx * dx + ry * dy + lookahead, 0.0)
         cx = along * dx - offset * dy - rx
         cy = along * dy + offset * dx - ry
@@ -225,7 +247,7 @@ def control(
             if kbest >= 0:
                 side = 1.0 if cross_b >= 0.0 else -1.0
                 turn = math.asin(ratio_b) if ratio_b < 1.0 else 0.5 * math.pi + 0.5 * min(ratio_b - 1.0, 1.0)
-                ang = math.atan2(uy_b, ux_b) - side * turn
+                ang = math.atan2(uy_b, ux_b) + side * turn
                 s2 = max(sp, hold_speed)
                 vcx, vcy = s2 * math.cos(ang), s2 * math.sin(ang)
         # 2. velocity loop → world force demand
