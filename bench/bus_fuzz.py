@@ -218,7 +218,7 @@ def run(n_messages: int, seed: int, workdir: Path, endpoint: str, progress: bool
     buses: list[Bus] = []
     over = {
         "memory-store": {"db_path": workdir / "memory.sqlite3"},
-        "sim": {"runs_dir": workdir / "runs"},
+        "sim": {"runs_dir": workdir / "runs", "runs_dir_from_request": False},
         "uav-agent": {"instance": HOST},
         "gateway": {
             "port": 0,

@@ -65,7 +65,11 @@ def run_processes(sc: ScenarioConfig, runs: Path) -> dict:
         port = s.getsockname()[1]
     env = {"SKYLANE_MEMORY_STORE_DB_PATH": str(runs / "mem-proc.sqlite"), "SKYLANE_LOG_LEVEL": "WARNING"}
     with Launcher(
-        services=EPISODE_SERVICES, router_endpoint=f"tcp/127.0.0.1:{port}", log_dir=runs / "logs", env=env
+        services=EPISODE_SERVICES,
+        router_endpoint=f"tcp/127.0.0.1:{port}",
+        log_dir=runs / "logs",
+        env=env,
+        runs_dir=runs,
     ) as lz:
         st = run_over_bus(lz.bus, EpisodeStart(episode_id="bench-proc", scenario=sc, runs_dir=str(runs)), False)
     return st.metrics

@@ -47,6 +47,7 @@ def stack(router_endpoint: str, tmp_path: Path, request):
         router_endpoint=router_endpoint,
         log_dir=tmp_path / "logs",
         replicas={"uav-agent": replicas},
+        runs_dir=tmp_path / "runs",  # the sim's own setting: the start request names only the episode
         env={"SKYLANE_MEMORY_STORE_DB_PATH": str(tmp_path / "memory.sqlite")},
     )
     launcher.start(ready_timeout_s=120)

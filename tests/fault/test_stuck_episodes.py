@@ -216,7 +216,9 @@ def test_an_unwritable_output_directory_ends_the_episode_with_a_reason(parts, ro
     parts(("channel", "haps-meta", "uav-agent"))
     sc = scenario(duration_s=1, **QUICK)
     # one episode at a time: an episode that ended on a write error must not keep its slot
-    sim = parts(("sim",), sim={"runs_dir": blocker / "runs", "max_concurrent_episodes": 1})
+    sim = parts(
+        ("sim",), sim={"runs_dir": blocker / "runs", "max_concurrent_episodes": 1, "runs_dir_from_request": False}
+    )
     for ep in ("nowhere-1", "nowhere-2"):
         st = Episode(router, sc, ep, tmp_path).result(60)
         assert st.state is EpisodeState.failed, st.reason
@@ -233,3 +235,13 @@ def test_an_unwritable_output_directory_ends_the_episode_with_a_reason(parts, ro
     while sim["sim"].runners and time.monotonic() < deadline:
         time.sleep(0.02)
     assert sim["sim"].runners == {} and set(sim["sim"].results) >= {"nowhere-1", "nowhere-2", "late", "next"}
+
+
+def test_no_file_system_path_comes_from_the_bus(parts, router: Bus, tmp_path: Path) -> None:
+    """A sim service writes under its own runs_dir whatever directory a start request names."""
+    parts(("channel", "haps-meta", "uav-agent"))
+    mine, theirs = tmp_path / "sim-runs", tmp_path / "elsewhere"
+    parts(("sim",), sim={"runs_dir": mine, "runs_dir_from_request": False})
+    st = Episode(router, scenario(duration_s=1, **QUICK), "where", theirs).result(60)
+    assert st.state is EpisodeState.completed, st.reason
+    assert (mine / "where" / "metrics.json").is_file() and not theirs.exists()

@@ -21,7 +21,12 @@ class EpisodeState(str, Enum):
 
 class EpisodeStart(EpisodeMessage):
     scenario: ScenarioConfig
-    runs_dir: str = Field(default="runs", description="Artifacts go to <runs_dir>/<episode_id>/.")
+    runs_dir: str = Field(
+        default="runs",
+        description="Artifacts go to <runs_dir>/<episode_id>/ for a runner driven in process; a sim service writes "
+        "to its own settings' runs_dir and ignores this (no file-system path from the bus) unless its "
+        "runs_dir_from_request is set (the in-process stack).",
+    )
 
 
 class EpisodeStop(EpisodeMessage):

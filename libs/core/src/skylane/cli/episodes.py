@@ -141,6 +141,7 @@ def run_episode(
         log_dir=runs_dir / "logs" / ep,
         replicas={"uav-agent": replicas},
         data_dir=data_dir or runs_dir / ep / "memory",
+        runs_dir=runs_dir,
     )
     with launcher:
         progress_console.print(

@@ -103,6 +103,7 @@ class Launcher:
     router_endpoint: str = "tcp/127.0.0.1:7447"
     log_dir: Path = Path("runs/logs")
     data_dir: Path | None = None
+    runs_dir: Path | None = None
     env: dict[str, str] = field(default_factory=dict)
     replicas: dict[str, int] = field(default_factory=dict)
     children: list[Child] = field(default_factory=list)
@@ -210,10 +211,14 @@ class Launcher:
         self._supervisor.start()
 
     def data_env(self) -> dict[str, str]:
-        """The services' settings that put their state into ``data_dir``."""
-        if self.data_dir is None:
-            return {}
-        return {"SKYLANE_MEMORY_STORE_DB_PATH": str(self.data_dir / "memory.sqlite3")}
+        """The services' settings that put their state into ``data_dir`` and the episodes into ``runs_dir``
+        (the sim writes there, the gateway reads there; the start request names only the episode)."""
+        env = {}
+        if self.data_dir is not None:
+            env["SKYLANE_MEMORY_STORE_DB_PATH"] = str(self.data_dir / "memory.sqlite3")
+        if self.runs_dir is not None:
+            env["SKYLANE_SIM_RUNS_DIR"] = env["SKYLANE_GATEWAY_RUNS_DIR"] = str(self.runs_dir)
+        return env
 
     def expected_tokens(self) -> set[str]:
         return {keys.alive(c.service, c.instance) for c in self.children if c.proc.poll() is None}

@@ -33,6 +33,10 @@ REGISTRY: Mapping[str, tuple[type[Service], type[ServiceSettings]]] = {
 
 __all__ = ["EPISODE_SERVICES", "REGISTRY", "InProcessStack"]
 
+#: Settings the in-process deployment gives a service unless told otherwise: its sim writes where the start
+#: request says (every client of its bus is this process's own code).
+IN_PROCESS: Mapping[str, dict] = {"sim": {"runs_dir_from_request": True}}
+
 
 @dataclass
 class InProcessStack:
@@ -66,7 +70,11 @@ class InProcessStack:
         try:
             for svc in self.services:
                 cls, settings_cls = self.registry[svc]
-                overrides = {"instance": f"{svc}-inproc", **self.settings_overrides.get(svc, {})}
+                overrides = {
+                    "instance": f"{svc}-inproc",
+                    **IN_PROCESS.get(svc, {}),
+                    **self.settings_overrides.get(svc, {}),
+                }
                 settings = settings_cls.model_validate({**settings_cls().model_dump(), **overrides})
                 inst = cls(self.bus, settings)
                 inst.start()

@@ -41,8 +41,15 @@ class SimSettings(ServiceSettings):
     model_config = SettingsConfigDict(env_prefix="SKYLANE_SIM_", extra="forbid", env_nested_delimiter="__")
 
     max_concurrent_episodes: int = Field(default=4, ge=1, description="Episodes this process runs at once.")
-    runs_dir: Path | None = Field(
-        default=None, description="Override for EpisodeStart.runs_dir (a container's mounted volume)."
+    runs_dir: Path = Field(
+        default=Path("runs"),
+        description="Where episodes write: <runs_dir>/<episode_id>/ (a container's mounted volume). The start "
+        "request names only the episode: no file-system path comes from the bus.",
+    )
+    runs_dir_from_request: bool = Field(
+        default=False,
+        description="Honour EpisodeStart.runs_dir instead: only where every client of the bus is trusted (the "
+        "in-process stack, one process, sets it).",
     )
     publish_world: bool = Field(default=True, description="Publish WorldState/NetworkState every tick.")
     assign_timeout_s: float = Field(
@@ -101,7 +108,7 @@ class SimService(Service):
                     accepted=False,
                     detail=f"max_concurrent_episodes={self.settings.max_concurrent_episodes} reached",
                 )
-            if self.settings.runs_dir is not None:
+            if not self.settings.runs_dir_from_request:
                 req = req.model_copy(update={"runs_dir": str(self.settings.runs_dir)})
             runner = EpisodeRunner(
                 self.bus,
