@@ -397,10 +397,11 @@ def _check_out(out: Path) -> None:
         raise typer.BadParameter(f"{out} is the shipped checkpoints' folder: use --ship", param_hint="--out")
 
 
-def _write_json(path: Path, data: dict | list) -> None:
+def _write_json(path: Path, data: dict | list, compact_form: bool = False) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    text = json.dumps(data, separators=(",", ":")) if compact_form else json.dumps(data, indent=2)
+    tmp.write_text(text + "\n")
     tmp.replace(path)
 
 
@@ -584,7 +585,7 @@ def plot_cmd(
     data = read_curves(curves)
     plot_curves(data, out, smooth)
     if data_out is not None:
-        _write_json(data_out, [compact(c) for c in data])
+        _write_json(data_out, [compact(c) for c in data], compact_form=True)
     summary = {
         m: {
             "seeds": sorted(d["seed"] for d in data if d["method"] == m),
