@@ -62,3 +62,23 @@ def test_shipped_checkpoint_flies_an_episode_and_online_learning_is_order_free(n
     assert greedy["fallback_actions"] == 0 and greedy["deadline_misses"] == 0
     keys = ("transport_reward", "telecom_reward", "handover_probability", "episode_return_mean")
     assert {k: a1[k] for k in keys} == {k: a2[k] for k in keys}  # the episode between changed nothing
+
+
+@pytest.mark.slow
+def test_the_sweep_harness_flies_the_baselines_from_their_checkpoints(tmp_path):
+    """The smoke experiment's baseline tasks, as `skylane lab sweep` plans them, run by its worker."""
+    from skylane.lab import experiments as xp
+    from skylane.lab.sweep import plan
+    from skylane.lab.worker import close_worker, run_episode
+
+    tasks = [t for t in plan(xp.load("smoke"), tmp_path) if t.method in BASELINES and t.n_uavs == 2]
+    assert sorted({t.method for t in tasks}) == sorted(BASELINES) and all(t.memory is None for t in tasks)
+    try:
+        recs = [run_episode(tasks[0]), run_episode(next(t for t in tasks if t.method != tasks[0].method))]
+    finally:
+        close_worker()
+    for rec in recs:
+        assert rec.status == "ok", rec.error
+        m = rec.metrics
+        # 2 UAVs decide at ticks 0 and 20 of the 40-tick (2 s) episode, from the shipped checkpoint
+        assert m["decision_outcomes"]["uav"] == {rec.key.method: 4} and m["deadline_misses"] == 0
