@@ -62,3 +62,17 @@ def test_lab_commands_are_a_plugin_of_the_core_cli() -> None:
     res = CliRunner().invoke(app, ["lab", "--help"])
     assert res.exit_code == 0, res.output
     assert "train" in res.output
+
+
+def test_the_cli_loads_without_torch() -> None:
+    """Every `skylane` command pays the CLI's import; torch (the training commands) is loaded only when used."""
+    import subprocess
+    import sys
+
+    code = "import sys, skylane.cli; from skylane.cli import app; assert 'torch' not in sys.modules, 'torch'"
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    from skylane.cli import app
+
+    res = CliRunner().invoke(app, ["lab", "train", "--help"])
+    assert res.exit_code == 0, res.output
+    assert "ddqn-joint" in res.output and "envelope-morl" in res.output

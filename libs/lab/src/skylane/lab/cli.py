@@ -9,6 +9,7 @@ from pathlib import Path
 
 import typer
 import typer.core
+import typer.main
 
 from skylane.bus import Bus
 
@@ -154,12 +155,33 @@ def report_cmd(
         typer.echo(f"{name}: not drawn ({why})", err=True)
 
 
+class _LazyTrainGroup(typer.core.TyperGroup):
+    """``skylane lab train …``, loaded only when used: the training module imports torch (seconds), which no
+    other ``skylane`` command should pay for (``skylane status`` must answer within 5 s)."""
+
+    def _real(self):
+        from .train import app as train_app
+
+        return typer.main.get_group(train_app)
+
+    def list_commands(self, ctx):
+        return self._real().list_commands(ctx)
+
+    def get_command(self, ctx, name):
+        return self._real().get_command(ctx, name)
+
+
+train_lazy = typer.Typer(
+    cls=_LazyTrainGroup,
+    help="Train the learned policies (tele-ddqn, ddqn-joint, envelope-morl) and plot Fig. 8.",
+    no_args_is_help=True,
+)
+
+
 def register(app: typer.Typer) -> None:
     """Entry point: add ``skylane lab`` to the core CLI and provide the in-process deployment."""
     from skylane.cli import episodes
 
-    from .train import app as train_app
-
     episodes.set_inprocess_stack(inprocess_bus)
-    lab.add_typer(train_app, name="train")
+    lab.add_typer(train_lazy, name="train")
     app.add_typer(lab, name="lab")
