@@ -48,8 +48,11 @@ class _Cdp:
 
 
 @contextmanager
-def _page(url: str, size: tuple[int, int], extra_args: tuple[str, ...] = ()) -> Iterator[tuple[_Cdp, str]]:
-    """Headless Chromium with one page navigated to ``url``: (DevTools connection, the page's session id)."""
+def _page(
+    url: str, size: tuple[int, int], extra_args: tuple[str, ...] = (), init_script: str | None = None
+) -> Iterator[tuple[_Cdp, str]]:
+    """Headless Chromium with one page navigated to ``url``: (DevTools connection, the page's session id).
+    ``init_script`` runs in the page before any of its own scripts."""
     exe = chromium()
     if exe is None:
         raise RuntimeError("chromium is not installed (Debian: apt-get install -y chromium)")
@@ -80,6 +83,9 @@ def _page(url: str, size: tuple[int, int], extra_args: tuple[str, ...] = ()) -> 
             {"width": size[0], "height": size[1], "deviceScaleFactor": 1, "mobile": False},
             sid,
         )
+        if init_script:
+            cdp.call("Page.enable", {}, sid)
+            cdp.call("Page.addScriptToEvaluateOnNewDocument", {"source": init_script}, sid)
         cdp.call("Page.navigate", {"url": url}, sid)
         yield cdp, sid
     finally:

@@ -14,8 +14,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from gw_browser import chromium, evaluate_when, screenshot_when
+from gw_browser import chromium, evaluate_when
 from gw_helpers import free_port
+from gw_viewer import TIME_TYPE_DURATION_NS, active_recording, inspect_viewer, timeline
 from PIL import Image
 from test_service_process import TOKEN, spawn_gateway, stop, wait_live
 
@@ -32,6 +33,50 @@ def shows_scene(png: bytes) -> bool:
 
     bs_colours = [(31, 119, 180), (44, 160, 44), (148, 103, 189), (23, 190, 207)]
     return near((255, 127, 14)) > 40 and sum(near(c) > 20 for c in bs_colours) >= 2
+
+
+#: The unit of each panel group: the first segment of a plotted entity's path (skylane.gateway.recorder).
+UNITS = {
+    "mbit_s": "Mbit/s",
+    "db": "dB",
+    "uavs": "UAVs",
+    "deg": "deg",
+    "deg_s": "deg/s",
+    "count": "count",
+    "percent": "%",
+    "reward": "dimensionless",
+}
+
+
+def on_screen(state: dict, _bp: dict, png: bytes) -> bool:
+    rec = active_recording(state)
+    return rec is not None and timeline(rec, "sim_time") is not None and shows_scene(png)
+
+
+def glance_problems(state: dict, bp: dict) -> list[str]:
+    """What keeps the viewer from reading at a glance (issue 17, defect 8), as the viewer itself reports it:
+    the time axis is not sim seconds, a time-series panel mixes units or does not name its unit, a legend is
+    shown (it covers the plot and cannot list every UAV of a fleet: the colour key names the colours)."""
+    out: list[str] = []
+    rec = active_recording(state)
+    cursor = (rec or {}).get("current_time", {})
+    if cursor.get("timeline", {}).get("name") != "sim_time" or cursor.get("time_type") != TIME_TYPE_DURATION_NS:
+        out.append(f"time axis is {cursor.get('timeline')}, not sim_time in seconds")
+    series = [v for v in state.get("views", []) if v.get("class") == "TimeSeries"]
+    if len(series) < 6:
+        out.append(f"only {len(series)} time-series panels")
+    for v in series:
+        unit = UNITS.get(v["origin"].strip("/").split("/")[0])
+        if unit is None or not v["name"].endswith(f"({unit})"):
+            out.append(f"panel {v['name']!r} on {v['origin']} is not one unit group")
+    for key, entry in bp.items():
+        if entry.get("ViewBlueprint", {}).get("class_identifier") == "TimeSeries":
+            legend = bp.get(f"{key}/PlotLegend", {}).get("PlotLegend", {})
+            if legend.get("visible") is not False:
+                out.append(f"panel {entry['ViewBlueprint'].get('display_name')!r} shows a legend")
+    if not any(e.get("ViewBlueprint", {}).get("class_identifier") == "TextDocument" for e in bp.values()):
+        out.append("no colour key")
+    return out
 
 
 #: What Swagger UI draws once its JS ran and it rendered the gateway's OpenAPI document: the title and the
@@ -84,11 +129,10 @@ def test_live_viewer_shows_the_episode(router_endpoint, client_bus, sim, tmp_pat
         link = httpx.get(f"{url}/episodes/view/viewer").json()
         assert link["live"] and link["source_url"] == f"rerun+http://127.0.0.1:{grpc}/proxy"
         assert link["viewer_url"].startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp")
-        png, ok = screenshot_when(link["viewer_url"], shows_scene, timeout_s=90)
+        state, bp, png, ok = inspect_viewer(link["viewer_url"], on_screen, timeout_s=150)
         (tmp_path / "viewer.png").write_bytes(png)
-        assert ok, f"the viewer never showed the scene; last screenshot: {tmp_path / 'viewer.png'}"
-        if os.environ.get("SKYLANE_UPDATE_SCREENSHOT") == "1":
-            shutil.copy(tmp_path / "viewer.png", DOCS_SHOT)
+        assert ok, f"the viewer never showed the scene; last screenshot: {tmp_path / 'viewer.png'}, state {state}"
+        assert not glance_problems(state, bp), glance_problems(state, bp)
         assert httpx.post(f"{url}/episodes/view/stop", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
         deadline = time.monotonic() + 20
         while (link := httpx.get(f"{url}/episodes/view/viewer").json())["live"]:
@@ -96,9 +140,21 @@ def test_live_viewer_shows_the_episode(router_endpoint, client_bus, sim, tmp_pat
             time.sleep(0.2)
         # Finished: the viewer loads the saved .rrd from the API (cross-origin, allowed by the gateway's CORS).
         assert link["source_url"] == f"{url}/episodes/view/recording.rrd"
-        png, ok = screenshot_when(link["viewer_url"], shows_scene, timeout_s=90)
+        last_tick = httpx.get(f"{url}/episodes/view").json()["tick"]
+
+        def loaded(state: dict, bp: dict, png: bytes) -> bool:
+            return on_screen(state, bp, png) and not state.get("loading")
+
+        state, bp, png, ok = inspect_viewer(link["viewer_url"], loaded, timeout_s=150)
         (tmp_path / "viewer-finished.png").write_bytes(png)
-        assert ok, f"the viewer never showed the saved recording; last screenshot: {tmp_path / 'viewer-finished.png'}"
+        assert ok, f"the viewer never loaded the saved recording; last screenshot: {tmp_path / 'viewer-finished.png'}"
+        assert not glance_problems(state, bp), glance_problems(state, bp)
+        # A finished recording opens at its last tick: the cursor sits at the end of the sim-time range, the
+        # episode's last tick (tick k at k · 50 ms).
+        sim_time = timeline(active_recording(state), "sim_time")
+        end_ns = sim_time["time_range"]["end"]
+        assert end_ns >= (last_tick - 1) * 50_000_000 and last_tick > 20, (last_tick, sim_time)
+        assert sim_time.get("current_time", {}).get("time") == end_ns, sim_time
     finally:
         if proc.poll() is None:
             stop(proc)
@@ -138,9 +194,10 @@ def test_live_viewer_on_the_real_stack(tmp_path):
         time.sleep(8.0)  # let the fleet fly a little
         link = httpx.get(f"{url}/episodes/real/viewer").json()
         assert link["live"], link
-        png, ok = screenshot_when(link["viewer_url"], shows_scene, timeout_s=90)
+        state, bp, png, ok = inspect_viewer(link["viewer_url"], on_screen, timeout_s=150)
         (tmp_path / "viewer.png").write_bytes(png)
         assert ok, f"the viewer never showed the scene; last screenshot: {tmp_path / 'viewer.png'}"
+        assert not glance_problems(state, bp), glance_problems(state, bp)
         if os.environ.get("SKYLANE_UPDATE_SCREENSHOT") == "1":
             shutil.copy(tmp_path / "viewer.png", DOCS_SHOT)
         httpx.post(f"{url}/episodes/real/stop", headers=auth, timeout=10)

@@ -1,28 +1,49 @@
 """Record one episode from the bus into a Rerun recording (``.rrd`` file, optionally served live over gRPC).
 
 The recorder subscribes to the episode's keys (``skylane/ep/<episode>/…``: status, world, net and the
-haps / reflection / llm events) and logs:
+haps / reflection / llm events). Time is the sim's clock: every entity is logged on the ``sim_time``
+timeline (seconds, the one the viewer shows) and on ``tick``. One colour scheme everywhere: a UAV is
+drawn in the colour of the node serving it (BS palette, HAPS orange, outage grey), in the 3D view and in
+every per-UAV plot; the ``key`` document spells it out, so no plot carries a legend. Entities (the first
+path segment of every plotted entity is its unit, one panel per unit group):
 
-* ``world/uavs``          Points3D, one instance per UAV, labelled, coloured by serving node
-* ``world/trajectories``  LineStrips3D, the flown path of every UAV (re-logged once per simulated second)
+* ``world/uavs``          Points3D, one instance per UAV, coloured by serving node, labels decluttered
+                          (a label is left out when an already labelled UAV is closer than
+                          :data:`LABEL_SEPARATION` of the airspace's width)
+* ``world/trajectories/<block>``  LineStrips3D, the flown path of every UAV, one strip per stretch flown
+                          under one serving node, in that node's colour (the association history); one entity
+                          per 200 ticks (10 s at 20 Hz)
 * ``world/associations``  LineStrips3D UAV → serving BS / HAPS, coloured by node
 * ``world/bs``, ``world/haps``, ``world/no_fly``, ``world/airspace``  static geometry
-* ``metrics/rate_mbps``, ``metrics/sinr_db``  Scalars, one series per UAV
-* ``metrics/haps_load_mbps``  Scalars [ℓ, C_max];  ``metrics/handovers``  cumulative count
-* ``metrics/episode/<name>``  every numeric live metric of the sim's EpisodeStatus (reward terms, ...)
-* ``metrics/ticks/<column>``  every numeric column of the sim's ticks.csv (per-tick reward terms
-  ``mean_r_tran`` / ``mean_r_tele``, violations, ...), added from the file when the recording is closed
+* ``mbit_s/uav``          Scalars, data rate per UAV (series ``uav i``, coloured by serving node)
+* ``mbit_s/fleet/*``      fleet mean rate per tick (live); running average, weighted mean (status / ticks.csv)
+* ``mbit_s/haps/*``       HAPS load ℓ and C_max
+* ``db/uav``              SINR per UAV
+* ``uavs/node``           UAVs per serving node (series BS k, HAPS, outage); ``uavs/episode/n_active``
+* ``deg/attitude``        roll, pitch and yaw per UAV from the WorldState (series ``uav i roll`` …, yaw
+                          hidden by default); ``deg_s/body_rates``  body rates p, q, r per UAV (deg/s)
+* ``count/episode/*``     cumulative event counts (collisions, close encounters, handovers, fallbacks, ...)
+* ``percent/episode/*``   shares (mission completion, HAPS over capacity)
+* ``reward/episode/*``    per-tick reward terms
 * ``events/handover``, ``events/haps``, ``events/reflection``, ``events/llm``, ``events/status``  TextLog
 
-Bus callbacks only enqueue; one worker thread does the logging, so a slow log call never stalls the
-bus threads and messages are logged in arrival order.
+The live EpisodeStatus metrics go to their unit group (:func:`metric_series`; the ``ticks`` counter and
+other bookkeeping are not plotted); every numeric column of the sim's ticks.csv is added the same way
+when the recording is closed. The blueprint follows the latest time, so a finished recording opens at its
+last tick; the file is compacted when closed (:func:`optimize_recording`), so it loads fast. Bus callbacks
+only enqueue; one worker thread does the logging, so a slow log call never stalls the bus threads and
+messages are logged in arrival order.
 """
 
 from __future__ import annotations
 
 import csv
 import logging
+import math
+import os
 import queue
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -40,19 +61,90 @@ from skylane.schemas.network import ChannelInfo, NetworkState
 from skylane.schemas.scenario import ScenarioConfig
 from skylane.schemas.world import WorldState
 
+from .rerun_streams import set_sinks
+
 log = logging.getLogger("skylane.gateway.recorder")
 
 APPLICATION_ID = "skylane"
 FINAL_STATES = frozenset({EpisodeState.completed, EpisodeState.failed, EpisodeState.stopped})
+#: The viewer's time axis: the sim's clock in seconds.
+TIMELINE = "sim_time"
 
 _BS_COLORS = np.array(
     [[31, 119, 180], [44, 160, 44], [148, 103, 189], [23, 190, 207], [140, 86, 75], [227, 119, 194], [188, 189, 34]],
     dtype=np.uint8,
 )
+_BS_COLOR_NAMES = ("blue", "green", "purple", "cyan", "brown", "pink", "olive")
 _HAPS_COLOR = np.array([255, 127, 14], dtype=np.uint8)
 _OUTAGE_COLOR = np.array([160, 160, 160], dtype=np.uint8)
 _TRAJECTORY_EVERY_TICKS = 20
+_TRAIL_BLOCK_TICKS = 200
+#: Seconds of logging per chunk (the SDK's batcher); the file is compacted when the recording closes.
+LIVE_FLUSH_S = 0.5
+#: A UAV's label is left out when a UAV labelled before it is closer than this share of the airspace's width.
+LABEL_SEPARATION = 0.12
 _STOP = object()
+_UNKNOWN = -99  # a trail sample taken before the first network state named the serving node
+
+#: Fixed colour of each plotted episode series (the key names them); others get the viewer's default.
+SERIES_COLORS: dict[str, tuple[int, int, int]] = {
+    "collision_events": (214, 39, 40),
+    "close_encounters": (255, 127, 14),
+    "handovers": (31, 119, 180),
+    "all_handovers": (23, 190, 207),
+    "vertical_handovers": (148, 103, 189),
+    "fallback_actions": (160, 160, 160),
+    "deadline_misses": (140, 86, 75),
+    "separation_violations": (227, 119, 194),
+    "mission_completion": (44, 160, 44),
+    "haps_capacity_violation_pct": (214, 39, 40),
+    "mean_r_tran": (31, 119, 180),
+    "mean_r_tele": (44, 160, 44),
+    "r_tran": (31, 119, 180),
+    "r_tele": (44, 160, 44),
+    "fleet_mean": (240, 240, 240),
+    "avg_data_rate_mbps": (188, 189, 34),
+    "mean_wr_mbps": (23, 190, 207),
+    "n_active": (240, 240, 240),
+}
+
+#: Per-UAV entities and their blocks of M series each (``uav i`` + suffix), all coloured by serving node.
+PER_UAV_SERIES: dict[str, tuple[str, ...]] = {
+    "mbit_s/uav": ("",),
+    "db/uav": ("",),
+    "deg/attitude": (" roll", " pitch", " yaw"),
+    "deg_s/body_rates": (" p", " q", " r"),
+}
+
+#: Not plotted: the time axis itself, bookkeeping, and what another panel already shows.
+_NOT_PLOTTED = frozenset(
+    {"tick", "ticks", "sim_time_s", "n_uavs", "wall_time_s", "real_time_factor", "haps_users", "outage",
+     "haps_load_mbps", "mean_rate_mbps", "haps_violation", "aggregate_rate_mbps"}
+)  # fmt: skip
+_REWARDS = frozenset({"r_tran", "r_tele", "mean_r_tran", "mean_r_tele", "transport_reward", "telecom_reward"})
+_FRACTIONS = frozenset({"mission_completion", "collision_rate", "close_encounter_rate"})
+
+
+def metric_series(name: str) -> tuple[str, float] | None:
+    """Where an episode metric (a live EpisodeStatus metric or a ticks.csv column) is plotted: (entity path
+    whose first segment is the unit, scale factor to that unit), or None when it is not plotted."""
+    ent = _entity(name)
+    if name in _NOT_PLOTTED:
+        return None
+    if name in _REWARDS:
+        return f"reward/episode/{ent}", 1.0
+    if name.endswith("_pct"):
+        return f"percent/episode/{ent}", 1.0
+    if name in _FRACTIONS or name.endswith("_probability"):
+        return f"percent/episode/{ent}", 100.0
+    for suffix, scale in (("_gbps", 1e3), ("_mbps", 1.0), ("_bps", 1e-6)):
+        if name.endswith(suffix):
+            return f"mbit_s/fleet/{ent}", scale
+    if name == "n_active":
+        return "uavs/episode/n_active", 1.0
+    if name.endswith("_s") or name.endswith("_ms"):
+        return None  # latencies and durations: the sim's own report, not an at-a-glance series
+    return f"count/episode/{ent}", 1.0
 
 
 def node_colors(serving: list[int | None]) -> np.ndarray:
@@ -65,22 +157,101 @@ def node_colors(serving: list[int | None]) -> np.ndarray:
     return out
 
 
+def declutter_labels(pos: np.ndarray, labels: list[str], min_separation_m: float) -> list[str]:
+    """``labels`` with the label of every point closer than ``min_separation_m`` to a point labelled before it
+    blanked (greedy in index order), so labels drawn at those points do not overlap."""
+    kept: list[int] = []
+    out = list(labels)
+    for i in range(len(pos)):
+        if kept and np.min(np.linalg.norm(pos[kept] - pos[i], axis=1)) < min_separation_m:
+            out[i] = ""
+        else:
+            kept.append(i)
+    return out
+
+
+def colour_key(n_bs: int | None = None) -> str:
+    """The ``key`` document: what every colour means (the recording's one legend)."""
+    bs = (
+        ", ".join(f"BS {b} {_BS_COLOR_NAMES[b % len(_BS_COLOR_NAMES)]}" for b in range(n_bs))
+        if n_bs
+        else "BS k blue, green, purple, cyan, …"
+    )
+    return (
+        f"**Colour = serving node** (UAVs, trails, associations, every per-UAV plot): {bs}, HAPS orange, "
+        "outage grey. Hover a line for its UAV.\n\n"
+        "HAPS: load ℓ orange, C_max red · UAVs per node: node colours, active white · Fleet rate: mean white, "
+        "running average olive, weighted cyan · Events: collisions red, close encounters orange, handovers blue, "
+        "fallbacks grey, deadline misses brown · Shares: mission completion green, HAPS over capacity red · "
+        "Rewards per tick (from ticks.csv, at the end): R_tran blue, R_tele green · Attitude: yaw is logged "
+        "but hidden (select deg/attitude to show it)."
+    )
+
+
+def optimize_recording(path: Path, timeout_s: float = 120.0) -> bool:
+    """Compact a finished recording's chunks in place (``rerun rrd optimize``, the CLI in the rerun-sdk wheel):
+    a viewer loads a few large chunks many times faster than the thousands of small ones a live episode writes
+    (a 60 s, 10-UAV episode: 327 → 35 chunks). The original stays when that fails (logged); True when done."""
+    tmp = path.with_name(path.name + ".optimized")
+    cmd = [sys.executable, "-m", "rerun_cli", "rrd", "optimize", str(path), "-o", str(tmp)]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
+        if proc.returncode != 0 or not tmp.is_file() or tmp.stat().st_size == 0:
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or [""]
+            log.warning("recording not optimized", extra={"path": str(path), "rc": proc.returncode, "error": tail[0]})
+            return False
+        os.replace(tmp, path)
+        return True
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        log.warning("recording not optimized", extra={"path": str(path), "error": str(exc)})
+        return False
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _series_view(origin: str, name: str, contents: str = "$origin/**") -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(origin=origin, contents=contents, name=name, plot_legend=rrb.PlotLegend(visible=False))
+
+
 def blueprint() -> rrb.Blueprint:
-    """3D scene beside time series (rates, SINR, HAPS load, episode metrics) and the text log."""
+    """3D scene with the colour key and the text log, beside time-series panels of one unit group each (no
+    legends: the key explains the colours; the episode's counts, shares, rewards and fleet rates share one
+    row as tabs, so only one of them is drawn at a time); the time panel on sim time, following the latest
+    data."""
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="Airspace"),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin="/metrics/rate_mbps", name="Data rate (Mbit/s)"),
-                rrb.TimeSeriesView(origin="/metrics/sinr_db", name="SINR (dB)"),
-                rrb.TimeSeriesView(origin="/metrics/haps_load_mbps", name="HAPS load vs C_max (Mbit/s)"),
-                rrb.TimeSeriesView(origin="/metrics/episode", name="Episode metrics (live)"),
-                rrb.TimeSeriesView(origin="/metrics/ticks", name="Per-tick rewards and metrics (ticks.csv)"),
-                rrb.TextLogView(origin="/events", name="Events, LLM and reflections"),
+                rrb.Spatial3DView(origin="/world", name="Airspace"),
+                rrb.Horizontal(
+                    rrb.TextDocumentView(origin="/key", name="Colour key"),
+                    rrb.TextLogView(origin="/events", name="Events, LLM and reflections"),
+                    column_shares=[1, 1],
+                ),
+                row_shares=[2, 1],
             ),
-            column_shares=[3, 2],
+            rrb.Vertical(
+                rrb.Horizontal(
+                    _series_view("/mbit_s/uav", "Data rate per UAV (Mbit/s)"),
+                    _series_view("/db/uav", "SINR per UAV (dB)"),
+                ),
+                rrb.Horizontal(
+                    _series_view("/mbit_s/haps", "HAPS load and C_max (Mbit/s)"),
+                    _series_view("/uavs", "UAVs per serving node (UAVs)"),
+                ),
+                rrb.Horizontal(
+                    _series_view("/deg/attitude", "Roll, pitch per UAV (deg)"),
+                    _series_view("/deg_s/body_rates", "Body rates p, q, r per UAV (deg/s)"),
+                ),
+                rrb.Tabs(
+                    _series_view("/count/episode", "Events so far (count)"),
+                    _series_view("/mbit_s/fleet", "Fleet data rate (Mbit/s)"),
+                    _series_view("/percent/episode", "Shares (%)"),
+                    _series_view("/reward/episode", "Rewards per tick (dimensionless)"),
+                ),
+            ),
+            column_shares=[5, 4],
         ),
-        rrb.TimePanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following"),
         collapse_panels=True,
     )
 
@@ -110,6 +281,7 @@ class EpisodeRecorder:
         self.finished = threading.Event()
         self.counts: dict[str, int] = {"world": 0, "net": 0, "status": 0, "haps": 0, "reflection": 0, "llm": 0}
         self.errors = 0
+        self.optimized = False
         self._q: queue.Queue = queue.Queue()
         self._subs: list = []
         self._worker: threading.Thread | None = None
@@ -118,13 +290,21 @@ class EpisodeRecorder:
         self._info: ChannelInfo | None = None
         self._haps_display: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._info_tried = False
-        self._trail: list[np.ndarray] = []  # (n_uav, 3) per recorded tick
+        self._trail: list[list[tuple[np.ndarray, int | None]]] = []  # per UAV: (position, serving node) samples
+        self._trail_node: list[int | None] = []  # per UAV: the node of its last trail sample
         self._positions: np.ndarray | None = None  # (n_uav, 3) latest
         self._serving: list[int | None] | None = None
-        self._handovers = 0
+        self._series_colours: tuple | None = None  # serving nodes the per-UAV series colours were logged for
+        self._node_series: int | None = None  # number of BSs the UAVs-per-node series were named for
+        self._trail_block = 0
+        self._tick_s: float | None = scenario.sim.tick_s if scenario is not None else None
+        self._plotted: set[str] = set()  # live metrics logged so far (a final summary adds no new series)
         self._last_state: EpisodeState | None = None
         self._seen_events: set[str] = set()
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=episode_id)
+        # Chunks of half a second: a live viewer ingests a few large chunks per second, not one per entity per tick.
+        self.rec = rr.RecordingStream(
+            APPLICATION_ID, recording_id=episode_id, batcher_config=rr.ChunkBatcherConfig(flush_tick=LIVE_FLUSH_S)
+        )
 
     # --- lifecycle ------------------------------------------------------------------------------
     @property
@@ -154,8 +334,11 @@ class EpisodeRecorder:
         sinks: list = [rr.FileSink(str(self.rrd_path))]
         if self.grpc_port is not None:
             sinks.append(rr.GrpcServerSink(self.grpc_bind_ip, self.grpc_port, server_memory_limit="256MiB"))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        set_sinks(self.rec, sinks, blueprint())  # not rec.set_sinks: its blueprint stream would stay (rerun_streams)
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        n_bs = self.scenario.channel.n_bs if self.scenario is not None else None
+        self.rec.log("key", rr.TextDocument(colour_key(n_bs), media_type=rr.MediaType.MARKDOWN), static=True)
+        self._log_static_series_styles()
         self._log_scenario_geometry()
 
     def _enqueue(self, kind: str):
@@ -178,6 +361,12 @@ class EpisodeRecorder:
         self._q.put(_STOP)
         if self._worker is not None:
             self._worker.join(timeout_s)
+        if self._positions is not None and len(self._trail) == len(self._positions):
+            # the trails up to the last position (the last periodic point may be up to a second old)
+            n = len(self._positions)
+            known = bool(self._serving) and len(self._serving) == n
+            self._add_trail_points(self._positions, list(self._serving) if known else [_UNKNOWN] * n, force=True)
+            self._log_trail_block()
         try:
             self.log_tick_table(self.rrd_path.parent / "ticks.csv")
         except Exception:  # a malformed table must not lose the recording
@@ -185,12 +374,12 @@ class EpisodeRecorder:
             log.exception("could not add ticks.csv to the recording", extra={"episode": self.episode_id})
         self.rec.flush()
         self.rec.disconnect()
+        self.optimized = optimize_recording(self.rrd_path)
 
     def log_tick_table(self, path: Path) -> int:
-        """Add every numeric column of the sim's per-tick table as a series on the tick timeline.
-
-        Returns the number of columns logged (0 when the file does not exist, e.g. a stopped sim).
-        """
+        """Add every plotted numeric column of the sim's per-tick table (:func:`metric_series`) on the sim-time
+        and tick timelines. Returns the number of columns logged (0 when the file does not exist, e.g. a
+        stopped sim)."""
         if not path.is_file():
             return 0
         with open(path, newline="") as fh:
@@ -198,18 +387,24 @@ class EpisodeRecorder:
         if not rows or "tick" not in rows[0]:
             return 0
         ticks = np.array([int(float(r["tick"])) for r in rows], dtype=np.int64)
+        if "sim_time_s" in rows[0]:
+            times = np.array([_float(r["sim_time_s"]) for r in rows], dtype=np.float64)
+        else:
+            times = ticks * self._tick_s if self._tick_s is not None else None
+        indexes = [rr.TimeColumn("tick", sequence=ticks)]
+        if times is not None and np.isfinite(times).all():
+            indexes.append(rr.TimeColumn(TIMELINE, duration=times))
         n = 0
         for col in rows[0]:
-            if col == "tick":
+            target = metric_series(col)
+            if target is None:
                 continue
             values = np.array([_float(r[col]) for r in rows], dtype=np.float64)
             if np.isnan(values).all():
                 continue  # a text column (e.g. the HAPS action)
-            self.rec.send_columns(
-                f"metrics/ticks/{_entity(col)}",
-                indexes=[rr.TimeColumn("tick", sequence=ticks)],
-                columns=rr.Scalars.columns(scalars=values),
-            )
+            entity, scale = target
+            self._style_series(entity, col)
+            self.rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=values * scale))
             n += 1
         return n
 
@@ -243,10 +438,46 @@ class EpisodeRecorder:
 
     def _at(self, tick: int, sim_time_s: float | None = None) -> None:
         self.rec.set_time("tick", sequence=tick)
-        if sim_time_s is None and self.scenario is not None:
-            sim_time_s = tick * self.scenario.sim.tick_s
+        if sim_time_s is None and self._tick_s is not None:
+            sim_time_s = tick * self._tick_s
         if sim_time_s is not None:
-            self.rec.set_time("sim_time", duration=sim_time_s)
+            self.rec.set_time(TIMELINE, duration=sim_time_s)
+
+    def _style_series(self, entity: str, name: str) -> None:
+        colour = SERIES_COLORS.get(name)
+        self.rec.log(entity, rr.SeriesLines(names=[name], colors=None if colour is None else [colour]), static=True)
+
+    def _log_static_series_styles(self) -> None:
+        self._style_series("mbit_s/fleet/fleet_mean", "fleet_mean")
+        self.rec.log(
+            "mbit_s/haps", rr.SeriesLines(names=["load ℓ", "C_max"], colors=[_HAPS_COLOR, (214, 39, 40)]), static=True
+        )
+
+    def _log_node_series_styles(self, n_bs: int) -> None:
+        """Names and node colours of the UAVs-per-node series (BS 0..B−1, HAPS, outage), once B is known."""
+        if self._node_series is not None:
+            return
+        self._node_series = n_bs
+        colours = np.vstack([_BS_COLORS[np.arange(n_bs) % len(_BS_COLORS)], _HAPS_COLOR, _OUTAGE_COLOR])
+        names = [f"BS {b}" for b in range(n_bs)] + ["HAPS", "outage"]
+        self.rec.log("uavs/node", rr.SeriesLines(names=names, colors=colours), static=True)
+
+    def _log_per_uav_series_styles(self, n: int) -> None:
+        """Series names of the per-UAV entities (one block of M series per quantity); yaw hidden by default."""
+        for entity, blocks in PER_UAV_SERIES.items():
+            names = [f"uav {i}{suffix}" for suffix in blocks for i in range(n)]
+            visible = [suffix != " yaw" for suffix in blocks for _ in range(n)]
+            self.rec.log(entity, rr.SeriesLines(names=names, visible_series=visible), static=True)
+
+    def _colour_series_by_node(self, n: int) -> None:
+        """Per-UAV series in the colour of each UAV's serving node, logged again whenever a node changes."""
+        serving = tuple(self._serving) if self._serving and len(self._serving) == n else None
+        if serving is None or serving == self._series_colours:
+            return
+        self._series_colours = serving
+        colours = node_colors(list(serving))
+        for entity, blocks in PER_UAV_SERIES.items():
+            self.rec.log(entity, rr.SeriesLines.from_fields(colors=np.tile(colours, (len(blocks), 1))))
 
     def _log_scenario_geometry(self) -> None:
         if self.scenario is None:
@@ -300,6 +531,7 @@ class EpisodeRecorder:
                 ),
                 static=True,
             )
+        self.rec.log("key", rr.TextDocument(colour_key(len(bs)), media_type=rr.MediaType.MARKDOWN), static=True)
         # The HAPS flies at ~20 km over a ~300 m corridor: drawn to scale it would shrink the scene to a dot,
         # so it is drawn just above the airspace, with its true altitude in the label.
         hx, hy, hz = info.haps_position_m
@@ -322,18 +554,22 @@ class EpisodeRecorder:
         self._ensure_info()
         pos = np.asarray([u.position_m for u in w.uavs], dtype=np.float64).reshape(-1, 3)
         self._positions = pos
+        if w.tick > 0 and self._tick_s is None:
+            self._tick_s = w.sim_time_s / w.tick
         self._at(w.tick, w.sim_time_s)
         n = len(pos)
         if self.counts["world"] == 0:
-            self.rec.log("metrics/rate_mbps", rr.SeriesLines(names=[f"uav {i}" for i in range(n)]), static=True)
-            self.rec.log("metrics/sinr_db", rr.SeriesLines(names=[f"uav {i}" for i in range(n)]), static=True)
-        colors = node_colors(self._serving) if self._serving and len(self._serving) == n else None
+            self._log_per_uav_series_styles(n)
+        known = bool(self._serving) and len(self._serving) == n
+        colors = node_colors(self._serving) if known else None
         labels = [f"uav {i}" if w.active[i] else f"uav {i} (done)" for i in range(n)]
+        width = max(self.scenario.sim.airspace_m[:2]) if self.scenario is not None else float(np.ptp(pos[:, :2]) or 1.0)
+        labels = declutter_labels(pos, labels, LABEL_SEPARATION * width)
         self.rec.log("world/uavs", rr.Points3D(pos, labels=labels, colors=colors, radii=np.full(n, 6.0)))
-        if w.tick % _TRAJECTORY_EVERY_TICKS == 0 or w.completed:
-            self._trail.append(pos.copy())
-            strips = np.stack(self._trail, axis=1)  # (n_uav, n_points, 3)
-            self.rec.log("world/trajectories", rr.LineStrips3D(list(strips), colors=colors, radii=0.8))
+        self._log_flight(w)
+        self._colour_series_by_node(n)
+        serving = list(self._serving) if known else [_UNKNOWN] * n
+        self._extend_trails(w.tick, pos, serving, final=bool(w.completed) or not any(w.active))
         for kind, ids in (
             ("collision", [f"{a}-{b}" for a, b in w.collisions]),
             ("no-fly entry", w.no_fly_entries),
@@ -343,6 +579,69 @@ class EpisodeRecorder:
             if ids:
                 self.rec.log("events/world", rr.TextLog(f"tick {w.tick}: {kind}: {ids}", level="WARN"))
 
+    def _log_flight(self, w: WorldState) -> None:
+        """Attitude (roll, pitch, yaw) and body rates (p, q, r) of every UAV, in degrees and degrees per second."""
+        euler = np.degrees(np.asarray([u.euler_rad for u in w.uavs], dtype=np.float64).reshape(-1, 3))
+        rates = np.degrees(np.asarray([u.angular_velocity_radps for u in w.uavs], dtype=np.float64).reshape(-1, 3))
+        self.rec.log("deg/attitude", rr.Scalars(euler.T.reshape(-1)))  # roll of every UAV, then pitch, then yaw
+        self.rec.log("deg_s/body_rates", rr.Scalars(rates.T.reshape(-1)))
+
+    def _extend_trails(self, tick: int, pos: np.ndarray, serving: list[int | None], final: bool) -> None:
+        """Add a trail point per UAV every :data:`_TRAJECTORY_EVERY_TICKS` ticks and wherever its serving node
+        changed; every :data:`_TRAJECTORY_EVERY_TICKS` ticks, log the trails as one strip per stretch flown
+        under one node, in that node's colour. The trails are cut into blocks of :data:`_TRAIL_BLOCK_TICKS`
+        ticks, one entity each (``world/trajectories/<block>``): a block is logged again only while it grows,
+        so what a tick logs stays bounded however long the episode."""
+        n = len(pos)
+        if len(self._trail) != n:
+            self._trail = [[] for _ in range(n)]
+            self._trail_node = [None] * n
+        periodic = tick % _TRAJECTORY_EVERY_TICKS == 0 or final
+        block = tick // _TRAIL_BLOCK_TICKS
+        if block != self._trail_block:
+            # close the old block here; the new one starts at this point, under the node serving here
+            self._add_trail_points(pos, serving, force=True)
+            self._log_trail_block()
+            self._trail = [samples[-1:] for samples in self._trail]
+            self._trail_block = block
+        else:
+            self._add_trail_points(pos, serving, force=periodic)
+        if periodic:
+            self._log_trail_block()
+
+    def _add_trail_points(self, pos: np.ndarray, serving: list[int | None], force: bool) -> None:
+        for m in range(len(pos)):
+            node = serving[m]
+            if self._trail[m] and self._trail_node[m] is _UNKNOWN and node is not _UNKNOWN:
+                # the first world states come before the first network state: their stretch is the first node's
+                self._trail[m] = [(p, node) for p, _ in self._trail[m]]
+                self._trail_node[m] = node
+            if force or not self._trail[m] or node != self._trail_node[m]:
+                self._trail[m].append((pos[m].copy(), node))
+                self._trail_node[m] = node
+
+    def _log_trail_block(self) -> None:
+        strips: list[np.ndarray] = []
+        nodes: list[int | None] = []
+        for samples in self._trail:
+            if not samples:
+                continue
+            run = [samples[0][0]]
+            for (p, node), (_, prev_node) in zip(samples[1:], samples[:-1], strict=True):
+                run.append(p)  # the stretch up to this point was flown under the previous node
+                if node != prev_node:
+                    strips.append(np.asarray(run))
+                    nodes.append(prev_node)
+                    run = [p]
+            if len(run) > 1:
+                strips.append(np.asarray(run))
+                nodes.append(samples[-1][1])
+        if strips:
+            self.rec.log(
+                f"world/trajectories/{self._trail_block:04d}",
+                rr.LineStrips3D(strips, colors=node_colors(nodes), radii=0.8),
+            )
+
     def _on_net(self, n: NetworkState) -> None:
         self._ensure_info()
         self._at(n.tick)
@@ -350,20 +649,29 @@ class EpisodeRecorder:
         self._serving = list(n.serving_node)
         rates = np.asarray(n.rate_bps, dtype=np.float64) / 1e6
         sinr = np.array([np.nan if s is None else s for s in n.sinr_db], dtype=np.float64)
-        self.rec.log("metrics/rate_mbps", rr.Scalars(rates))
-        self.rec.log("metrics/sinr_db", rr.Scalars(sinr))
-        self.rec.log("metrics/haps_load_mbps", rr.Scalars([n.haps_load_bps / 1e6, n.haps_capacity_bps / 1e6]))
-        if self.counts["net"] == 0:
-            self.rec.log("metrics/haps_load_mbps", rr.SeriesLines(names=["load ℓ", "C_max"]), static=True)
+        self.rec.log("mbit_s/uav", rr.Scalars(rates))
+        self.rec.log("db/uav", rr.Scalars(sinr))
+        self._colour_series_by_node(len(rates))
+        if len(rates):
+            self.rec.log("mbit_s/fleet/fleet_mean", rr.Scalars([float(rates.mean())]))
+        self.rec.log("mbit_s/haps", rr.Scalars([n.haps_load_bps / 1e6, n.haps_capacity_bps / 1e6]))
+        idx = np.array([-2 if s is None else s for s in n.serving_node], dtype=np.int64)
+        if self._info is not None:
+            n_bs = len(self._info.bs_positions_m)
+        elif self.scenario is not None:
+            n_bs = self.scenario.channel.n_bs
+        else:
+            n_bs = int(max(idx.max(initial=-1) + 1, 0))
+        self._log_node_series_styles(n_bs)
+        counts = np.bincount(np.where(idx >= 0, idx, np.where(idx == -1, n_bs, n_bs + 1)), minlength=n_bs + 2)
+        self.rec.log("uavs/node", rr.Scalars(counts[: n_bs + 2].astype(np.float64)))
         changed = [
             (m, None if prev is None or m >= len(prev) else prev[m], node)
             for m, node in enumerate(n.serving_node)
             if (prev is not None and (m >= len(prev) or prev[m] != node)) or (m < len(n.handover) and n.handover[m])
         ]
         for m, old, new in changed:
-            self._handovers += 1
             self.rec.log("events/handover", rr.TextLog(f"tick {n.tick}: uav {m}: {_node(old)} → {_node(new)}"))
-        self.rec.log("metrics/handovers", rr.Scalars([float(self._handovers)]))
         pos = self._positions
         if pos is not None and len(pos) == len(n.serving_node) and self._info is not None:
             # Node table: BSs 0..B-1 then the HAPS at row B, so node −1 indexes it as the last row.
@@ -380,11 +688,19 @@ class EpisodeRecorder:
 
     def _on_status(self, s: EpisodeStatus) -> None:
         self._at(s.tick)
-        numeric = {k: float(v) for k, v in s.metrics.items() if isinstance(v, int | float) and not isinstance(v, bool)}
-        for name, value in numeric.items():
-            if np.isfinite(value):
-                self.rec.log(f"metrics/episode/{_entity(name)}", rr.Scalars([value]))
-        if s.state is not self._last_state or s.state in FINAL_STATES:
+        final = s.state in FINAL_STATES
+        for name, value in s.metrics.items():
+            if not isinstance(value, int | float) or isinstance(value, bool) or not math.isfinite(value):
+                continue
+            target = metric_series(name)
+            if target is None or (final and name not in self._plotted):
+                continue  # a final summary's extra keys would be single points at the last tick
+            entity, scale = target
+            if name not in self._plotted:
+                self._plotted.add(name)
+                self._style_series(entity, name)
+            self.rec.log(entity, rr.Scalars([float(value) * scale]))
+        if s.state is not self._last_state or final:
             level = "ERROR" if s.state is EpisodeState.failed else "INFO"
             text = f"tick {s.tick}/{s.total_ticks}: episode {s.state.value}" + (f" ({s.reason})" if s.reason else "")
             self.rec.log("events/status", rr.TextLog(text, level=level))
@@ -393,7 +709,7 @@ class EpisodeRecorder:
             if ev not in self._seen_events:
                 self._seen_events.add(ev)
                 self.rec.log("events/status", rr.TextLog(ev, level="WARN"))
-        if s.state in FINAL_STATES:
+        if final:
             self.finished.set()
 
     def _on_haps(self, d: HapsDirective) -> None:
