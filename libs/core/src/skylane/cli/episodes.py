@@ -7,7 +7,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from contextlib import AbstractContextManager
+from contextlib import AbstractContextManager, ExitStack
 from pathlib import Path
 
 import typer
@@ -16,11 +16,22 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from skylane.bus import Bus
+from skylane.runtime.config import ConfigError
 from skylane.schemas import EpisodeAck, EpisodeStart, EpisodeState, EpisodeStatus, ScenarioConfig, keys, scenarios
 
+from .errors import CliError
 from .scenario_input import load_scenario
 
-__all__ = ["load_scenario", "metrics_table", "new_episode_id", "run_episode", "run_over_bus"]
+__all__ = [
+    "follow_episode",
+    "load_scenario",
+    "metrics_table",
+    "new_episode_id",
+    "run_episode",
+    "run_over_bus",
+    "set_inprocess_stack",
+    "set_recorder",
+]
 
 console = Console()  # results (stdout: a table, or JSON with --json)
 progress_console = Console(stderr=True)  # progress and notes (stderr: stdout stays parseable)
@@ -94,15 +105,46 @@ def run_over_bus(bus: Bus, start: EpisodeStart, progress: bool = True) -> Episod
     return final[0]
 
 
-#: The in-process deployment (every tier on one session in this process): a callable returning a context
-#: manager whose value is the shared :class:`Bus`. The lab plugin provides it (``skylane.lab.stack``);
-#: without the lab, ``--inprocess`` says what to install.
-_inprocess_stack: Callable[[], AbstractContextManager[Bus]] | None = None
+#: The in-process deployment (every tier on one session in this process): ``factory(data_dir)`` returns a
+#: context manager whose value is the shared :class:`Bus`, with the memory database in ``data_dir``. The lab
+#: plugin provides it (``skylane.lab.cli.inprocess_bus``); without the lab, ``--inprocess`` says what to install.
+_inprocess_stack: Callable[[Path], AbstractContextManager[Bus]] | None = None
+
+#: The episode recorder behind ``--record`` / ``--viewer``: ``factory(bus, start, rrd_path, viewer)`` returns a
+#: context manager entered before the episode starts (so it hears every message) and left after its final
+#: status (the file is complete then); its value is a dict with ``rrd`` and, with ``viewer``, ``viewer_url``.
+#: The lab plugin provides it (``skylane.lab.recording``: the gateway's recorder; the core CLI never imports a
+#: service).
+_recorder: Callable[[Bus, EpisodeStart, Path, bool], AbstractContextManager[dict]] | None = None
 
 
-def set_inprocess_stack(factory: Callable[[], AbstractContextManager[Bus]]) -> None:
+def set_inprocess_stack(factory: Callable[[Path], AbstractContextManager[Bus]]) -> None:
     global _inprocess_stack
     _inprocess_stack = factory
+
+
+def set_recorder(factory: Callable[[Bus, EpisodeStart, Path, bool], AbstractContextManager[dict]]) -> None:
+    global _recorder
+    _recorder = factory
+
+
+def follow_episode(
+    bus: Bus, start: EpisodeStart, progress: bool = True, record: Path | None = None, viewer: bool = False
+) -> EpisodeStatus:
+    """:func:`run_over_bus`, recorded to ``record`` (a Rerun .rrd) and served to a live web viewer when asked."""
+    if record is None and not viewer:
+        return run_over_bus(bus, start, progress)
+    if _recorder is None:
+        raise typer.BadParameter("--record and --viewer need the lab package (pip install -e libs/lab; make install)")
+    path = record if record is not None else Path(start.runs_dir) / start.episode_id / "recording.rrd"
+    with _recorder(bus, start, path, viewer) as info:
+        if info.get("viewer_url"):
+            progress_console.print(f"viewer: {info['viewer_url']}", soft_wrap=True, markup=False, highlight=False)
+        st = run_over_bus(bus, start, progress)
+    progress_console.print(
+        f"recording: {path}   (open it again with: rerun {path})", soft_wrap=True, markup=False, highlight=False
+    )
+    return st
 
 
 def new_episode_id(prefix: str) -> str:
@@ -118,18 +160,31 @@ def run_episode(
     replicas: int = 1,
     progress: bool = True,
     data_dir: Path | None = None,
+    record: Path | None = None,
+    viewer: bool = False,
 ) -> EpisodeStatus:
-    """Run ``scenario`` to its end. In processes, the stack's memory database lives in ``data_dir``
-    (default: ``RUNS_DIR/<episode>/memory/``, so an episode never shares a running stack's database)."""
+    """Run ``scenario`` to its end. The stack's memory database lives in ``data_dir`` (default:
+    ``RUNS_DIR/<episode>/memory/``, so an episode never shares a running stack's database), in processes and
+    in-process alike. ``record``: write the episode's Rerun recording there; ``viewer``: also serve it live to
+    the Rerun web viewer (the link goes to stderr; the recording then defaults to
+    ``RUNS_DIR/<episode>/recording.rrd``)."""
     from skylane.launcher import EPISODE_SERVICES, Launcher
 
     ep = episode_id or new_episode_id(scenario.name)
     start = EpisodeStart(episode_id=ep, scenario=scenario, runs_dir=str(runs_dir))
+    if record is not None and record.is_dir():
+        raise typer.BadParameter(f"--record {record} is a directory; name the .rrd file to write")
+    data = data_dir or runs_dir / ep / "memory"
     if inprocess:
         if _inprocess_stack is None:
             raise typer.BadParameter("--inprocess needs the lab package (pip install -e libs/lab, or make install)")
-        with _inprocess_stack() as bus:
-            return run_over_bus(bus, start, progress)
+        with ExitStack() as stack:
+            try:
+                bus = stack.enter_context(_inprocess_stack(data))
+            except ConfigError as exc:  # a service that cannot start (e.g. a data directory another stack holds)
+                raise CliError(str(exc)) from None
+            progress_console.print(f"every tier in this process   data: {data}/")
+            return follow_episode(bus, start, progress, record, viewer)
     import socket
 
     with socket.socket() as s:  # a free loopback port, so a demo never collides with a running stack
@@ -140,14 +195,14 @@ def run_episode(
         router_endpoint=f"tcp/127.0.0.1:{port}",
         log_dir=runs_dir / "logs" / ep,
         replicas={"uav-agent": replicas},
-        data_dir=data_dir or runs_dir / ep / "memory",
+        data_dir=data,
         runs_dir=runs_dir,
     )
     with launcher:
         progress_console.print(
             f"{len(launcher.children)} service processes live on tcp/127.0.0.1:{port}   data: {launcher.data_dir}/"
         )
-        return run_over_bus(launcher.bus, start, progress)
+        return follow_episode(launcher.bus, start, progress, record, viewer)
 
 
 def register(app: typer.Typer) -> None:
@@ -173,18 +228,38 @@ def register(app: typer.Typer) -> None:
         runs_dir: Path = typer.Option(Path("runs"), help="Artifacts go to RUNS_DIR/<episode>/."),
         data_dir: Path | None = typer.Option(
             None,
-            help="The stack's data directory (its memory database, DATA_DIR/memory.sqlite3). Default: "
-            "RUNS_DIR/<episode>/memory/, fresh per episode. Name a directory to keep memory across episodes; "
-            "a directory a running stack holds is refused.",
+            help="The stack's data directory (its memory database, DATA_DIR/memory.sqlite3), in processes and "
+            "with --inprocess. Default: RUNS_DIR/<episode>/memory/, fresh per episode. Name a directory to keep "
+            "memory across episodes; a directory a running stack holds is refused.",
         ),
         episode_id: str | None = typer.Option(None, help="Episode id (default: generated)."),
         replicas: int = typer.Option(1, min=1, help="uav-agent host processes."),
+        record: Path | None = typer.Option(
+            None,
+            "--record",
+            metavar="FILE.rrd",
+            help="Write the episode's Rerun recording (3D scene, per-UAV series, events) to this file; open it "
+            "with `rerun FILE.rrd`.",
+        ),
+        viewer: bool = typer.Option(
+            False,
+            "--viewer",
+            help="Serve the episode live to the Rerun web viewer on loopback (its link goes to stderr) and record "
+            "it (to --record, default RUNS_DIR/<episode>/recording.rrd). Watch with --set mode=realtime.",
+        ),
         as_json: bool = typer.Option(False, "--json", help="Print the final metrics as JSON (progress: stderr)."),
     ) -> None:
         """Run one episode and print its metrics."""
         sc = load_scenario(scenario, {"seed": seed, "n_uavs": n_uavs, "duration_s": duration_s}, sets)
         st = run_episode(
-            sc, inprocess=inprocess, runs_dir=runs_dir, episode_id=episode_id, replicas=replicas, data_dir=data_dir
+            sc,
+            inprocess=inprocess,
+            runs_dir=runs_dir,
+            episode_id=episode_id,
+            replicas=replicas,
+            data_dir=data_dir,
+            record=record,
+            viewer=viewer,
         )
         if as_json:
             typer.echo(json.dumps(st.metrics, indent=2))

@@ -19,11 +19,13 @@ lab = typer.Typer(
 
 
 @contextmanager
-def inprocess_bus() -> Iterator[Bus]:
-    """Every episode service in this process on one session; yields the session."""
+def inprocess_bus(data_dir: Path | None = None) -> Iterator[Bus]:
+    """Every episode service in this process on one session; yields the session. ``data_dir``: the memory
+    database's directory (DATA_DIR/memory.sqlite3; default: the memory-store's own default)."""
     from .stack import InProcessStack
 
-    with InProcessStack() as stack:
+    overrides = {"memory-store": {"db_path": str(Path(data_dir) / "memory.sqlite3")}} if data_dir else {}
+    with InProcessStack(settings_overrides=overrides) as stack:
         assert stack.bus is not None
         yield stack.bus
 
@@ -179,9 +181,13 @@ train_lazy = typer.Typer(
 
 
 def register(app: typer.Typer) -> None:
-    """Entry point: add ``skylane lab`` to the core CLI and provide the in-process deployment."""
+    """Entry point: add ``skylane lab`` to the core CLI and provide the in-process deployment and the episode
+    recorder (``episode run --record/--viewer``)."""
     from skylane.cli import episodes
 
+    from .recording import episode_recording
+
     episodes.set_inprocess_stack(inprocess_bus)
+    episodes.set_recorder(episode_recording)
     lab.add_typer(train_lazy, name="train")
     app.add_typer(lab, name="lab")
