@@ -121,6 +121,7 @@ class Publisher:
     def undeclare(self) -> None:
         self._listener.undeclare()
         self._pub.undeclare()
+        self._bus._forget(self)
 
 
 class Querier:
@@ -146,6 +147,7 @@ class Querier:
 
     def undeclare(self) -> None:
         self._q.undeclare()
+        self._bus._forget(self)
 
 
 class Queryable:
@@ -157,6 +159,19 @@ class Queryable:
     def undeclare(self) -> None:
         self._bus._routes.remove(self._local)
         self._zq.undeclare()
+        self._bus._forget(self)
+
+
+class Subscription:
+    """A declared subscriber (of samples or of liveliness); ``undeclare()`` ends it and lets the bus forget
+    it, so nothing its callback holds outlives it (a recorder per episode: issue 18, item 8)."""
+
+    def __init__(self, bus: Bus, sub: zenoh.Subscriber) -> None:
+        self._bus, self._sub = bus, sub
+
+    def undeclare(self) -> None:
+        self._sub.undeclare()
+        self._bus._forget(self)
 
 
 class PendingReplies(Generic[R]):
@@ -200,7 +215,7 @@ class Bus:
         self.stats = BusStats()
         self._closed = False
         self._lock = threading.Lock()
-        self._entities: list = []
+        self._entities: dict[int, object] = {}  # declared and not undeclared yet, in declaration order
         self._routes = LocalRoutes(_intersects)
         self._caller = LocalCaller(self.settings.local_dispatch.value)
         cfg = zenoh.Config.from_json5(self.settings.zenoh_json5())
@@ -225,7 +240,7 @@ class Bus:
             if self._closed:
                 return
             self._closed = True
-        for ent in reversed(self._entities):
+        for ent in reversed(list(self._entities.values())):
             try:
                 ent.undeclare()
             except Exception:  # already gone with a dying session: nothing left to release
@@ -238,8 +253,13 @@ class Bus:
         return str(self._session.zid())
 
     def _keep(self, ent):
-        self._entities.append(ent)
+        with self._lock:
+            self._entities[id(ent)] = ent
         return ent
+
+    def _forget(self, ent) -> None:
+        with self._lock:
+            self._entities.pop(id(ent), None)
 
     # --- publish / subscribe -------------------------------------------------------------------
     def publisher(self, key: str) -> Publisher:
@@ -279,7 +299,7 @@ class Bus:
             out.append(("ok" if reply.ok is not None else "err", r.payload.to_bytes(), str(r.encoding)))
         return out
 
-    def subscribe(self, key: str, model: type[M], callback: Callable[[M, str], None]) -> zenoh.Subscriber:
+    def subscribe(self, key: str, model: type[M], callback: Callable[[M, str], None]) -> Subscription:
         """Call ``callback(msg, key)`` for every valid message on ``key`` (which may contain wildcards).
 
         The callback runs on a Zenoh thread: keep it short, hand heavy work to another thread.
@@ -300,7 +320,7 @@ class Bus:
                 self.stats.error(f"subscriber {key}", repr(exc))
                 log.exception("subscriber callback failed", extra={"key": k})
 
-        return self._keep(self._session.declare_subscriber(key, on_sample))
+        return self._keep(Subscription(self, self._session.declare_subscriber(key, on_sample)))
 
     # --- request / reply -----------------------------------------------------------------------
     def queryable(self, key: str, request_model: type[M], handler: Callable[[M, str], BaseModel | None]) -> Queryable:
@@ -524,7 +544,7 @@ class Bus:
         on_join: Callable[[str], None] | None = None,
         on_leave: Callable[[str], None] | None = None,
         history: bool = True,
-    ) -> zenoh.Subscriber:
+    ) -> Subscription:
         """Call ``on_join(key)`` / ``on_leave(key)`` as tokens under ``key_expr`` appear and vanish."""
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -539,4 +559,5 @@ class Bus:
                 self.stats.error(f"liveliness {key_expr}", repr(exc))
                 log.exception("liveliness callback failed", extra={"key": k})
 
-        return self._keep(self._session.liveliness().declare_subscriber(key_expr, on_sample, history=history))
+        sub = self._session.liveliness().declare_subscriber(key_expr, on_sample, history=history)
+        return self._keep(Subscription(self, sub))
