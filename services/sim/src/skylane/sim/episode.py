@@ -318,6 +318,18 @@ class EpisodeRunner:
 
     def _teardown(self) -> None:
         gc.unfreeze()  # what the episode held may go now
+        world = getattr(self, "world", None)
+        if world is not None:
+            world.close()  # its physics client (PyBullet's) goes with the episode, not with the collector
+        try:
+            self._end_services()
+        finally:
+            for q in (getattr(self, n, None) for n in ("q_step", "q_meta", "q_apply", "pub_world", "pub_net")):
+                if q is not None:
+                    q.undeclare()
+
+    def _end_services(self) -> None:
+        """Tell the hosts, haps-meta and the channel that the episode is over."""
         hosts = getattr(self, "hosts", None)
         if hosts is None:
             return
@@ -336,9 +348,6 @@ class EpisodeRunner:
             self.bus.request(keys.channel(self.ep, "end"), stop, EpisodeAck, 5.0)
         except BusError:
             pass
-        for q in (getattr(self, n, None) for n in ("q_step", "q_meta", "q_apply", "pub_world", "pub_net")):
-            if q is not None:
-                q.undeclare()
 
     # ------------------------------------------------------------------------------------------
     def _loop(self) -> None:

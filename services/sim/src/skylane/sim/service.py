@@ -7,8 +7,11 @@ runs in its own thread; several can run at once, isolated by their key prefix.
 
 from __future__ import annotations
 
+import ctypes
 import logging
+import queue
 import threading
+import time
 from pathlib import Path
 
 from pydantic import Field
@@ -35,6 +38,36 @@ log = logging.getLogger("skylane.sim.service")
 
 #: Finished episodes whose final status this sim still answers on ctl/status (the gateway's reconciler asks).
 MAX_RESULTS = 1000
+
+
+class _Workers:
+    """``n`` daemon threads that run episodes one after the other (admission is bounded by
+    max_concurrent_episodes, so one is always free). A thread per episode instead left each episode's
+    allocations in a fresh malloc arena: the sim grew 16–20 MB an episode (issue 18, item 8)."""
+
+    def __init__(self, n: int) -> None:
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        for i in range(n):
+            threading.Thread(target=self._loop, name=f"episode-worker-{i}", daemon=True).start()
+
+    def submit(self, fn, *args) -> None:
+        self._q.put((fn, args))
+
+    def _loop(self) -> None:
+        while True:
+            fn, args = self._q.get()
+            try:
+                fn(*args)
+            except Exception:  # _run reports its own failures; the worker must survive anything
+                log.exception("episode worker")
+
+
+def _release_freed_memory() -> None:
+    """Give the memory an episode freed back to the system (glibc keeps it in its arenas otherwise)."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: nothing to do
+        pass
 
 
 class SimSettings(ServiceSettings):
@@ -68,7 +101,7 @@ class SimService(Service):
         self.settings: SimSettings = settings
         self.runners: dict[str, EpisodeRunner] = {}
         self.results: dict[str, EpisodeResult] = {}
-        self._threads: dict[str, threading.Thread] = {}
+        self._workers = _Workers(settings.max_concurrent_episodes)
         self._lock = threading.Lock()
 
     def on_start(self) -> None:
@@ -86,8 +119,9 @@ class SimService(Service):
     def on_stop(self) -> None:
         for r in list(self.runners.values()):
             r.stop("sim service stopping")
-        for t in list(self._threads.values()):
-            t.join(timeout=1.0)
+        deadline = time.monotonic() + 1.0
+        while self.runners and time.monotonic() < deadline:
+            time.sleep(0.02)
 
     def health_detail(self) -> dict:
         with self._lock:
@@ -119,9 +153,7 @@ class SimService(Service):
                 assign_timeout_s=self.settings.assign_timeout_s,
             )
             self.runners[req.episode_id] = runner
-            t = threading.Thread(target=self._run, args=(runner,), name=f"episode-{req.episode_id}", daemon=True)
-            self._threads[req.episode_id] = t
-        t.start()
+        self._workers.submit(self._run, runner)
         return EpisodeAck(episode_id=req.episode_id, accepted=True, detail=f"{req.scenario.n_ticks} ticks")
 
     def _run(self, runner: EpisodeRunner) -> None:
@@ -134,7 +166,7 @@ class SimService(Service):
                 while len(self.results) > MAX_RESULTS:  # oldest first: a sim that runs for months stays bounded
                     self.results.pop(next(iter(self.results)))
                 self.runners.pop(runner.ep, None)
-                self._threads.pop(runner.ep, None)
+            _release_freed_memory()
 
     def _stop(self, req: EpisodeStop, _key: str) -> EpisodeAck:
         with self._lock:
