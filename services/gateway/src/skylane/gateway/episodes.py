@@ -30,6 +30,7 @@ from skylane.schemas import (
 from .reconcile import Reconciler
 from .recorder import EpisodeRecorder
 from .registry import ACTIVE, FINAL, EpisodeRecord, EpisodeRegistry
+from .rerun_streams import drop_orphaned
 from .settings import GatewaySettings
 
 log = logging.getLogger("skylane.gateway.episodes")
@@ -209,6 +210,8 @@ class EpisodeManager:
         if live.recorder is not None:
             live.recorder.wait_finished(wait_s)
             live.recorder.close()
+            live.recorder = None
+            drop_orphaned()  # Rerun keeps a closed recording's stream and threads until told (rerun_streams)
 
     # --- queries --------------------------------------------------------------------------------
     def get(self, ep: str) -> EpisodeRecord:

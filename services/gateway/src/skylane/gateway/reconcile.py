@@ -8,7 +8,7 @@ episode the registry holds as running:
 * a sim answers with the episode's status: the registry takes it (a final one ends the episode there, frees
   its slot and releases its recorder);
 * no sim knows the episode (a sim that restarted answers "unknown episode"; with none alive nobody answers)
-  twice in a row: the episode is marked **failed, "sim lost"**, with what was seen;
+  for ``LOST_AFTER_S`` (1 s): the episode is marked **failed, "sim lost"**, with what was seen;
 * a sim does not answer in time: nothing is concluded (a busy sim is not a dead one); its liveliness decides.
 
 It runs every ``period_s`` and at once when a sim's liveliness token leaves or a final status arrives over
@@ -30,8 +30,9 @@ from .registry import FINAL, EpisodeRegistry
 
 log = logging.getLogger("skylane.gateway.reconcile")
 
-#: Consecutive "nobody knows it" answers before an episode is declared lost (one may race with its start).
-LOST_AFTER = 2
+#: Seconds an episode must stay unknown to every sim (asked at least twice) before it is declared lost: a
+#: sim may answer "unknown" for a moment around an episode's start.
+LOST_AFTER_S = 1.0
 
 
 class Reconciler:
@@ -54,7 +55,7 @@ class Reconciler:
         self.bus, self.registry, self.apply, self.fail = bus, registry, apply, fail
         self.period_s, self.query_timeout_s, self.stale_queued_s = period_s, query_timeout_s, stale_queued_s
         self.stats = {"reconciled": 0, "lost": 0, "unconfirmed_finals": 0}
-        self._unknown: dict[str, int] = {}
+        self._unknown: dict[str, float] = {}  # episode → when no sim first knew it
         self._confirm: set[str] = set()
         self._confirm_lock = threading.Lock()
         self._wake = threading.Event()
@@ -135,9 +136,11 @@ class Reconciler:
             if any(isinstance(r, RequestTimeout) for _k, r in replies):
                 return rec.state  # a sim is there but slow: its liveliness will tell
             unknown = [r.detail for _k, r in replies if isinstance(r, RemoteError)]
-            n = self._unknown[ep] = self._unknown.get(ep, 0) + 1
-            if n < LOST_AFTER:
-                self._wake.set()  # look again at once rather than in a period
+            first = self._unknown.setdefault(ep, time.monotonic())
+            if time.monotonic() - first < LOST_AFTER_S:
+                t = threading.Timer(LOST_AFTER_S, self._wake.set)  # look again then, not a whole period later
+                t.daemon = True
+                t.start()
                 return rec.state
             self._unknown.pop(ep, None)
             sims = self._sims.snapshot() if self._sims is not None else []
