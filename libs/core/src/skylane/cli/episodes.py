@@ -95,13 +95,16 @@ def run_over_bus(bus: Bus, start: EpisodeStart, progress: bool = True) -> Episod
             final.append(st)
             done.set()
 
-    bus.subscribe(keys.status(start.episode_id), EpisodeStatus, on_status)
-    with bar:
-        ack = bus.request(keys.ctl("start"), start, EpisodeAck, 30.0)
-        if not ack.accepted:
-            raise typer.BadParameter(f"the sim refused the episode: {ack.detail}")
-        while not done.wait(0.5):
-            pass
+    sub = bus.subscribe(keys.status(start.episode_id), EpisodeStatus, on_status)
+    try:
+        with bar:
+            ack = bus.request(keys.ctl("start"), start, EpisodeAck, 30.0)
+            if not ack.accepted:
+                raise typer.BadParameter(f"the sim refused the episode: {ack.detail}")
+            while not done.wait(0.5):
+                pass
+    finally:
+        sub.undeclare()  # one subscriber (and its Zenoh thread) per episode would outlive it
     return final[0]
 
 
