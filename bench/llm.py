@@ -13,7 +13,8 @@ server's prompt and generation tokens/s (its /metrics), and the implied limit on
     t_tick ≥ uncached prompt tokens / prompt tok/s + generated tokens / generation tok/s
 with the single-stream rates of the baseline run. Load average before and after each run.
 
-    .venv/bin/python bench/llm.py                          # M = 30, one tick each, slots 1 and 2
+    .venv/bin/python bench/llm.py                          # M = 30, one tick each, slots 1 and 2, no memories
+    .venv/bin/python bench/llm.py --memories 2             # two retrieved experiences in every P_mem
     .venv/bin/python bench/llm.py --ticks 10 --slots 2     # >= 300 decisions for (2)
     .venv/bin/python bench/llm.py --baseline-uavs 10       # a shorter baseline on a busy machine
 
@@ -61,15 +62,25 @@ def server_metrics(srv: llama_server.LlamaServer) -> dict[str, float]:
     return out
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/<pid>/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def load() -> float:
     return round(os.getloadavg()[0], 2)
 
 
-def run(name: str, slots: int, prefix_cache: bool, cfg_over: dict, m: int, ticks: int, memories: int) -> dict:
+def run(
+    name: str, slots: int, prefix_cache: bool, cfg_over: dict, m: int, ticks: int, memories: int, threads: int | None
+) -> dict:
     load0 = load()
-    with llama_server.LlamaServer(slots=slots, prefix_cache=prefix_cache, extra_args=("--metrics",)) as srv:
+    srv_args = {"slots": slots, "prefix_cache": prefix_cache, "threads": threads, "extra_args": ("--metrics",)}
+    with llama_server.LlamaServer(**srv_args) as srv:
         pol = make_uav_policy(srv.config(timeout_s=300.0, cache=False, **cfg_over), preflight=True)
         m0 = server_metrics(srv)
+        c0 = cpu_s(srv.proc.pid)
         t0 = time.perf_counter()
         tick_s = []
         for t in range(ticks):
@@ -78,6 +89,7 @@ def run(name: str, slots: int, prefix_cache: bool, cfg_over: dict, m: int, ticks
             tick_s.append(time.perf_counter() - t1)
             print(f"[{name}] tick {t + 1}/{ticks}: {tick_s[-1]:.1f} s, load {load()}", file=sys.stderr, flush=True)
         wall = time.perf_counter() - t0
+        cpu = cpu_s(srv.proc.pid) - c0
         m1 = server_metrics(srv)
         pol.close()
     s = pol.stats()
@@ -98,6 +110,8 @@ def run(name: str, slots: int, prefix_cache: bool, cfg_over: dict, m: int, ticks
         "wall_s": round(wall, 2),
         "decisions_per_s": round(n / wall, 3),
         "tick_s_max": round(max(tick_s), 2),
+        # CPU time the server spent per decision: far less sensitive to other load than wall time
+        "server_cpu_s_per_decision": round(cpu / n, 3),
         "schema_valid_first_try_pct": round(100.0 * s["valid"] / n, 2),
         "retried": s["retried"],
         "fallback": s["fallback"],
@@ -120,8 +134,11 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=1, help="LLM ticks per tuned run")
     ap.add_argument("--baseline-ticks", type=int, default=1, help="LLM ticks of the baseline run")
     ap.add_argument("--baseline-uavs", type=int, help="decisions per baseline tick (default: --uavs)")
-    ap.add_argument("--memories", type=int, default=2, help="retrieved experiences in each prompt's P_mem")
+    ap.add_argument(
+        "--memories", type=int, default=0, help="retrieved experiences in each prompt's P_mem (0: a first LLM tick)"
+    )
     ap.add_argument("--slots", default="1,2", help="slot counts of the tuned runs, comma-separated")
+    ap.add_argument("--threads", type=int, help="server threads (default: LlamaServer's, cores - 1)")
     ap.add_argument("--out", type=Path, help="also write the JSON here")
     args = ap.parse_args()
     missing = llama_server.available()
@@ -130,10 +147,10 @@ def main() -> None:
     m = args.uavs
     k = args.memories
     v1 = {"prompt_version": "v1", "answer_style": "full"}
-    base = run("baseline", 1, False, v1, args.baseline_uavs or m, args.baseline_ticks, k)
+    v2 = {"prompt_version": "v2", "answer_style": "compact"}
+    base = run("baseline", 1, False, v1, args.baseline_uavs or m, args.baseline_ticks, k, args.threads)
     tuned = [
-        run(f"tuned_{s}_slots", s, True, {"prompt_version": "v2", "answer_style": "compact"}, m, args.ticks, k)
-        for s in (int(x) for x in args.slots.split(","))
+        run(f"tuned_{s}_slots", s, True, v2, m, args.ticks, k, args.threads) for s in map(int, args.slots.split(","))
     ]
     # the implied limit of a tick: uncached prompt tokens at the prompt rate + generated tokens at the
     # generation rate, both single-stream (the baseline's one slot)

@@ -61,6 +61,13 @@ def model_path() -> Path:
     return Path(assemble())
 
 
+def default_threads() -> int:
+    """CPU cores − 1 (at least 1, at most 8): the server shares the machine with the stack it serves.
+    On the busy 2-core machines here one thread was also the faster choice: two threads spent several
+    times the CPU time per decision waiting for each other (bench/llm.py --threads; docs/llm.md)."""
+    return max(1, min(8, (os.cpu_count() or 1) - 1))
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -73,7 +80,7 @@ class LlamaServer:
     ``slots``: parallel sequences (``-np``), each with ``ctx_per_slot`` tokens of context;
     ``prefix_cache``: prompt caching with Gemma 3's full-size SWA cache (``--swa-full``), so requests
     sharing P_stat reuse it; False turns prompt caching off (``--no-cache-prompt``, the baseline).
-    ``threads`` defaults to the CPU count (at most 8). ``chat_template``: the GGUF of this base model
+    ``threads`` defaults to :func:`default_threads`. ``chat_template``: the GGUF of this base model
     carries none (the server would fall back to ChatML, whose markers are no special tokens of Gemma),
     so llama.cpp's built-in ``gemma`` template is named (a built-in name needs ``--no-jinja``).
     """
@@ -91,7 +98,7 @@ class LlamaServer:
         self.port = _free_port()
         self.slots = slots
         self.ctx_per_slot = ctx_per_slot
-        self.threads = threads or max(1, min(8, os.cpu_count() or 1))
+        self.threads = threads or default_threads()
         self.prefix_cache = prefix_cache
         self.chat_template = chat_template
         self.log_path = log_path
