@@ -21,14 +21,17 @@ def test_episode_through_the_real_stack(tmp_path: Path):
     env = {
         "SKYLANE_GATEWAY_PORT": str(port),
         "SKYLANE_GATEWAY_AUTH_TOKEN": TOKEN,
-        "SKYLANE_GATEWAY_RUNS_DIR": str(tmp_path / "runs"),
         "SKYLANE_GATEWAY_REGISTRY_PATH": str(tmp_path / "registry.sqlite3"),
         "SKYLANE_GATEWAY_RERUN_GRPC_PORT": str(free_port()),
         "SKYLANE_GATEWAY_RERUN_WEB_PORT": str(free_port()),
         "SKYLANE_GATEWAY_SIM_TIMEOUT_S": "10",
     }
     url = f"http://127.0.0.1:{port}"
-    with Launcher(router_endpoint=f"tcp/127.0.0.1:{free_port()}", log_dir=tmp_path / "logs", env=env):
+    # runs_dir: where the sim writes and the gateway reads (the start request names only the episode)
+    launcher = Launcher(
+        router_endpoint=f"tcp/127.0.0.1:{free_port()}", log_dir=tmp_path / "logs", runs_dir=tmp_path / "runs", env=env
+    )
+    with launcher:
         want = {"sim", "channel", "uav-agent", "haps-meta", "memory-store", "gateway"}
         deadline = time.monotonic() + 20  # the gateway's session may still be joining the others
         while True:
