@@ -99,7 +99,7 @@ class TeleSelector(str, Enum):
     ddqn = "ddqn"
     greedy = "greedy"  # hand over to the best-SINR BS when it beats the serving link by the hysteresis
     stay = "stay"
-    # the actions come from outside the host: an RL environment's step() (skylane.uav_agent.env); only an
+    # the actions come from outside the host: an RL environment's step() (skylane.lab.env); only an
     # in-process host with an environment attached accepts it, a service host refuses the episode
     external = "external"
 
