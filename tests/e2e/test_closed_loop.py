@@ -21,8 +21,9 @@ from skylane.schemas import EpisodeStart, EpisodeState, EpisodeStatus, ScenarioC
 
 pytestmark = pytest.mark.slow
 
-#: Metrics that depend on wall time or scheduling, not on the simulated world.
-NON_DETERMINISTIC = {"wall_time_s", "setup_s", "real_time_factor", "latency_s", "events"}
+#: Metrics that depend on wall time or scheduling, not on the simulated world, and the code version (each
+#: process stamps the commit it started on: a commit between the two runs must not read as nondeterminism).
+NON_DETERMINISTIC = {"wall_time_s", "setup_s", "real_time_factor", "latency_s", "events", "code_version"}
 
 
 def scenario(name: str = "default", **overrides) -> ScenarioConfig:
