@@ -111,7 +111,9 @@ def test_uavs_holding_for_want_of_a_host_go_to_a_host_that_comes_up(
     tiers, router: Bus, router_endpoint: str, spawn_service, tmp_path: Path
 ) -> None:
     host = spawn_service(agent_cmd(), "uav-agent", "host-c")
-    sc = scenario(n_uavs=3, duration_s=60, agents=AGENTS, haps={"memory": False})
+    # long: with no host to wait for, the sim flies holding UAVs at many times real time, and the new host needs
+    # a second or so to start
+    sc = scenario(n_uavs=3, duration_s=240, agents=AGENTS, haps={"memory": False})
     ep = Episode(router, sc, "host-comes-up", tmp_path / "runs")
     ep.wait_tick(40)
     os.kill(host.pid, signal.SIGKILL)
@@ -128,8 +130,9 @@ def test_uavs_holding_for_want_of_a_host_go_to_a_host_that_comes_up(
         bus.close()
     assert st.state is EpisodeState.completed, st.reason
     events = "\n".join(st.events)
-    assert "host host-c lost (liveliness)" in events
-    assert "UAVs [0, 1, 2] reassigned to host host-d" in events
+    # its token went at once; requests in flight at the kill may have had it dropped as unresponsive first
+    assert "host host-c lost (liveliness)" in events or "host host-c unresponsive" in events, events
+    assert "UAVs [0, 1, 2] reassigned to host host-d" in events, events
     hold = st.metrics["hold_fallback"]
-    assert hold["uavs"] == [0, 1, 2] and 0 < hold["uav_ticks"] < 3 * (sc.n_ticks - 100)
-    assert st.degraded and any("host-c lost" in r for r in st.degraded_reasons)
+    assert hold["uavs"] == [0, 1, 2] and 0 < hold["uav_ticks"] < 3 * (sc.n_ticks - 100), hold
+    assert st.degraded and any("agent host host-c" in r for r in st.degraded_reasons), st.degraded_reasons

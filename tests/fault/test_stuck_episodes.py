@@ -146,7 +146,8 @@ def test_a_gateway_frozen_through_the_final_status_learns_it_from_the_sim(
 def test_a_forged_final_status_does_not_end_a_running_episode(tiers, parts, router: Bus, tmp_path: Path) -> None:
     stack = parts(("uav-agent", "gateway"), gateway=gateway_settings(tmp_path))
     with httpx.Client(base_url=stack["gateway"].url, timeout=10) as client:
-        launch(client, {**QUICK, "duration_s": 20}, "forged")
+        # real time: the episode is still running when the forged status comes (lockstep would be over by then)
+        launch(client, {**QUICK, "duration_s": 30, "mode": "realtime"}, "forged")
         wait_for(client, "forged", lambda b: b["tick"] >= 10, 30)
         router.publish(keys.status("forged"), EpisodeStatus(episode_id="forged", state=EpisodeState.completed))
         time.sleep(1.0)
