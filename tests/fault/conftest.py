@@ -30,21 +30,6 @@ def tiers(router: Bus, tmp_path: Path) -> Iterator[InProcessStack]:
         stack.stop()
 
 
-TOKEN = "f" * 32
-
-
-def gateway_settings(tmp_path: Path) -> dict:
-    """A gateway on a free port, without live viewers, its registry and runs in tmp_path."""
-    return {
-        "port": 0,
-        "runs_dir": tmp_path / "runs",
-        "registry_path": tmp_path / "registry.sqlite3",
-        "rerun_grpc_port": None,
-        "rerun_web_port": None,
-        "auth_token": TOKEN,
-    }
-
-
 @pytest.fixture
 def parts(router: Bus, tmp_path: Path):
     """``parts(services, **settings_by_service)``: in-process services on the router's session, stopped at

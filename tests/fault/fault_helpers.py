@@ -22,6 +22,22 @@ def scenario(name: str = "default", **overrides) -> ScenarioConfig:
     return ScenarioConfig.model_validate(data)
 
 
+#: The gateway token of the fault suite's in-process gateways.
+TOKEN = "f" * 32
+
+
+def gateway_settings(tmp_path: Path) -> dict:
+    """A gateway on a free port, without live viewers, its registry and runs in tmp_path."""
+    return {
+        "port": 0,
+        "runs_dir": tmp_path / "runs",
+        "registry_path": tmp_path / "registry.sqlite3",
+        "rerun_grpc_port": None,
+        "rerun_web_port": None,
+        "auth_token": TOKEN,
+    }
+
+
 def agent_cmd() -> list[str]:
     return [sys.executable, "-m", "skylane.uav_agent"]
 

@@ -15,8 +15,7 @@ import time
 from pathlib import Path
 
 import httpx
-from conftest import TOKEN, gateway_settings
-from fault_helpers import Episode, scenario
+from fault_helpers import TOKEN, Episode, gateway_settings, scenario
 
 from skylane.bus import Bus, BusMode, BusSettings
 from skylane.schemas import (

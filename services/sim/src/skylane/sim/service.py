@@ -47,15 +47,28 @@ class _Workers:
 
     def __init__(self, n: int) -> None:
         self._q: queue.SimpleQueue = queue.SimpleQueue()
-        for i in range(n):
-            threading.Thread(target=self._loop, name=f"episode-worker-{i}", daemon=True).start()
+        self._threads = [threading.Thread(target=self._loop, name=f"episode-worker-{i}", daemon=True) for i in range(n)]
+        for t in self._threads:
+            t.start()
 
     def submit(self, fn, *args) -> None:
         self._q.put((fn, args))
 
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Let each thread finish its episode and exit (a service stops its runners first); a stopped sim
+        leaves no thread behind in the process that hosted it (the in-process stack, the RL env)."""
+        for _ in self._threads:
+            self._q.put(None)
+        deadline = time.monotonic() + timeout_s
+        for t in self._threads:
+            t.join(max(0.0, deadline - time.monotonic()))
+
     def _loop(self) -> None:
         while True:
-            fn, args = self._q.get()
+            item = self._q.get()
+            if item is None:
+                return
+            fn, args = item
             try:
                 fn(*args)
             except Exception:  # _run reports its own failures; the worker must survive anything
@@ -122,6 +135,7 @@ class SimService(Service):
         deadline = time.monotonic() + 1.0
         while self.runners and time.monotonic() < deadline:
             time.sleep(0.02)
+        self._workers.close()
 
     def health_detail(self) -> dict:
         with self._lock:
