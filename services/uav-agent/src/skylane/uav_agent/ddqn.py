@@ -117,10 +117,12 @@ def linear_epsilon(step: int, cfg: DdqnConfig) -> float:
 
 @dataclass
 class ReplayBuffer:
-    """Uniform ring buffer of (s, a, r, s', terminated); arrays (capacity, …)."""
+    """Uniform ring buffer of (s, a, r, s', terminated); arrays (capacity, …). ``reward_dim`` 0 stores scalar
+    rewards (capacity,); k > 0 stores reward vectors (capacity, k) (the Envelope learner's objectives)."""
 
     capacity: int
     obs_dim: int
+    reward_dim: int = 0
     obs: np.ndarray = field(init=False)
     next_obs: np.ndarray = field(init=False)
     actions: np.ndarray = field(init=False)
@@ -133,11 +135,12 @@ class ReplayBuffer:
         self.obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
         self.next_obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
         self.actions = np.zeros(self.capacity, dtype=np.int64)
-        self.rewards = np.zeros(self.capacity, dtype=np.float32)
+        shape = (self.capacity, self.reward_dim) if self.reward_dim else (self.capacity,)
+        self.rewards = np.zeros(shape, dtype=np.float32)
         self.terminated = np.zeros(self.capacity, dtype=np.float32)
 
     def add(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray, term: np.ndarray) -> None:
-        """Add n transitions: s, s2 (n, obs_dim); a, r, term (n,)."""
+        """Add n transitions: s, s2 (n, obs_dim); a, term (n,); r (n,) or (n, reward_dim)."""
         n = len(a)
         idx = (self.pos + np.arange(n)) % self.capacity
         self.obs[idx], self.actions[idx], self.rewards[idx] = s, a, r

@@ -24,12 +24,14 @@ Checkpoints are ``torch.save`` of plain dicts and load with ``weights_only=True`
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
+
+from .ddqn import ReplayBuffer
 
 CHECKPOINT_FORMAT = 1
 CHECKPOINT_KIND = "envelope"
@@ -174,41 +176,6 @@ def envelope_target(
     return rewards + gamma * (1.0 - terminated).unsqueeze(1) * v_next
 
 
-@dataclass
-class MoReplayBuffer:
-    """Uniform ring buffer of (s, a, r ∈ R^k, s', terminated)."""
-
-    capacity: int
-    obs_dim: int
-    k: int
-    obs: np.ndarray = field(init=False)
-    next_obs: np.ndarray = field(init=False)
-    actions: np.ndarray = field(init=False)
-    rewards: np.ndarray = field(init=False)
-    terminated: np.ndarray = field(init=False)
-    pos: int = 0
-    size: int = 0
-
-    def __post_init__(self) -> None:
-        self.obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.actions = np.zeros(self.capacity, dtype=np.int64)
-        self.rewards = np.zeros((self.capacity, self.k), dtype=np.float32)
-        self.terminated = np.zeros(self.capacity, dtype=np.float32)
-
-    def add(self, s, a, r, s2, term) -> None:
-        n = len(a)
-        idx = (self.pos + np.arange(n)) % self.capacity
-        self.obs[idx], self.actions[idx], self.rewards[idx] = s, a, r
-        self.next_obs[idx], self.terminated[idx] = s2, term
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = int(min(self.size + n, self.capacity))
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        idx = rng.integers(0, self.size, size=batch_size)
-        return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
-
-
 class EnvelopeLearner:
     """Q(s, a, w) + target + Adam + replay. ``train_mode`` switches ε, preference draws and learning."""
 
@@ -223,7 +190,7 @@ class EnvelopeLearner:
             self.q = MoQNetwork(cfg.obs_dim, cfg.n_actions, cfg.n_objectives, cfg.hidden)
         self.q_target = copy.deepcopy(self.q)
         self._opt: torch.optim.Adam | None = None
-        self.replay = MoReplayBuffer(cfg.buffer_size, cfg.obs_dim, cfg.n_objectives)
+        self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim, reward_dim=cfg.n_objectives)
         self.train_mode = False
         self.env_steps = 0
         self.grad_steps = 0
