@@ -3,7 +3,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PYTEST_ARGS ?=
 
-.PHONY: install install-llm system-deps demo test test-fast lint schemas bench train step-response up clean
+.PHONY: install install-llm system-deps demo test test-fast test-containers lint schemas bench train step-response up clean
 
 install:
 	@bash scripts/dev-install.sh
@@ -29,6 +29,12 @@ test: system-deps install-llm
 
 test-fast: install
 	$(PY) -m pytest -m "not slow" $(PYTEST_ARGS)
+
+# The six images built and the stack run in containers on this machine (root: installs docker.io, debootstrap
+# and Debian's docker-compose, starts dockerd, builds a local base image once per machine); the router is the
+# project's own (compose.pyrouter.yaml) unless ROUTER=zenohd. Times and what was run: docs/deploy.md.
+test-containers:
+	@bash scripts/test-containers.sh all
 
 lint: install
 	$(VENV)/bin/ruff check .

@@ -7,10 +7,14 @@
 # Every service starts exactly as the local launcher starts it (`python -m skylane.<service>`) and joins
 # the bus in Zenoh client mode through the zenohd router (UDP multicast does not cross Docker networks).
 # The gateway publishes the REST API, the Rerun web viewer and one live-view gRPC port per concurrent
-# episode on 127.0.0.1 only; set SKYLANE_BIND=0.0.0.0 to expose them. tests/compose checks this file
-# against the launcher, the services' settings and the Dockerfiles. Multi-host: docs/deploy.md.
-
-name: skylane
+# episode on 127.0.0.1 only; set SKYLANE_BIND=0.0.0.0 to expose them (host ports: SKYLANE_API_PORT,
+# SKYLANE_VIEWER_PORT, SKYLANE_LIVE_PORTS). tests/compose checks this file against the launcher, the services'
+# settings and the Dockerfiles. Multi-host: docs/deploy.md.
+#
+# Valid for Compose v2 and for Debian's Compose 1.29 (`docker-compose`), which refuses a top-level `name`:
+# the project is named by `-p skylane` (or COMPOSE_PROJECT_NAME), else after the directory. No eclipse/zenoh
+# image: add `-f compose.pyrouter.yaml` (the project's router). Base image and torch source are build
+# arguments of the Dockerfiles (BASE_IMAGE, TORCH_PIP_ARGS); scripts/test-containers.sh builds and runs it all.
 
 x-bus: &bus
   SKYLANE_BUS_MODE: client
@@ -24,14 +28,16 @@ x-service: &service
     zenohd:
       condition: service_healthy
 
-# Health over the bus: the service's own HealthReport (instance = <container hostname>-<pid>) must say ok.
+# Health over the bus: the service's own HealthReport (instance = <container hostname>-<pid>) must say ok,
+# and its liveliness token must be up (declared last, once the service answers everything: a report alone
+# can come from a service still compiling its kernels, and an episode started then found no channel).
 x-bus-healthcheck: &bus-healthcheck
   test:
     - CMD-SHELL
     - >-
       skylane status --connect tcp/zenohd:7447 --json | python -c "import json,socket,sys;
       h=socket.gethostname()+'-'; sys.exit(0 if any(r['instance'].startswith(h) and r['status']=='ok'
-      for r in json.load(sys.stdin)) else 1)"
+      and r['alive'] for r in json.load(sys.stdin)) else 1)"
   interval: 10s
   timeout: 8s
   retries: 3
@@ -129,9 +135,9 @@ services:
       SKYLANE_GATEWAY_RERUN_WEB_PORT: "9090"
       SKYLANE_GATEWAY_SCENARIO_DEFAULTS_FILE: /config/llm-overrides.json
     ports:
-      - "${SKYLANE_BIND:-127.0.0.1}:8080:8080" # REST API, /docs
-      - "${SKYLANE_BIND:-127.0.0.1}:9090:9090" # Rerun web viewer
-      - "${SKYLANE_BIND:-127.0.0.1}:9876-9879:9876-9879" # live-view gRPC, one per concurrent episode
+      - "${SKYLANE_BIND:-127.0.0.1}:${SKYLANE_API_PORT:-8080}:8080" # REST API, /docs
+      - "${SKYLANE_BIND:-127.0.0.1}:${SKYLANE_VIEWER_PORT:-9090}:9090" # Rerun web viewer
+      - "${SKYLANE_BIND:-127.0.0.1}:${SKYLANE_LIVE_PORTS:-9876-9879}:9876-9879" # live-view gRPC, one per episode
     volumes:
       - runs:/runs
       - llm-config:/config:ro

@@ -1,7 +1,10 @@
 # skylane-memory-store: episodic vector memory for both tiers (SQLite + FAISS).
 # Build from the repository root:  docker build -f services/memory-store/Dockerfile .
 # Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
-FROM python:3.11-slim-bookworm AS build
+# The base image: any Debian-like image with python 3.11 as `python` and pip (scripts/test-containers.sh builds
+# one with debootstrap where the official image cannot be pulled).
+ARG BASE_IMAGE=python:3.11-slim-bookworm
+FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 COPY schemas /src/schemas
@@ -9,7 +12,7 @@ COPY libs/core /src/libs/core
 COPY services/memory-store /src/services/memory-store
 RUN pip install --prefix=/install /src/schemas /src/libs/core /src/services/memory-store
 
-FROM python:3.11-slim-bookworm
+FROM ${BASE_IMAGE}
 RUN useradd --create-home --uid 10001 skylane \
  && mkdir -p /data && chown skylane:skylane /data
 COPY --from=build /install /usr/local

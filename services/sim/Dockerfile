@@ -1,7 +1,10 @@
 # skylane-sim: physics and the episode clock.
 # Build from the repository root:  docker build -f services/sim/Dockerfile .
 # Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
-FROM python:3.11-slim-bookworm AS build
+# The base image: any Debian-like image with python 3.11 as `python` and pip (scripts/test-containers.sh builds
+# one with debootstrap where the official image cannot be pulled).
+ARG BASE_IMAGE=python:3.11-slim-bookworm
+FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
 COPY schemas /src/schemas
@@ -9,7 +12,7 @@ COPY libs/core /src/libs/core
 COPY services/sim /src/services/sim
 RUN pip install --prefix=/install /src/schemas /src/libs/core /src/services/sim
 
-FROM python:3.11-slim-bookworm
+FROM ${BASE_IMAGE}
 RUN useradd --create-home --uid 10001 skylane \
  && mkdir -p /runs && chown skylane:skylane /runs
 COPY --from=build /install /usr/local

@@ -135,6 +135,7 @@ def test_up_prints_the_api_docs_viewer_and_a_working_token(tmp_path: Path) -> No
         assert st.returncode == 0, st.stderr
         (gw,) = json.loads(st.stdout)
         assert gw["service"] == "gateway" and gw["version"].startswith(f"{code_version().version}+")
+        assert gw["alive"] is True, "its liveliness token is up (compose's healthchecks read this)"
         assert is_commit(gw["version"].split("+")[1][:12])
         assert gw["detail"]["viewer_url"] == f"http://127.0.0.1:{web}"
     finally:

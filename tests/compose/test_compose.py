@@ -1,8 +1,9 @@
 """compose.yaml and the Dockerfiles agree with the launcher, the services' settings and their packages.
 
-No Docker engine runs here, so this parses the files and checks them against the code that the local
-launcher (and its tests) run: the same entry points, settings every service accepts, consistent
-ports and volumes, the llm profile.
+This parses the files and checks them against the code that the local launcher (and its tests) run: the
+same entry points, settings every service accepts, consistent ports and volumes, the llm profile, the
+Compose 1.29 subset, the router override and the build context. Building and running the images for real
+is ``make test-containers`` (scripts/test-containers.sh; needs root and Docker, minutes: docs/deploy.md).
 """
 
 from __future__ import annotations
@@ -92,10 +93,15 @@ def test_dockerfile_installs_the_package_the_launcher_starts(svc):
     assert set(paths) == want, f"{svc}: installs {sorted(paths)}, pyproject needs {sorted(want)}"
     for p in paths:
         assert f"COPY {p.removeprefix('/src/')} {p}" in text, f"{p} installed but not copied"
-    assert "torch" not in project["dependencies"] or "download.pytorch.org/whl/cpu" in text
-    # Small and unprivileged: slim bases, multi-stage, a non-root user at run time.
+    if any(d.startswith("torch") for d in project["dependencies"]):
+        # torch's source is a build argument: PyTorch's CPU index by default, a local wheel directory on request
+        assert re.search(r'^ARG TORCH_PIP_ARGS="--extra-index-url https://download.pytorch.org/whl/cpu"$', text, re.M)
+        assert "${TORCH_PIP_ARGS}" in install.group(1) and "COPY docker/wheels /wheels" in text
+    # Small and unprivileged: multi-stage on one base image, a build argument that defaults to the slim image,
+    # a non-root user at run time.
+    assert re.search(r"^ARG BASE_IMAGE=python:3\.11-slim-bookworm$", text, re.M), "base image: a build argument"
     froms = re.findall(r"^FROM (\S+)", text, re.M)
-    assert len(froms) == 2 and all("-slim" in f for f in froms), froms
+    assert froms == ["${BASE_IMAGE}", "${BASE_IMAGE}"], froms
     assert re.search(r"^USER skylane$", text, re.M) and "--uid 10001" in text
     # Directories the compose volumes mount exist and belong to that user (named volumes copy ownership).
     for path in volume_mounts(svc):
@@ -192,3 +198,31 @@ def test_llm_profile_pulls_the_configured_models_and_switches_both_tiers():
     assert sc.agents.edge.model == env["SKYLANE_EDGE_MODEL"] and sc.haps.llm.model == env["SKYLANE_HAPS_MODEL"]
     for svc in ("uav-agent", "haps-meta"):
         assert env_of(svc)["OLLAMA_HOST"] == "http://ollama:11434"
+
+
+def test_compose_file_is_valid_for_compose_1_29_too():
+    """Debian's docker-compose 1.29 refuses a top-level ``name`` ('does not match any of the regexes')."""
+    assert "name" not in COMPOSE and "version" not in COMPOSE
+
+
+def test_python_router_override_replaces_only_the_router():
+    over = yaml.safe_load((ROOT / "compose.pyrouter.yaml").read_text())
+    assert set(over) == {"services"} and set(over["services"]) == {"zenohd"}
+    z = over["services"]["zenohd"]
+    assert z["command"][:3] == ["python", "-m", "skylane.bus.router"]
+    zenohd = SVCS["zenohd"]["command"]
+    assert z["command"][z["command"].index("--listen") + 1] == zenohd[zenohd.index("-l") + 1], "where clients connect"
+    assert z["image"] in {SVCS[s]["image"] for s in SERVICES}, "a Skylane image the stack builds anyway"
+    assert "7447" in " ".join(z["healthcheck"]["test"])
+    from skylane.bus import router
+
+    assert callable(router.main)
+
+
+def test_dockerignore_keeps_the_context_to_what_the_dockerfiles_copy():
+    lines = [ln.strip() for ln in (ROOT / ".dockerignore").read_text().splitlines() if ln.strip() and ln[0] != "#"]
+    assert lines[0] == "*", "everything excluded first (.venv, runs/, results/, .git)"
+    allowed = {ln[1:].rstrip("/") for ln in lines if ln.startswith("!")}
+    for dockerfile in (ROOT / "services").glob("*/Dockerfile"):
+        for src in re.findall(r"^COPY (?!--from)(\S+) ", dockerfile.read_text(), re.M):
+            assert any(src == a or src.startswith(a + "/") for a in allowed), f"{dockerfile}: {src} not in the context"

@@ -160,7 +160,9 @@ def where_things_are(reports: list[HealthReport], token_note: str) -> list[str]:
 @app.command()
 def status(
     connect: str = typer.Option(DEFAULT_ROUTER_ENDPOINT, help="Router (or peer) endpoint to join."),
-    as_json: bool = typer.Option(False, "--json", help="Print the health reports as JSON."),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print the health reports as JSON (each with alive: its liveliness token is up)."
+    ),
 ) -> None:
     """List live services with their health (exit 1 when no stack answers)."""
     settings = BusSettings(mode="client", connect=[connect], connect_timeout_s=STATUS_CONNECT_TIMEOUT_S)
@@ -186,7 +188,10 @@ def status(
             "  start the services with: skylane up"
         )
     if as_json:
-        typer.echo(json.dumps([r.model_dump(mode="json") for r in reports], indent=2))
+        # alive: the service's liveliness token is up, which it declares last, once it answers everything
+        # (a health report alone may come from a service still starting: compose's healthchecks need both)
+        rows = [{**r.model_dump(mode="json"), "alive": keys.alive(r.service, r.instance) in alive} for r in reports]
+        typer.echo(json.dumps(rows, indent=2))
     else:
         console.print(health_table(sorted(reports, key=lambda r: (r.service, r.instance)), alive))
 
