@@ -87,6 +87,10 @@ class SimDouble:
             if busy >= self.max_running:
                 return EpisodeAck(episode_id=req.episode_id, accepted=False, detail="sim busy")
             run = _Run(req)
+            # Known from acceptance on, as a real sim's runner is: the gateway's reconciler asks at once.
+            run.status = EpisodeStatus(
+                episode_id=req.episode_id, state=EpisodeState.running, tick=0, total_ticks=req.scenario.n_ticks
+            )
             self.runs[req.episode_id] = run
         run.thread = threading.Thread(target=self._run, args=(run,), daemon=True)
         run.thread.start()
