@@ -117,7 +117,10 @@ def test_the_shipped_acl_runs_an_episode_and_keeps_an_observer_out(pki: Path, tm
         st = run_over_bus(gw, EpisodeStart(episode_id="acl-1", scenario=sc), progress=False)
         assert st.state is EpisodeState.completed, st.reason
         assert (tmp_path / "runs" / "acl-1" / "metrics.json").is_file()
-        assert seen_by_observer and seen_by_observer[-1].state is EpisodeState.completed  # it may follow
+        deadline = time.monotonic() + 10.0  # the observer's copy of the final status may follow the gateway's
+        while not (seen_by_observer and seen_by_observer[-1].state is EpisodeState.completed):
+            assert time.monotonic() < deadline, f"the observer saw {[s.state.value for s in seen_by_observer]}"
+            time.sleep(0.05)
 
         # the observer may read health ...
         rep = observer.request(keys.health("sim", "sim-inproc"), HealthQuery(), HealthReport, 5.0)
