@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import rerun as rr
 from fastapi.testclient import TestClient
 from gw_helpers import free_port
 
+from skylane.gateway import recorder as recorder_mod
 from skylane.gateway.api import create_app
 from skylane.gateway.episodes import EpisodeManager
 from skylane.gateway.registry import EpisodeRegistry
@@ -97,6 +99,46 @@ def test_launch_follow_and_fetch_artifacts(api, tmp_path):
     v = api.get("/episodes/ep-a/viewer").json()
     assert not v["live"] and v["source_url"].endswith("/episodes/ep-a/recording.rrd")
     assert v["viewer_url"].startswith("http://127.0.0.1:9090/?url=")
+
+
+def test_a_closing_recorder_keeps_its_episode_slot_and_file(sim, api, monkeypatch):
+    """The race: a finished episode left the manager before its recorder had closed, so the next launch got
+    the same live slot (the old gRPC port still bound) and GET /recording served a file still being rewritten."""
+    mgr = api.app.state.manager
+    closing, go_on = threading.Event(), threading.Event()
+    real = recorder_mod.optimize_recording
+
+    def held_optimize(path, timeout_s=120.0):  # the real compaction, started only when the test says so
+        closing.set()
+        go_on.wait(30)
+        return real(path, timeout_s)
+
+    monkeypatch.setattr(recorder_mod, "optimize_recording", held_optimize)
+    assert api.post("/episodes", json={**SMALL, "episode_id": "ep-r1"}, headers=AUTH).status_code == 201
+    wait_state(api, "ep-r1", {"completed"})
+    assert closing.wait(10), "the recorder never started closing"
+    assert "ep-r1" in mgr.live_episodes(), "episode dropped while its recorder is still closing"
+    assert mgr.live_recorder("ep-r1") is None  # not live any more: the viewer links the file
+    sim.tick_wall_s = 0.05
+    long = {"scenario": "default", "overrides": {"n_uavs": 2, "duration_s": 30}, "episode_id": "ep-r2"}
+    assert api.post("/episodes", json=long, headers=AUTH).status_code == 201
+    rec2 = mgr.live_recorder("ep-r2")
+    assert rec2 is not None and rec2.grpc_port == mgr.settings.rerun_grpc_port + 1, "slot 0 is still ep-r1's"
+    got: dict = {}
+    fetch = threading.Thread(target=lambda: got.setdefault("r", api.get("/episodes/ep-r1/recording")))
+    fetch.start()
+    fetch.join(0.5)
+    assert fetch.is_alive(), "the recording was served while its recorder was still closing"
+    go_on.set()
+    fetch.join(30)
+    assert got["r"].status_code == 200
+    path = mgr.settings.runs_dir / "dl-r1.rrd"
+    path.write_bytes(got["r"].content)
+    assert rr.chunk.RrdReader(str(path)).recordings()[0].recording_id == "ep-r1"
+    assert path.stat().st_size == (mgr.settings.runs_dir / "ep-r1" / "recording.rrd").stat().st_size
+    assert "ep-r1" not in mgr.live_episodes()
+    assert api.post("/episodes/ep-r2/stop", headers=AUTH).status_code == 200
+    wait_state(api, "ep-r2", {"stopped"})
 
 
 def test_sse_progress_stream(api):

@@ -33,6 +33,7 @@ from .registry import FINAL, EpisodeRecord
 from .settings import GatewaySettings
 
 _bearer = HTTPBearer(auto_error=False)
+RECORDING_WAIT_S = 30.0  # seconds a recording request waits for a finished episode's recorder to close
 
 
 class EpisodeCreate(BaseModel):
@@ -206,6 +207,14 @@ def create_app(
     def recording(episode_id: str) -> FileResponse:
         rec = manager.get(episode_id)
         path = manager.settings.runs_dir / episode_id / "recording.rrd"
+        # A finished episode's recorder may still be closing (last messages, footer, compaction): wait for it
+        # rather than serve a file that is being rewritten.
+        if rec.state in FINAL and not manager.wait_released(episode_id, RECORDING_WAIT_S):
+            raise HTTPException(
+                503,
+                f"the recording of {episode_id!r} is still being written; retry in a few seconds",
+                headers={"Retry-After": "5"},
+            )
         if not path.is_file():
             raise HTTPException(404, f"no recording for {episode_id!r} (state {rec.state.value})")
         return FileResponse(path, media_type="application/octet-stream", filename=f"{episode_id}.rrd")

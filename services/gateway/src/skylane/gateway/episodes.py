@@ -11,7 +11,7 @@ import logging
 import secrets
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
 
@@ -64,11 +64,16 @@ class SimUnavailable(EpisodeError):
 
 @dataclass
 class _Live:
-    """What the gateway holds for an episode it follows."""
+    """What the gateway holds for an episode it follows, from launch until its recorder is closed.
+
+    ``released`` is set once the recorder's file is complete and its live port free; until then the entry
+    stays (its slot is not handed out again and the recording is not served half-written)."""
 
     subscriber: object
     recorder: EpisodeRecorder | None = None
     slot: int | None = None
+    closing: bool = False
+    released: threading.Event = field(default_factory=threading.Event)
 
 
 class EpisodeManager:
@@ -199,19 +204,37 @@ class EpisodeManager:
         self._release(ep)
 
     def _release(self, ep: str, wait_s: float = 2.0) -> None:
+        """Stop following ``ep`` and close its recorder; the entry (and its live slot) goes only once the
+        recorder is closed. Idempotent: a second caller while one is closing returns at once."""
         with self._lock:
-            live = self._live.pop(ep, None)
-        if live is None:
-            return
+            live = self._live.get(ep)
+            if live is None or live.closing:
+                return
+            live.closing = True
         try:
-            live.subscriber.undeclare()  # type: ignore[attr-defined]
-        except Exception:
-            pass
-        if live.recorder is not None:
-            live.recorder.wait_finished(wait_s)
-            live.recorder.close()
-            live.recorder = None
-            drop_orphaned()  # Rerun keeps a closed recording's stream and threads until told (rerun_streams)
+            try:
+                live.subscriber.undeclare()  # type: ignore[attr-defined]
+            except Exception:
+                pass
+            if live.recorder is not None:
+                live.recorder.wait_finished(wait_s)
+                live.recorder.close()
+                drop_orphaned()  # Rerun keeps a closed recording's stream and threads until told (rerun_streams)
+        finally:
+            with self._lock:
+                if self._live.get(ep) is live:
+                    del self._live[ep]
+            live.released.set()
+
+    def wait_released(self, ep: str, timeout_s: float) -> bool:
+        """Wait until the gateway no longer holds ``ep`` (its recording complete); False on timeout."""
+        live = self._live.get(ep)
+        return live is None or live.released.wait(timeout_s)
+
+    def recording_pending(self, ep: str) -> bool:
+        """True while ``ep``'s recorder is open: its file is still being written."""
+        live = self._live.get(ep)
+        return live is not None and live.recorder is not None
 
     # --- queries --------------------------------------------------------------------------------
     def get(self, ep: str) -> EpisodeRecord:
@@ -240,8 +263,9 @@ class EpisodeManager:
         return sorted(self._live)
 
     def live_recorder(self, ep: str) -> EpisodeRecorder | None:
+        """The recorder of an episode still recording (None once it is closing)."""
         live = self._live.get(ep)
-        return live.recorder if live else None
+        return live.recorder if live is not None and not live.closing else None
 
     def viewer(self, ep: str, api_base: str) -> dict:
         """Links for the web viewer: live gRPC while the episode runs, the saved .rrd otherwise."""
@@ -291,3 +315,6 @@ class EpisodeManager:
             self.reconciler.close()
         for ep in list(self._live):
             self._release(ep, wait_s=0.0)
+        for ep, live in list(self._live.items()):  # releases in progress on other threads: let them finish
+            if not live.released.wait(10.0):
+                log.warning("recorder still closing at shutdown", extra={"episode": ep})
