@@ -81,7 +81,7 @@ class EnvConfig(BaseModel):
         default=None,
         description="w of the scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO]; None = the tele DDQN's "
         "(DdqnConfig.reward_weights = (0, 1, 0, 1): R_tele − C_HO) for 'tele', ddqn-joint's "
-        "(JOINT_REWARD_WEIGHTS = (1, 1, 1, 1): Σ R) for 'joint'.",
+        "(JOINT_REWARD_WEIGHTS = (1, 0.1, 0.1, 1): each component O(1) per tick) for 'joint'.",
     )
     vector_reward: bool = Field(
         default=False,

@@ -270,8 +270,11 @@ def train(
     objectives: tuple[int, ...] = (0, 3),
     on_episode: Callable[[dict], None] | None = None,
     learner: Learner | None = None,
+    max_wall_s: float | None = None,
 ) -> tuple[Learner, TrainResult]:
-    """Train ``method`` for ``episodes`` episodes of ``duration_s`` on ``base``; evaluate on held-out seeds."""
+    """Train ``method`` for ``episodes`` episodes of ``duration_s`` on ``base``; evaluate on held-out seeds.
+    ``max_wall_s``: stop training (then evaluate and save as usual) once this many wall seconds have passed
+    since the start; the budget records the episodes actually flown."""
     from .stack import InProcessStack
 
     n_bs = base.channel.n_bs
@@ -283,6 +286,9 @@ def train(
         learner.attach(host)
         try:
             for e in range(episodes):
+                if max_wall_s is not None and time.monotonic() - t_start >= max_wall_s:
+                    log.warning("wall budget %.0f s spent after %d of %d episodes", max_wall_s, e, episodes)
+                    break
                 learner.set_train(True)
                 before, t0 = learner.stats(), time.monotonic()
                 sc = training_scenario(base, learner, train_seed(seed, e), duration_s, True)
@@ -313,17 +319,20 @@ def train(
             learner.detach(host)
     wall = time.monotonic() - t_start
     last = learner.stats()
+    flown = len(out.episodes)
     out.budget = {
-        "episodes": episodes,
+        "episodes": flown,
+        "episodes_requested": episodes,
+        "max_wall_s": max_wall_s,
         "duration_s": duration_s,
         "n_uavs": base.n_uavs,
-        "simulated_s": episodes * duration_s,
-        "simulated_uav_s": episodes * duration_s * base.n_uavs,
+        "simulated_s": flown * duration_s,
+        "simulated_uav_s": flown * duration_s * base.n_uavs,
         "transitions": last["env_steps"],
         "grad_steps": last["grad_steps"],
         "wall_s": wall,
         "physics": base.sim.backend.value,
-        "training_seeds": [train_seed(seed, 0), train_seed(seed, episodes - 1)] if episodes else [],
+        "training_seeds": [train_seed(seed, 0), train_seed(seed, flown - 1)] if flown else [],
         "heldout_seeds": out.evaluation.get("seeds", []),
     }
     out.convergence = convergence([r["total_return"] for r in out.episodes])
@@ -442,6 +451,7 @@ def _train_cmd(
     eval_episodes: int,
     ship: bool,
     objectives: str = "0,3",
+    max_wall_s: float | None = None,
 ) -> None:
     from rich.console import Console
 
@@ -476,6 +486,7 @@ def _train_cmd(
         eval_episodes=eval_episodes,
         objectives=objs,
         on_episode=on_episode,
+        max_wall_s=max_wall_s,
     )
     args = [method, "--episodes", episodes, "--seed", seed, "--duration-s", duration_s, "--scenario", scenario]
     args += ["--physics", base.sim.backend.value, "--eval-episodes", eval_episodes]
@@ -483,6 +494,8 @@ def _train_cmd(
         args += ["--n-uavs", n_uavs]
     if method == "envelope-morl":
         args += ["--objectives", objectives]
+    if max_wall_s is not None:
+        args += ["--max-wall-s", max_wall_s]
     result.command = "skylane lab train " + " ".join(shlex.quote(str(a)) for a in args)
     result.code_version = code_version().label
     meta = record(result, learner, base.channel.n_bs)
@@ -508,26 +521,35 @@ _N_UAVS = typer.Option(None, help="M (default: the scenario's).")
 _PHYSICS = typer.Option(None, help="Physics backend (default vectorized).")
 _EVAL = typer.Option(2, min=0, help="Held-out episodes flown by the greedy policy after training.")
 _SHIP = typer.Option(False, help="Also install the checkpoint as the method's shipped one (package data).")
+_MAX_WALL = typer.Option(
+    None, min=1.0, help="Wall-time budget, s: stop training after it (then evaluate and save); default none."
+)
 
 
 @app.command("tele-ddqn")
 def tele_ddqn_cmd(
     episodes: int = _EPISODES, seed: int = _SEED, duration_s: float = _DURATION, out: Path | None = _OUT,
     scenario: str = _SCENARIO, n_uavs: int | None = _N_UAVS, physics: str | None = _PHYSICS,
-    eval_episodes: int = _EVAL, ship: bool = _SHIP,
+    eval_episodes: int = _EVAL, ship: bool = _SHIP, max_wall_s: float | None = _MAX_WALL,
 ) -> None:  # fmt: skip
     """The framework's tele DDQN (rule-based flight; the DDQN picks the tele action every tick)."""
-    _train_cmd("tele-ddqn", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship)
+    _train_cmd(
+        "tele-ddqn", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship,
+        max_wall_s=max_wall_s,
+    )  # fmt: skip
 
 
 @app.command("ddqn-joint")
 def ddqn_joint_cmd(
     episodes: int = _EPISODES, seed: int = _SEED, duration_s: float = _DURATION, out: Path | None = _OUT,
     scenario: str = _SCENARIO, n_uavs: int | None = _N_UAVS, physics: str | None = _PHYSICS,
-    eval_episodes: int = _EVAL, ship: bool = _SHIP,
+    eval_episodes: int = _EVAL, ship: bool = _SHIP, max_wall_s: float | None = _MAX_WALL,
 ) -> None:  # fmt: skip
-    """The DDQN baseline: one shared Double DQN over intents × tele actions, reward w·R (w = 1)."""
-    _train_cmd("ddqn-joint", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship)
+    """The DDQN baseline: one shared Double DQN over intents × tele actions, reward w·R (JOINT_REWARD_WEIGHTS)."""
+    _train_cmd(
+        "ddqn-joint", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship,
+        max_wall_s=max_wall_s,
+    )  # fmt: skip
 
 
 @app.command("envelope-morl")
@@ -537,11 +559,13 @@ def envelope_cmd(
     eval_episodes: int = _EVAL, ship: bool = _SHIP,
     objectives: str = typer.Option("0,3", help="Reward components as objectives (0 R_tran, 1 R_tele, 2 −C_safe, "
                                    "3 −C_HO); evaluated at equal weights."),
+    max_wall_s: float | None = _MAX_WALL,
 ) -> None:  # fmt: skip
     """The Envelope MORL baseline on intents × tele actions (objectives [R_tran, −C_HO] by default)."""
     _train_cmd(
-        "envelope-morl", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship, objectives
-    )
+        "envelope-morl", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship, objectives,
+        max_wall_s,
+    )  # fmt: skip
 
 
 #: What ``plot --data`` keeps of each episode row (the figure's inputs and the exploration rate).

@@ -61,7 +61,7 @@ from skylane.schemas.joint_config import MotionSelector
 
 from .ddqn import DdqnConfig, DdqnPool
 from .host_kernel import book_rows, warm_up
-from .joint import JointPolicy, load_joint_policy
+from .joint import JointPolicy, arrived_mask, load_joint_policy
 from .joint_state import joint_inputs, joint_state_dim
 from .tele import DdqnSelector, ExternalSelector, GreedySelector, StaySelector
 from .tele_state import action_table, n_tele_actions, tele_inputs, tele_state_dim
@@ -547,7 +547,7 @@ class AgentHost:
             r_mean = ep.jp_r[ro] / np.maximum(ep.jp_n[ro], 1)[:, None]
             ep.joint.observe(
                 [batch.final_uav_ids[j] for j in op.tolist()], ep.jp_s[ro], ep.jp_a[ro], r_mean, ep.jp_s[ro],
-                np.ones(len(op), dtype=np.float32),
+                np.ones(len(op), dtype=np.float32), arrived=arrived_mask(ep.kin[ro], ep.targets[ro], ep.sc.sim),
             )  # fmt: skip
         ep.jp_open[fr] = False
 

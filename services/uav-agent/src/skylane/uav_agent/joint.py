@@ -12,6 +12,13 @@ The host (:mod:`.host`) asks the policy every ``period_ticks`` (T_LLM by default
 tick, and completes each decision step's transition with the mean per-tick reward vector over the ticks it
 covered and the next decision's state (terminated when the UAV stopped flying: a crash, its mission done,
 out of the airspace; dropped unfinished at the episode's end, a truncation).
+
+**An arrival is an absorbing goal, not an end of reward.** Every tick of flight earns R_tele > 0 (and near the
+target R_tran > 0), so a plain terminal transition at mission completion would value arriving at 0 from then
+on, below flying on: a learner would learn *not* to complete its mission. A step that ends in an arrival
+(:func:`arrived_mask`) is therefore valued as if the UAV held at its target receiving that step's reward r
+forever: the learner is given r/(1 − γ) (= r + γ·r/(1 − γ)) with ``terminated`` = 1 (:func:`absorbing_reward`).
+A crash or leaving the airspace stays a plain terminal (it forfeits the future, as it should).
 """
 
 from __future__ import annotations
@@ -38,14 +45,26 @@ DEFAULT_CHECKPOINTS: dict[JointAlgorithm, Path] = {
     JointAlgorithm.envelope: DATA / "envelope_default.pt",
 }
 
-#: w of ddqn-joint's scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO]: all ones, the total reward
-#: Σ R the paper plots in Fig. 8 (the paper gives α inside R_tran and η for the HAPS, no w for the 4-vector).
-#: It is stored in the checkpoint as DdqnConfig.reward_weights, which is what the learner reads.
-JOINT_REWARD_WEIGHTS = (1.0, 1.0, 1.0, 1.0)
+#: w of ddqn-joint's scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO] (the paper gives α inside R_tran
+#: and η for the HAPS, no w for the 4-vector). Each component is brought to O(1) per tick: R_tran lies in
+#: [−0.3, 0.75] (w 1), R_tele is 5–30 Mb/s (w 0.1 → 0.5–3), C_HO is 0 or 1 (w 1), C_safe 0 or 100 per tick of
+#: a separation violation (w 0.1 → −10, still more than any second of the other terms). With w = (1, 1, 1, 1)
+#: R_tele alone made up ~99 % of the sum and the motion's effect on the return (ΔR_tran ~0.02 per second of
+#: progress) was below the noise of the rate: the learner learned handovers and no flying (docs/agents.md).
+#: Stored in the checkpoint as DdqnConfig.reward_weights, which is what the learner reads.
+JOINT_REWARD_WEIGHTS = (1.0, 0.1, 0.1, 1.0)
 
 #: The decision-step discount of both joint learners: 0.9 per decision (at T_LLM = 1 s an effective horizon
 #: of ~10 s, which holds a lane change and the approach of a crossing UAV).
 JOINT_GAMMA = 0.9
+
+#: Decisions over which both joint learners' ε falls from 1 to 0.05: ~33 training episodes of 60 s at M = 10
+#: (600 decisions each), about a tenth of a shipped run (docs/agents.md).
+JOINT_EPS_DECAY_STEPS = 20_000
+
+#: Metres beyond target_radius_m (plus one tick of flight) within which a UAV's last observed position counts
+#: as an arrival when it stops flying (:func:`arrived_mask`): its last observation is one tick before the stop.
+ARRIVAL_TOLERANCE_M = 1.0
 
 LABELS = {
     JointAlgorithm.ddqn: "ddqn-joint",
@@ -65,32 +84,67 @@ class JointPolicy(Protocol):
         ...
 
     def observe(
-        self, uav_ids: list[int], s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray, terminated: np.ndarray
+        self,
+        uav_ids: list[int],
+        s: np.ndarray,
+        a: np.ndarray,
+        r: np.ndarray,
+        s2: np.ndarray,
+        terminated: np.ndarray,
+        arrived: np.ndarray | None = None,
     ) -> None:
-        """n finished decision steps: r (n, 4) the mean reward vector [R_tran, R_tele, −C_safe, −C_HO]."""
+        """n finished decision steps: r (n, 4) the mean reward vector [R_tran, R_tele, −C_safe, −C_HO];
+        ``arrived`` (n,) bool: terminal steps that ended in the UAV's arrival (an absorbing goal)."""
 
     def set_train(self, train: bool) -> None: ...
+
+
+def arrived_mask(kin: np.ndarray, targets: np.ndarray, sim) -> np.ndarray:
+    """(n,) bool: UAVs that stopped flying at their target, from their last observed kinematics ``kin``
+    (n, 12: position, velocity, …) and ``targets`` (n, 3): within target_radius_m + one tick of flight +
+    :data:`ARRIVAL_TOLERANCE_M` (the stop came one tick after that observation). ``sim``: the SimConfig."""
+    kin, targets = np.asarray(kin, dtype=np.float64), np.asarray(targets, dtype=np.float64)
+    d = np.linalg.norm(kin[:, 0:3] - targets, axis=1)
+    reach = sim.target_radius_m + np.linalg.norm(kin[:, 3:6], axis=1) * sim.tick_s + ARRIVAL_TOLERANCE_M
+    return d <= reach
+
+
+def absorbing_reward(r: np.ndarray, arrived: np.ndarray | None, gamma: float) -> np.ndarray:
+    """r (n,) or (n, k) with the rows of ``arrived`` steps replaced by r/(1 − γ): the value of holding at the
+    target with that reward forever (the module docstring says why). A copy; r itself is not changed."""
+    out = np.array(r, dtype=np.float64, copy=True)
+    if arrived is not None and len(out):
+        m = np.asarray(arrived, dtype=bool)
+        out[m] = out[m] / (1.0 - gamma)
+    return out
 
 
 def joint_ddqn_config(n_bs: int, seed: int = 0, **overrides) -> DdqnConfig:
     """The ddqn-joint learner's configuration: DdqnConfig's defaults except for the joint space, the reward
     weights, the decision-step discount, one gradient step per transition (decisions are 20× rarer than
-    ticks) and an ε schedule over 10k decisions."""
+    ticks) and an ε schedule over :data:`JOINT_EPS_DECAY_STEPS` decisions."""
     base = {
         "obs_dim": joint_state_dim(n_bs),
         "n_actions": joint_action_count(n_bs),
         "reward_weights": JOINT_REWARD_WEIGHTS,
         "gamma": JOINT_GAMMA,
         "train_frequency": 1,
-        "eps_decay_steps": 10_000,
+        "eps_decay_steps": JOINT_EPS_DECAY_STEPS,
         "seed": seed,
     }
     return DdqnConfig(**{**base, **overrides})
 
 
 def envelope_config(n_bs: int, seed: int = 0, **overrides) -> EnvelopeConfig:
-    """The envelope-morl learner's configuration (EnvelopeConfig's defaults on the joint space)."""
-    base = {"obs_dim": joint_state_dim(n_bs), "n_actions": joint_action_count(n_bs), "gamma": JOINT_GAMMA, "seed": seed}
+    """The envelope-morl learner's configuration: EnvelopeConfig's defaults on the joint space, with the
+    decision-step discount and ε schedule of ddqn-joint."""
+    base = {
+        "obs_dim": joint_state_dim(n_bs),
+        "n_actions": joint_action_count(n_bs),
+        "gamma": JOINT_GAMMA,
+        "eps_decay_steps": JOINT_EPS_DECAY_STEPS,
+        "seed": seed,
+    }
     return EnvelopeConfig(**{**base, **overrides})
 
 
@@ -125,8 +179,9 @@ class DdqnJoint:
             out[rows] = learner.act(states[rows], mask[rows])
         return out
 
-    def observe(self, uav_ids, s, a, r, s2, terminated) -> None:
-        scalar = (np.asarray(r, dtype=np.float64) @ self.w).astype(np.float32)
+    def observe(self, uav_ids, s, a, r, s2, terminated, arrived=None) -> None:
+        scalar = absorbing_reward(np.asarray(r, dtype=np.float64) @ self.w, arrived, self.pool.cfg.gamma)
+        scalar = scalar.astype(np.float32)
         for learner, g in self.pool.groups(list(uav_ids)):
             learner.observe(s[g], a[g], scalar[g], s2[g], np.asarray(terminated, dtype=np.float32)[g])
 
@@ -170,8 +225,9 @@ class EnvelopeJoint:
     def act(self, uav_ids, states, mask, batch) -> np.ndarray:
         return np.asarray(self.learner.act(states, self.prefs(uav_ids), mask), dtype=np.int64)
 
-    def observe(self, uav_ids, s, a, r, s2, terminated) -> None:
-        rk = np.asarray(r, dtype=np.float32)[:, self.objectives]
+    def observe(self, uav_ids, s, a, r, s2, terminated, arrived=None) -> None:
+        rk = absorbing_reward(np.asarray(r, dtype=np.float64)[:, self.objectives], arrived, self.learner.cfg.gamma)
+        rk = rk.astype(np.float32)
         self.learner.observe(s, a, rk, s2, np.asarray(terminated, dtype=np.float32))
 
     def set_train(self, train: bool) -> None:
@@ -193,7 +249,7 @@ class ExternalJoint:
     def act(self, uav_ids, states, mask, batch) -> np.ndarray:
         return self.selector.select(uav_ids, states, mask, batch, None)
 
-    def observe(self, uav_ids, s, a, r, s2, terminated) -> None:
+    def observe(self, uav_ids, s, a, r, s2, terminated, arrived=None) -> None:
         pass
 
     def set_train(self, train: bool) -> None:
