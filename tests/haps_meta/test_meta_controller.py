@@ -42,7 +42,7 @@ def controller(**kw) -> tuple[MetaController, list]:
     c = MetaController(
         InProcessMemory(),
         policy_factory=kw.pop("policy_factory", lambda sc: RuleHapsPolicy()),
-        on_reflection=refl.append,
+        on_reports=lambda r: refl.extend(r.reflections),
     )
     assert c.reset(EpisodeStart(episode_id="e1", scenario=ScenarioConfig(**kw))).accepted
     return c, refl

@@ -23,9 +23,11 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from skylane.cognition import advisory
 from skylane.cognition.discretize import describe_haps_action, features_text, haps_embedding, haps_features
 from skylane.cognition.memory import InProcessMemory, Memory
-from skylane.cognition.policy import HapsContext, HapsPolicy, Outcome, OutcomeKind, ReflectionContext
+from skylane.cognition.policy import HapsContext, HapsPolicy, ReflectionContext
+from skylane.cognition.reports import Reports, outcome_source
 from skylane.schemas import (
     EpisodeAck,
     EpisodeStart,
@@ -34,9 +36,7 @@ from skylane.schemas import (
     HapsDecision,
     HapsDirective,
     HapsMetaObservation,
-    LlmExchange,
     MemoryRecord,
-    Reflection,
     ScenarioConfig,
 )
 
@@ -92,13 +92,13 @@ class MetaController:
         memory: Memory | None = None,
         *,
         policy_factory: Callable[[ScenarioConfig], HapsPolicy] | None = None,
-        on_reflection: Callable[[Reflection], None] | None = None,
-        on_exchange: Callable[[LlmExchange], None] | None = None,
+        on_reports: Callable[[Reports], None] | None = None,
     ) -> None:
+        """``on_reports``: where each decision's reflections and LLM exchanges go (the service: onto the bus,
+        :func:`skylane.cognition.reports.publish_reports`); None drops them."""
         self.memory: Memory = memory if memory is not None else InProcessMemory()
         self._policy_factory = policy_factory or _default_policy
-        self.on_reflection = on_reflection
-        self.on_exchange = on_exchange
+        self.on_reports = on_reports
         self._episodes: dict[str, _Episode] = {}
         self._lock = threading.Lock()
         self.totals: Counter = Counter()
@@ -139,20 +139,16 @@ class MetaController:
         sc = ep.sc
         feats = haps_features(meta)
         emb = haps_embedding(meta)
+        reports = Reports(meta.episode_id, "haps", sc.haps.llm.log_prompts)
         if ep.prev is not None:
-            self._score_previous(ep, meta, feats)
+            self._score_previous(ep, meta, feats, reports)
         ep.prev_ho_total = meta.handover_count_total
         hits, unavailable = [], False
         if sc.haps.memory:
-            try:
-                hits = self.memory.query(POOL, emb, sc.haps.memory_k)
-            except Exception as exc:  # memory is advisory: decide without it (past memory_timeout_s: the same)
-                unavailable = True
-                self.totals["memory_errors"] += 1
-                self.totals["memory_unavailable"] += 1
-                log.warning("memory query failed; deciding without memories", extra={"error": str(exc)})
+            found = advisory.query_many(self.memory, [(POOL, emb, sc.haps.memory_k)], self.totals, log)
+            hits, unavailable = ([], True) if found is None else (found[0], False)
         out = ep.policy.decide(HapsContext(tick=meta.tick, observation=meta, features=feats, memories=hits))
-        self._exchange(ep, out, meta.tick)
+        reports.exchange(out, "haps", meta.tick)
         decision = self._checked(out.value, meta)
         directive = HapsDirective(
             episode_id=meta.episode_id,
@@ -160,15 +156,19 @@ class MetaController:
             action=decision.action,
             uav_ids=decision.uav_ids,
             rationale=decision.rationale[:400],
-            source="fallback" if out.kind is OutcomeKind.fallback else out.backend,
+            source=outcome_source(out),
             memory_unavailable=unavailable,
         )
         ep.counts[directive.action.value] += 1
         self.totals[f"outcome_{out.kind.value}"] += 1
         ep.prev = (feats, emb.tolist(), describe_haps_action(directive), meta.tick, len(directive.uav_ids))
+        if self.on_reports is not None and (reports.reflections or reports.exchanges):
+            self.on_reports(reports)
         return directive
 
-    def _score_previous(self, ep: _Episode, meta: HapsMetaObservation, feats: dict[str, str]) -> None:
+    def _score_previous(self, ep: _Episode, meta: HapsMetaObservation, feats: dict[str, str], reports: Reports) -> None:
+        """R_HAPS of the previous decision from ``meta`` (its next state); reflect when below the threshold;
+        the record (o, a, R_HAPS, o', c) into the pool."""
         prev_feats, prev_emb, action, tick, moved = ep.prev
         r, terms = haps_reward(meta, ep.prev_ho_total, moved, ep.sc)
         note = ""
@@ -182,22 +182,8 @@ class MetaController:
                 reward=terms,
                 scalar_reward=r,
             )
-            res = ep.policy.reflect(ctx)
-            note = res.value[:600]
+            note = reports.reflect(ep.policy, ctx)
             self.totals["reflections"] += 1
-            self._exchange(ep, res, tick)
-            if self.on_reflection:
-                self.on_reflection(
-                    Reflection(
-                        episode_id=meta.episode_id,
-                        tick=tick,
-                        tier="haps",
-                        agent_id="haps",
-                        scalar_reward=r,
-                        note=note,
-                        source="fallback" if res.kind is OutcomeKind.fallback else res.backend,
-                    )
-                )
         rec = MemoryRecord(
             embedding=prev_emb,
             observation=features_text(prev_feats),
@@ -208,12 +194,7 @@ class MetaController:
             episode_id=meta.episode_id,
             tick=tick,
         )
-        try:
-            self.memory.insert(POOL, [rec])
-            self.totals["memory_inserts"] += 1
-        except Exception as exc:
-            self.totals["memory_errors"] += 1
-            log.warning("memory insert failed", extra={"error": str(exc)})
+        advisory.insert(self.memory, {POOL: [rec]}, self.totals, log)
 
     def _checked(self, d: HapsDecision, meta: HapsMetaObservation) -> HapsDecision:
         """Keep only ids the action can apply to (a model may name UAVs that are not there)."""
@@ -227,21 +208,3 @@ class MetaController:
         if not ids:
             return HapsDecision(action=HapsActionKind.idle, rationale=f"{d.action.value} named no eligible UAV")
         return HapsDecision(action=d.action, uav_ids=ids, rationale=d.rationale)
-
-    def _exchange(self, ep: _Episode, res: Outcome, tick: int) -> None:
-        if self.on_exchange is None or res.prompt is None or not ep.sc.haps.llm.log_prompts:
-            return
-        self.on_exchange(
-            LlmExchange(
-                episode_id=ep.id,
-                tick=tick,
-                tier="haps",
-                agent_id="haps",
-                backend=res.backend,
-                model=res.model,
-                prompt=res.prompt,
-                answer=res.answer or "",
-                outcome=res.kind.value,
-                latency_s=max(res.latency_s, 0.0),
-            )
-        )

@@ -12,6 +12,7 @@ from pydantic_settings import SettingsConfigDict
 
 from skylane.bus import Bus
 from skylane.cognition.memory_client import DECISION_MEMORY_TIMEOUT_S, MemoryBackend, make_memory
+from skylane.cognition.reports import publish_reports
 from skylane.runtime import Service, ServiceSettings, episode_scoped, run_service
 from skylane.schemas import EpisodeStart, EpisodeStop, HapsMetaObservation, keys
 
@@ -39,8 +40,7 @@ class HapsMetaService(Service):
     def __init__(self, bus: Bus, settings: HapsMetaSettings, controller: MetaController | None = None) -> None:
         super().__init__(bus, settings)
         self.controller = controller or MetaController(make_memory(bus, settings.memory, settings.memory_timeout_s))
-        self.controller.on_reflection = lambda r: bus.publish(keys.events(r.episode_id, "reflection"), r)
-        self.controller.on_exchange = lambda x: bus.publish(keys.events(x.episode_id, "llm"), x)
+        self.controller.on_reports = lambda r: publish_reports(bus, r.episode_id, r.reflections, r.exchanges)
 
     def on_start(self) -> None:
         c = self.controller
