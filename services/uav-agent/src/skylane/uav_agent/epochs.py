@@ -1,0 +1,131 @@
+"""The directive epochs of an episode's UAVs: Algorithm 2's reflection and memory bookkeeping.
+
+A UAV's *epoch* runs from one directive to the next. Per row it holds T(o) of the observation the directive
+was decided on (the features, and their text as memory records store it), φ(o), the action as text, the
+tick it began, the sum and count of the reward vectors booked into it, and whether it has reflected.
+
+Every tick the reward vectors of the previous tick are booked into the epochs (:meth:`Epochs.book`); where
+w·R < ρ_thresh the policy reflects, at most once per UAV and epoch (a collision lasting many ticks costs one
+reflection), and the record (o, a, R, o', c) with the correction note c goes to memory. An epoch without
+reflection becomes a positive exemplar (c = ∅, its mean reward vector) when the next directive closes it,
+or when the episode ends (:meth:`Epochs.closed_records`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from skylane.cognition.discretize import features_text, uav_features
+from skylane.cognition.policy import ReflectionContext, UavPolicy
+from skylane.cognition.reports import Reports
+from skylane.schemas import MemoryRecord, SimConfig, UavObservation
+
+from .host_kernel import book_rows
+
+
+def pool_of(uav_id: int) -> str:
+    """The memory pool of a UAV (its agent id)."""
+    return f"uav-{uav_id}"
+
+
+class Epochs:
+    """The current directive epoch of each row."""
+
+    def __init__(self) -> None:
+        self.feat: list[dict[str, str] | None] = []  # T(o) of the epoch's decision; None before the first
+        self.text: list[str] = []  # features_text(feat): T(o) as its memory records store it
+        self.emb: list[np.ndarray | None] = []  # φ(o)
+        self.action: list[str] = []  # the directive, as text
+        self.tick = np.zeros(0, dtype=np.int64)  # tick the epoch began; −1 before the first
+        self.rsum = np.zeros((0, 4))  # sum of the reward vectors booked into it
+        self.n = np.zeros(0, dtype=np.int64)  # how many
+        self.reflected = np.zeros(0, dtype=bool)
+
+    def grow(self, k: int) -> None:
+        """Rows for ``k`` more UAVs, no epoch yet."""
+        self.feat += [None] * k
+        self.text += [""] * k
+        self.emb += [None] * k
+        self.action += [""] * k
+        self.tick = np.concatenate([self.tick, np.full(k, -1, dtype=np.int64)])
+        self.rsum = np.vstack([self.rsum, np.zeros((k, 4))])
+        self.n = np.concatenate([self.n, np.zeros(k, dtype=np.int64)])
+        self.reflected = np.concatenate([self.reflected, np.zeros(k, dtype=bool)])
+
+    def begin(self, i: int, feat: dict[str, str], text: str, emb: np.ndarray, k: int) -> None:
+        """Row ``i`` starts a new epoch at tick ``k`` on the observation of T(o) ``feat`` and φ(o) ``emb``."""
+        self.feat[i], self.text[i], self.emb[i], self.tick[i] = feat, text, emb, k
+        self.rsum[i], self.n[i], self.reflected[i] = 0.0, 0, False
+
+    def book(
+        self,
+        rr: np.ndarray,
+        r: np.ndarray,
+        uav_ids: list[int],
+        observation: Callable[[int], UavObservation | None],
+        k: int,
+        *,
+        w: np.ndarray,
+        rho: float,
+        policy: UavPolicy,
+        reports: Reports,
+        sim: SimConfig,
+    ) -> dict[str, list[MemoryRecord]]:
+        """Add the reward vectors ``r`` (n, 4) of rows ``rr`` (UAVs ``uav_ids``) to their epochs; reflect, once
+        per epoch, where w·R < ``rho``. ``observation(b)``: the b-th UAV's observation now (o' of its memory
+        record), or None. Returns the reflections' memory records per pool."""
+        scalar = r @ w
+        bad = np.empty(len(rr), dtype=np.int64)
+        bad = bad[: book_rows(rr, r, scalar, rho, self.tick, self.rsum, self.n, self.reflected, bad)]
+        records: dict[str, list[MemoryRecord]] = {}
+        for b in bad.tolist():
+            i, uav, o = int(rr[b]), uav_ids[b], observation(b)
+            ctx = ReflectionContext(
+                tier="uav",
+                agent_id=pool_of(uav),
+                tick=max(k - 1, 0),
+                features=self.feat[i],
+                action=self.action[i],
+                reward=r[b].tolist(),
+                scalar_reward=float(scalar[b]),
+            )
+            note = reports.reflect(policy, ctx)
+            self.reflected[i] = True
+            records.setdefault(pool_of(uav), []).append(
+                MemoryRecord(
+                    embedding=self.emb[i].tolist(),
+                    observation=self.text[i],
+                    action=self.action[i],
+                    reward=r[b].tolist(),
+                    next_observation=features_text(uav_features(o, sim)) if o is not None else "",
+                    correction=note,
+                    episode_id=reports.episode_id,
+                    tick=ctx.tick,
+                )
+            )
+        return records
+
+    def closed_records(
+        self, rows: list[int], uav_ids: list[int], episode_id: str, next_texts: list[str] | None
+    ) -> dict[str, list[MemoryRecord]]:
+        """The memory records of the epochs of ``rows`` that end now and had no reflection (positive
+        exemplars: the mean reward vector, c = ∅), per pool. ``next_texts[j]``: T(o') of ``rows[j]``, or None
+        when the epochs end with the episode (no next observation)."""
+        records: dict[str, list[MemoryRecord]] = {}
+        for j, i in enumerate(rows):
+            if self.feat[i] is None or self.reflected[i] or self.n[i] == 0:
+                continue
+            records.setdefault(pool_of(uav_ids[i]), []).append(
+                MemoryRecord(
+                    embedding=self.emb[i].tolist(),
+                    observation=self.text[i],
+                    action=self.action[i],
+                    reward=(self.rsum[i] / self.n[i]).tolist(),
+                    next_observation=next_texts[j] if next_texts is not None else "",
+                    episode_id=episode_id,
+                    tick=int(self.tick[i]),
+                )
+            )
+        return records

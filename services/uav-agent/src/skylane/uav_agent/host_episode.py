@@ -1,0 +1,96 @@
+"""What an agent host holds for one episode: its scenario, its UAVs' rows and directive epochs, the policies
+and selectors they fly with, and the motion decoder G of all its rows.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from collections.abc import Callable
+from concurrent.futures import Future
+
+import numpy as np
+
+from skylane.cognition.policy import UavPolicy
+from skylane.cognition.rule import RuleUavPolicy
+from skylane.schemas import AgentAssignment, EpisodeMode
+from skylane.schemas.joint_config import MotionSelector
+
+from .ddqn import DdqnPool
+from .epochs import Epochs
+from .host_kernel import warm_up
+from .joint import JointPolicy
+from .rows import Rows
+from .selection import joint_policy, tele_selector
+from .tele import ExternalSelector
+from .tele_state import action_table
+
+#: ``(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=...)`` → a motion decoder for that many rows.
+DecoderFactory = Callable[..., object]
+
+
+class HostEpisode:
+    """One episode on a host. Guarded by ``lock``: one act at a time per episode."""
+
+    def __init__(
+        self,
+        a: AgentAssignment,
+        *,
+        policy_factory: Callable[..., UavPolicy],
+        ddqn: DdqnPool | None,
+        joint: JointPolicy | None,
+        external: ExternalSelector | None,
+    ) -> None:
+        """``ddqn`` / ``joint``: the host's learners that persist across episodes (None: loaded from the
+        scenario's checkpoints); ``external``: the RL environment's selector attached to the host."""
+        self.id = a.episode_id
+        self.sc = a.scenario
+        self.drone = a.drone
+        self.n_bs = a.n_bs
+        self.lock = threading.Lock()
+        self.rows = Rows(self.n_bs)
+        self.epochs = Epochs()
+        self.decoder = None
+        self.rule = RuleUavPolicy()
+        is_joint = self.sc.agents.motion_selector is MotionSelector.joint
+        # under a joint policy the edge policy is never asked: no model client, no server check
+        self.policy: UavPolicy = self.rule if is_joint else policy_factory(self.sc)
+        self.joint: JointPolicy | None = None
+        self.selector, self.ddqn = None, None
+        if is_joint:
+            self.joint = joint_policy(self.sc, self.n_bs, joint, external)
+            self.period = self.sc.agents.joint.period_ticks or self.sc.agents.llm_period_ticks
+        else:
+            self.selector, self.ddqn = tele_selector(self.sc, self.n_bs, ddqn, external)
+        warm_up(self.n_bs)
+        self.table = action_table(self.n_bs)
+        self.w = np.asarray(self.sc.rewards.weights, dtype=np.float64)  # reflection's w (w·R < ρ_thresh)
+        self.w_tele = np.asarray(self.ddqn.cfg.reward_weights if self.ddqn else (0, 1, 0, 1), dtype=np.float64)
+        #: the edge policy's directives in flight (real time, LLM backends): (contexts, outcomes) when done
+        self.future: Future | None = None
+        self.counts: Counter = Counter()
+
+    @property
+    def uav_ids(self) -> list[int]:
+        return self.rows.uav_ids
+
+    def is_async(self) -> bool:
+        """Directives are asked for off the tick (real time, a model backend) instead of within it."""
+        return self.sc.mode == EpisodeMode.realtime and self.policy.label != "rule"
+
+    def add_uavs(self, a: AgentAssignment, decoder_factory: DecoderFactory) -> None:
+        """Rows for the assignment's UAVs not here yet; the decoder is rebuilt for the grown set."""
+        new = [u for u in a.uav_ids if u not in self.rows.row]
+        if not new:
+            return
+        tmap = dict(zip(a.uav_ids, a.targets_m, strict=True))
+        self.rows.grow(new, np.asarray([tmap[u] for u in new], dtype=np.float64))
+        self.epochs.grow(len(new))
+        # The decoder is sized at construction: rebuild it for the grown set and replay the directives.
+        sim = self.sc.sim
+        zones = [(*z.center_xy_m, z.radius_m, z.height_m) for z in sim.no_fly_zones]  # the geofence map
+        self.decoder = decoder_factory(self.drone, len(self.rows), sim.tick_s, sim.altitude_band_m, no_fly_zones=zones)
+        r = self.rows
+        for i, d in enumerate(r.directive):
+            if d is not None:
+                self.decoder.set_directive(i, d, tuple(r.kin[i, 0:3]), tuple(r.targets[i]))
