@@ -24,6 +24,7 @@ import numpy as np
 from skylane.schemas import HapsDecision, SemanticDirective
 from skylane.schemas.agent_config import AnswerStyle, LlmConfig, ReplayMode
 
+from . import usage
 from .answers import AnswerError, AnswerSpec, directive_spec, haps_spec, intent_spec, note_spec
 from .policy import HapsContext, HapsPolicy, Outcome, OutcomeKind, ReflectionContext, UavContext, UavPolicy
 from .prompting import prompt_set
@@ -114,7 +115,7 @@ class LlmEngine:
             out = Outcome(
                 value=hit[0], kind=OutcomeKind.cached, answer=hit[1], latency_s=time.perf_counter() - t0, **common
             )
-            stats.record(out, [], 1, 0)
+            self._record(stats, out, [], 1, 0)
             return out
         errors: list[str] = []
         answer: str | None = None
@@ -148,7 +149,7 @@ class LlmEngine:
                 **tokens,
                 **common,
             )
-            stats.record(out, errors, int(key is not None), calls, replayed)
+            self._record(stats, out, errors, int(key is not None), calls, replayed)
             return out
         out = Outcome(
             value=fallback(),
@@ -159,8 +160,25 @@ class LlmEngine:
             **tokens,
             **common,
         )
-        stats.record(out, errors, int(key is not None), calls, replayed)
+        self._record(stats, out, errors, int(key is not None), calls, replayed)
         return out
+
+    def _record(
+        self, stats: OutcomeStats, out: Outcome, errors: list[str], lookups: int, calls: int, replayed: int = 0
+    ) -> None:
+        """Count an outcome in the policy's stats and in this process's usage ledger (skylane.cognition.usage)."""
+        stats.record(out, errors, lookups, calls, replayed)
+        usage.LEDGER.add(
+            self.tier,
+            outcomes=1,
+            fallbacks=int(out.kind is OutcomeKind.fallback),
+            model_calls=calls,
+            replayed=replayed,
+            prompt_tokens=out.prompt_tokens,
+            cached_tokens=out.cached_tokens,
+            completion_tokens=out.completion_tokens,
+            latency_s=out.latency_s,
+        )
 
     def preflight(self) -> None:
         """PreflightError unless the server answers and has the model (skipped when replaying only)."""

@@ -58,6 +58,12 @@ class EpisodeRecord(BaseModel):
     cpu_s: float | None = Field(
         default=None, ge=0, description="CPU time of the worker process (all its threads) during the episode, s."
     )
+    llm: dict[str, dict[str, int | float]] | None = Field(
+        default=None,
+        description="What the episode's LLM tiers cost, per tier ('uav', 'haps'): outcomes, fallbacks, model_calls, "
+        "replayed, prompt/cached/completion tokens, latency_s (skylane.cognition.usage); {} for rule tiers only, "
+        "None in records from before it was counted.",
+    )
 
 
 def read_records(results_dir: Path) -> Iterator[EpisodeRecord]:

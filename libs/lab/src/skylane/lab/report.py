@@ -3,6 +3,9 @@
 Reads ``DIR/episodes.jsonl`` (:mod:`skylane.lab.results`) and writes into ``--out`` (default
 ``DIR/report``):
 
+* ``cost.csv`` / ``cost_episodes.csv``: what the episodes cost per (method, M) and per episode — model
+  calls, prompt / cached / generated tokens, wall and CPU time, fallback rate per tier (:mod:`.cost`; also
+  a table in ``summary.md``);
 * ``cells.csv``: every metric of the catalogue for every (method, M): mean, 95 % CI, episode count, failed
   episodes, episodes missing the metric, and the paired difference from ``proposed`` (absolute and %);
 * ``fig9a.csv`` / ``fig9a.png``: transport reward vs M per method;
@@ -30,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from . import claims as cl
-from . import stats
+from . import cost, stats
 from .records import EpisodeRecord
 from .results import PROPOSED, Cell, ReportError, Results, decision_sources, load_results, metric_spec
 
@@ -592,6 +595,7 @@ def summary_md(res: Results, rep: Report) -> str:
         ]
         if len(failed) > 20:
             lines.append(f"- … {len(failed) - 20} more")
+    lines += ["", *cost.summary_lines(res, lambda m: method_label(res, m))]
     lines += [
         "",
         f"Statistics: mean per cell, 95 % CI by {stats.METHOD} bootstrap over episodes ({stats.N_RESAMPLES} "
@@ -632,6 +636,8 @@ def build_report(results_dir: Path | str, out: Path | str | None = None) -> Repo
     out_dir.mkdir(parents=True, exist_ok=True)
     rep = Report(out=out_dir)
     rep.written.append(write_csv(out_dir / "cells.csv", cell_rows(res, tuple(res.metric_names)), CELL_COLUMNS))
+    rep.written.append(write_csv(out_dir / "cost.csv", cost.method_rows(res), cost.METHOD_COLUMNS))
+    rep.written.append(write_csv(out_dir / "cost_episodes.csv", cost.episode_rows(res), cost.EPISODE_COLUMNS))
     wanted = figures_for(res)
     for name in ALL_FIGURES:
         if name not in wanted:

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from skylane.cognition import usage
 from skylane.runtime.version import code_version
 from skylane.schemas import EpisodeStart, ScenarioConfig
 
@@ -196,10 +197,12 @@ def run_episode(task: EpisodeTask) -> EpisodeRecord:
             snap = _snapshot(task.memory, task.memory_sha)
             mem, rec["memory"] = snap.memory(), snap.label
         install(stack, mem)
+        used = usage.snapshot()  # the episode's LLM calls and tokens (one episode at a time per worker)
         try:
             res = _run(stack, sc, f"seed{sc.seed}", Path(task.results_dir) / rel, method)
         finally:
             install(stack, EpisodeMemory())  # what the episode wrote goes with it
+            rec["llm"] = usage.since(used)
         rec["metrics"] = res.metrics
         rec["artifacts"] = str(rel / f"seed{sc.seed}") if res.out_dir is not None else None
         if res.state.value == "completed":
