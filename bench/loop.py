@@ -1,6 +1,7 @@
 """Closed-loop benchmark: a full lockstep episode, rule backends, two deployments side by side.
 
     .venv/bin/python bench/loop.py [--n-uavs 30] [--duration-s 30] [--backend pybullet|vectorized|both] [--repeats 3]
+    .venv/bin/python bench/loop.py --m-sweep [--duration-s 10] [--repeats 1]
 
 (a) every tier in its own OS process over Zenoh (the launcher's topology), (b) every tier in this process
 on one Zenoh session (the in-process stack). Same scenario and seed in both, so the work is identical.
@@ -8,6 +9,11 @@ Prints JSON: simulated seconds per wall second (× real time) of the tick loop, 
 the per-tick time split by tier (median per call, and mean ms per tick: channel step, agents' decisions,
 HAPS, physics, observation assembly, publishing, and the rest of the loop). Process start-up and episode
 set-up (resets, host assignment, model loading) are excluded from × real time and reported as setup_s.
+
+``--m-sweep``: scaling in one process (the vectorized backend, deployment (b) only) at M = 5, 30, 100, 300,
+1000 (``--sweep-m`` to change them), traffic 'corridor' (the default scenario otherwise): ms per tick of
+the loop, its split, the full (generation 2) garbage collections during each episode, and the exponent k
+of ms/tick ∝ M^k fitted (least squares on the logs) over the M from 30 up.
 """
 
 from __future__ import annotations
@@ -15,8 +21,10 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import math
 import os
 import socket
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -27,10 +35,13 @@ from skylane.launcher import Launcher
 from skylane.schemas import EpisodeStart, ScenarioConfig, scenarios
 
 
-def scenario(n: int, duration_s: float, backend: str) -> ScenarioConfig:
+def scenario(n: int, duration_s: float, backend: str, traffic: str | None = None) -> ScenarioConfig:
+    """The embedded default scenario at M = n (its traffic, unless ``traffic`` names another)."""
     data = scenarios.load("default").model_dump()
     data.update(n_uavs=n, duration_s=duration_s, name=f"bench-m{n}")
     data["sim"]["backend"] = backend
+    if traffic is not None:
+        data["sim"]["traffic"] = traffic
     data["agents"]["memory_fresh"] = True
     return ScenarioConfig.model_validate(data)
 
@@ -94,15 +105,76 @@ def run_inprocess(sc: ScenarioConfig, runs: Path) -> dict:
     return {**st.metrics, "gc_full_collections": {"n": len(full), "total_ms": round(sum(full) * 1e3, 1)}}
 
 
+#: The M of ``--m-sweep``.
+SWEEP_M = (5, 30, 100, 300, 1000)
+#: Traffic of ``--m-sweep``: 'corridor' (all west → east) has origin slots for 1000 UAVs; the default's
+#: 'mixed' lanes hold fewer than 300.
+SWEEP_TRAFFIC = "corridor"
+
+
+def fitted_exponent(ms: list[int], ms_per_tick: list[float]) -> float:
+    """k of ms_per_tick ∝ M^k: the least-squares slope of log(ms/tick) on log(M)."""
+    x, y = [math.log(m) for m in ms], [math.log(t) for t in ms_per_tick]
+    mx, my = sum(x) / len(x), sum(y) / len(y)
+    return sum((a - mx) * (b - my) for a, b in zip(x, y, strict=True)) / sum((a - mx) ** 2 for a in x)
+
+
+def m_sweep(ms: list[int], duration_s: float, repeats: int) -> dict:
+    """One process, vectorized backend: the median episode's ms per tick at each M, and the fitted exponent."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for m in ms:
+            sc = scenario(m, duration_s, "vectorized", SWEEP_TRAFFIC)
+            runs = [run_inprocess(sc, Path(tmp) / f"m{m}-{rep}") for rep in range(repeats)]
+            r = median_run(runs)
+            tier = split(r, r["ticks"])
+            rows.append(
+                {
+                    "n_uavs": m,
+                    "ms_per_tick": tier["loop"]["per_tick_ms"],
+                    "ms_per_tick_range": [
+                        round(min(split(x, x["ticks"])["loop"]["per_tick_ms"] for x in runs), 3),
+                        round(max(split(x, x["ticks"])["loop"]["per_tick_ms"] for x in runs), 3),
+                    ],
+                    "x_real_time": round(r["real_time_factor"], 2),
+                    "ticks": r["ticks"],
+                    "gc_full_collections": r["gc_full_collections"],
+                    "split_ms_per_tick": {k: v["per_tick_ms"] for k, v in tier.items() if k not in ("loop",)},
+                }
+            )
+            print(f"M = {m}: {rows[-1]['ms_per_tick']} ms/tick", file=sys.stderr, flush=True)
+    fit = [r for r in rows if r["n_uavs"] >= 30]
+    exponent = fitted_exponent([r["n_uavs"] for r in fit], [r["ms_per_tick"] for r in fit]) if len(fit) > 1 else None
+    return {
+        "physics": "vectorized",
+        "deployment": "one process",
+        "traffic": SWEEP_TRAFFIC,
+        "duration_s": duration_s,
+        "repeats": repeats,
+        "rows": rows,
+        "exponent_from_30": None if exponent is None else round(exponent, 3),
+        "fit_m": [r["n_uavs"] for r in fit],
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n-uavs", type=int, default=30)
-    ap.add_argument("--duration-s", type=float, default=30.0)
+    ap.add_argument("--duration-s", type=float, default=None, help="simulated seconds (default 30; 10 with --m-sweep)")
+    ap.add_argument("--m-sweep", action="store_true", help="scaling in one process, vectorized: ms/tick over M")
+    ap.add_argument("--sweep-m", type=int, nargs="+", default=list(SWEEP_M), help="the M of --m-sweep")
     ap.add_argument("--backend", default="both", choices=["pybullet", "vectorized", "both"])
     ap.add_argument(
         "--repeats", type=int, default=1, help="episodes per deployment; the median one is reported, with the range"
     )
     args = ap.parse_args()
+    load = os.getloadavg()[0]
+    if args.m_sweep:
+        out = m_sweep(sorted(args.sweep_m), args.duration_s or 10.0, args.repeats)
+        head = {"bench": "loop-m-sweep", "cpus": os.cpu_count(), "load_avg_1m": [load, os.getloadavg()[0]]}
+        print(json.dumps({**head, **out}, indent=2))
+        return
+    args.duration_s = args.duration_s or 30.0
     backends = ["pybullet", "vectorized"] if args.backend == "both" else [args.backend]
     results = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -146,7 +218,8 @@ def main() -> None:
             )
     print(
         json.dumps(
-            {"bench": "loop", "cpus": os.cpu_count(), "load_avg_1m": os.getloadavg()[0], "results": results}, indent=2
+            {"bench": "loop", "cpus": os.cpu_count(), "load_avg_1m": [load, os.getloadavg()[0]], "results": results},
+            indent=2,
         )
     )
 

@@ -1,4 +1,4 @@
-"""The compiled kernels equal the numpy reference implementations they replace."""
+"""The compiled kernels (skylane.sim.kernels) equal the numpy references of sim_reference.py."""
 
 from __future__ import annotations
 
@@ -6,10 +6,13 @@ import numpy as np
 import pytest
 
 from skylane.schemas import NoFlyZone, SimConfig
-from skylane.sim import safety
 from skylane.sim.drone import hover_rpm, load_drone_model
-from skylane.sim.dynamics import RotorModel, explicit_substep, quat_to_euler, quat_to_rot
-from skylane.sim.kernel import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, integrate_tick, pack_params
+from skylane.sim.dynamics import RotorModel, quat_to_euler, quat_to_rot
+from skylane.sim.kernels.pairs import neighbour_lists, pairs_within
+from skylane.sim.kernels.physics import LAYOUT, P, body_rates, integrate_tick, pack_params, store_states
+from skylane.sim.kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, tick_checks
+
+from . import sim_reference as ref
 
 
 def _random_state(rng: np.random.Generator, m: int):
@@ -29,12 +32,12 @@ def test_integrate_tick_equals_numpy_substeps() -> None:
     m = 40
     pos, vel, q, omega = _random_state(rng, m)
     rpm = hover_rpm(model.drone) + rng.normal(0, 800, (m, 4))
-    ref = (pos.copy(), vel.copy(), q.copy(), omega.copy())
+    want = (pos.copy(), vel.copy(), q.copy(), omega.copy())
     for _ in range(12):
-        ref = explicit_substep(model, *ref, rpm, 1 / 240)
+        want = ref.explicit_substep(model, *want, rpm, 1 / 240)
     out = [a.copy() for a in (pos, vel, q, omega)]
     integrate_tick(*out, rpm, np.arange(m), pack_params(model), model.rotors_body, 12, 1 / 240)
-    for a, b in zip(out, ref, strict=True):
+    for a, b in zip(out, want, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
 
 
@@ -59,9 +62,19 @@ def test_integrate_tick_leaves_rows_outside_idx_untouched() -> None:
     assert not np.allclose(pos[[1, 3]], before[[1, 3]])
 
 
-def test_tick_checks_equal_the_numpy_safety_functions() -> None:
-    from skylane.sim.kernel import tick_checks
+def test_pack_params_follows_the_named_layout() -> None:
+    model = RotorModel(load_drone_model())
+    p = pack_params(model)
+    d = model.drone
+    assert p.shape == (LAYOUT.size,) == (int(P.LEN),)
+    assert p[P.mass] == d.mass_kg and p[P.g] == d.gravity_mps2
+    assert list(p[P.inertia : P.inertia + 3]) == list(d.inertia_kgm2)
+    assert list(p[P.spin : P.spin + 4]) == list(d.rotor_spin)
+    with pytest.raises(ValueError, match="missing fields"):
+        LAYOUT.pack(kf=1.0)
 
+
+def test_tick_checks_equal_the_numpy_safety_functions() -> None:
     rng = np.random.default_rng(5)
     cfg = SimConfig(no_fly_zones=[NoFlyZone(center_xy_m=(500, 500), radius_m=80, height_m=200)])
     m = 60
@@ -73,38 +86,54 @@ def test_tick_checks_equal_the_numpy_safety_functions() -> None:
     targets = pos + rng.normal(0, 8, (m, 3))
     half = np.array(load_drone_model().body_half_extents_m)
     zones = np.array([[500, 500, 80, 200.0]])
-    flags, min_sep, pairs = tick_checks(
-        pos, q, active, targets, zones, np.array(cfg.airspace_m), half, cfg.d_safe_m, 1.0, 10.0
+    pairs, d = pairs_within(pos, active, cfg.d_safe_m)
+    flags, min_sep, touching = tick_checks(
+        pos, q, active, targets, zones, np.array(cfg.airspace_m), half, pairs, d, 1.0, 10.0
     )
-    dist = safety.pairwise_distances(pos, active)
-    np.testing.assert_array_equal(pairs[:, :2], safety.close_pairs(dist, cfg.d_safe_m))
-    np.testing.assert_array_equal(pairs[pairs[:, 2] == 1, :2], safety.close_pairs(dist, 1.0))
-    np.testing.assert_allclose(min_sep[active], dist.min(axis=1)[active])
+    dist = ref.pairwise_distances(pos, active)
+    np.testing.assert_array_equal(pairs, ref.close_pairs(dist, cfg.d_safe_m))
+    np.testing.assert_allclose(d, dist[pairs[:, 0], pairs[:, 1]], rtol=1e-15)
+    np.testing.assert_array_equal(pairs[touching], ref.close_pairs(dist, 1.0))
+    nearest = dist.min(axis=1)
+    np.testing.assert_allclose(min_sep, np.where(nearest < cfg.d_safe_m, nearest, np.inf), rtol=1e-15)
     a = active
-    assert np.array_equal((flags & NO_FLY) != 0, safety.in_no_fly(pos, cfg) & a)
-    assert np.array_equal((flags & OUTSIDE) != 0, safety.out_of_airspace(pos, cfg) & a)
-    assert np.array_equal((flags & GROUND) != 0, safety.touching_ground(pos, quat_to_rot(q), half) & a)
+    assert np.array_equal((flags & NO_FLY) != 0, ref.in_no_fly(pos, cfg) & a)
+    assert np.array_equal((flags & OUTSIDE) != 0, ref.out_of_airspace(pos, cfg) & a)
+    assert np.array_equal((flags & GROUND) != 0, ref.touching_ground(pos, quat_to_rot(q), half) & a)
     assert np.array_equal((flags & REACHED) != 0, (np.linalg.norm(pos - targets, axis=1) < 10) & a)
-    touching = np.zeros(m, bool)
-    touching[safety.close_pairs(dist, 1.0).ravel()] = True
-    assert np.array_equal((flags & CONTACT) != 0, touching)
+    contact = np.zeros(m, bool)
+    contact[ref.close_pairs(dist, 1.0).ravel()] = True
+    assert np.array_equal((flags & CONTACT) != 0, contact)
     assert len(pairs) > 0 and (flags & NO_FLY).any() and (flags & OUTSIDE).any()
 
 
 def test_neighbour_lists_equal_the_numpy_distance_matrix() -> None:
-    from skylane.sim.kernel import neighbour_lists
-
     rng = np.random.default_rng(11)
-    for m, radius in [(1, 50.0), (2, 50.0), (30, 120.0), (60, 250.0), (45, 1e-6)]:
+    cases = [(1, 50.0), (2, 50.0), (30, 120.0), (60, 250.0), (45, 1e-6), (300, 60.0), (400, 2000.0), (200, 5.0)]
+    for m, radius in cases:
         pos = rng.uniform([0, 0, 100], [1000, 1000, 300], (m, 3))
         if m > 10:
             pos[3:9] = pos[3] + rng.normal(0, 40, (6, 3))  # a cluster: many neighbours
+            pos[10:14] = pos[10]  # coincident UAVs (distance 0)
+            pos[20, 0] = -30.0  # outside the airspace
+        if m == 200:
+            pos = np.round(pos / 5.0) * 5.0  # on the cell boundaries: pairs exactly one radius apart
         active = rng.random(m) > 0.2
         offsets, ids = neighbour_lists(pos, active, radius)
-        rows, cols = np.nonzero(safety.pairwise_distances(pos, active) < radius)
+        dist = ref.pairwise_distances(pos, active)
+        rows, cols = np.nonzero(dist < radius)
         np.testing.assert_array_equal(ids, cols)
         np.testing.assert_array_equal(offsets, np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=m))]))
+        pairs, d = pairs_within(pos, active, radius)
+        np.testing.assert_array_equal(pairs, ref.close_pairs(dist, radius))
+        np.testing.assert_allclose(d, dist[pairs[:, 0], pairs[:, 1]], rtol=1e-15)  # einsum's order: SIMD width
         assert (m < 30 or radius < 1) or len(ids) > 0
+
+
+def test_pairs_within_ignores_non_finite_positions() -> None:
+    pos = np.array([[0.0, 0, 0], [1.0, 0, 0], [np.nan, 0, 0], [0.5, np.inf, 0]])
+    pairs, d = pairs_within(pos, np.ones(4, dtype=bool), 10.0)
+    assert pairs.tolist() == [[0, 1]] and d.tolist() == [1.0]
 
 
 def test_euler_matches_pybullet_convention() -> None:
@@ -121,11 +150,9 @@ def test_euler_matches_pybullet_convention() -> None:
 
 
 def test_pybullet_wrench_equals_the_numpy_reference() -> None:
-    """To 1e-12 relative on any machine. The kernel adds in the order OpenBLAS's FMA kernels do on x86-64, so
-    there it was bit-equal to the numpy formula when it replaced it (episodes unchanged to the last digit);
-    which kernels numpy's products use depends on the CPU and the BLAS build, so bits are not asserted."""
-    from skylane.sim.dynamics import pybullet_wrench_numpy
-    from skylane.sim.kernel import pybullet_wrench
+    """To 1e-12 relative: numpy's matrix products sum in an order (and with FMAs) that depends on the CPU and
+    the BLAS build; the kernel sums in index order."""
+    from skylane.sim.kernels.physics import pybullet_wrench
 
     model = RotorModel(load_drone_model())
     half = np.asarray(model.drone.body_half_extents_m)
@@ -140,34 +167,30 @@ def test_pybullet_wrench_equals_the_numpy_reference() -> None:
         rpm[11] = hover_rpm(model.drone)  # symmetric rotors: torques that cancel to zero
         idx = np.sort(rng.choice(k + 12, k, replace=False))
         force, tau = np.empty((k, 3)), np.empty((k, 3))
-        lowest = pybullet_wrench(
-            pos, vel, q, rpm, idx, pack_params(model), model.rotors_body, model.roll_pitch_arm, half, force, tau
-        )
-        ref_f, ref_t, ref_low = pybullet_wrench_numpy(model, pos[idx], vel[idx], q[idx], rpm[idx])
+        lowest = pybullet_wrench(pos, vel, q, rpm, idx, pack_params(model), model.rotors_body, half, force, tau)
+        ref_f, ref_t, ref_low = ref.pybullet_wrench(model, pos[idx], vel[idx], q[idx], rpm[idx])
         np.testing.assert_allclose(force, ref_f, rtol=1e-12, atol=1e-12 * np.abs(ref_f).max(), err_msg=str(k))
         np.testing.assert_allclose(tau, ref_t, rtol=1e-12, atol=1e-12 * np.abs(ref_t).max(), err_msg=str(k))
         assert lowest == pytest.approx(ref_low, rel=1e-12, abs=1e-12)
 
 
 def test_body_rates_equal_the_rotated_world_rates() -> None:
-    """To 1e-13: numpy's einsum sums in an order that depends on the CPU's SIMD width (bit-equal here)."""
-    from skylane.sim.kernel import body_rates
+    """To 1e-13: numpy's einsum sums in an order that depends on the CPU's SIMD width."""
 
     rng = np.random.default_rng(8)
     for m in (3, 4, 30, 77):
         _, _, q, omega = _random_state(rng, m)
         omega[0] = 0.0
         idx = np.flatnonzero(rng.random(m) < 0.8)
-        ref = omega.copy()
-        ref[idx] = np.einsum("mji,mj->mi", quat_to_rot(q[idx]), omega[idx])
+        want = omega.copy()
+        want[idx] = np.einsum("mji,mj->mi", quat_to_rot(q[idx]), omega[idx])
         body_rates(q, omega, idx)
-        np.testing.assert_allclose(omega, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+        np.testing.assert_allclose(omega, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())
 
 
 def test_store_states_equals_row_assignment_then_body_rates() -> None:
     """The PyBullet read-back kernel: rows of s into the state arrays, bit for bit the four fancy-index
-    assignments and body_rates it replaced; rows not in idx untouched."""
-    from skylane.sim.kernel import body_rates, store_states
+    assignments and body_rates; rows not in idx untouched."""
 
     rng = np.random.default_rng(9)
     for m in (1, 5, 30):
@@ -175,17 +198,16 @@ def test_store_states_equals_row_assignment_then_body_rates() -> None:
         idx = np.flatnonzero(rng.random(m) < 0.7)
         s = rng.standard_normal((idx.size, 13))
         s[:, 3:7] /= np.linalg.norm(s[:, 3:7], axis=1, keepdims=True)
-        ref = [a.copy() for a in (pos, quat, vel, omega)]
-        ref[0][idx], ref[1][idx], ref[2][idx], ref[3][idx] = s[:, :3], s[:, 3:7], s[:, 7:10], s[:, 10:]
-        body_rates(ref[1], ref[3], idx)
+        expect = [a.copy() for a in (pos, quat, vel, omega)]
+        expect[0][idx], expect[1][idx], expect[2][idx], expect[3][idx] = s[:, :3], s[:, 3:7], s[:, 7:10], s[:, 10:]
+        body_rates(expect[1], expect[3], idx)
         store_states(s, idx, pos, quat, vel, omega)
-        for got, want in zip((pos, quat, vel, omega), ref, strict=True):
+        for got, want in zip((pos, quat, vel, omega), expect, strict=True):
             assert np.array_equal(got, want)
 
 
 def test_observe_is_bit_equal_to_five_seeded_normal_draws() -> None:
     """observe's one draw + kernel gives what the per-quantity numpy code gave, noise and neighbours alike."""
-    from skylane.sim.kernel import neighbour_lists
     from skylane.sim.observation import observe
     from skylane.sim.state import KinematicState
 
@@ -208,9 +230,9 @@ def test_observe_is_bit_equal_to_five_seeded_normal_draws() -> None:
     rpm_n = np.maximum(rpm + r.normal(0.0, cfg.rpm_noise_std, (m, 4)), 0.0)
     offsets, cols = neighbour_lists(pos, active, cfg.perception_radius_m)
     rows = np.repeat(np.arange(m), np.diff(offsets))
-    ref = (p_n, v_n, e_n, w_n, rpm_n, offsets, cols, p_n[cols] - p_n[rows], v_n[cols] - v_n[rows])
+    expect = (p_n, v_n, e_n, w_n, rpm_n, offsets, cols, p_n[cols] - p_n[rows], v_n[cols] - v_n[rows])
     fields = ("position_m", "velocity_mps", "euler_rad", "angular_velocity_radps", "rpm", "nb_offsets", "nb_ids")
-    for name, want in zip((*fields, "nb_rel_position_m", "nb_rel_velocity_mps"), ref, strict=True):
+    for name, want in zip((*fields, "nb_rel_position_m", "nb_rel_velocity_mps"), expect, strict=True):
         assert getattr(got, name).tobytes() == want.tobytes(), name
     assert len(cols) > 0 and (rpm_n == 0).any()
 
@@ -231,7 +253,8 @@ def test_quat_to_euler_is_bit_equal_to_the_numpy_formula() -> None:
 
 @pytest.mark.parametrize("progress", ["normalised", "paper_exp"])
 def test_uav_rewards_equal_the_numpy_formula(progress: str) -> None:
-    """To 1e-13: the row einsums of the formula sum in an order that depends on the CPU's SIMD width."""
+    """To 1e-13 relative to the largest term: the kernel sums in index order, numpy's row einsums in an order
+    that depends on the CPU's SIMD width."""
     from skylane.schemas import RewardConfig
     from skylane.sim.rewards import uav_rewards
 
@@ -245,19 +268,6 @@ def test_uav_rewards_equal_the_numpy_formula(progress: str) -> None:
         euler = rng.normal(0, 0.3, (m, 3))
         wr = rng.uniform(0, 5e7, m)
         collided, handover = rng.random(m) < 0.3, rng.random(m) < 0.3
-        a1, a2, a3 = cfg.alpha
-        scaled = rpm * cfg.rpm_scale
-        effort, tilt = np.einsum("ij,ij->i", scaled, scaled), np.einsum("ij,ij->i", euler, euler)
-        p = np.exp(-dist) if progress == "paper_exp" else np.clip(1.0 - dist / length, 0.0, 1.0)
-        r_tran = a1 * p - a2 * effort - a3 * tilt
-        ref = np.stack(
-            [
-                r_tran,
-                wr / cfg.rate_scale_bps,
-                np.where(collided, cfg.rho_crash, 0.0),
-                -cfg.beta_ho * handover.astype(np.float64),
-            ],
-            axis=1,
-        )
+        want = ref.uav_rewards(dist, length, rpm, euler, wr, collided, handover, cfg)
         got = uav_rewards(dist, rpm, euler, wr, collided, handover, cfg, length)
-        np.testing.assert_allclose(got, ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())

@@ -7,14 +7,20 @@ import pytest
 from numba.core.registry import CPUDispatcher
 
 from skylane.schemas import PhysicsBackend, RewardConfig, SimConfig
-from skylane.sim import kernel
+from skylane.sim.kernels import observation, pairs, physics, rewards, safety
 from skylane.sim.metrics import EpisodeMetrics
 from skylane.sim.rewards import mission_lengths, uav_rewards
 from skylane.sim.world import World, warm_up
 
 
 def _signatures() -> dict[str, int]:
-    return {n: len(f.signatures) for n, f in vars(kernel).items() if isinstance(f, CPUDispatcher)}
+    modules = (observation, pairs, physics, rewards, safety)
+    return {
+        f"{m.__name__}.{n}": len(f.signatures)
+        for m in modules
+        for n, f in vars(m).items()
+        if isinstance(f, CPUDispatcher)
+    }
 
 
 @pytest.mark.parametrize("backend", [PhysicsBackend.pybullet, PhysicsBackend.vectorized])

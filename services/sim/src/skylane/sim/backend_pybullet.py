@@ -1,7 +1,8 @@
 """PyBullet backend (headless DIRECT): single-body drones, two API calls per drone per force update.
 
 Per decision tick the rotor thrusts, X-configuration torques, drag and ground effect are computed for
-all UAVs at once in numpy (:mod:`.dynamics`) from the state read back at the start of the tick. At
+all UAVs in one compiled call (:func:`.kernels.physics.pybullet_wrench`, the wrench law the vectorized
+backend integrates) from the state read back at the start of the tick. At
 each force update (``pybullet_force_hz``, default 80 Hz = every 3rd 240 Hz sub-step) one body-frame
 force (collective thrust + drag) and one body-frame torque are applied per drone; PyBullet converts
 them to the world frame with the body's orientation at that moment and holds them over its internal
@@ -27,7 +28,7 @@ from skylane.schemas import DroneModel, SimConfig
 
 from .drone import urdf_text
 from .dynamics import RotorModel
-from .kernel import pack_params, pybullet_wrench, store_states
+from .kernels.physics import pack_params, pybullet_wrench, store_states
 
 _ORIGIN = (0.0, 0.0, 0.0)
 #: The ground plane is in the PyBullet world while any active drone's lowest point is below this
@@ -106,7 +107,6 @@ class PyBulletBackend:
             idx,
             self._params,
             model.rotors_body,
-            model.roll_pitch_arm,
             self._half_extents,
             force,
             tau,

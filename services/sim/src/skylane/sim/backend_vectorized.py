@@ -1,4 +1,4 @@
-"""Vectorized explicit-dynamics backend: all UAVs integrated in one numpy step per physics sub-step."""
+"""Vectorized explicit-dynamics backend: all UAVs and all physics sub-steps of a tick in one compiled call."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 
 from skylane.schemas import DroneModel, SimConfig
 
-from .dynamics import RotorModel, explicit_substep
-from .kernel import integrate_tick, pack_params
+from .dynamics import RotorModel
+from .kernels.physics import integrate_tick, pack_params
 
 
 class VectorizedBackend:
@@ -20,9 +20,8 @@ class VectorizedBackend:
 
     name = "vectorized"
 
-    def __init__(self, drone: DroneModel, config: SimConfig, compiled: bool = True) -> None:
+    def __init__(self, drone: DroneModel, config: SimConfig) -> None:
         self.model = RotorModel(drone)
-        self.compiled = compiled
         self._params = pack_params(self.model)
         self.dt_s = 1.0 / config.physics_hz
         self.substeps = config.physics_hz // config.decision_hz
@@ -41,27 +40,18 @@ class VectorizedBackend:
         idx = np.flatnonzero(active)
         if idx.size == 0:
             return
-        if self.compiled:
-            rpm = np.ascontiguousarray(rpm, dtype=np.float64)
-            integrate_tick(
-                self.pos,
-                self.vel,
-                self.quat,
-                self.omega,
-                rpm,
-                idx,
-                self._params,
-                self.model.rotors_body,
-                self.substeps,
-                self.dt_s,
-            )
-            return
-        # numpy reference path (same equations; the kernel is tested against it)
-        pos, vel, quat, omega = self.pos[idx], self.vel[idx], self.quat[idx], self.omega[idx]
-        p = rpm[idx]
-        for _ in range(self.substeps):
-            pos, vel, quat, omega = explicit_substep(self.model, pos, vel, quat, omega, p, self.dt_s)
-        self.pos[idx], self.vel[idx], self.quat[idx], self.omega[idx] = pos, vel, quat, omega
+        integrate_tick(
+            self.pos,
+            self.vel,
+            self.quat,
+            self.omega,
+            np.ascontiguousarray(rpm, dtype=np.float64),
+            idx,
+            self._params,
+            self.model.rotors_body,
+            self.substeps,
+            self.dt_s,
+        )
 
     def read_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(positions (M, 3), velocities (M, 3), quaternions xyzw (M, 4), body rates (M, 3)), copies."""

@@ -17,7 +17,8 @@ import numpy as np
 
 from skylane.schemas import Neighbour, SimConfig
 
-from .kernel import noisy_readings
+from .kernels.observation import noisy_readings
+from .kernels.pairs import neighbour_lists
 from .state import KinematicState
 
 
@@ -88,16 +89,18 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
     # One draw for the five noise arrays (position, velocity, attitude, rate: (M, 3) each; rpm (M, 4)), in
     # that order: the stream is the same as five rng.normal calls.
     z = rng.standard_normal(16 * m)
-    pos, vel, euler, rates, rpm, offsets, ids, rel_p, rel_v = noisy_readings(
+    # neighbours by the true distance (the search is over a grid of perception-radius cells)
+    offsets, ids = neighbour_lists(state.positions_m, state.active, config.perception_radius_m)
+    pos, vel, euler, rates, rpm, rel_p, rel_v = noisy_readings(
         state.positions_m,
         state.velocities_mps,
         state.euler_rad,
         state.angular_velocity_radps,
         state.rpm,
-        state.active,
         z,
         stds,
-        config.perception_radius_m,
+        offsets,
+        ids,
     )
     euler[:, 2] = np.angle(np.exp(1j * euler[:, 2]))
     return Observations(pos, vel, euler, rates, rpm, offsets, ids, rel_p, rel_v)

@@ -25,7 +25,7 @@ import numpy as np
 from skylane.schemas import RewardConfig
 from skylane.schemas.agent_config import TransportProgress
 
-from .kernel import reward_rows
+from .kernels.rewards import LAYOUT, reward_rows
 
 
 def transport_progress(distance_m: np.ndarray, mission_length_m: np.ndarray | None, cfg: RewardConfig) -> np.ndarray:
@@ -62,8 +62,13 @@ def uav_rewards(
     distance_m (M,), rpm (M, 4), euler_rad (M, 3), weighted_rate_bps (M,), collided (M,) bool,
     handover (M,) bool, mission_length_m (M,) (:func:`mission_lengths`; needed by the 'normalised' progress).
     """
-    a1, a2, a3 = cfg.alpha
-    consts = np.array([a1, a2, a3, cfg.rpm_scale, cfg.rate_scale_bps, cfg.rho_crash, cfg.beta_ho])
+    consts = LAYOUT.pack(
+        alpha=cfg.alpha,
+        rpm_scale=cfg.rpm_scale,
+        rate_scale_bps=cfg.rate_scale_bps,
+        rho_crash=cfg.rho_crash,
+        beta_ho=cfg.beta_ho,
+    )
     return reward_rows(
         transport_progress(distance_m, mission_length_m, cfg),
         np.ascontiguousarray(rpm, dtype=np.float64),

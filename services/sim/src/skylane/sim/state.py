@@ -37,7 +37,8 @@ class StepEvents:
 
     collisions (K, 2) int pairs i < j of active UAVs closer than d_safe; contacts (C, 2) pairs closer
     than crash_distance (a physical crash); the id arrays list UAVs; min_separation_m (M,) distance to
-    the nearest other active UAV (inf if none); clipped_per_uav (M,) RPM values clipped this tick.
+    the nearest other active UAV when it is closer than d_safe (inf otherwise: the search covers the close
+    pairs only); clipped_per_uav (M,) RPM values clipped this tick.
     """
 
     tick: int

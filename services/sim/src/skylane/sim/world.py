@@ -19,7 +19,8 @@ from .backend_pybullet import PyBulletBackend
 from .backend_vectorized import VectorizedBackend
 from .drone import hover_rpm, load_drone_model
 from .dynamics import quat_to_euler
-from .kernel import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, neighbour_lists, tick_checks
+from .kernels.pairs import neighbour_lists, pairs_within
+from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, tick_checks
 from .missions import generate_missions, validate_scenario
 from .observation import Observations, observe
 from .rewards import mission_lengths, uav_rewards
@@ -113,7 +114,8 @@ class World:
     def _check(self, clipped_per_uav: np.ndarray) -> StepEvents:
         pos, quat = self.backend.pos, self.backend.quat  # read-only here: no copies
         active = self.active
-        flags, min_sep, pairs = tick_checks(
+        pairs, dist = pairs_within(pos, active, self.config.d_safe_m)
+        flags, min_sep, touching = tick_checks(
             pos,
             quat,
             active,
@@ -121,7 +123,8 @@ class World:
             self._zones,
             self._bounds,
             self._half_extents,
-            self.config.d_safe_m,
+            pairs,
+            dist,
             self.config.crash_distance_m,
             self.config.target_radius_m,
         )
@@ -132,7 +135,7 @@ class World:
             return StepEvents.empty(
                 self.n_uavs,
                 self.tick,
-                collisions=pairs[:, :2],
+                collisions=pairs,
                 min_separation_m=min_sep,
                 clipped_per_uav=clipped_per_uav,
             )
@@ -147,8 +150,8 @@ class World:
             self.rpm[leave_ids] = 0.0
         return StepEvents(
             tick=self.tick,
-            collisions=pairs[:, :2],
-            contacts=pairs[pairs[:, 2] == 1, :2],
+            collisions=pairs,
+            contacts=pairs[touching],
             no_fly_entries=np.flatnonzero(flags & NO_FLY),
             out_of_airspace=np.flatnonzero(flags & OUTSIDE),
             ground_contacts=np.flatnonzero(flags & GROUND),

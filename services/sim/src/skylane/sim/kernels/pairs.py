@@ -1,0 +1,133 @@
+"""Neighbour search: the pairs of active UAVs closer than a radius, found through a uniform grid of cells at
+least one radius wide, so the work grows with the UAVs and the pairs near each other, not with M².
+
+Each active UAV is binned by its cell; a UAV's partners can only lie in its own cell or the 26 around it, so
+only those are visited (cells are found by binary search over the UAVs sorted by cell key). The pairs come
+out in the order of the all-pairs double loop they replace (i ascending, then j), distances as
+``sqrt(Σ (p_i − p_j)²)`` compared with ``< radius`` (tested equal to the numpy distance matrix).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Cells per axis at most (2²⁰): a tiny radius over a wide spread widens the cells instead (a cell may
+#: always be wider than the radius), so the cell keys fit in 64 bits.
+_MAX_CELLS = 1 << 20
+
+
+@njit(cache=True, fastmath=False)
+def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(pairs (K, 2) int64 rows (i, j), i < j, both active, in lexicographic order; distances (K,)) of the
+    pairs closer than ``radius`` among positions (M, 3)."""
+    ids = np.empty(pos.shape[0], dtype=np.int64)
+    n = 0
+    for i in range(pos.shape[0]):  # a non-finite position is near nothing (its distances compare False)
+        if active[i] and np.isfinite(pos[i, 0]) and np.isfinite(pos[i, 1]) and np.isfinite(pos[i, 2]):
+            ids[n] = i
+            n += 1
+    ids = ids[:n]
+    if n < 2 or not radius > 0.0:
+        return np.empty((0, 2), dtype=np.int64), np.empty(0)
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for a in range(n):
+        for c in range(3):
+            x = pos[ids[a], c]
+            lo[c] = min(lo[c], x)
+            hi[c] = max(hi[c], x)
+    span = max(hi[0] - lo[0], max(hi[1] - lo[1], hi[2] - lo[2]))
+    cell = max(radius, span / (_MAX_CELLS - 1))
+    dims = np.empty(3, dtype=np.int64)
+    for c in range(3):
+        dims[c] = int((hi[c] - lo[c]) / cell) + 1
+    coords = np.empty((n, 3), dtype=np.int64)
+    keys = np.empty(n, dtype=np.int64)
+    for a in range(n):
+        for c in range(3):
+            coords[a, c] = min(int((pos[ids[a], c] - lo[c]) / cell), dims[c] - 1)
+        keys[a] = (coords[a, 0] * dims[1] + coords[a, 1]) * dims[2] + coords[a, 2]
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    cap = max(16, 4 * n)
+    out_i = np.empty(cap, dtype=np.int64)
+    out_j = np.empty(cap, dtype=np.int64)
+    out_d = np.empty(cap)
+    row_j = np.empty(n, dtype=np.int64)
+    row_d = np.empty(n)
+    k = 0
+    for a in range(n):
+        i = ids[a]
+        cnt = 0
+        for ox in range(-1, 2):
+            cx = coords[a, 0] + ox
+            if cx < 0 or cx >= dims[0]:
+                continue
+            for oy in range(-1, 2):
+                cy = coords[a, 1] + oy
+                if cy < 0 or cy >= dims[1]:
+                    continue
+                for oz in range(-1, 2):
+                    cz = coords[a, 2] + oz
+                    if cz < 0 or cz >= dims[2]:
+                        continue
+                    key = (cx * dims[1] + cy) * dims[2] + cz
+                    b = np.searchsorted(sorted_keys, key)
+                    while b < n and sorted_keys[b] == key:
+                        j = ids[order[b]]
+                        b += 1
+                        if j <= i:
+                            continue
+                        e0 = pos[i, 0] - pos[j, 0]
+                        e1 = pos[i, 1] - pos[j, 1]
+                        e2 = pos[i, 2] - pos[j, 2]
+                        d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                        if d < radius:
+                            row_j[cnt] = j
+                            row_d[cnt] = d
+                            cnt += 1
+        if cnt == 0:
+            continue
+        if k + cnt > cap:
+            cap = max(2 * cap, k + cnt)
+            out_i = np.concatenate((out_i[:k], np.empty(cap - k, dtype=np.int64)))
+            out_j = np.concatenate((out_j[:k], np.empty(cap - k, dtype=np.int64)))
+            out_d = np.concatenate((out_d[:k], np.empty(cap - k)))
+        srt = np.argsort(row_j[:cnt])
+        for t in range(cnt):
+            out_i[k] = i
+            out_j[k] = row_j[srt[t]]
+            out_d[k] = row_d[srt[t]]
+            k += 1
+    pairs = np.empty((k, 2), dtype=np.int64)
+    pairs[:, 0] = out_i[:k]
+    pairs[:, 1] = out_j[:k]
+    return pairs, out_d[:k].copy()
+
+
+@njit(cache=True, fastmath=False)
+def neighbour_lists(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each active UAV's active neighbours closer than ``radius`` (M, 3 positions): (offsets (M+1,), ids (P,)).
+
+    UAV i's neighbours are ``ids[offsets[i]:offsets[i + 1]]`` in ascending order (both directions of every
+    pair of :func:`pairs_within`: in lexicographic pair order a row receives its lower partners first)."""
+    m = pos.shape[0]
+    pairs, _ = pairs_within(pos, active, radius)
+    offsets = np.zeros(m + 1, dtype=np.int64)
+    for t in range(pairs.shape[0]):
+        offsets[pairs[t, 0] + 1] += 1
+        offsets[pairs[t, 1] + 1] += 1
+    for i in range(m):
+        offsets[i + 1] += offsets[i]
+    cursor = offsets[:-1].copy()
+    ids = np.empty(offsets[m], dtype=np.int64)
+    for t in range(pairs.shape[0]):
+        i, j = pairs[t, 0], pairs[t, 1]
+        ids[cursor[i]] = j
+        cursor[i] += 1
+        ids[cursor[j]] = i
+        cursor[j] += 1
+    return offsets, ids
