@@ -4,19 +4,19 @@ Layout::
 
     skylane/alive/<service>/<instance>            liveliness token of a running service
     skylane/health/<service>/<instance>           queryable: HealthReport
-    skylane/ctl/episode/start|stop                queryables on the sim (the episode clock)
+    skylane/ctl/episode/<op>                      queryables on the sim, the episode clock (CTL_OPS)
     skylane/ep/<episode>/status                   pub: EpisodeStatus (progress)
     skylane/ep/<episode>/world                    pub: WorldState per tick
     skylane/ep/<episode>/net                      pub: NetworkState per tick
-    skylane/ep/<episode>/channel/<op>             queryables on the channel (reset, step, apply, info)
-    skylane/ep/<episode>/haps/<op>                queryables on haps-meta (reset, decide)
-    skylane/ep/<episode>/host/<host>/<op>         queryables on a uav-agent host (assign, act, reward)
+    skylane/ep/<episode>/channel/<op>             queryables on the channel (CHANNEL_OPS)
+    skylane/ep/<episode>/haps/<op>                queryables on haps-meta (HAPS_OPS)
+    skylane/ep/<episode>/host/<host>/<op>         queryables on a uav-agent host (HOST_OPS)
     skylane/ep/<episode>/events/<kind>            pub: reflections, LLM exchanges, handovers
-    skylane/memory/<op>                           queryables on memory-store (insert, insert_batch, query,
-                                                  query_batch, count, clear, export)
+    skylane/memory/<op>                           queryables on memory-store (MEMORY_OPS)
 
 Per-episode keys sit under ``skylane/ep/<episode>`` so episodes are isolated by prefix and a
-recorder can subscribe to ``skylane/ep/<episode>/**``.
+recorder can subscribe to ``skylane/ep/<episode>/**``. The ``*_OPS`` tuples are what each service
+declares (tests/contract/test_key_catalogue.py starts every service and compares).
 """
 
 from __future__ import annotations
@@ -24,6 +24,18 @@ from __future__ import annotations
 import re
 
 ROOT = "skylane"
+
+#: The sim's episode control: start an episode, stop one, ask for its status.
+CTL_OPS = ("start", "stop", "status")
+#: The channel, per episode: reset, step (one tick's network state), meta (the HAPS meta-observation),
+#: apply (a HAPS directive), info (the episode's static layout), end.
+CHANNEL_OPS = ("reset", "step", "meta", "apply", "info", "end")
+#: haps-meta, per episode: reset (EpisodeStart), decide (HapsMetaObservation → HapsDirective), end.
+HAPS_OPS = ("reset", "decide", "end")
+#: A uav-agent host, per episode: assign (AgentAssignment), act (ObservationBatch → ActionBatch), end.
+HOST_OPS = ("assign", "act", "end")
+#: memory-store: single and batched inserts and queries, and pool count / clear / export.
+MEMORY_OPS = ("insert", "insert_batch", "query", "query_batch", "count", "clear", "export")
 #: What a service name or instance id inside a liveliness key may be (ServiceSettings.instance's pattern).
 NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 

@@ -43,7 +43,7 @@ INSERT_CHUNK = 500
 #: The default of both services' ``memory_timeout_s`` (SKYLANE_UAV_AGENT_MEMORY_TIMEOUT_S,
 #: SKYLANE_HAPS_META_MEMORY_TIMEOUT_S). An LLM tick's 30-pool batch takes a few ms, p99 ≤ 14 ms (docs/memory.md).
 DECISION_MEMORY_TIMEOUT_S = 0.5
-_OPS = ("insert", "insert_batch", "query", "query_batch", "count", "clear", "export")
+_OPS = keys.MEMORY_OPS
 
 
 class BusMemory:
