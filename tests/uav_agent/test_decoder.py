@@ -14,6 +14,7 @@ from skylane.schemas import Maneuver, SemanticDirective
 from skylane.sim.drone import load_drone_model
 from skylane.uav_agent import decoder as decoder_module
 from skylane.uav_agent.decoder import MotionDecoder
+from skylane.uav_agent.decoder_kernel import mix
 
 DRONE = load_drone_model()
 
@@ -68,7 +69,7 @@ def test_mixer_saturation_keeps_rpms_in_range_and_roll_pitch_direction() -> None
     dec = MotionDecoder(DRONE, 4, 0.05)
     torque = np.array([[5.0, 0.0, 0.0], [0.0, -5.0, 0.0], [3.0, 3.0, 2.0], [0.0, 0.0, 5.0]])
     collective = np.array([28.0, 2.0, 14.7, 14.7])
-    rpm = dec._mix(collective, torque)
+    rpm = mix(collective, torque, dec._params)  # the compiled mixer (decoder_kernel)
     assert np.all(rpm >= DRONE.rpm_min) and np.all(rpm <= DRONE.rpm_max)
     f = DRONE.kf_n_per_rpm2 * rpm**2
     a = DRONE.arm_length_m / math.sqrt(2)

@@ -107,11 +107,13 @@ def test_a_waypoint_inside_a_zone_is_moved_out_of_it() -> None:
 
 @pytest.mark.parametrize("implementation", ["numpy", "numba"])
 def test_the_safety_net_turns_onto_the_tangent_on_the_side_already_taken(implementation: str) -> None:
+    from .decoder_reference import NumpyDecoder
+
     # 160 m north-west of the zone, flying to a waypoint short of it (no via point): the heading (-17°) passes
     # 44 m north-east of the centre, inside the 80 m buffer, so the net bends it onto the tangent on that same
     # side (-3°, a 14° turn left). Before the fix it took the far tangent (-63°), across the zone's face.
-    dec = MotionDecoder(DRONE_FOR_UNIT, 1, 0.05, no_fly_zones=[(500.0, 500.0, 60.0, 300.0)],
-                        implementation=implementation)  # fmt: skip
+    decoder = NumpyDecoder if implementation == "numpy" else MotionDecoder
+    dec = decoder(DRONE_FOR_UNIT, 1, 0.05, no_fly_zones=[(500.0, 500.0, 60.0, 300.0)])
     pos = np.array([[365.8, 586.5, 150.0]])
     waypoint = SemanticDirective(maneuver=Maneuver.waypoint, speed_mps=10.0, waypoint_m=(420.0, 570.0, 150.0))
     dec.set_directive(0, waypoint, pos[0], (800.0, 575.0, 150.0))

@@ -1,4 +1,4 @@
-"""The compiled decoder kernel and the numpy reference produce the same RPMs on a real flight."""
+"""The compiled decoder kernel and the numpy reference (decoder_reference.py) produce the same RPMs on a real flight."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import numpy as np
 from skylane.schemas import Maneuver, NoFlyZone, SemanticDirective, SimConfig
 from skylane.sim.world import World
 from skylane.uav_agent.decoder import MotionDecoder
+
+from .decoder_reference import NumpyDecoder
 
 ZONE = NoFlyZone(center_xy_m=(500.0, 500.0), radius_m=60.0, height_m=300.0)
 Plan = Callable[[int, int], SemanticDirective]  # (second, UAV) → directive
@@ -23,7 +25,7 @@ def agree(origins: np.ndarray, targets: np.ndarray, plan: Plan, seed: int, ticks
     world.reset(seed, origins_m=origins, targets_m=targets)
     zones = [(*ZONE.center_xy_m, ZONE.radius_m, ZONE.height_m)]
     fast = MotionDecoder(world.drone, n, cfg.tick_s, cfg.altitude_band_m, no_fly_zones=zones)
-    ref = MotionDecoder(world.drone, n, cfg.tick_s, cfg.altitude_band_m, no_fly_zones=zones, implementation="numpy")
+    ref = NumpyDecoder(world.drone, n, cfg.tick_s, cfg.altitude_band_m, no_fly_zones=zones)
     rng = np.random.default_rng(0)
     worst = 0.0
     for k in range(ticks):

@@ -1,13 +1,12 @@
-"""The decoder's per-tick law compiled with numba: the same arithmetic as the numpy stages of
-:class:`~skylane.uav_agent.decoder.MotionDecoder` (complementary filters, the via-point check, guidance,
-geofence safety net, velocity loop, attitude loop, mixer), one scalar loop over the UAVs instead of ~120
-numpy calls on (n, …) arrays.
+"""The motion decoder's per-tick law (:class:`~skylane.uav_agent.decoder.MotionDecoder`), compiled: the
+complementary filters, the via-point check, guidance, the geofence safety net, the velocity loop, the
+attitude loop and the mixer, one scalar loop over the UAVs. It is the law's only implementation in
+production; ``tests/uav_agent/decoder_reference.py`` writes the same stages as numpy array code and
+``tests/uav_agent/test_decoder_kernel.py`` holds the two to the same RPMs.
 
-For 30 UAVs the numpy path costs ~130 µs a tick, almost all per-call overhead; this kernel removes it.
 :func:`step` is the one entry point a tick calls: a numba call's overhead grows with its array arguments,
-so the filters and the via check run in the same call as the control law (as numpy they were several
-times the kernel's own cost), and the constants travel in one parameter vector.
-``tests/uav_agent/test_decoder_kernel.py`` checks both paths give the same RPMs.
+so the filters and the via check run in the same call as the control law, and the constants travel in
+one parameter vector (:data:`LAYOUT`, named fields).
 """
 
 from __future__ import annotations
@@ -17,22 +16,62 @@ import math
 import numpy as np
 from numba import njit
 
+from skylane.runtime.packed import ParamLayout
+
+#: The parameter vector ``p`` of :func:`step`, packed by ``MotionDecoder._kernel_params``: a field named like
+#: a :class:`~skylane.uav_agent.decoder.DecoderGains` field carries that gain; the others are derived there.
+LAYOUT = ParamLayout(
+    "DecoderParam",
+    (
+        ("approach_m", 1),
+        ("lookahead_m", 1),
+        ("decel_mps2", 1),
+        ("pos_gain_xy_per_s", 1),
+        ("pos_gain_z_per_s", 1),
+        ("max_descent_mps", 1),
+        ("max_climb_mps", 1),
+        ("glide_per_mps", 1),  # 1 / (0.75 · max_climb_mps)
+        ("band_lo_m", 1),  # the altitude band inside its margins
+        ("band_hi_m", 1),
+        ("geofence_margin_m", 1),
+        ("geofence_lookahead_m", 1),
+        ("hold_speed_mps", 1),
+        ("slew_xy_mps2", 1),
+        ("slew_z_mps2", 1),
+        ("vel_int_z_per_s2", 1),
+        ("int_limit_mps2", 1),
+        ("accel_feedforward", 1),
+        ("vel_gain_xy_per_s", 1),
+        ("vel_gain_z_per_s", 1),
+        ("max_accel_xy_mps2", 1),
+        ("max_accel_z_mps2", 1),
+        ("mass_kg", 1),
+        ("weight_n", 1),
+        ("tan_tilt", 1),  # tan(max_tilt_rad)
+        ("f_min_n", 1),  # kF·rpm_min², per rotor
+        ("f_max_n", 1),
+        ("tick_s", 1),
+        ("inv_kf", 1),  # 1 / kF
+        ("rpm_min", 1),
+        ("rpm_max", 1),
+        ("position_blend", 1),
+        ("velocity_blend", 1),
+        ("via_reached_m", 1),
+        ("inertia", 3),  # kg·m²
+        ("drag", 3),  # N·s/m
+        ("neg_k_angle", 3),  # −(discrete angle gains) roll, pitch, yaw
+        ("k_rate", 3),  # discrete rate gains
+        ("mix_rp", 8),  # (2, 4) row-major: τx, τy → per-rotor thrust
+        ("mix_yaw", 4),  # τz → per-rotor thrust
+        ("lane_clearance_m", 1),
+    ),
+)
+P = LAYOUT.index
+
 
 @njit(cache=True)
 def _clip(x: float, lo: float, hi: float) -> float:
     return min(max(x, lo), hi)
-
-
-#: Layout of the parameter vector ``p``: 31 scalars (MotionDecoder._kernel_params), then these slices.
-P_FILTER = 31  # position_blend, velocity_blend, via_reached_m
-P_INERTIA = 34
-P_DRAG = 37
-P_K_ANGLE = 40  # negated angle gains
-P_K_RATE = 43
-P_MIX_RP = 46  # (2, 4) row-major
-P_MIX_YAW = 54
-P_LANE = 58  # lane_clearance_m
-P_LEN = 59
 
 
 @njit(cache=True)
@@ -60,14 +99,14 @@ def step(
     v_ref: np.ndarray,
     int_z: np.ndarray,
     acc_cmd: np.ndarray,
-    p: np.ndarray,  # (P_LEN,)
+    p: np.ndarray,  # LAYOUT
     out: np.ndarray,
 ) -> int:
     """One tick. Returns the number of via points passed: when > 0 the control law has not run (the caller
     re-latches those UAVs' goals, then calls again with stage 1); 0 means ``out`` holds the RPMs."""
     if stage == 0:
-        t = p[27]
-        pb, vb, reached = p[P_FILTER], p[P_FILTER + 1], p[P_FILTER + 2]
+        t = p[P.tick_s]
+        pb, vb, reached = p[P.position_blend], p[P.velocity_blend], p[P.via_reached_m]
         n = pos.shape[0]
         for i in range(n):
             for a in range(3):
@@ -93,8 +132,9 @@ def step(
             return n_done
     control(
         pos, vel, euler, rates, goal, track_dir, alt_ref, speed_ref, hold, altitude_only, lane_offset, extra,
-        zones, v_ref, int_z, acc_cmd, p, p[P_INERTIA:P_DRAG], p[P_DRAG:P_K_ANGLE], p[P_K_ANGLE:P_K_RATE],
-        p[P_K_RATE:P_MIX_RP], p[P_MIX_RP:P_MIX_YAW].reshape(2, 4), p[P_MIX_YAW:P_LANE], out,
+        zones, v_ref, int_z, acc_cmd, p, p[P.inertia : P.inertia + 3], p[P.drag : P.drag + 3],
+        p[P.neg_k_angle : P.neg_k_angle + 3], p[P.k_rate : P.k_rate + 3], p[P.mix_rp : P.mix_rp + 8].reshape(2, 4),
+        p[P.mix_yaw : P.mix_yaw + 4], out,
     )  # fmt: skip
     return 0
 
@@ -117,7 +157,7 @@ def control(
     v_ref: np.ndarray,  # (n, 3) in/out
     int_z: np.ndarray,  # (n,) in/out
     acc_cmd: np.ndarray,  # (n, 3) out
-    p: np.ndarray,  # (P_LEN,) parameters, see MotionDecoder._kernel_params (31 scalars first)
+    p: np.ndarray,  # LAYOUT
     inertia: np.ndarray,  # (3,)
     drag: np.ndarray,  # (3,)
     k_angle: np.ndarray,  # (3,) negated angle gains
@@ -126,64 +166,19 @@ def control(
     mix_yaw: np.ndarray,  # (4,)
     out: np.ndarray,  # (n, 4) RPMs
 ) -> None:
-    (
-        approach,
-        lookahead,
-        decel,
-        pos_xy,
-        pos_z,
-        max_descent,
-        max_climb,
-        glide_per_mps,
-        band_lo,
-        band_hi,
-        geo_margin,
-        geo_lookahead,
-        hold_speed,
-        slew_xy,
-        slew_z,
-        vel_int_z,
-        int_limit,
-        accel_ff,
-        vel_gain_xy,
-        vel_gain_z,
-        max_acc_xy,
-        max_acc_z,
-        mass,
-        weight,
-        tan_tilt,
-        f_min,
-        f_max,
-    ) = (
-        p[0],
-        p[1],
-        p[2],
-        p[3],
-        p[4],
-        p[5],
-        p[6],
-        p[7],
-        p[8],
-        p[9],
-        p[10],
-        p[11],
-        p[12],
-        p[13],
-        p[14],
-        p[15],
-        p[16],
-        p[17],
-        p[18],
-        p[19],
-        p[20],
-        p[21],
-        p[22],
-        p[23],
-        p[24],
-        p[25],
-        p[26],
-    )
-    t, inv_kf, rpm_min, rpm_max = p[27], p[28], p[29], p[30]
+    approach, lookahead, decel = p[P.approach_m], p[P.lookahead_m], p[P.decel_mps2]
+    pos_xy, pos_z = p[P.pos_gain_xy_per_s], p[P.pos_gain_z_per_s]
+    max_descent, max_climb, glide_per_mps = p[P.max_descent_mps], p[P.max_climb_mps], p[P.glide_per_mps]
+    band_lo, band_hi = p[P.band_lo_m], p[P.band_hi_m]
+    geo_margin, geo_lookahead, hold_speed = p[P.geofence_margin_m], p[P.geofence_lookahead_m], p[P.hold_speed_mps]
+    slew_xy, slew_z = p[P.slew_xy_mps2], p[P.slew_z_mps2]
+    vel_int_z, int_limit, accel_ff = p[P.vel_int_z_per_s2], p[P.int_limit_mps2], p[P.accel_feedforward]
+    vel_gain_xy, vel_gain_z = p[P.vel_gain_xy_per_s], p[P.vel_gain_z_per_s]
+    max_acc_xy, max_acc_z = p[P.max_accel_xy_mps2], p[P.max_accel_z_mps2]
+    mass, weight, tan_tilt = p[P.mass_kg], p[P.weight_n], p[P.tan_tilt]
+    f_min, f_max = p[P.f_min_n], p[P.f_max_n]
+    t, inv_kf, rpm_min, rpm_max = p[P.tick_s], p[P.inv_kf], p[P.rpm_min], p[P.rpm_max]
+    lane_clearance = p[P.lane_clearance_m]
     n = pos.shape[0]
     for i in range(n):
         # 1. guidance
@@ -203,7 +198,7 @@ def control(
             lo_o, hi_o = -math.inf, math.inf
             for k in range(zones.shape[0]):
                 zx, zy = zones[k, 0] - gx, zones[k, 1] - gy
-                reach = zones[k, 2] + p[P_LANE]
+                reach = zones[k, 2] + lane_clearance
                 along_c = zx * dx + zy * dy
                 ahead_c = along_c - along_uav
                 if (
@@ -289,21 +284,58 @@ def control(
         along_z = math.cos(roll) * (fx * math.sin(pitch) + fz * math.cos(pitch)) - fy * math.sin(roll)
         collective = max(along_z, 4.0 * f_min)
         # 4. mixer with saturation priorities
-        d = np.empty(4)
-        hi, lo = -math.inf, math.inf
-        for j in range(4):
-            d[j] = t0 * mix_rp[0, j] + t1 * mix_rp[1, j]
-            hi, lo = max(hi, d[j]), min(lo, d[j])
-        shrink = min(1.0, (f_max - f_min) / max(hi - lo, 1e-12))
-        hi, lo = hi * shrink, lo * shrink
-        base = _clip(collective * 0.25, f_min - lo, f_max - hi)
-        lam = math.inf
-        for j in range(4):
-            d[j] = base + d[j] * shrink
-            dy_ = t2 * mix_yaw[j]
-            room = f_max - d[j] if dy_ > 0 else d[j] - f_min
-            lam = min(lam, room / max(abs(dy_), 1e-12))
-        lam = _clip(lam, 0.0, 1.0)
-        for j in range(4):
-            fj = _clip(d[j] + lam * (t2 * mix_yaw[j]), f_min, f_max)
-            out[i, j] = _clip(math.sqrt(fj * inv_kf), rpm_min, rpm_max)
+        _mix_row(collective, t0, t1, t2, mix_rp, mix_yaw, f_min, f_max, inv_kf, rpm_min, rpm_max, out, i)
+
+
+@njit(cache=True)
+def _mix_row(
+    collective: float,
+    t0: float,
+    t1: float,
+    t2: float,
+    mix_rp: np.ndarray,  # (2, 4)
+    mix_yaw: np.ndarray,  # (4,)
+    f_min: float,
+    f_max: float,
+    inv_kf: float,
+    rpm_min: float,
+    rpm_max: float,
+    out: np.ndarray,  # (n, 4) RPMs, row i written
+    i: int,
+) -> None:
+    """The inverse X mixing of collective thrust and torque (t0, t1, t2) into RPMs with saturation
+    priorities: roll/pitch torque first (scaled down, never distorted, when the rotors cannot deliver it),
+    then collective thrust (shifted to fit), yaw last (scaled into the remaining headroom)."""
+    d = np.empty(4)
+    hi, lo = -math.inf, math.inf
+    for j in range(4):
+        d[j] = t0 * mix_rp[0, j] + t1 * mix_rp[1, j]
+        hi, lo = max(hi, d[j]), min(lo, d[j])
+    shrink = min(1.0, (f_max - f_min) / max(hi - lo, 1e-12))
+    hi, lo = hi * shrink, lo * shrink
+    base = _clip(collective * 0.25, f_min - lo, f_max - hi)
+    lam = math.inf
+    for j in range(4):
+        d[j] = base + d[j] * shrink
+        dy_ = t2 * mix_yaw[j]
+        room = f_max - d[j] if dy_ > 0 else d[j] - f_min
+        lam = min(lam, room / max(abs(dy_), 1e-12))
+    lam = _clip(lam, 0.0, 1.0)
+    for j in range(4):
+        fj = _clip(d[j] + lam * (t2 * mix_yaw[j]), f_min, f_max)
+        out[i, j] = _clip(math.sqrt(fj * inv_kf), rpm_min, rpm_max)
+
+
+@njit(cache=True)
+def mix(collective: np.ndarray, torque: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """RPMs (n, 4) of the mixer (:func:`_mix_row`) for collective thrusts (n,) and torques (n, 3)."""
+    n = collective.shape[0]
+    out = np.empty((n, 4))
+    mix_rp = p[P.mix_rp : P.mix_rp + 8].reshape(2, 4)
+    mix_yaw = p[P.mix_yaw : P.mix_yaw + 4]
+    for i in range(n):
+        _mix_row(
+            collective[i], torque[i, 0], torque[i, 1], torque[i, 2], mix_rp, mix_yaw, p[P.f_min_n], p[P.f_max_n],
+            p[P.inv_kf], p[P.rpm_min], p[P.rpm_max], out, i,
+        )  # fmt: skip
+    return out
