@@ -4,6 +4,12 @@ p_dyn is T(o) (the context's ``features``) in plain words plus a line of key num
 retrieved memories (observation text, action, reward, next observation, correction). An empty memory
 list renders no memory section at all — the ablation "w/o memory prompt" and an empty pool look the
 same to the model, which is what the ablation means.
+
+A version whose ``words.json`` says ``"encoding": "compact"`` (v3) renders the UAV's p_dyn as one line
+of five groups (:func:`uav_situation`: neighbour, target, altitude, link, HAPS directive, the
+categorical T(o) with the few numbers that refine it) and each memory as one line (:func:`memory_line`:
+situation without numbers, action, reward, what changed, correction); its P_stat explains the encoding
+once, where a prefix cache makes it free. The uncached part of a prompt is what a CPU pays for.
 """
 
 from __future__ import annotations
@@ -14,13 +20,16 @@ from functools import cache
 from importlib import resources
 from string import Template
 
-from skylane.schemas import HAPS_NODE_ID, AnswerStyle, MemoryHit
+from skylane.schemas import HAPS_NODE_ID, AnswerStyle, MemoryHit, UavObservation
 from skylane.schemas.intents import INTENTS
 
+from .discretize import features_of_text
 from .policy import HapsContext, ReflectionContext, UavContext
 
-#: Marker of the memory section (the e2e test and the recorder look for it).
+#: Marker of the memory section of prompts v1 and v2 (the e2e test looks for it); v3: MEMORY_LINE.
 MEMORY_HEADER = "Past experiences in similar situations"
+#: Start of each memory line in the p_dyn of prompts v3.
+MEMORY_LINE = "\nex: "
 
 
 class PromptSet:
@@ -55,6 +64,10 @@ class PromptSet:
         words = json.loads((root / "words.json").read_text(encoding="utf-8"))
         self.names: dict[str, str] = words["names"]
         self.values: dict[str, str] = words["values"]
+        #: 'words' (v1, v2: T(o) as '- name: value' lines + a sentence of numbers) or 'compact' (v3)
+        self.encoding: str = words.get("encoding", "words")
+        if self.encoding not in ("words", "compact"):
+            raise ValueError(f"{root / 'words.json'}: encoding {self.encoding!r} is not 'words' or 'compact'")
 
     def _sub(self, name: str, **kw: object) -> str:
         return self._t[name].substitute(**{k: str(v) for k, v in kw.items()})
@@ -71,6 +84,9 @@ class PromptSet:
     def memory(self, hits: list[MemoryHit]) -> str:
         if not hits:
             return ""
+        if self.encoding == "compact":
+            examples = [self._memory_compact(h) for h in hits]
+            return self._sub("memory", k=len(hits), examples="\n".join(examples))
         examples = [
             self._sub(
                 "memory_example",
@@ -85,6 +101,28 @@ class PromptSet:
             for i, h in enumerate(hits, 1)
         ]
         return self._sub("memory", k=len(hits), examples="\n".join(examples))
+
+    @property
+    def memory_marker(self) -> str:
+        """Text a prompt of this version holds after P_stat exactly when it carries retrieved memories."""
+        return MEMORY_LINE if self.encoding == "compact" else MEMORY_HEADER
+
+    def _memory_compact(self, h: MemoryHit) -> str:
+        r = h.record
+        obs = features_of_text(r.observation)
+        nxt = features_of_text(r.next_observation)
+        changed = [f"{k} {v}" for k, v in nxt.items() if obs.get(k) != v]
+        return self._sub(
+            "memory_example",
+            i="",
+            distance=f"{h.distance:.3f}",
+            observation=situation_of_text(r.observation) if r.observation else "unknown",
+            action=r.action or "unknown",
+            reward=_short_floats(r.reward),
+            next_observation=r.next_observation or "unknown",
+            next=(", next " + (", ".join(changed) or "same")) if nxt else "",
+            fix=f", fix {r.correction}" if r.correction else "",
+        ).rstrip("\n")
 
     def retry(self, error: str) -> str:
         return self._sub("retry", error=error[:300])
@@ -108,13 +146,16 @@ class PromptSet:
 
     def uav(self, ctx: UavContext, schema: dict, style: AnswerStyle = AnswerStyle.full) -> str:
         stat = self.uav_static(schema, style, ctx.agent_id)
-        dyn = self._sub(
-            "uav_dynamic",
-            agent_id=ctx.agent_id,
-            tick=ctx.tick,
-            features=self.features(ctx.features),
-            numbers=uav_numbers(ctx),
-        )
+        if self.encoding == "compact":
+            dyn = self._sub("uav_dynamic", situation=uav_situation(ctx.features, ctx.observation))
+        else:
+            dyn = self._sub(
+                "uav_dynamic",
+                agent_id=ctx.agent_id,
+                tick=ctx.tick,
+                features=self.features(ctx.features),
+                numbers=uav_numbers(ctx),
+            )
         return stat + dyn + self.memory(ctx.memories) + self._t["answer"].template
 
     def haps(self, ctx: HapsContext, schema: dict) -> str:
@@ -160,6 +201,11 @@ def _floats(xs: list[float]) -> str:
     return "[" + ", ".join(f"{x:.2f}" for x in xs) + "]"
 
 
+def _short_floats(xs: list[float]) -> str:
+    """[1, 2.5, -3, 0]: one decimal, no trailing zeros (fewer tokens than _floats)."""
+    return "[" + ", ".join(f"{round(x, 1) + 0.0:g}" for x in xs) + "]"  # + 0.0: no '-0'
+
+
 def _mbps(bps: float | None) -> str:
     return "n/a" if bps is None else f"{bps / 1e6:.1f} Mb/s"
 
@@ -185,6 +231,56 @@ def uav_numbers(ctx: UavContext) -> str:
     if o.last_reward is not None:
         parts.append(f"last reward [R_tran, R_tele, -C_safe, -C_HO] = {_floats(o.last_reward)}")
     return "; ".join(parts) + "."
+
+
+#: The UAV features of T(o) (skylane.cognition.discretize.uav_features) that :func:`uav_situation` reads.
+UAV_FEATURE_KEYS = (
+    "signal",
+    "risk",
+    "threat",
+    "traffic",
+    "progress",
+    "heading",
+    "altitude",
+    "serving",
+    "haps_directive",
+)
+
+
+def uav_situation(f: dict[str, str], o: UavObservation | None = None) -> str:
+    """The compact p_dyn of prompts v3: T(o) in five groups, with the numbers that refine it when the
+    observation is given, e.g. 'nb high ahead 12m n1; tgt far 890m on_track 8m/s; alt low; link fair 3.2dB
+    bs2; haps none'. Only what the decision needs: no position, rate or last reward (P_mem carries rewards)."""
+    risk, threat = f.get("risk", "none"), f.get("threat", "none")
+    if risk == "none" and threat == "none":
+        nb = "nb none"
+    else:
+        nb = f"nb {risk} {threat}"
+        if o is not None and o.neighbours:
+            near = min(math.hypot(*n.rel_position_m) for n in o.neighbours)
+            nb += f" {near:.0f}m n{len(o.neighbours)}"
+    tgt = f"tgt {f.get('progress', 'unknown')}"
+    if o is not None:
+        tgt += f" {math.dist(o.position_m, o.target_m):.0f}m"
+    tgt += f" {f.get('heading', 'unknown')}"
+    if o is not None:
+        tgt += f" {math.hypot(*o.velocity_mps):.0f}m/s"
+    link = f"link {f.get('signal', 'unknown')}"
+    if o is not None and o.sinr_db is not None:
+        link += f" {o.sinr_db:.0f}dB"
+    link += f" {f.get('serving', 'none')}"
+    return f"{nb}; {tgt}; alt {f.get('altitude', 'unknown')}; {link}; haps {f.get('haps_directive', 'none')}"
+
+
+def situation_of_text(text: str) -> str:
+    """A memory record's T(o) text (discretize.features_text) in the compact encoding: the UAV's five
+    groups without numbers, any other features (the HAPS's) as 'name value' pairs."""
+    f = features_of_text(text)
+    if not f:
+        return text
+    if set(f) <= set(UAV_FEATURE_KEYS):
+        return uav_situation(f)
+    return "; ".join(f"{k} {v}" for k, v in f.items())
 
 
 def haps_numbers(ctx: HapsContext) -> str:
