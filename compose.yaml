@@ -2,6 +2,7 @@
 #
 #   docker compose up --build                          rule backends, runs anywhere (no GPU, no model)
 #   docker compose --profile llm up --build            adds Ollama (GPU) and switches both tiers to it
+#   docker compose --profile vllm up --build           adds vLLM (GPU, OpenAI-compatible) instead, for batching at scale
 #   docker compose up --scale uav-agent=3              more agent hosts share the UAVs of an episode
 #
 # Every service starts exactly as the local launcher starts it (`python -m skylane.<service>`) and joins
@@ -196,10 +197,67 @@ services:
     volumes:
       - llm-config:/config
 
+  # --- profile vllm: an OpenAI-compatible vLLM server on a GPU, both tiers switched to it ------------------
+  # For batching many agents at once (continuous batching, automatic prefix caching: every UAV prompt of v3
+  # starts with the same P_stat). One model serves both tiers; a larger HAPS model goes on a second server
+  # (haps.llm.base_url). Qwen 3.5 needs vLLM >= 0.17 (0.16 refuses its architectures: runpod-workers/
+  # worker-vllm#279). Not combined with the llm profile (both write /config/llm-overrides.json). docs/deploy.md.
+  vllm:
+    profiles: [vllm]
+    image: vllm/vllm-openai:${SKYLANE_VLLM_TAG:-v0.17.1}
+    restart: unless-stopped
+    entrypoint: ["python3", "-m", "vllm.entrypoints.openai.api_server"]
+    command:
+      - --model=${SKYLANE_VLLM_MODEL:-Qwen/Qwen3.5-9B}
+      - --served-model-name=${SKYLANE_VLLM_SERVED_NAME:-qwen3.5-9b}
+      - --port=8000
+      - --enable-prefix-caching
+      - --max-num-seqs=${SKYLANE_VLLM_MAX_NUM_SEQS:-64}
+      - --max-model-len=8192
+    environment:
+      HF_TOKEN: ${HF_TOKEN:-} # only for gated models
+    ipc: host
+    volumes:
+      - hf-cache:/root/.cache/huggingface
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: all
+              capabilities: [gpu]
+    healthcheck:
+      test: ["CMD", "python3", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=5)"]
+      interval: 15s
+      timeout: 8s
+      retries: 60 # the first start downloads the weights
+      start_period: 120s
+
+  # One-shot: once vLLM answers, tell the gateway to put both tiers on it (prompts v3, compact answers,
+  # max_concurrency requests of a tick in flight). Written only when the server is healthy, like ollama-pull's.
+  vllm-config:
+    profiles: [vllm]
+    image: vllm/vllm-openai:${SKYLANE_VLLM_TAG:-v0.17.1}
+    restart: "no"
+    depends_on:
+      vllm:
+        condition: service_healthy
+    environment:
+      SKYLANE_VLLM_SERVED_NAME: ${SKYLANE_VLLM_SERVED_NAME:-qwen3.5-9b}
+      SKYLANE_VLLM_CONCURRENCY: ${SKYLANE_VLLM_MAX_NUM_SEQS:-64}
+    entrypoint: ["/bin/sh", "-c"]
+    command:
+      - >-
+        printf '{"agents": {"edge": {"backend": "openai", "model": "%s", "base_url": "http://vllm:8000/v1", "prompt_version": "v3", "answer_style": "compact", "max_concurrency": %s}}, "haps": {"llm": {"backend": "openai", "model": "%s", "base_url": "http://vllm:8000/v1", "prompt_version": "v3", "answer_style": "compact"}}}'
+        "$$SKYLANE_VLLM_SERVED_NAME" "$$SKYLANE_VLLM_CONCURRENCY" "$$SKYLANE_VLLM_SERVED_NAME" > /config/llm-overrides.json
+    volumes:
+      - llm-config:/config
+
 volumes:
   runs: {} # episode artifacts (metrics.json, ticks.csv, recording.rrd) and the gateway's registry
   memory: {} # the episodic memory pools (SQLite + FAISS)
   ollama: {} # pulled models
+  hf-cache: {} # vLLM's downloaded weights (profile vllm)
   llm-config: # written by ollama-pull; tmpfs so it vanishes with `docker compose down`
     driver_opts:
       type: tmpfs

@@ -6,7 +6,7 @@
 # all = deps, config, base, build, then up + health + one episode through the gateway + down (always torn down).
 #   deps     root: apt-get install docker.io debootstrap docker-compose (Debian's Compose 1.29) when missing,
 #            and start dockerd when none answers (log: /var/log/skylane-dockerd.log).
-#   config   compose.yaml alone, with compose.pyrouter.yaml, and with --profile llm through `config -q`.
+#   config   compose.yaml alone, with compose.pyrouter.yaml, and with --profile llm / vllm through `config -q`.
 #   base     a local base image, $BASE_TAG (default skylane/base:bookworm-py311), made with debootstrap +
 #            docker import, cached per machine (rebuilt only with REBUILD_BASE=1): Debian bookworm with
 #            python 3.11 as `python`, pip, and this machine's CA bundle. Set BASE_IMAGE=python:3.11-slim-bookworm
@@ -214,7 +214,10 @@ config() { # every compose file and profile through the compose config command
   ROUTER=zenohd dc --profile llm config -q
   llm=("$(ROUTER=zenohd dc --profile llm config --services | sort | tr '\n' ' ')")
   [[ "${llm[0]}" == *ollama* && "${llm[0]}" == *ollama-pull* ]] || die "profile llm lacks ollama: ${llm[0]}"
-  log "config: compose.yaml, + compose.pyrouter.yaml, --profile llm (${llm[0]}) valid"
+  ROUTER=zenohd dc --profile vllm config -q
+  llm+=("$(ROUTER=zenohd dc --profile vllm config --services | sort | tr '\n' ' ')")
+  [[ "${llm[1]}" == *vllm* && "${llm[1]}" == *vllm-config* ]] || die "profile vllm lacks vllm: ${llm[1]}"
+  log "config: compose.yaml, + compose.pyrouter.yaml, --profile llm (${llm[0]}), --profile vllm valid"
 }
 
 phase="${1:-all}"
