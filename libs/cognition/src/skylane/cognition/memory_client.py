@@ -41,7 +41,7 @@ INSERT_CHUNK = 500
 #: Seconds a deciding tier (uav-agent, haps-meta) waits for one memory request before it decides without
 #: memories (counted: ActionBatch / HapsDirective ``memory_unavailable``, metrics.json ``memory_unavailable``).
 #: The default of both services' ``memory_timeout_s`` (SKYLANE_UAV_AGENT_MEMORY_TIMEOUT_S,
-#: SKYLANE_HAPS_META_MEMORY_TIMEOUT_S). An LLM tick's 30-pool batch takes a few ms, p99 ≤ 14 ms (docs/memory.md).
+#: SKYLANE_HAPS_META_MEMORY_TIMEOUT_S). An LLM tick's 30-pool batch takes far less (docs/memory.md).
 DECISION_MEMORY_TIMEOUT_S = 0.5
 _OPS = keys.MEMORY_OPS
 

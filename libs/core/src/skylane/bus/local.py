@@ -2,8 +2,8 @@
 
 When every tier shares one session (the in-process stack), a lockstep tick used to pay for JSON
 encoding, pydantic validation of the JSON and two trips through Zenoh's routing for each request, only
-to hand the same data to a handler a few frames away: measured at M = 30, the channel's round trip
-was 1.2 ms of which its own work was 0.2 ms. Here such a request goes to the handler as the validated
+to hand the same data to a handler a few frames away (most of the channel's round trip at M = 30 was
+that, not its own work; ``bench/bus.py``). Here such a request goes to the handler as the validated
 model itself, and the reply comes back the same way.
 
 What stays the same as over the wire, so services cannot tell the difference:
@@ -94,8 +94,8 @@ _MISS = object()
 class LocalCaller:
     """Runs local handlers, inline (default) or on worker threads, with the caller's deadline.
 
-    ``inline``: the handler runs on the caller's thread (a 30-UAV batch request: 3–5 µs, against ~90 µs
-    on a worker thread, ``bench/bus.py``); a reply that took longer than the request's timeout is
+    ``inline``: the handler runs on the caller's thread (the cheapest hand-over; ``bench/bus.py`` compares
+    it with a worker thread); a reply that took longer than the request's timeout is
     thrown away and the caller gets :class:`RequestTimeout`, as it would have from the wire. Requests
     of one ``request_many`` then run one after the other, each judged by its own duration, so a slow
     responder is late exactly when it would be late in parallel. What inline cannot do is abandon a

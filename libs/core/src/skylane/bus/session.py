@@ -98,7 +98,7 @@ class Publisher:
     def __init__(self, bus: Bus, key: str, pub: zenoh.Publisher) -> None:
         self._bus, self.key, self._pub = bus, key, pub
         # Zenoh tells the publisher when subscribers come and go; asking it on every put instead costs a
-        # call into the runtime that waits on its locks (~20 µs a tick in the lockstep loop, py-spy).
+        # call into the runtime that waits on its locks (visible in a py-spy profile of the lockstep loop).
         self._listener = pub.declare_matching_listener(self._on_matching)
         self._matching = pub.matching_status.matching  # read after declaring: no change is missed
 

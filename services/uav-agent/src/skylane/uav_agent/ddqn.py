@@ -70,8 +70,8 @@ class DdqnConfig:
     seed: int = 0
     """Seeds network init, ε draws and replay sampling."""
     torch_threads: int = 1
-    """torch intra-op threads (process-wide). For this tiny MLP more threads only spin: on a loaded 2-core
-    machine one gradient step took ~80 ms with 2 threads vs ~2.1 ms with 1 (`python bench/ddqn.py`)."""
+    """torch intra-op threads (process-wide). For this tiny MLP more threads only spin (``bench/ddqn.py``
+    compares one and two threads; docs/benchmarks.md)."""
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -196,9 +196,9 @@ class DdqnLearner:
         """(n, obs_dim) → (n, n_actions) online action values.
 
         Acting runs the MLP in numpy on copies of the online network's parameters: for 30 rows torch's
-        per-op dispatch outweighs the three small matmuls (``bench/ddqn.py``: torch/numpy 1.1–1.4× with one
-        torch thread, up to 6.5× with two on this loaded 2-core machine). The weights are copied transposed
-        and contiguous (x @ Wᵀ on torch's (out, in) layout as a view was slower in OpenBLAS here), and
+        per-op dispatch outweighs the three small matmuls (``bench/ddqn.py`` compares the two). The weights
+        are copied transposed and contiguous (x @ Wᵀ on torch's (out, in) layout as a view was slower in
+        OpenBLAS), and
         copied again whenever a parameter changes: torch bumps a tensor's version on every in-place update
         (optimizer steps, ``load_state_dict``), and its storage moves when it is replaced."""
         layers = self._numpy_layers()

@@ -275,7 +275,7 @@ class MotionDecoder:
             return
         target = target.copy()
         target[2] = _clip1(target[2], lo, hi)
-        # np.allclose's rule (|a − b| ≤ atol + rtol·|b|) in plain Python: on three floats ~15× cheaper than the call
+        # np.allclose's rule (|a − b| ≤ atol + rtol·|b|) in plain Python: on three floats far cheaper than the call
         goal = self.target_goal_m[i].tolist()
         same = all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(goal, target.tolist(), strict=True))
         if self.hold[i] or not same:
