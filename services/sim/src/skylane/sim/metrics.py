@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .kernel import neighbour_lists
+from .kernels.pairs import neighbour_lists
 
 TICK_COLUMNS = (
     "tick",
