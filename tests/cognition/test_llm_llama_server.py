@@ -59,6 +59,20 @@ def test_prefix_reuse_across_two_uav_prompts_of_one_tick(server):
     assert a.kind is b.kind is OutcomeKind.valid
 
 
+def test_v3_evaluates_a_fraction_of_v2s_uncached_prompt(server):
+    v3 = {"prompt_version": "v3", "answer_style": "compact"}
+    pol = make_uav_policy(server.config(cache=False, max_concurrency=1, **v3))
+    ctxs = [uav_ctx(7, memories=0, x_m=80.0), uav_ctx(8, memories=0, x_m=444.0, neighbour_m=None)]
+    a, b = pol.decide(ctxs)
+    assert a.kind is b.kind is OutcomeKind.valid and json.loads(b.answer) in INTENT_NAMES
+    uncached = b.prompt_tokens - b.cached_tokens  # p_dyn + the chat template's closing tokens
+    stat2 = prompt_set("v2").uav_static(intent_spec().schema, AnswerStyle.compact)
+    dyn2 = server.tokens(prompt_set("v2").uav(ctxs[1], intent_spec().schema, AnswerStyle.compact)[len(stat2) :])
+    assert uncached <= 60 and 3 * uncached < dyn2, (uncached, dyn2)
+    stat3 = server.tokens(prompt_set("v3").uav_static(intent_spec().schema, AnswerStyle.compact))
+    assert b.cached_tokens >= 0.95 * stat3  # P_stat (legend included) from the slot's cache
+
+
 def test_full_directives_of_todays_layout(server):
     pol = make_uav_policy(server.config())
     outs = pol.decide([uav_ctx(i, x_m=10.0 + 50 * i) for i in range(2)])
