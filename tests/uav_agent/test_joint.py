@@ -16,11 +16,17 @@ from skylane.schemas.intents import INTENT_NAMES, N_INTENTS, intent, intent_inde
 from skylane.schemas.joint_config import JointAlgorithm
 from skylane.sim.drone import hover_rpm, load_drone_model
 from skylane.uav_agent.ddqn import DdqnPool
+from skylane.uav_agent.envelope import EnvelopeLearner
 from skylane.uav_agent.host import AgentHost
 from skylane.uav_agent.joint import (
+    JOINT_GAMMA,
     JOINT_REWARD_WEIGHTS,
     DdqnJoint,
+    EnvelopeJoint,
+    absorbing_reward,
+    arrived_mask,
     checkpoint_meta,
+    envelope_config,
     joint_ddqn_config,
     load_joint_policy,
 )
@@ -199,6 +205,66 @@ def test_ddqn_joint_transitions_carry_the_mean_reward_end_on_a_crash_and_drop_at
     )
     out = host.act(ObservationBatch.model_validate(end.model_dump()))
     assert out.uav_ids == [] and rb.size == 5
+
+
+def test_arrival_is_told_from_the_last_observed_position_and_valued_as_an_absorbing_goal():
+    sim = ScenarioConfig().sim  # target radius 10 m, tick 0.05 s
+    target = np.array([[900.0, 100.0, 150.0]] * 4)
+    kin = np.zeros((4, 12))
+    kin[:, 0:3] = target + np.array([[5.0, 0, 0], [10.5, 0, 0], [11.6, 0, 0], [11.7, 0, 0]])
+    kin[:, 3] = [0.0, 0.0, 0.0, 15.0]  # the last one flies 0.75 m in its last tick
+    assert arrived_mask(kin, target, sim).tolist() == [True, True, False, True]
+    r = np.array([[0.5, 2.0], [0.1, -1.0]])
+    out = absorbing_reward(r, np.array([True, False]), 0.9)
+    assert out == pytest.approx(np.array([[5.0, 20.0], [0.1, -1.0]])) and r[0, 0] == 0.5  # a copy
+    assert absorbing_reward(np.array([1.0, 2.0]), None, 0.9).tolist() == [1.0, 2.0]
+    # the Envelope learner gets the same value on its objectives
+    pol = EnvelopeJoint(EnvelopeLearner(envelope_config(N_BS, 0)))
+    pol.set_train(True)
+    d = joint_state_dim(N_BS)
+    s0 = np.zeros((2, d), np.float32)
+    rv = np.array([[0.7, 10.0, 0.0, 0.0], [0.2, 10.0, 0.0, -1.0]])
+    pol.observe([0, 1], s0, np.array([0, 1]), rv, s0, np.ones(2, np.float32), arrived=np.array([True, False]))
+    rb = pol.learner.replay
+    assert rb.rewards[:2] == pytest.approx(np.array([[0.7 / (1 - JOINT_GAMMA), 0.0], [0.2, -1.0]]))
+
+
+def test_a_mission_completion_ends_its_step_as_an_absorbing_goal_a_crash_as_a_plain_terminal():
+    """Through the host: uav-0 stops next to its target (an arrival), uav-1 far from it (a crash)."""
+    pol = DdqnJoint(DdqnPool(joint_ddqn_config(N_BS, 0, learning_starts=10**6)))
+    pol.set_train(True)
+    host = make_host()
+    host.joint = pol
+    assert host.assign(assignment(scenario(period=5))).accepted
+    near = {"position_m": (895.0, 100.0, 150.0)}  # uav-0's target is (900, 100, 150)
+    r = [0.6, 10.0, 0.0, 0.0]
+
+    def obs(uavs, k):
+        rows = [observation(u, k, None if k == 0 else r) for u in uavs]
+        rows = [o.model_copy(update=near) if o.uav_id == 0 else o for o in rows]
+        return ObservationBatch.of(rows, [HINTS] * len(rows), tick=k)
+
+    for k in range(3):
+        host.act(obs([0, 1], k))
+    last = [0.9, 10.0, 0.0, 0.0]
+    host.act(obs([1], 3).model_copy(update={"final_uav_ids": [0], "final_rewards": [last]}))
+    crash = [0.1, 10.0, -100.0, 0.0]
+    empty = ObservationBatch.of([observation(1, 4)], tick=4).model_copy(
+        update={
+            "uav_ids": [],
+            **{c: [] for c in OBSERVATION_COLUMNS},
+            "neighbour_offsets": [0],
+            "final_uav_ids": [1],
+            "final_rewards": [crash],
+        }
+    )
+    host.act(ObservationBatch.model_validate(empty.model_dump()))
+    rb = pol.pool.learner(0).replay
+    w = np.asarray(JOINT_REWARD_WEIGHTS)
+    arrival = np.mean([r, r, last], axis=0) @ w / (1 - JOINT_GAMMA)  # ticks 0, 1 booked at 1, 2; then the last
+    crashed = np.mean([r, r, r, crash], axis=0) @ w
+    assert rb.size == 2 and rb.terminated[:2].tolist() == [1, 1]
+    assert rb.rewards[:2] == pytest.approx([arrival, crashed])
 
 
 def test_ddqn_joint_learns_a_tiny_joint_task_with_a_known_answer():

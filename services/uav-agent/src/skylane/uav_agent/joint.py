@@ -46,13 +46,16 @@ DEFAULT_CHECKPOINTS: dict[JointAlgorithm, Path] = {
 }
 
 #: w of ddqn-joint's scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO] (the paper gives α inside R_tran
-#: and η for the HAPS, no w for the 4-vector). Each component is brought to O(1) per tick: R_tran lies in
-#: [−0.3, 0.75] (w 1), R_tele is 5–30 Mb/s (w 0.1 → 0.5–3), C_HO is 0 or 1 (w 1), C_safe 0 or 100 per tick of
-#: a separation violation (w 0.1 → −10, still more than any second of the other terms). With w = (1, 1, 1, 1)
-#: R_tele alone made up ~99 % of the sum and the motion's effect on the return (ΔR_tran ~0.02 per second of
-#: progress) was below the noise of the rate: the learner learned handovers and no flying (docs/agents.md).
+#: and η for the HAPS, no w for the 4-vector). Chosen so that the scalar ranks the UAV's job, getting to its
+#: target, above loitering in good coverage, and each term still counts: R_tran lies in [−0.3, 0.75] per tick
+#: (w 1); R_tele is 0–30 Mb/s (w 0.01 → ≤ 0.3: a few Mb/s more for a second is worth less than a second of
+#: progress toward the target, and a handover, w 1, pays off only for ~100 Mb/s·ticks more); C_safe is 0 or 100
+#: per tick of a separation violation (w 0.1 → −10, more than any second of the other terms). Measured
+#: (docs/agents.md): with w = (1, 1, 1, 1), R_tele was ~99 % of the sum and the learner learned handovers and
+#: no flying; with w_tele = 0.1 it learned to hover in strong coverage (R_tele·0.1 ≈ 1.2 per tick beat flying:
+#: mission completion 0.03 after 75 episodes of 60 s).
 #: Stored in the checkpoint as DdqnConfig.reward_weights, which is what the learner reads.
-JOINT_REWARD_WEIGHTS = (1.0, 0.1, 0.1, 1.0)
+JOINT_REWARD_WEIGHTS = (1.0, 0.01, 0.1, 1.0)
 
 #: The decision-step discount of both joint learners: 0.9 per decision (at T_LLM = 1 s an effective horizon
 #: of ~10 s, which holds a lane change and the approach of a crossing UAV).
