@@ -35,7 +35,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from skylane.schemas import HapsActionKind, HapsDecision, Maneuver, MemoryHit, SemanticDirective
+from skylane.schemas import HapsActionKind, HapsDecision, Maneuver, MemoryHit, RewardConfig, SemanticDirective
 
 from .cases import choose, failed_candidates
 from .discretize import describe_uav_action, features_of_text
@@ -61,9 +61,9 @@ class RuleUavParams:
     memory_grounded: bool = True
     """Choose among the table's allowed directives by the retrieved memories (module docstring); False:
     the table alone, whatever is retrieved."""
-    reward_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    """w of the scalarised reward w·R by which retrieved cases are compared (the scenario's rewards.weights,
-    the same w as reflection)."""
+    reward_weights: tuple[float, float, float, float] = RewardConfig.model_fields["weights"].default
+    """w of the scalarised reward w·R by which retrieved cases are compared: the scenario's rewards.weights
+    (its owner: meaning and units there), the same w as reflection."""
 
 
 #: The five features the UAV rule table reads: its memo key, and what "the same situation" means for a case.

@@ -25,6 +25,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from skylane.schemas import RewardConfig
+
 CHECKPOINT_FORMAT = 1
 
 
@@ -64,9 +66,9 @@ class DdqnConfig:
     """Gradient-norm clip."""
     double: bool = True
     """Double DQN target (online argmax, target evaluates); False = plain DQN max over the target."""
-    reward_weights: tuple[float, float, float, float] = (0.0, 1.0, 0.0, 1.0)
-    """w_tele·R scalarising [R_tran, R_tele, −C_safe, −C_HO] for the tele learner: R_tele − C_HO by default
-    (the motion terms do not depend on a_tele and would only add variance)."""
+    reward_weights: tuple[float, float, float, float] = RewardConfig.model_fields["tele_weights"].default
+    """w·R scalarising [R_tran, R_tele, −C_safe, −C_HO] for this learner, stored in its checkpoint; the default
+    is the scenario's ``rewards.tele_weights`` (its owner: meaning and units there)."""
     seed: int = 0
     """Seeds network init, ε draws and replay sampling."""
     torch_threads: int = 1

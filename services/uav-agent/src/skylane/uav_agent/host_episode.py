@@ -65,7 +65,8 @@ class HostEpisode:
         warm_up(self.n_bs)
         self.table = action_table(self.n_bs)
         self.w = np.asarray(self.sc.rewards.weights, dtype=np.float64)  # reflection's w (w·R < ρ_thresh)
-        self.w_tele = np.asarray(self.ddqn.cfg.reward_weights if self.ddqn else (0, 1, 0, 1), dtype=np.float64)
+        #: the DDQN's w_tele (what its checkpoint was trained with; a fresh one's: rewards.tele_weights)
+        self.w_tele = None if self.ddqn is None else np.asarray(self.ddqn.cfg.reward_weights, dtype=np.float64)
         #: the edge policy's directives in flight (real time, LLM backends): (contexts, outcomes) when done
         self.future: Future | None = None
         self.counts: Counter = Counter()

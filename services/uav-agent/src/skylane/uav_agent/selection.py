@@ -47,7 +47,12 @@ def tele_selector(
     if pool is None:
         path = resolve_checkpoint(sc.agents.ddqn_checkpoint)
         if path is None:
-            cfg = DdqnConfig(obs_dim=tele_state_dim(n_bs), n_actions=n_tele_actions(n_bs), seed=sc.seed)
+            cfg = DdqnConfig(
+                obs_dim=tele_state_dim(n_bs),
+                n_actions=n_tele_actions(n_bs),
+                reward_weights=sc.rewards.tele_weights,
+                seed=sc.seed,
+            )
             pool = DdqnPool(cfg, shared=sc.agents.ddqn_shared)
         else:
             pool = DdqnPool.load(path, shared=sc.agents.ddqn_shared, seed=sc.seed)
