@@ -26,7 +26,10 @@ def server():
 
 
 def cfg(server: OllamaDouble | None, **kw) -> LlmConfig:
+    """These tests pin the full directive layout of prompts v1 (v3 and compact answers, the defaults:
+    test_llm_prompt_v3.py, test_llm_compact.py)."""
     base = {"backend": "ollama", "base_url": server.url if server else None, "timeout_s": 5.0, "seed": 7}
+    base |= {"prompt_version": "v1", "answer_style": "full"}
     return LlmConfig.model_validate({**base, **kw})
 
 

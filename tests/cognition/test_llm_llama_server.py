@@ -73,8 +73,8 @@ def test_v3_evaluates_a_fraction_of_v2s_uncached_prompt(server):
     assert b.cached_tokens >= 0.95 * stat3  # P_stat (legend included) from the slot's cache
 
 
-def test_full_directives_of_todays_layout(server):
-    pol = make_uav_policy(server.config())
+def test_full_directives_of_the_v1_layout(server):
+    pol = make_uav_policy(server.config(prompt_version="v1", answer_style="full"))
     outs = pol.decide([uav_ctx(i, x_m=10.0 + 50 * i) for i in range(2)])
     for o in outs:
         assert o.kind in (OutcomeKind.valid, OutcomeKind.retried), o.error

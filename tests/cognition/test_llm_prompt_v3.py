@@ -157,3 +157,11 @@ def test_v3_policies_against_the_double_and_the_usage_ledger(server):
 def test_the_ledger_refuses_unknown_counters():
     with pytest.raises(ValueError, match="unknown usage counters"):
         usage.LEDGER.add("uav", tokens=3)
+
+
+def test_shipped_defaults_are_v3_with_compact_answers_and_v1_keeps_its_full_menu():
+    assert (LlmConfig().prompt_version, LlmConfig().answer_style) == ("v3", AnswerStyle.compact)
+    v1 = LlmConfig(backend="ollama", prompt_version="v1")
+    assert v1.answer_style is AnswerStyle.full and LlmConfig.model_validate(v1.model_dump()) == v1
+    with pytest.raises(ValueError, match="prompt version 'v1' has no 'compact' answer menu"):
+        make_uav_policy(LlmConfig(backend="ollama", prompt_version="v1", answer_style="compact"))

@@ -38,6 +38,8 @@ def cfg(url: str, replay: str, replay_dir, **kw) -> LlmConfig:
         "replay": replay,
         "replay_dir": str(replay_dir),
         "cache": False,
+        "prompt_version": "v1",  # prompts that name the UAV: two UAVs' requests differ
+        "answer_style": "full",
     }
     return LlmConfig.model_validate({**base, **kw})
 

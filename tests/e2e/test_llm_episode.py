@@ -34,7 +34,8 @@ def test_short_lockstep_episode_on_a_real_model(server, tmp_path):
     from skylane.lab.stack import InProcessStack
 
     base = scenarios.load("default")
-    llm = server.config(timeout_s=120.0).model_dump()
+    # the full directive layout of prompts v1 (the defaults, v3 + compact answers: test_llm_smoke_arm.py)
+    llm = server.config(timeout_s=120.0, prompt_version="v1", answer_style="full").model_dump()
     sc = base.model_validate(
         {
             **base.model_dump(),

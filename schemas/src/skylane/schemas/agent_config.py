@@ -64,16 +64,22 @@ class LlmConfig(Model):
     cache: bool = Field(default=True, description="Serve identical (model, prompt, options) from cache at T=0.")
     cache_size: int = Field(default=4096, ge=1)
     log_prompts: bool = True
-    prompt_version: str = Field(default="v1", pattern=r"^[A-Za-z0-9_.-]{1,32}$", description="prompts/<version>/.")
+    prompt_version: str = Field(
+        default="v3",
+        pattern=r"^[A-Za-z0-9_.-]{1,32}$",
+        description="prompts/<version>/: v3 (default: the fewest uncached tokens), v2 (plain words), v1 (the layout "
+        "earlier results were recorded with; full answers only). docs/llm.md.",
+    )
     ollama_api: OllamaApi = OllamaApi.generate
     openai_response_format: OpenAiResponseFormat = OpenAiResponseFormat.json_schema
     rationale_max_chars: int = Field(
         default=80, ge=0, le=200, description="Bound on free text in the LLM's schema (cut answers are invalid)."
     )
     answer_style: AnswerStyle = Field(
-        default=AnswerStyle.full,
-        description="full: directive menu + rationale; compact: an intent name (UAV) / action + ids (HAPS), "
-        "no free text (reflections keep theirs). compact needs a prompt version with an intent menu (v2).",
+        default=AnswerStyle.compact,
+        description="compact (default): an intent name (UAV) / action + ids (HAPS), no free text (reflections keep "
+        "theirs); full: directive menu + rationale. compact needs a prompt version with an intent menu (v2, v3); "
+        "with prompt_version v1 the default is full.",
     )
     replay: ReplayMode = Field(
         default=ReplayMode.off, description="Replay cache of model exchanges in replay_dir (docs/llm.md)."
@@ -87,6 +93,14 @@ class LlmConfig(Model):
         description="Seconds the episode set-up waits for the server's model check (below the sim's 10 s "
         "set-up requests to haps-meta and the hosts, so a hanging server is refused with its message).",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _v1_answers_in_full(cls, data: object) -> object:
+        """Prompts v1 offer the full directive menu only: there answer_style defaults to full."""
+        if isinstance(data, dict) and data.get("prompt_version") == "v1" and "answer_style" not in data:
+            return {**data, "answer_style": AnswerStyle.full}
+        return data
 
     @model_validator(mode="after")
     def _replay_needs_dir(self) -> LlmConfig:
@@ -181,18 +195,6 @@ class RewardConfig(Model):
     rho_thresh: float = -10.0
     beta_ho: float = Field(default=1.0, ge=0, description="C_HO severity β.")
     weights: tuple[float, float, float, float] = Field(
-        default=(1.0, 1.0, 1.0, 1.0),
-        description="w of reflection: both UAV-tier reasoners' scalar reward w·R over the reward vector R = "
-        "[R_tran (dimensionless), R_tele (Mb/s: WR / rate_scale_bps), −C_safe (rho_crash per collision), −C_HO "
-        "(−beta_ho per handover)]; w·R < rho_thresh triggers a reflection, and the rule reasoner ranks retrieved "
-        "cases by it. Dimensionless weights, one per component.",
-    )
-    tele_weights: tuple[float, float, float, float] = Field(
-        default=(0.0, 1.0, 0.0, 1.0),
-        description="w_tele of the tele DDQN's scalar reward w_tele·R (same R and units as weights): R_tele − C_HO "
-        "by default (the motion terms do not depend on the tele action and would only add variance). The "
-        "default of DdqnConfig.reward_weights: a DDQN created for an episode (agents.ddqn_checkpoint null) and "
-        "the one `skylane lab train tele-ddqn` trains learn with it; a checkpoint keeps the w_tele it was "
-        "trained with.",
+        default=(1.0, 1.0, 1.0, 1.0), description="w for the scalarised reward w·R that triggers reflection."
     )
     eta: tuple[float, float, float] = Field(default=(1.0, 50.0, 5.0), description="η1..η3 of R_HAPS.")
