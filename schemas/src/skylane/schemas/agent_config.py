@@ -195,6 +195,18 @@ class RewardConfig(Model):
     rho_thresh: float = -10.0
     beta_ho: float = Field(default=1.0, ge=0, description="C_HO severity β.")
     weights: tuple[float, float, float, float] = Field(
-        default=(1.0, 1.0, 1.0, 1.0), description="w for the scalarised reward w·R that triggers reflection."
+        default=(1.0, 1.0, 1.0, 1.0),
+        description="w of reflection: both UAV-tier reasoners' scalar reward w·R over the reward vector R = "
+        "[R_tran (dimensionless), R_tele (Mb/s: WR / rate_scale_bps), −C_safe (rho_crash per collision), −C_HO "
+        "(−beta_ho per handover)]; w·R < rho_thresh triggers a reflection, and the rule reasoner ranks retrieved "
+        "cases by it. Dimensionless weights, one per component.",
+    )
+    tele_weights: tuple[float, float, float, float] = Field(
+        default=(0.0, 1.0, 0.0, 1.0),
+        description="w_tele of the tele DDQN's scalar reward w_tele·R (same R and units as weights): R_tele − C_HO "
+        "by default (the motion terms do not depend on the tele action and would only add variance). The "
+        "default of DdqnConfig.reward_weights: a DDQN created for an episode (agents.ddqn_checkpoint null) and "
+        "the one `skylane lab train tele-ddqn` trains learn with it; a checkpoint keeps the w_tele it was "
+        "trained with.",
     )
     eta: tuple[float, float, float] = Field(default=(1.0, 50.0, 5.0), description="η1..η3 of R_HAPS.")
