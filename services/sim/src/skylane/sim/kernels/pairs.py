@@ -1,8 +1,8 @@
 """Neighbour search: the pairs of active UAVs closer than a radius, found through a uniform grid of cells at
 least one radius wide, so the work grows with the UAVs and the pairs near each other, not with M².
 
-Each active UAV is binned by its cell; a UAV's partners can only lie in its own cell or the 26 around it, so
-only those are visited (cells are found by binary search over the UAVs sorted by cell key). The pairs come
+Each active UAV is binned by its cell (a counting sort into a cell table over the UAVs' bounding box); a
+UAV's partners can only lie in its own cell or the 26 around it, so only those are visited. The pairs come
 out in the order of the all-pairs double loop they replace (i ascending, then j), distances as
 ``sqrt(Σ (p_i − p_j)²)`` compared with ``< radius`` (tested equal to the numpy distance matrix).
 """
@@ -14,9 +14,10 @@ import math
 import numpy as np
 from numba import njit
 
-#: Cells per axis at most (2²⁰): a tiny radius over a wide spread widens the cells instead (a cell may
-#: always be wider than the radius), so the cell keys fit in 64 bits.
-_MAX_CELLS = 1 << 20
+#: The grid has at most this many cells per binned UAV (at least 64 cells in all): where the UAVs are spread
+#: so thinly that radius-wide cells would be more, the cells are widened (a cell may always be wider than
+#: the radius), so the cell table stays O(M).
+_CELLS_PER_UAV = 8
 
 
 @njit(cache=True, fastmath=False)
@@ -29,7 +30,6 @@ def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np
         if active[i] and np.isfinite(pos[i, 0]) and np.isfinite(pos[i, 1]) and np.isfinite(pos[i, 2]):
             ids[n] = i
             n += 1
-    ids = ids[:n]
     if n < 2 or not radius > 0.0:
         return np.empty((0, 2), dtype=np.int64), np.empty(0)
     lo = np.full(3, np.inf)
@@ -39,19 +39,37 @@ def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np
             x = pos[ids[a], c]
             lo[c] = min(lo[c], x)
             hi[c] = max(hi[c], x)
-    span = max(hi[0] - lo[0], max(hi[1] - lo[1], hi[2] - lo[2]))
-    cell = max(radius, span / (_MAX_CELLS - 1))
+    # cells of one radius, widened until the table has at most max(64, 8n) cells
+    limit = max(64, _CELLS_PER_UAV * n)
+    cell = radius
     dims = np.empty(3, dtype=np.int64)
+    while True:
+        total = 1.0
+        for c in range(3):
+            total *= math.floor((hi[c] - lo[c]) / cell) + 1.0
+        if total <= limit:
+            break
+        cell *= 1.26
     for c in range(3):
         dims[c] = int((hi[c] - lo[c]) / cell) + 1
+    n_cells = dims[0] * dims[1] * dims[2]
     coords = np.empty((n, 3), dtype=np.int64)
-    keys = np.empty(n, dtype=np.int64)
+    start = np.zeros(n_cells + 1, dtype=np.int64)
+    cell_of = np.empty(n, dtype=np.int64)
     for a in range(n):
         for c in range(3):
             coords[a, c] = min(int((pos[ids[a], c] - lo[c]) / cell), dims[c] - 1)
-        keys[a] = (coords[a, 0] * dims[1] + coords[a, 1]) * dims[2] + coords[a, 2]
-    order = np.argsort(keys)
-    sorted_keys = keys[order]
+        key = (coords[a, 0] * dims[1] + coords[a, 1]) * dims[2] + coords[a, 2]
+        cell_of[a] = key
+        start[key + 1] += 1
+    for k in range(n_cells):
+        start[k + 1] += start[k]
+    # members of each cell in ascending UAV order (a counting sort, filled in index order)
+    members = np.empty(n, dtype=np.int64)
+    fill = start[:-1].copy()
+    for a in range(n):
+        members[fill[cell_of[a]]] = ids[a]
+        fill[cell_of[a]] += 1
     cap = max(16, 4 * n)
     out_i = np.empty(cap, dtype=np.int64)
     out_j = np.empty(cap, dtype=np.int64)
@@ -61,6 +79,7 @@ def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np
     k = 0
     for a in range(n):
         i = ids[a]
+        p0, p1, p2 = pos[i, 0], pos[i, 1], pos[i, 2]
         cnt = 0
         for ox in range(-1, 2):
             cx = coords[a, 0] + ox
@@ -75,15 +94,14 @@ def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np
                     if cz < 0 or cz >= dims[2]:
                         continue
                     key = (cx * dims[1] + cy) * dims[2] + cz
-                    b = np.searchsorted(sorted_keys, key)
-                    while b < n and sorted_keys[b] == key:
-                        j = ids[order[b]]
+                    b, e = start[key], start[key + 1]
+                    while b < e and members[b] <= i:  # only the partners after i (ascending in the cell)
                         b += 1
-                        if j <= i:
-                            continue
-                        e0 = pos[i, 0] - pos[j, 0]
-                        e1 = pos[i, 1] - pos[j, 1]
-                        e2 = pos[i, 2] - pos[j, 2]
+                    for t in range(b, e):
+                        j = members[t]
+                        e0 = p0 - pos[j, 0]
+                        e1 = p1 - pos[j, 1]
+                        e2 = p2 - pos[j, 2]
                         d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                         if d < radius:
                             row_j[cnt] = j
@@ -96,11 +114,27 @@ def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np
             out_i = np.concatenate((out_i[:k], np.empty(cap - k, dtype=np.int64)))
             out_j = np.concatenate((out_j[:k], np.empty(cap - k, dtype=np.int64)))
             out_d = np.concatenate((out_d[:k], np.empty(cap - k)))
-        srt = np.argsort(row_j[:cnt])
+        if cnt > 24:  # ascending j (the partners arrive as ascending runs, one per cell)
+            srt = np.argsort(row_j[:cnt], kind="mergesort")
+            for t in range(cnt):
+                out_i[k] = i
+                out_j[k] = row_j[srt[t]]
+                out_d[k] = row_d[srt[t]]
+                k += 1
+            continue
+        for u in range(1, cnt):  # a few partners: an insertion sort
+            vj, vd = row_j[u], row_d[u]
+            w = u - 1
+            while w >= 0 and row_j[w] > vj:
+                row_j[w + 1] = row_j[w]
+                row_d[w + 1] = row_d[w]
+                w -= 1
+            row_j[w + 1] = vj
+            row_d[w + 1] = vd
         for t in range(cnt):
             out_i[k] = i
-            out_j[k] = row_j[srt[t]]
-            out_d[k] = row_d[srt[t]]
+            out_j[k] = row_j[t]
+            out_d[k] = row_d[t]
             k += 1
     pairs = np.empty((k, 2), dtype=np.int64)
     pairs[:, 0] = out_i[:k]
