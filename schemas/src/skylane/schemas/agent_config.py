@@ -135,6 +135,12 @@ class AgentConfig(Model):
         description="directive: the edge policy's directives fly the UAVs (the framework); joint: the learned "
         "policy agents.joint picks intent × tele action per UAV (the learned baselines; tele_selector unused).",
     )
+    decoder_gains: dict[str, float] = Field(
+        default_factory=dict,
+        description="Overrides of the motion decoder G's gains by name: fields of skylane.uav_agent.decoder."
+        "DecoderGains (each documented there, its unit in its name), e.g. {lookahead_m: 60}; a name it does not "
+        "have refuses the episode at assignment. Empty: the tuned defaults.",
+    )
     joint: JointPolicyConfig = Field(
         default_factory=JointPolicyConfig, description="The joint policy of motion_selector joint."
     )

@@ -61,10 +61,10 @@ __all__ = ["DEFAULT_CHECKPOINT", "AgentHost", "resolve_checkpoint"]
 log = logging.getLogger("skylane.uav_agent.host")
 
 
-def _default_decoder(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=None):
+def _default_decoder(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=None, gains=None):
     from .decoder import MotionDecoder
 
-    return MotionDecoder(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=no_fly_zones)
+    return MotionDecoder(drone, n_uavs, tick_s, altitude_band_m, gains=gains, no_fly_zones=no_fly_zones)
 
 
 def _default_policy(sc) -> UavPolicy:

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import threading
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from concurrent.futures import Future
+from dataclasses import fields
 
 import numpy as np
 
@@ -17,6 +18,7 @@ from skylane.schemas import AgentAssignment, EpisodeMode
 from skylane.schemas.joint_config import MotionSelector
 
 from .ddqn import DdqnPool
+from .decoder import DecoderGains
 from .epochs import Epochs
 from .host_kernel import warm_up
 from .joint import JointPolicy
@@ -25,8 +27,21 @@ from .selection import joint_policy, tele_selector
 from .tele import ExternalSelector
 from .tele_state import action_table
 
-#: ``(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=...)`` → a motion decoder for that many rows.
+#: ``(drone, n_uavs, tick_s, altitude_band_m, no_fly_zones=..., [gains=...])`` → a motion decoder for that many
+#: rows (``gains`` only when the scenario overrides any).
 DecoderFactory = Callable[..., object]
+
+
+def decoder_gains(overrides: Mapping[str, float]) -> DecoderGains | None:
+    """The decoder gains of ``agents.decoder_gains`` (None: no overrides, the defaults). ValueError naming an
+    unknown gain."""
+    if not overrides:
+        return None
+    known = {f.name for f in fields(DecoderGains)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"agents.decoder_gains: no decoder gain {unknown} (DecoderGains has {sorted(known)})")
+    return DecoderGains(**overrides)
 
 
 class HostEpisode:
@@ -47,6 +62,7 @@ class HostEpisode:
         self.sc = a.scenario
         self.drone = a.drone
         self.n_bs = a.n_bs
+        self.gains = decoder_gains(self.sc.agents.decoder_gains)  # first: a bad name refuses before set-up work
         self.lock = threading.Lock()
         self.rows = Rows(self.n_bs)
         self.epochs = Epochs()
@@ -90,7 +106,10 @@ class HostEpisode:
         # The decoder is sized at construction: rebuild it for the grown set and replay the directives.
         sim = self.sc.sim
         zones = [(*z.center_xy_m, z.radius_m, z.height_m) for z in sim.no_fly_zones]  # the geofence map
-        self.decoder = decoder_factory(self.drone, len(self.rows), sim.tick_s, sim.altitude_band_m, no_fly_zones=zones)
+        gains = {} if self.gains is None else {"gains": self.gains}
+        self.decoder = decoder_factory(
+            self.drone, len(self.rows), sim.tick_s, sim.altitude_band_m, no_fly_zones=zones, **gains
+        )
         r = self.rows
         for i, d in enumerate(r.directive):
             if d is not None:
