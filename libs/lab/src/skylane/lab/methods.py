@@ -13,6 +13,10 @@ experiments may list before they exist (the learned baselines): a sweep refuses 
 
 Labels are truthful: ``{reasoner}`` in a label is filled from the scenario the method runs on, so a run
 with the rule-based reasoners never reads "LLM".
+
+Learning while evaluated (Algorithm 2) is the field ``learning`` (:mod:`skylane.lab.learning`): ``off`` for
+every shipped method; the variants ``<method>-learn`` (within each episode, from the checkpoint) and
+``<method>-carried`` (carried across episodes, a serial chain in seed order) are derived by name on demand.
 """
 
 from __future__ import annotations
@@ -25,6 +29,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from skylane.schemas import BackendKind, ScenarioConfig
 from skylane.schemas import overrides as ov
+
+from .learning import LABELS as LEARNING_LABELS
+from .learning import LearningMode, learner_kind, split_name
 
 
 class MethodKind(str, Enum):
@@ -55,16 +62,28 @@ class Method(BaseModel):
         default_factory=dict, description="Settings per service of the in-process stack, on top of the sweep's."
     )
     prepare: PrepareHook | None = Field(default=None, exclude=True, description="Per-episode hook (see module).")
+    learning: LearningMode = Field(
+        default=LearningMode.off,
+        description="off: act from the checkpoint; episode: learn within each episode; carried: learn across "
+        "episodes as one serial chain in seed order (skylane.lab.learning).",
+    )
 
     def scenario(self, base: ScenarioConfig) -> ScenarioConfig:
         """``base`` with this method's overrides; an override that no longer fits the scenario is an
-        :class:`~skylane.schemas.overrides.OverrideError` naming the method and the field."""
+        :class:`~skylane.schemas.overrides.OverrideError` naming the method and the field, and so is a
+        learning method whose scenario runs no learner."""
         if not self.overrides:
             return base
         try:
-            return ov.apply(ScenarioConfig, base, self.overrides)
+            sc = ov.apply(ScenarioConfig, base, self.overrides)
         except ov.OverrideError as exc:
             raise ov.OverrideError(f"method {self.name!r}: {exc}") from None
+        if self.learning is not LearningMode.off and learner_kind(sc) is None:
+            raise ov.OverrideError(
+                f"method {self.name!r} learns ({self.learning.value}) but its scenario runs no learner "
+                f"(motion_selector {sc.agents.motion_selector.value}, tele_selector {sc.agents.tele_selector.value})"
+            )
+        return sc
 
     def label_for(self, sc: ScenarioConfig) -> str:
         return self.label.format(reasoner=reasoner_label(sc))
@@ -78,6 +97,8 @@ class Method(BaseModel):
             pairs.append(f"stack settings: {self.stack_settings}")
         if self.prepare is not None:
             pairs.append(f"per-episode hook {getattr(self.prepare, '__qualname__', 'prepare')}")
+        if self.learning is not LearningMode.off:
+            pairs.append(f"learning: {LEARNING_LABELS[self.learning]}")
         return ", ".join(pairs) or "(none)"
 
 
@@ -180,20 +201,44 @@ def register(method: Method) -> Method:
     return method
 
 
+def variant(name: str) -> Method | None:
+    """The learning variant ``name`` (``<method>-learn`` / ``<method>-carried`` of a registered method that does
+    not learn itself), registered on first use; None if ``name`` is no such variant."""
+    if name in CATALOGUE:
+        return CATALOGUE[name]
+    split = split_name(name)
+    if split is None or split[0] not in CATALOGUE or CATALOGUE[split[0]].learning is not LearningMode.off:
+        return None
+    base, mode = CATALOGUE[split[0]], split[1]
+    m = Method(
+        name=name,
+        label=f"{base.label} [{LEARNING_LABELS[mode]}]",
+        kind=base.kind,
+        description=f"{base.description} Learning ({mode.value}): {LEARNING_LABELS[mode]} (agents.ddqn_train: true; "
+        "skylane.lab.learning).",
+        overrides=ov.merge(base.overrides, {"agents": {"ddqn_train": True}}),
+        memory=base.memory,
+        stack_settings=base.stack_settings,
+        prepare=base.prepare,
+        learning=mode,
+    )
+    return register(m)
+
+
 def known() -> list[str]:
-    """Every name an experiment may list: registered and planned."""
+    """Every name an experiment may list: registered and planned (and ``<method>-learn`` / ``-carried``)."""
     return [*CATALOGUE, *(n for n in PLANNED if n not in CATALOGUE)]
 
 
 def check_name(name: str) -> None:
-    """Raise :class:`UnknownMethod` unless ``name`` is registered or planned."""
-    if name not in CATALOGUE and name not in PLANNED:
+    """Raise :class:`UnknownMethod` unless ``name`` is registered, planned or a learning variant."""
+    if name not in CATALOGUE and name not in PLANNED and variant(name) is None:
         raise UnknownMethod(f"unknown method {name!r}; known: {', '.join(known())}")
 
 
 def get(name: str) -> Method:
     """The registered method ``name``; a planned one or an unknown name is :class:`UnknownMethod`."""
-    if name in CATALOGUE:
+    if name in CATALOGUE or variant(name) is not None:
         return CATALOGUE[name]
     if name in PLANNED:
         raise UnknownMethod(f"method {name!r} is {PLANNED[name]}")

@@ -17,6 +17,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from skylane.runtime.version import CodeVersion
 
+from .learning import LearningInfo
+
 EPISODES_FILE = "episodes.jsonl"
 
 
@@ -57,6 +59,11 @@ class EpisodeRecord(BaseModel):
     worker: str | None = Field(default=None, description="host:pid of the worker process (diagnostics only).")
     cpu_s: float | None = Field(
         default=None, ge=0, description="CPU time of the worker process (all its threads) during the episode, s."
+    )
+    learning: LearningInfo | None = Field(
+        default=None,
+        description="None: the policy acted from its checkpoint; else how it learned (skylane.lab.learning): within "
+        "the episode, or carried across episodes as a serial chain in seed order (its place in the chain).",
     )
     llm: dict[str, dict[str, int | float]] | None = Field(
         default=None,

@@ -10,6 +10,9 @@ if its snapshot is already under ``<results>/memory/``).
 
 Both executors run :func:`skylane.lab.worker.run_task_json`; an episode's scenario, seed included, is
 fixed by the parent (:func:`skylane.lab.experiments.episode_scenario`), never by a worker or the order.
+A method that carries its learner across episodes (``learning: carried``) has each of its cells planned as
+one chain task, its episodes in seed order in one worker (:mod:`skylane.lab.chain`); its records are still
+one per episode.
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ def cell_key(method: str, n_uavs: int, seed: int, shash: str) -> tuple[str, int,
 
 
 def plan(exp: xp.Experiment, results_dir: Path) -> list[EpisodeTask]:
-    """Every episode of ``exp`` (its methods must be registered), seed-major."""
+    """Every episode of ``exp`` (its methods must be registered), seed-major; the cells of a method with
+    carried learning as one chain task each (seed order), planned first (they run longest)."""
     exp.registered_methods()
     results_dir = Path(results_dir).resolve()
     warm = {m.name for m in exp.registered_methods() if m.memory is mth.MemoryMode.warm and exp.warmup.episodes}
@@ -67,7 +71,27 @@ def plan(exp: xp.Experiment, results_dir: Path) -> list[EpisodeTask]:
                         results_dir=str(results_dir),
                     )
                 )
-    return tasks
+    carried = {m.name for m in exp.registered_methods() if m.learning is mth.LearningMode.carried}
+    if not carried:
+        return tasks
+    from .chain import chain_task
+
+    chains = [
+        chain_task([t for t in tasks if t.method == name and t.n_uavs == n]) for name in carried for n in exp.densities
+    ]
+    return [
+        *sorted(chains, key=lambda c: (exp.methods.index(c.method), c.n_uavs)),
+        *(t for t in tasks if t.method not in carried),
+    ]
+
+
+def task_keys(t: EpisodeTask, code: str = "") -> list[tuple[str, int, int, str]]:
+    """The cell keys of a task's episodes: one, or a chain's, in order."""
+    if t.kind == "chain":
+        from .chain import episode_keys
+
+        return [cell_key(k.method, k.n_uavs, k.seed, k.scenario_hash) for k in episode_keys(t, code)]
+    return [cell_key(t.method, t.n_uavs, t.scenarios[0].seed, t.scenario_hash)]
 
 
 def warmup_tasks(exp: xp.Experiment, results_dir: Path, densities: Sequence[int]) -> list[EpisodeTask]:
@@ -405,15 +429,17 @@ def run_sweep(
         raise SweepError(str(exc)) from None
     repair_tail(results_dir)
     done, retry, _ = _resume_state(results_dir, current, allow_mixed_versions)
-    key = lambda t: cell_key(t.method, t.n_uavs, t.scenarios[0].seed, t.scenario_hash)  # noqa: E731
-    todo = [t for t in tasks if key(t) not in done]
+    keys = {id(t): task_keys(t, current) for t in tasks}
+    todo = [t for t in tasks if any(k not in done for k in keys[id(t)])]
     for t in todo:
-        t.attempt = retry.get(key(t), 1)
+        t.attempt = max(retry.get(k, 1) for k in keys[id(t)] if k not in done)
     if order is not None:
         todo = order(todo)
-    res = SweepResult(results_dir=results_dir, total=len(tasks), skipped=len(tasks) - len(todo), code=current)
+    total = sum(len(k) for k in keys.values())
+    left = sum(sum(k not in done for k in keys[id(t)]) for t in todo)
+    res = SweepResult(results_dir=results_dir, total=total, skipped=total - left, code=current)
     (results_dir / "experiment.json").write_text(exp.model_dump_json(indent=2) + "\n")
-    prog = Progress(exp.name, len(tasks), res.skipped, enabled=progress)
+    prog = Progress(exp.name, total, res.skipped, enabled=progress)
     own = executor is None and bool(todo)  # nothing to run: no workers to start
     ex = executor
     if own:
@@ -432,6 +458,9 @@ def run_sweep(
                 inflight[ex.submit(t.model_dump_json())] = t
             for h, out in ex.wait(list(inflight)):
                 t = inflight.pop(h)
+                if t.kind == "chain":
+                    _chain_records(t, out, current, allow_mixed_versions, results_dir, done, res, prog, queue)
+                    continue
                 rec = _record(t, out, current, allow_mixed_versions)
                 append_record(results_dir, rec)
                 res.ran += 1
@@ -453,6 +482,53 @@ def run_sweep(
             ex.close()
     res.wall_s = time.monotonic() - t0
     return res
+
+
+def _chain_records(
+    t: EpisodeTask,
+    out: str | BaseException,
+    current: str,
+    allow_mixed: bool,
+    results_dir: Path,
+    done: set[tuple],
+    res: SweepResult,
+    prog: Progress,
+    queue: list[EpisodeTask],
+) -> None:
+    """Append a finished chain's records that are not recorded yet (a rerun chain flies its recorded episodes
+    again, identically); a chain with a failed episode is retried once from its start."""
+    if isinstance(out, BaseException):
+        recs = [_record(t.model_copy(update={"kind": "episode", "scenarios": [sc]}), out, current, allow_mixed)
+                for sc in t.scenarios]  # fmt: skip
+        for r, k in zip(recs, task_keys(t, current), strict=True):
+            r.key = r.key.model_copy(update={"scenario_hash": k[3]})
+    else:
+        recs = [_record(t, json.dumps(r), current, allow_mixed) for r in json.loads(out)]
+    failed = False
+    for rec in recs:
+        k = cell_key(rec.key.method, rec.key.n_uavs, rec.key.seed, rec.key.scenario_hash)
+        if k in done:
+            continue
+        if rec.status == "ok":
+            append_record(results_dir, rec)
+            done.add(k)
+            res.ran += 1
+            res.ok += 1
+            prog.advance(failed=False)
+            continue
+        failed = True
+        res.failed_attempts += 1
+        if t.attempt >= 2:
+            append_record(results_dir, rec)
+            res.ran += 1
+            res.failed_episodes += 1
+            prog.advance(failed=True)
+        elif rec.error and not rec.error.startswith("chain broken"):
+            append_record(results_dir, rec)  # the first try's failure is on record, as for an episode
+            res.ran += 1
+    if failed and t.attempt < 2:
+        prog.note(f"chain {t.method} M={t.n_uavs} broke; retrying it once from its first episode")
+        queue.append(t.model_copy(update={"attempt": t.attempt + 1}))
 
 
 def _record(t: EpisodeTask, out: str | BaseException, current: str, allow_mixed: bool) -> EpisodeRecord:

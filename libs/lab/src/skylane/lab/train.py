@@ -505,11 +505,17 @@ def _train_cmd(
     console.print(f"checkpoint {result.checkpoint}; curve {curve_path} and {out / 'curve.png'}")
     console.print(f"convergence: {result.convergence}")
     if ship:
-        dest = SHIPPED[method]
-        shutil.copyfile(result.checkpoint, dest)
-        _write_json(dest.with_suffix(".json"), {**meta, "checkpoint": dest.name, "curve": str(curve_path)})
+        dest = install(method, Path(result.checkpoint), meta, curve_path)
         console.print(f"shipped as {dest} (record {dest.with_suffix('.json')})")
     print(json.dumps({"checkpoint": result.checkpoint, "budget": result.budget, "convergence": result.convergence}))
+
+
+def install(method: str, checkpoint: Path, meta: dict, curve_path: Path) -> Path:
+    """Install ``checkpoint`` as ``method``'s shipped one (package data) with its record ``meta`` beside it."""
+    dest = SHIPPED[method]
+    shutil.copyfile(checkpoint, dest)
+    _write_json(dest.with_suffix(".json"), {**meta, "checkpoint": dest.name, "curve": str(curve_path)})
+    return dest
 
 
 _EPISODES = typer.Option(200, min=1, help="Training episodes.")
@@ -566,6 +572,24 @@ def envelope_cmd(
         "envelope-morl", episodes, seed, duration_s, out, scenario, n_uavs, physics, eval_episodes, ship, objectives,
         max_wall_s,
     )  # fmt: skip
+
+
+@app.command("ship")
+def ship_cmd(run: Path = typer.Argument(..., help="Output folder of a finished 'skylane lab train' run.")) -> None:
+    """Install a finished run's checkpoint as its method's shipped one, with the record the run stored in it
+    (what --ship does at the end of a run, for a run that was judged first)."""
+    import torch
+
+    curve_path = run / "curve.json"
+    curve = json.loads(curve_path.read_text())
+    if curve.get("partial"):
+        raise typer.BadParameter(f"{run} did not finish (its curve is partial)", param_hint="RUN")
+    blob = torch.load(run / "checkpoint.pt", weights_only=True, map_location="cpu")
+    meta = (blob.get("meta") or {}).get("record")
+    if not meta or meta.get("method") != curve["method"]:
+        raise typer.BadParameter(f"{run}/checkpoint.pt holds no training record of {curve['method']}", param_hint="RUN")
+    dest = install(curve["method"], run / "checkpoint.pt", meta, curve_path)
+    print(json.dumps({"shipped": str(dest), "record": str(dest.with_suffix(".json")), "method": curve["method"]}))
 
 
 #: What ``plot --data`` keeps of each episode row (the figure's inputs and the exploration rate).

@@ -28,6 +28,7 @@ from skylane.runtime.version import code_version
 from skylane.schemas import EpisodeStart, ScenarioConfig
 
 from . import methods as mth
+from .learning import LearningInfo, LearningMode
 from .memory_state import EpisodeMemory, Snapshot, install, load_snapshot
 from .records import EpisodeKey, EpisodeRecord
 
@@ -43,12 +44,14 @@ class EpisodeTask(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    kind: str = Field(default="episode", pattern="^(episode|warmup)$")
+    kind: str = Field(default="episode", pattern="^(episode|warmup|chain)$")
     experiment: str
     method: str
     n_uavs: int
     seed_index: int = 0
-    scenarios: list[ScenarioConfig] = Field(description="One scenario; a warm-up: its chain, in order.")
+    scenarios: list[ScenarioConfig] = Field(
+        description="One scenario; a warm-up or a carried-learning chain (skylane.lab.chain): its chain, in order."
+    )
     scenario_hash: str = ""
     memory: str | None = Field(default=None, description="Snapshot file to start from; None: fresh pools.")
     memory_sha: str | None = None
@@ -189,6 +192,8 @@ def run_episode(task: EpisodeTask) -> EpisodeRecord:
     key = None
     try:
         method = mth.get(task.method)
+        if method.learning is not LearningMode.off:
+            rec["learning"] = LearningInfo(mode=method.learning)  # a chain (skylane.lab.chain) adds its place
         stack, key = _stack(method.stack_settings)
         _prime(stack, key, sc, method)
         if task.memory is None:
@@ -258,4 +263,8 @@ def run_task_json(task_json: str) -> str:
     task = EpisodeTask.model_validate_json(task_json)
     if task.kind == "warmup":
         return json.dumps(run_warmup(task))
+    if task.kind == "chain":
+        from .chain import run_chain
+
+        return json.dumps([r.model_dump(mode="json") for r in run_chain(task)])
     return run_episode(task).model_dump_json()
