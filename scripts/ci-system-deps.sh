@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
-# System packages the tests need: a real browser for the viewer and /docs tests (chromium) and a C++
-# compiler for the llama.cpp build of `make install-llm` (g++). Idempotent; `make test` runs it first.
+# System packages the tests need: a real browser for the viewer and /docs tests (chromium), a C++
+# compiler for the llama.cpp build of `make install-llm` (g++), openssl, and iproute2 as root (tests/mesh). Idempotent; `make test` runs it first.
 # As root it installs what is missing (Debian/Ubuntu: apt-get); otherwise it stops at once with the exact
 # command to run.
 set -euo pipefail
 need=()
 command -v chromium >/dev/null || need+=(chromium)
 command -v c++ >/dev/null || need+=(g++)
+command -v openssl >/dev/null || need+=(openssl) # test certificates (tests/bus/test_acl_tls.py, tests/mesh)
+# The meshed-router tests make network namespaces (ip netns), which needs root: as root iproute2 is installed,
+# otherwise those tests skip and say why.
+[[ $(id -u) -ne 0 ]] || command -v ip >/dev/null || need+=(iproute2)
 ((${#need[@]})) || exit 0
 cmd="apt-get update && apt-get install -y --no-install-recommends ${need[*]}"
 if [[ $(id -u) -ne 0 ]]; then

@@ -6,7 +6,8 @@
 # all = deps, config, base, build, then up + health + one episode through the gateway + down (always torn down).
 #   deps     root: apt-get install docker.io debootstrap docker-compose (Debian's Compose 1.29) when missing,
 #            and start dockerd when none answers (log: /var/log/skylane-dockerd.log).
-#   config   compose.yaml alone, with compose.pyrouter.yaml, and with --profile llm / vllm through `config -q`.
+#   config   compose.yaml alone, with compose.pyrouter.yaml, with --profile llm / vllm and with compose.edge.yaml
+#            through `config -q`.
 #   base     a local base image, $BASE_TAG (default skylane/base:bookworm-py311), made with debootstrap +
 #            docker import, cached per machine (rebuilt only with REBUILD_BASE=1): Debian bookworm with
 #            python 3.11 as `python`, pip, and this machine's CA bundle. Set BASE_IMAGE=python:3.11-slim-bookworm
@@ -66,6 +67,7 @@ timed() { # timed NAME CMD...: run, report the seconds
 compose_files() {
   local files=(-f compose.yaml)
   [[ "$ROUTER" == python ]] && files+=(-f compose.pyrouter.yaml)
+  [[ -n "${EDGE:-}" ]] && files+=(-f compose.edge.yaml)
   echo "${files[@]}"
 }
 dc() { # docker-compose with this run's project and files (Compose 1.29 or v2, both read compose.yaml)
@@ -208,7 +210,7 @@ PY
 down() { dc down -v --remove-orphans >/dev/null 2>&1 || true; }
 
 config() { # every compose file and profile through the compose config command
-  local llm=()
+  local llm=() edge
   dc config -q
   ROUTER=zenohd dc config -q
   ROUTER=zenohd dc --profile llm config -q
@@ -217,7 +219,12 @@ config() { # every compose file and profile through the compose config command
   ROUTER=zenohd dc --profile vllm config -q
   llm+=("$(ROUTER=zenohd dc --profile vllm config --services | sort | tr '\n' ' ')")
   [[ "${llm[1]}" == *vllm* && "${llm[1]}" == *vllm-config* ]] || die "profile vllm lacks vllm: ${llm[1]}"
-  log "config: compose.yaml, + compose.pyrouter.yaml, --profile llm (${llm[0]}), --profile vllm valid"
+  # the edge/cloud split: the edge host's router dials the central one (none named: it only listens)
+  EDGE=1 dc config -q
+  edge="$(EDGE=1 SKYLANE_CENTRAL_ROUTER=tcp/central.example:7447 dc config)"
+  grep -q 'SKYLANE_ROUTER_CONNECT: tcp/central.example:7447' <<<"$edge" ||
+    die "compose.edge.yaml: the router does not dial SKYLANE_CENTRAL_ROUTER"
+  log "config: compose.yaml, + compose.pyrouter.yaml, --profile llm (${llm[0]}), --profile vllm, + compose.edge.yaml valid"
 }
 
 phase="${1:-all}"

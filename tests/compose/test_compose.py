@@ -219,6 +219,24 @@ def test_python_router_override_replaces_only_the_router():
     assert callable(router.main)
 
 
+def test_edge_override_meshes_the_routers_of_two_hosts():
+    """compose.edge.yaml (the edge/cloud split): only the router changes; it is the project's router, listening
+    where the clients connect, dialling the central router named by SKYLANE_CENTRAL_ROUTER (none when unset, on
+    the central host) and published for the other host's router. tests/mesh runs this very command."""
+    over = yaml.safe_load((ROOT / "compose.edge.yaml").read_text())
+    assert set(over) == {"services"} and set(over["services"]) == {"zenohd"}
+    z = over["services"]["zenohd"]
+    assert z["command"][:3] == ["python", "-m", "skylane.bus.router"]
+    zenohd = SVCS["zenohd"]["command"]
+    assert z["command"][z["command"].index("--listen") + 1] == zenohd[zenohd.index("-l") + 1]
+    from skylane.bus import router
+
+    assert set(z["environment"]) == {router.CONNECT_ENV}
+    assert z["environment"][router.CONNECT_ENV] == "${SKYLANE_CENTRAL_ROUTER:-}"
+    assert [interpolate(p).rsplit(":", 1)[-1] for p in z["ports"]] == ["7447"]
+    assert z["image"] in {SVCS[s]["image"] for s in SERVICES}
+
+
 def test_dockerignore_keeps_the_context_to_what_the_dockerfiles_copy():
     lines = [ln.strip() for ln in (ROOT / ".dockerignore").read_text().splitlines() if ln.strip() and ln[0] != "#"]
     assert lines[0] == "*", "everything excluded first (.venv, runs/, results/, .git)"
