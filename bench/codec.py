@@ -19,7 +19,7 @@ import numpy as np
 from agent_host import batches
 
 from skylane.bus.session import decode, encode
-from skylane.channel.model import ChannelModel
+from skylane.channel.model import ChannelModel, encode_tele_actions
 from skylane.schemas import ActionBatch, ChannelStepRequest, ScenarioConfig, TeleAction, TeleKind, scenarios
 
 
@@ -46,16 +46,17 @@ def main() -> None:
     tele = [TeleAction(kind=TeleKind.handover, target_bs=i % 4) if i % 7 == 0 else TeleAction() for i in range(m)]
     channel.step(pos)
     channel.step(pos, tele)
+    kind, target = encode_tele_actions(tele, m)
     msgs = {
         "ChannelStepRequest": ChannelStepRequest(
-            episode_id="bench", tick=1, positions_m=[tuple(p) for p in pos.tolist()], tele_actions=tele,
-            active=[True] * m,
+            episode_id="bench", tick=1, positions_m=pos, tele_kind=kind, tele_target=target,
+            active=np.ones(m, dtype=bool),
         ),
         "NetworkState": channel.to_message("bench", 1),
         "ObservationBatch": batches(m, 2, rng)[1],
         "ActionBatch": ActionBatch(
-            episode_id="bench", tick=1, uav_ids=list(range(m)), rpm=rng.uniform(4000, 6000, (m, 4)).tolist(),
-            tele=tele,
+            episode_id="bench", tick=1, uav_ids=list(range(m)), rpm=rng.uniform(4000, 6000, (m, 4)),
+            tele_kind=kind, tele_target=target,
         ),
     }  # fmt: skip
     out: dict = {"bench": "codec", "n_uavs": m, "load_avg_1m": os.getloadavg()[0], "messages": {}}

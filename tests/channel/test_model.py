@@ -6,12 +6,16 @@ import numpy as np
 import pytest
 
 from skylane.channel.haps_link import rician_power
-from skylane.channel.model import HANDOVER, REQUEST_HAPS, STAY, ChannelModel
+from skylane.channel.model import ChannelModel
 from skylane.schemas import HapsDirective
-from skylane.schemas.base import HAPS_NODE_ID
 from skylane.schemas.channel_config import AssociationMode, ChannelConfig, FullNodePolicy
 from skylane.schemas.haps import HapsActionKind
+from skylane.schemas.network import TELE_HANDOVER as HANDOVER
+from skylane.schemas.network import TELE_REQUEST_HAPS as REQUEST_HAPS
+from skylane.schemas.network import TELE_STAY as STAY
 from skylane.schemas.network import Denial, DenialReason, TeleAction, TeleKind
+from skylane.schemas.nodes import HAPS as HAPS_NODE_ID
+from skylane.schemas.nodes import NO_NODE, NO_SECTOR
 
 CFG = ChannelConfig()
 H = HAPS_NODE_ID
@@ -134,7 +138,7 @@ def test_quotas_never_exceeded_under_random_actions(policy):
             assert st.loads.max() <= CFG.quota_per_node, (k, st.loads)
         else:  # soft quota: beyond Q_c only when every node this UAV may use is full, and always counted
             assert st.over_quota == np.maximum(st.loads - CFG.quota_per_node, 0).sum() and not st.outage.any()
-        served = st.node_ids != -2
+        served = st.node_ids != NO_NODE
         assert (st.loads.sum() == served.sum()) and not (served & ~model.active).any()
         if k % 50 == 0:
             ids = np.flatnonzero(st.node_ids == H)[:2].tolist()
@@ -184,7 +188,7 @@ def test_inactive_uavs_hold_no_link():
     pos = corridor(6)
     pos[2] = (np.nan, np.nan, np.nan)  # an inactive UAV's position is not looked at
     st = model.step(pos, None, active)
-    assert st.node_ids[2] == -2 and st.rate_bps[2] == 0 and not st.outage[2]
+    assert st.node_ids[2] == NO_NODE and st.rate_bps[2] == 0 and not st.outage[2]
     assert st.loads.sum() == 5
 
 
@@ -210,7 +214,7 @@ def test_messages_validate():
     model.step(corridor(10))
     msg = model.to_message("ep-1", 0)
     assert len(msg.serving_node) == 10 and len(msg.loads) == CFG.n_bs + 1
-    assert msg.serving_node.count(H) == 5
+    assert int((msg.serving_node == H).sum()) == 5
     assert msg.best_sinr_db_per_bs is not None and len(msg.best_sinr_db_per_bs[0]) == CFG.n_bs
     obs = model.meta_observation("ep-1", 0)
     assert obs.load_bps == pytest.approx(msg.haps_load_bps)
@@ -292,12 +296,12 @@ def test_network_state_message_is_what_validation_gives():
     for tick in (1, 2):
         arrays = ch.step(pos, [TeleAction(kind=TeleKind.request_haps)] * 6 + [TeleAction()] * 6)
         msg = arrays.to_message("e", tick)
-        assert msg.denials and any(n is None for n in msg.serving_sector)
+        assert msg.denials and (msg.serving_sector == NO_SECTOR).any()
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # a wrong type would warn while serializing
             raw = msg.model_dump_json()
         assert NetworkState.model_validate_json(raw) == NetworkState.model_validate(msg.model_dump())
-        assert NetworkState.model_validate_json(raw).model_dump() == msg.model_dump()
+        assert NetworkState.model_validate_json(raw).model_dump_json() == raw
         assert msg.denials == [
             Denial(uav_id=u, requested=HAPS_NODE_ID if n == ch.haps else n, reason=r) for u, n, r in arrays.denials
         ]

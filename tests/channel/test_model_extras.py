@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from skylane.channel.model import ChannelModel
-from skylane.schemas import HAPS_NODE_ID, ChannelConfig
+from skylane.schemas import ChannelConfig
+from skylane.schemas.nodes import HAPS as HAPS_NODE_ID
 
 
 def test_haps_sinr_matches_the_serving_link_of_haps_users_and_totals_are_reported() -> None:

@@ -13,7 +13,7 @@ import jsonschema
 import pytest
 from pydantic import BaseModel, ValidationError
 
-from skylane.schemas import export, keys
+from skylane.schemas import SCHEMA_VERSION, TICK_SCHEMA_VERSION, TickColumns, export, keys
 from skylane.schemas.registry import message_models
 
 EP = {"episode_id": "ep-1"}
@@ -48,7 +48,7 @@ BATCH = {
     "neighbour_ids": [4, 3],
     "neighbour_rel_position_m": [[0.0, 40.0, 0.0], [0.0, -40.0, 0.0]],
     "neighbour_rel_velocity_mps": [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
-    "serving_node": [-1, None],
+    "serving_node": [-1, -2],
     "serving_distance_m": [20000.0, None],
     "sinr_db": [8.5, None],
     "rate_bps": [1.2e7, None],
@@ -70,7 +70,7 @@ META = {
 }
 NET = {
     **EPT,
-    "serving_node": [0, -1, None],
+    "serving_node": [0, -1, -2],
     "serving_distance_m": [250.0, 20000.0, None],
     "sinr_db": [3.2, 9.1, None],
     "rate_bps": [2.1e7, 1.8e7, 0.0],
@@ -101,7 +101,8 @@ EXAMPLES: dict[str, dict] = {
         **EPT,
         "uav_ids": [3, 4],
         "rpm": [KIN["rpm"], KIN["rpm"]],
-        "tele": [{"kind": "stay"}, {"kind": "handover", "target_bs": 1}],
+        "tele_kind": [0, 1],
+        "tele_target": [-2, 1],
         "directives": [{"uav_id": 4, "directive": {"maneuver": "climb", "altitude_change_m": 10.0}}],
     },
     "AgentAssignment": {
@@ -126,7 +127,9 @@ EXAMPLES: dict[str, dict] = {
     "ChannelStepRequest": {
         **EPT,
         "positions_m": [[1.0, 2.0, 150.0], [3.0, 4.0, 200.0]],
-        "tele_actions": [{"kind": "stay"}, {"kind": "handover", "target_bs": 2}],
+        "tele_kind": [0, 1],
+        "tele_target": [-2, 2],
+        "active": [True, True],
     },
     "DroneModel": DRONE,
     "EpisodeAck": {"episode_id": "ep-1", "accepted": True},
@@ -195,6 +198,10 @@ EXAMPLES: dict[str, dict] = {
 #: One malformed variant per model kind that must be refused by both pydantic and the JSON Schema.
 MALFORMED: list[tuple[str, dict]] = [
     ("ObservationBatch", {**BATCH, "position_m": [[1.0, 2.0], [1.0, 2.0, 3.0]]}),  # a 2-vector
+    ("ObservationBatch", {**BATCH, "serving_node": [0.5, -1]}),  # a float in an int column
+    ("NetworkState", {**NET, "sinr_db": [3.2, "x", None]}),  # not a number
+    ("NetworkState", {**NET, "rate_bps": [2.1e7, None, 0.0]}),  # null in a column that has no nulls
+    ("ChannelStepRequest", {**EPT, "positions_m": [[1.0, 2.0, 150.0]], "tele_kind": [3], "tele_target": [-2]}),
     ("UavObservation", {**OBS, "position_m": [1.0, 2.0]}),  # wrong length
     ("UavObservation", {**OBS, "tick": -1}),  # negative tick
     ("UavObservation", {**OBS, "extra_field": 1}),  # unknown field
@@ -211,6 +218,8 @@ MALFORMED: list[tuple[str, dict]] = [
 PYDANTIC_ONLY: list[tuple[str, dict]] = [
     ("ObservationBatch", {**BATCH, "sinr_db": [8.5]}),  # a column one row short
     ("ObservationBatch", {**BATCH, "neighbour_offsets": [0, 2, 1]}),  # offsets must rise
+    ("NetworkState", {**NET, "handover": [False, True]}),  # a column one row short
+    ("ActionBatch", {**EXAMPLES["ActionBatch"], "tele_target": [-2, -2]}),  # a handover without its BS
     ("TeleAction", {"kind": "handover"}),  # HO needs a target BS
     ("HapsDirective", {**EPT, "action": "idle", "uav_ids": [1]}),
     ("ScenarioConfig", {"duration_s": 0.07}),  # not a whole number of 0.05 s ticks
@@ -267,7 +276,16 @@ def test_every_message_carries_the_schema_version() -> None:
 
     for name, model in message_models().items():
         if issubclass(model, Message):
-            assert _schema(name)["properties"]["schema_version"]["const"] == "1.0", name
+            want = TICK_SCHEMA_VERSION if issubclass(model, TickColumns) else SCHEMA_VERSION
+            assert _schema(name)["properties"]["schema_version"]["const"] == want, name
+    assert TICK_SCHEMA_VERSION == "2.0" and {
+        m.__name__ for m in message_models().values() if issubclass(m, TickColumns)
+    } == {
+        "ActionBatch",
+        "ChannelStepRequest",
+        "NetworkState",
+        "ObservationBatch",
+    }
 
 
 def test_checked_in_schemas_are_fresh() -> None:

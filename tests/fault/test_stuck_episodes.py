@@ -26,9 +26,9 @@ from skylane.schemas import (
     EpisodeStatus,
     EpisodeStop,
     ObservationBatch,
-    TeleAction,
     keys,
 )
+from skylane.schemas.nodes import NO_NODE
 
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 AGENTS = {"memory": False, "decision_deadline_s": 1.0, "llm_decision_deadline_s": 2.0}
@@ -186,7 +186,8 @@ class _SlowOnLlmTicks:
             tick=b.tick,
             uav_ids=b.uav_ids,
             rpm=[[self.hover] * 4 for _ in b.uav_ids],
-            tele=[TeleAction() for _ in b.uav_ids],
+            tele_kind=[0] * len(b.uav_ids),
+            tele_target=[NO_NODE] * len(b.uav_ids),
         )
 
 

@@ -9,10 +9,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from skylane.schemas.nodes import HAPS, NO_NODE
 from skylane.sim.metrics import SERIES_COLUMNS, TICK_COLUMNS, EpisodeMetrics, UavSeries
 
 NONE = np.zeros(0, dtype=np.int64)
-H = -1  # the HAPS's serving node id
+H, X = HAPS, NO_NODE  # the HAPS's node code, no node
 
 
 def _tick(m: EpisodeMetrics, k: int, *, serving, rate, active=None, pos=None, handover=None) -> None:
@@ -43,9 +44,9 @@ def _tick(m: EpisodeMetrics, k: int, *, serving, rate, active=None, pos=None, ha
 def test_vertical_handovers_are_the_bs_haps_switches_among_all_handovers() -> None:
     m = EpisodeMetrics(4, 0.05, 1e8)
     r = [1e6] * 4
-    _tick(m, 0, serving=[0, 1, H, None], rate=r)  # first tick: nothing to compare with
+    _tick(m, 0, serving=[0, 1, H, X], rate=r)  # first tick: nothing to compare with
     _tick(m, 1, serving=[1, H, H, 0], rate=r)  # 0: BS→BS (horizontal), 1: BS→HAPS (vertical), 3: none→BS (no HO)
-    _tick(m, 2, serving=[1, 0, 2, None], rate=r)  # 1: HAPS→BS, 2: HAPS→BS (both vertical), 3: lost its node (no HO)
+    _tick(m, 2, serving=[1, 0, 2, X], rate=r)  # 1: HAPS→BS, 2: HAPS→BS (both vertical), 3: lost its node (no HO)
     _tick(m, 3, serving=[1, 0, 2, 1], rate=r, active=[True, True, False, True])  # 3: none→BS again: no HO
     _tick(m, 4, serving=[0, 0, H, 1], rate=r, active=[True, True, False, True])  # 2 inactive: not counted
     rows = m.rows
@@ -123,7 +124,7 @@ def test_uav_series_rows_and_columns(tmp_path) -> None:
             angular_velocity_radps=np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]]),
         )
         net = SimpleNamespace(
-            serving_node=[H, 0 if k < 2 else None],
+            serving_node=[H, 0 if k < 2 else X],
             sinr_db=[12.5, None if k == 2 else 3.0],
             rate_bps=[2e7, 0.0 if k == 2 else 5e6],
         )

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from skylane.schemas import ActionBatch, TeleAction, TeleKind
-from skylane.sim.episode import STAY, EpisodeRunner
+from skylane.schemas.network import TELE_STAY
+from skylane.schemas.nodes import NO_NODE
+from skylane.sim.episode import EpisodeRunner
 from skylane.sim.metrics import EpisodeMetrics
 
 
@@ -21,19 +23,22 @@ def _batch(ids: list[int]) -> ActionBatch:
         tick=7,
         uav_ids=ids,
         rpm=[(1000.0 + u, 2000.0 + u, 3000.0 + u, 4000.0 + u) for u in ids],
-        tele=[TeleAction(kind=TeleKind.handover, target_bs=u) for u in ids],
+        tele_kind=[TeleAction(kind=TeleKind.handover, target_bs=u).codes[0] for u in ids],
+        tele_target=ids,
     )
 
 
 def test_own_uavs_taken_and_foreign_ones_ignored_with_an_event() -> None:
     for ids, allowed in (([3, 1], {1, 3}), ([3, 4, 1], {1, 3}), ([4], {1, 3})):
         r = _runner()
-        rpm, tele, answered = np.zeros((5, 4)), [STAY] * 5, np.zeros(5, dtype=bool)
+        rpm, answered = np.zeros((5, 4)), np.zeros(5, dtype=bool)
+        tele = (np.full(5, TELE_STAY, dtype=np.int8), np.full(5, NO_NODE))
         r._take_actions(_batch(ids), allowed, rpm, tele, answered)
         for u in range(5):
             mine = u in ids and u in allowed
             assert answered[u] == mine
             assert rpm[u].tolist() == ([1000.0 + u, 2000.0 + u, 3000.0 + u, 4000.0 + u] if mine else [0.0] * 4)
-            assert tele[u] == (TeleAction(kind=TeleKind.handover, target_bs=u) if mine else STAY)
+            got = TeleAction.of_codes(int(tele[0][u]), int(tele[1][u]))
+            assert got == (TeleAction(kind=TeleKind.handover, target_bs=u) if mine else TeleAction())
         foreign = [u for u in ids if u not in allowed]
         assert r.metrics.events == [f"tick 7: host answered for UAV {u} it does not fly; ignored" for u in foreign]

@@ -165,7 +165,7 @@ def test_a_uav_that_stopped_flying_still_gets_its_last_reward():
     )
     end = ObservationBatch.model_validate(end.model_dump())
     out = host.act(end)
-    assert out.uav_ids == [] and out.rpm == [] and [r.agent_id for r in out.reflections] == ["uav-1"]
+    assert out.uav_ids == [] and out.rpm.shape == (0, 4) and [r.agent_id for r in out.reflections] == ["uav-1"]
     with pytest.raises(ValueError, match="final UAV 7 is not assigned"):
         host.act(end.model_copy(update={"final_uav_ids": [7]}))
     with pytest.raises(ValueError, match="cannot also have an observation"):
@@ -402,11 +402,12 @@ def test_two_hosts_fed_the_same_batches_answer_identically():
             )
             seq.append(
                 out.model_dump(
+                    mode="json",
                     exclude={
                         "decision_latency_s": True,
                         "directives": {"__all__": {"decision_latency_s"}},
                         "reflections": True,
-                    }
+                    },
                 )
             )
             seq.append([r.note for r in out.reflections])

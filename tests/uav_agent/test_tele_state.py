@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from pydantic import ValidationError
 
 from skylane.schemas import ObservationBatch, TeleKind, UavObservation
 from skylane.schemas.agent import TeleHints
@@ -91,5 +93,7 @@ def test_hint_sinr_cuts_and_pads_rows_that_disagree_with_b():
 
     np.testing.assert_array_equal(best([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]), [[1, 2, 3], [4, 5, 6]])
     np.testing.assert_array_equal(best([1.0, 2.0, 3.0, 9.0], [4.0, 5.0, 6.0, 9.0]), [[1, 2, 3], [4, 5, 6]])
-    np.testing.assert_array_equal(best([1.0], [4.0, 5.0, 6.0, 7.0]), [[1, -40, -40], [4, 5, 6]])  # ragged
+    np.testing.assert_array_equal(best([1.0], [4.0]), [[1, -40, -40], [4, -40, -40]])
+    with pytest.raises(ValidationError, match="best_sinr_db_per_bs"):  # ragged rows: refused by the contract
+        best([1.0], [4.0, 5.0, 6.0, 7.0])
     np.testing.assert_array_equal(best([], []), [[-40, -40, -40]] * 2)

@@ -1,6 +1,6 @@
 """Skylane's message contract: pydantic v2 models (the source of truth) and Zenoh key expressions."""
 
-from . import keys
+from . import columns, keys, nodes
 from .agent import (
     ActionBatch,
     AgentAssignment,
@@ -24,7 +24,7 @@ from .agent_config import (
     RewardConfig,
     TeleSelector,
 )
-from .base import HAPS_NODE_ID, SCHEMA_VERSION, EpisodeMessage, Message, Model, TickMessage
+from .base import SCHEMA_VERSION, TICK_SCHEMA_VERSION, EpisodeMessage, Message, Model, TickColumns, TickMessage
 from .channel_config import AerialScenario, ChannelConfig, FullNodePolicy, LosMode
 from .episode import EpisodeAck, EpisodeQuery, EpisodeStart, EpisodeState, EpisodeStatus, EpisodeStop, TickRequest
 from .haps import HapsActionKind, HapsDecision, HapsDirective, HapsMetaObservation, HapsUserState

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from enum import Enum
-from itertools import pairwise
-from typing import Annotated, Literal
+from typing import Literal
 
+import numpy as np
 from pydantic import Field, model_validator
 
-from .base import Model, NodeId, TickMessage, UavId, Vec3, Vec4
-from .network import TeleAction
+from .base import SCHEMA_VERSION, Model, TickColumns, TickMessage, UavId, Vec3, Vec4
+from .columns import Column
+from .network import TeleAction, TeleKindColumn, TeleTargetColumn, check_tele_columns
+from .nodes import NO_NODE
 from .scenario import ScenarioConfig
 from .world import DroneModel, Neighbour, UavObservation
 
@@ -112,13 +115,20 @@ class TeleHints(Model):
     node_loads: list[int] = Field(default_factory=list, description="(B+1,) UAVs per node: BSs 0..B-1, then HAPS.")
 
 
-#: One row of a column of 3- or 4-vectors. Lists rather than tuples so that columns built straight from
-#: ``ndarray.tolist()`` serialize as they are.
-Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
-Row4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+Row3 = Column("float64", 3)
+Row4 = Column("float64", 4)
+_NULL_RATE = Column("float64", nullable=True, ge=0, description="(n,) null without a serving link.")
 
 
-#: ObservationBatch's columns with one row per UAV (named as the UavObservation field they hold), and
+def _ints() -> np.ndarray:
+    return np.zeros(0, dtype=np.int64)
+
+
+def _rows(width: int) -> Callable[[], np.ndarray]:
+    return lambda: np.zeros((0, width))
+
+
+#: ObservationBatch's array columns with one row per UAV (named as the UavObservation field they hold), and
 #: those that may be absent as a whole.
 OBSERVATION_COLUMNS: tuple[str, ...] = (
     "position_m",
@@ -136,48 +146,50 @@ OBSERVATION_COLUMNS: tuple[str, ...] = (
 OPTIONAL_OBSERVATION_COLUMNS: tuple[str, ...] = ("haps_directive", "last_reward", "best_sinr_db_per_bs", "haps_sinr_db")
 
 
-class ObservationBatch(TickMessage):
+class ObservationBatch(TickColumns):
     """Lockstep: one request per agent host per tick with the partial observations of its UAVs, as columns.
 
     Row j of every per-UAV column belongs to UAV ``uav_ids[j]``, and together the rows carry exactly what
     that UAV's :class:`UavObservation` holds (``observation(j)`` builds it) plus its modem's measurements
-    (:class:`TeleHints`). Columns rather than one object per UAV: the sim fills them from its arrays and
-    the host reads them back as arrays, and at M = 30 building, encoding and validating 30 nested
-    objects per tick was the largest single cost of the loop (docs/benchmarks.md, closed loop).
+    (:class:`TeleHints`). Array columns (:mod:`.columns`): the sim fills them from its arrays and the host
+    computes on them, with no conversion in one process and one JSON encode/decode across processes.
+    Serving nodes are node codes (:mod:`.nodes`).
     """
 
     uav_ids: list[UavId]
-    position_m: list[Row3]
-    velocity_mps: list[Row3]
-    euler_rad: list[Row3]
-    angular_velocity_radps: list[Row3]
-    rpm: list[Row4]
-    target_m: list[Row3] = Field(description="Each UAV's mission destination.")
-    neighbour_offsets: list[int] = Field(
+    position_m: Row3
+    velocity_mps: Row3
+    euler_rad: Row3
+    angular_velocity_radps: Row3
+    rpm: Row4
+    target_m: Row3 = Field(description="Each UAV's mission destination.")
+    neighbour_offsets: Column("int64", ge=0) = Field(
         description="(n+1,): UAV j's neighbours are entries neighbour_offsets[j]:neighbour_offsets[j+1] "
         "of the neighbour_* columns."
     )
-    neighbour_ids: list[UavId] = Field(default_factory=list)
-    neighbour_rel_position_m: list[Row3] = Field(default_factory=list, description="Neighbour − observer.")
-    neighbour_rel_velocity_mps: list[Row3] = Field(default_factory=list)
-    serving_node: list[NodeId | None] = Field(description="None = outage (no node could take it).")
-    serving_distance_m: list[Annotated[float, Field(ge=0)] | None]
-    sinr_db: list[float | None]
-    rate_bps: list[Annotated[float, Field(ge=0)] | None]
-    weighted_rate_bps: list[Annotated[float, Field(ge=0)] | None]
+    neighbour_ids: Column("int64", ge=0) = Field(default_factory=_ints)
+    neighbour_rel_position_m: Row3 = Field(default_factory=_rows(3), description="Neighbour − observer.")
+    neighbour_rel_velocity_mps: Row3 = Field(default_factory=_rows(3))
+    serving_node: Column("int64", ge=NO_NODE) = Field(description=f"Node code; {NO_NODE} = outage (no node).")
+    serving_distance_m: _NULL_RATE
+    sinr_db: Column("float64", nullable=True)
+    rate_bps: _NULL_RATE
+    weighted_rate_bps: Column("float64", nullable=True)
     haps_directive: list[Literal["offload", "recall"] | None] | None = Field(
         default=None, description="Per UAV: the HAPS directive of this HAPS tick if it names the UAV (None: none)."
     )
-    last_reward: list[list[float]] | None = Field(
+    last_reward: Row4 | None = Field(
         default=None, description="Per UAV: reward vector of the previous tick [R_tran, R_tele, -C_safe, -C_HO]."
     )
     llm_tick: bool = Field(default=False, description="True when the semantic directives must be refreshed now.")
     haps_tick: bool = False
-    best_sinr_db_per_bs: list[list[float]] | None = Field(
+    best_sinr_db_per_bs: Column("float64", None) | None = Field(
         default=None, description="Per UAV (B,): TeleHints.best_sinr_db_per_bs (None: no hints in this batch)."
     )
-    haps_sinr_db: list[float | None] | None = Field(default=None, description="Per UAV: TeleHints.haps_sinr_db.")
-    node_loads: list[int] | None = Field(
+    haps_sinr_db: Column("float64", nullable=True) | None = Field(
+        default=None, description="Per UAV: TeleHints.haps_sinr_db."
+    )
+    node_loads: Column("int64", ge=0) | None = Field(
         default=None, description="(B+1,) UAVs per node as broadcast to every UAV: BSs 0..B-1, then HAPS."
     )
     final_uav_ids: list[UavId] = Field(
@@ -186,8 +198,8 @@ class ObservationBatch(TickMessage):
         "left the airspace, or the episode's end): no observation and no action for them, only the reward of "
         "their last tick in final_rewards. At the end of an episode a batch may carry only these.",
     )
-    final_rewards: list[list[float]] = Field(
-        default_factory=list, description="Per final UAV: the reward vector of its last tick, as last_reward."
+    final_rewards: Row4 = Field(
+        default_factory=_rows(4), description="Per final UAV: the reward vector of its last tick, as last_reward."
     )
 
     @property
@@ -214,7 +226,7 @@ class ObservationBatch(TickMessage):
                 raise ValueError(f"{name} has {len(col)} rows for {n} UAVs")
         off = self.neighbour_offsets
         p = len(self.neighbour_ids)
-        if len(off) != n + 1 or off[0] != 0 or off[-1] != p or any(b < a for a, b in pairwise(off)):
+        if len(off) != n + 1 or off[0] != 0 or off[-1] != p or (np.diff(off) < 0).any():
             raise ValueError(f"neighbour_offsets must rise from 0 to {p} in {n + 1} entries")
         if len(self.neighbour_rel_position_m) != p or len(self.neighbour_rel_velocity_mps) != p:
             raise ValueError(f"neighbour columns must all have {p} rows")
@@ -228,35 +240,36 @@ class ObservationBatch(TickMessage):
 
     def observation(self, j: int) -> UavObservation:
         """Row j as the UAV's own :class:`UavObservation` (what its policy and memory see)."""
-        a, b = self.neighbour_offsets[j], self.neighbour_offsets[j + 1]
+        a, b = int(self.neighbour_offsets[j]), int(self.neighbour_offsets[j + 1])
         neighbours = [
             Neighbour.model_construct(uav_id=i, rel_position_m=tuple(p), rel_velocity_mps=tuple(v))
             for i, p, v in zip(
-                self.neighbour_ids[a:b],
-                self.neighbour_rel_position_m[a:b],
-                self.neighbour_rel_velocity_mps[a:b],
+                self.neighbour_ids[a:b].tolist(),
+                self.neighbour_rel_position_m[a:b].tolist(),
+                self.neighbour_rel_velocity_mps[a:b].tolist(),
                 strict=True,
             )
         ]
+        node = int(self.serving_node[j])
         return UavObservation.model_construct(
-            schema_version=self.schema_version,
+            schema_version=SCHEMA_VERSION,
             episode_id=self.episode_id,
             tick=self.tick,
             uav_id=self.uav_ids[j],
-            position_m=tuple(self.position_m[j]),
-            velocity_mps=tuple(self.velocity_mps[j]),
-            euler_rad=tuple(self.euler_rad[j]),
-            angular_velocity_radps=tuple(self.angular_velocity_radps[j]),
-            rpm=tuple(self.rpm[j]),
+            position_m=tuple(self.position_m[j].tolist()),
+            velocity_mps=tuple(self.velocity_mps[j].tolist()),
+            euler_rad=tuple(self.euler_rad[j].tolist()),
+            angular_velocity_radps=tuple(self.angular_velocity_radps[j].tolist()),
+            rpm=tuple(self.rpm[j].tolist()),
             neighbours=neighbours,
-            target_m=tuple(self.target_m[j]),
-            serving_node=self.serving_node[j],
-            serving_distance_m=self.serving_distance_m[j],
-            sinr_db=self.sinr_db[j],
-            rate_bps=self.rate_bps[j],
-            weighted_rate_bps=self.weighted_rate_bps[j],
+            target_m=tuple(self.target_m[j].tolist()),
+            serving_node=None if node == NO_NODE else node,
+            serving_distance_m=_opt(self.serving_distance_m[j]),
+            sinr_db=_opt(self.sinr_db[j]),
+            rate_bps=_opt(self.rate_bps[j]),
+            weighted_rate_bps=_opt(self.weighted_rate_bps[j]),
             haps_directive=self.haps_directive[j] if self.haps_directive is not None else None,
-            last_reward=self.last_reward[j] if self.last_reward is not None else None,
+            last_reward=self.last_reward[j].tolist() if self.last_reward is not None else None,
             llm_tick=self.llm_tick,
             haps_tick=self.haps_tick,
         )
@@ -265,9 +278,9 @@ class ObservationBatch(TickMessage):
         if self.best_sinr_db_per_bs is None or self.haps_sinr_db is None:
             return None
         return TeleHints(
-            best_sinr_db_per_bs=self.best_sinr_db_per_bs[j],
-            haps_sinr_db=self.haps_sinr_db[j],
-            node_loads=self.node_loads or [],
+            best_sinr_db_per_bs=self.best_sinr_db_per_bs[j].tolist(),
+            haps_sinr_db=_opt(self.haps_sinr_db[j]),
+            node_loads=self.node_loads.tolist() if self.node_loads is not None else [],
         )
 
     @classmethod
@@ -295,6 +308,7 @@ class ObservationBatch(TickMessage):
             "tick": o0.tick,
             "uav_ids": col("uav_id"),
             **{k: col(k) for k in OBSERVATION_COLUMNS},
+            "serving_node": [NO_NODE if v is None else v for v in col("serving_node")],
             "neighbour_offsets": offsets,
             "neighbour_ids": [nb.uav_id for nb in nbs],
             "neighbour_rel_position_m": [nb.rel_position_m for nb in nbs],
@@ -311,6 +325,11 @@ class ObservationBatch(TickMessage):
         return cls.model_validate({**data, **fields})
 
 
+def _opt(x: float) -> float | None:
+    """One entry of a nullable float column as the object field holds it: NaN → None."""
+    return None if x != x else float(x)
+
+
 class DirectiveChange(Model):
     """A UAV whose semantic directive was refreshed this tick, and by what."""
 
@@ -320,12 +339,16 @@ class DirectiveChange(Model):
     decision_latency_s: float = Field(default=0.0, ge=0)
 
 
-class ActionBatch(TickMessage):
-    """A host's answer to an :class:`ObservationBatch`: a^m_t = [a_mot, a_tele] per UAV, as columns."""
+class ActionBatch(TickColumns):
+    """A host's answer to an :class:`ObservationBatch`: a^m_t = [a_mot, a_tele] per UAV, as array columns.
+
+    The tele action of UAV ``uav_ids[j]`` is row j of (``tele_kind``, ``tele_target``): the codes of
+    :data:`~.network.TELE_CODE`, the target BS for a handover and NO_NODE otherwise."""
 
     uav_ids: list[UavId]
-    rpm: list[Row4] = Field(description="Per UAV: the four rotor RPMs of the motion decoder G.")
-    tele: list[TeleAction] = Field(description="Per UAV: the tele action.")
+    rpm: Row4 = Field(description="Per UAV: the four rotor RPMs of the motion decoder G.")
+    tele_kind: TeleKindColumn = Field(description="Per UAV: the tele kind (0 stay, 1 handover, 2 request HAPS).")
+    tele_target: TeleTargetColumn = Field(description="Per UAV: the handover target BS, else NO_NODE.")
     directives: list[DirectiveChange] = Field(default_factory=list, description="Directives refreshed this tick.")
     reflections: list[Reflection] = Field(default_factory=list)
     exchanges: list[LlmExchange] = Field(default_factory=list)
@@ -343,9 +366,26 @@ class ActionBatch(TickMessage):
     @model_validator(mode="after")
     def _columns_align(self) -> ActionBatch:
         n = len(self.uav_ids)
-        if len(self.rpm) != n or len(self.tele) != n:
-            raise ValueError(f"rpm has {len(self.rpm)} and tele {len(self.tele)} rows for {n} UAVs")
+        if len(self.rpm) != n:
+            raise ValueError(f"rpm has {len(self.rpm)} rows for {n} UAVs")
+        check_tele_columns(self.tele_kind, self.tele_target, n)
         return self
+
+    @classmethod
+    def empty(cls, episode_id: str, tick: int, **fields) -> ActionBatch:
+        """An answer with no actions (a batch that carried only final rewards)."""
+        z = np.zeros(0, dtype=np.int64)
+        return cls(
+            episode_id=episode_id, tick=tick, uav_ids=[], rpm=np.zeros((0, 4)), tele_kind=z.astype(np.int8),
+            tele_target=z, **fields,
+        )  # fmt: skip
+
+    @property
+    def tele(self) -> list[TeleAction]:
+        """Every row's tele action as a :class:`TeleAction` (for clients and tests)."""
+        return [
+            TeleAction.of_codes(k, t) for k, t in zip(self.tele_kind.tolist(), self.tele_target.tolist(), strict=True)
+        ]
 
     @property
     def actions(self) -> list[UavAction]:
@@ -361,8 +401,8 @@ class ActionBatch(TickMessage):
             episode_id=self.episode_id,
             tick=self.tick,
             uav_id=u,
-            rpm=tuple(self.rpm[j]),
-            tele=self.tele[j],
+            rpm=tuple(self.rpm[j].tolist()),
+            tele=TeleAction.of_codes(int(self.tele_kind[j]), int(self.tele_target[j])),
             directive=d.directive if d else None,
             directive_source=d.source if d else "",
             decision_latency_s=d.decision_latency_s if d else 0.0,

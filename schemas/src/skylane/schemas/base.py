@@ -10,7 +10,13 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from .columns import ColumnsEq
+from .nodes import HAPS
+
 SCHEMA_VERSION = "1.0"
+#: The per-tick messages with array columns (:mod:`.columns`): ChannelStepRequest, NetworkState,
+#: ObservationBatch, ActionBatch. 2.0: columns instead of lists of objects, node codes, tele (kind, target).
+TICK_SCHEMA_VERSION = "2.0"
 
 #: Episode ids appear inside Zenoh key expressions, so they must not contain ``/``, ``*``, ``$`` or ``#``.
 EpisodeId = Annotated[
@@ -21,9 +27,8 @@ UavId = Annotated[int, Field(ge=0, description="UAV index 0..M-1 within an episo
 Vec3 = tuple[float, float, float]
 Vec4 = tuple[float, float, float, float]
 
-#: Node ids: terrestrial base stations are 0..B-1, the HAPS is -1 (independent of B).
-HAPS_NODE_ID = -1
-NodeId = Annotated[int, Field(ge=-1, description="Serving node: 0..B-1 = terrestrial BS, -1 = HAPS.")]
+#: A node code (:mod:`.nodes`): terrestrial base stations are 0..B-1, the HAPS is nodes.HAPS (independent of B).
+NodeId = Annotated[int, Field(ge=HAPS, description=f"Serving node: 0..B-1 = terrestrial BS, {HAPS} = HAPS.")]
 
 
 class Model(BaseModel):
@@ -48,3 +53,9 @@ class TickMessage(EpisodeMessage):
     """A message that belongs to one tick of one episode."""
 
     tick: Tick
+
+
+class TickColumns(ColumnsEq, TickMessage):
+    """A per-tick message whose per-UAV data are array columns (:mod:`.columns`), schema 2.0."""
+
+    schema_version: Literal["2.0"] = TICK_SCHEMA_VERSION  # type: ignore[assignment]

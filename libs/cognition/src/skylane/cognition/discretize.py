@@ -28,12 +28,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
 
 from skylane.schemas import (
-    HAPS_NODE_ID,
     HapsDecision,
     HapsDirective,
     HapsMetaObservation,
@@ -43,6 +41,7 @@ from skylane.schemas import (
     TeleAction,
     UavObservation,
 )
+from skylane.schemas.nodes import HAPS, NO_NODE, node_label
 
 #: Names of the components of φ_UAV, in order (UAV_EMBED_DIM of them).
 UAV_EMBED_NAMES: tuple[str, ...] = (
@@ -103,18 +102,14 @@ def signal_band(sinr_db: float | None) -> str:
 
 
 def batch_kinematics(batch: ObservationBatch) -> np.ndarray:
-    """(n, 12) float64 of a batch: position, velocity, attitude, body rates per row (one conversion of the
-    four columns; fromiter over the flattened rows is cheaper than np.array on the nested lists)."""
-    n = batch.n
-    cols = (batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps)
-    flat = np.fromiter(chain.from_iterable(chain.from_iterable(cols)), dtype=np.float64, count=12 * n)
-    return flat.reshape(4, n, 3).transpose(1, 0, 2).reshape(n, 12)
+    """(n, 12) float64 of a batch: position, velocity, attitude, body rates per row (a new array)."""
+    return np.concatenate((batch.position_m, batch.velocity_mps, batch.euler_rad, batch.angular_velocity_radps), 1)
 
 
 @dataclass(frozen=True)
 class UavArrays:
     """The numbers T(·) and φ(·) read, for n UAVs at once: (n, 3) position, velocity, attitude and target;
-    sinr_db (n,) with NaN for none; serving (n,) int (HAPS_NODE_ID for the HAPS, NO_NODE for none);
+    sinr_db (n,) with NaN for none; serving (n,) int (HAPS for the HAPS, NO_NODE for none);
     haps_directive per UAV; neighbours flat as in ObservationBatch (UAV j's rows ``offsets[j]:offsets[j+1]``)."""
 
     position_m: np.ndarray
@@ -138,22 +133,21 @@ class UavArrays:
         already (the host converts them once per tick)."""
         kin = (batch_kinematics(batch) if kinematics is None else kinematics)[rows]
         off = batch.neighbour_offsets
-        sel = [i for j in rows for i in range(off[j], off[j + 1])]
-        counts = [off[j + 1] - off[j] for j in rows]
-        rel_p = np.array([batch.neighbour_rel_position_m[i] for i in sel], dtype=np.float64).reshape(-1, 3)
-        rel_v = np.array([batch.neighbour_rel_velocity_mps[i] for i in sel], dtype=np.float64).reshape(-1, 3)
+        idx = np.asarray(rows, dtype=np.int64)
+        counts = off[idx + 1] - off[idx]
+        sel = np.concatenate([np.arange(off[j], off[j + 1]) for j in rows]) if len(rows) else np.zeros(0, np.int64)
         hd = batch.haps_directive
         return cls(
             position_m=kin[:, 0:3],
             velocity_mps=kin[:, 3:6],
             euler_rad=kin[:, 6:9],
-            target_m=np.array([batch.target_m[j] for j in rows], dtype=np.float64).reshape(len(rows), 3),
-            sinr_db=np.array([batch.sinr_db[j] for j in rows], dtype=np.float64),
-            serving=np.array([_node(batch.serving_node[j]) for j in rows], dtype=np.int64),
+            target_m=batch.target_m[idx],
+            sinr_db=batch.sinr_db[idx],
+            serving=batch.serving_node[idx],
             haps_directive=[hd[j] for j in rows] if hd is not None else [None] * len(rows),
             nb_offsets=np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64),
-            nb_rel_position_m=rel_p,
-            nb_rel_velocity_mps=rel_v,
+            nb_rel_position_m=batch.neighbour_rel_position_m[sel],
+            nb_rel_velocity_mps=batch.neighbour_rel_velocity_mps[sel],
         )
 
     @classmethod
@@ -171,10 +165,6 @@ class UavArrays:
             nb_rel_position_m=np.array([nb.rel_position_m for nb in nbs], dtype=np.float64).reshape(-1, 3),
             nb_rel_velocity_mps=np.array([nb.rel_velocity_mps for nb in nbs], dtype=np.float64).reshape(-1, 3),
         )
-
-
-#: ``UavArrays.serving`` of a UAV in outage (no serving node).
-NO_NODE = -2
 
 
 def _node(node: int | None) -> int:
@@ -262,9 +252,7 @@ def threat_bearing(rel_m: np.ndarray, track_xy: np.ndarray) -> str:
 
 
 def serving_label(node: int | None) -> str:
-    if node is None or node == NO_NODE:
-        return "none"
-    return "haps" if node == HAPS_NODE_ID else f"bs{node}"
+    return node_label(node)
 
 
 def uav_features_many(a: UavArrays, sim: SimConfig | None = None) -> list[dict[str, str]]:
@@ -347,8 +335,8 @@ def uav_embeddings(a: UavArrays, sim: SimConfig | None = None) -> np.ndarray:
     out[:, 12] = np.diff(a.nb_offsets) / 10.0
     out[:, 13] = np.fmin(np.fmax((a.sinr_db + 10.0) / 40.0, 0.0), 1.0)  # NaN (outage) → 0
     out[:, 14] = node == NO_NODE
-    out[:, 15] = node == HAPS_NODE_ID
-    out[:, 16] = (node != NO_NODE) & (node != HAPS_NODE_ID)
+    out[:, 15] = node == HAPS
+    out[:, 16] = (node != NO_NODE) & (node != HAPS)
     out[:, 17] = [d == "offload" for d in a.haps_directive]
     out[:, 18] = [d == "recall" for d in a.haps_directive]
     out[:, 19:21] = a.euler_rad[:, 0:2] / (math.pi / 4)

@@ -20,7 +20,8 @@ from functools import cache
 from importlib import resources
 from string import Template
 
-from skylane.schemas import HAPS_NODE_ID, AnswerStyle, MemoryHit, UavObservation
+from skylane.schemas import AnswerStyle, MemoryHit, UavObservation
+from skylane.schemas.nodes import HAPS
 from skylane.schemas.intents import INTENTS
 
 from .discretize import features_of_text
@@ -225,7 +226,7 @@ def uav_numbers(ctx: UavContext) -> str:
     if o.serving_node is None:
         parts.append("no serving node (outage)")
     else:
-        node = "the HAPS" if o.serving_node == HAPS_NODE_ID else f"base station {o.serving_node}"
+        node = "the HAPS" if o.serving_node == HAPS else f"base station {o.serving_node}"
         sinr = "n/a" if o.sinr_db is None else f"{o.sinr_db:.1f} dB"
         parts.append(f"served by {node}, SINR {sinr}, rate {_mbps(o.rate_bps)}")
     if o.last_reward is not None:

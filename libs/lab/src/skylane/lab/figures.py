@@ -15,6 +15,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import to_rgba
 
+from skylane.schemas.nodes import HAPS
+
 from .stats import Estimate
 
 DPI = 100
@@ -165,7 +167,7 @@ def topologies(path: Path, grid: Sequence[Sequence[dict]], *, title: str) -> Pat
 
 def _topology_panel(ax, p: dict, cmap) -> None:
     pos, srv = np.asarray(p["pos"], dtype=float).reshape(-1, 3), np.asarray(p["serving"], dtype=float)
-    on_haps = srv == -1
+    on_haps = srv == HAPS
     none = np.isnan(srv)
     on_bs = ~on_haps & ~none
     top = float(pos[:, 2].max()) if pos.size else 100.0

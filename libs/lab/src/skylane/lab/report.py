@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from skylane.schemas.nodes import HAPS
+
 from . import claims as cl
 from . import cost, stats
 from .records import EpisodeRecord
@@ -311,7 +313,7 @@ def fig5(res: Results, out: Path, rep: Report) -> list[dict]:
         if bs is not None:
             dist = np.full(sel.sum(), math.nan)
             for i, node in enumerate(srv):
-                if node == -1:
+                if node == HAPS:
                     dist[i] = float(np.linalg.norm(pos[i] - haps))
                 elif not math.isnan(node):
                     dist[i] = float(np.linalg.norm(pos[i] - bs[int(node)]))
@@ -408,7 +410,7 @@ def fig7(res: Results, out: Path, rep: Report) -> dict[int, list[tuple[int, int]
         for j, (tick, why) in enumerate(snaps):
             sel = (s["tick"] == tick) & (s["active"] > 0)
             srv = s["serving_node"][sel]
-            n_h, n_t, n_0 = int((srv == -1).sum()), int((srv >= 0).sum()), int(np.isnan(srv).sum())
+            n_h, n_t, n_0 = int((srv == HAPS).sum()), int((srv >= 0).sum()), int(np.isnan(srv).sum())
             t_s = float(s["sim_time_s"][sel][0]) if sel.any() else math.nan
             rows.append(
                 {

@@ -1,6 +1,7 @@
 """Association bookkeeping: quota-limited grants (compiled), attaching unserved UAVs, overflow.
 
-Node indices inside the library: 0..B−1 are the BSs, B is the HAPS, −1 (``NONE``) is no node.
+Nodes inside the library are slots of the loads layout (:mod:`skylane.schemas.nodes`): 0..B−1 the BSs, B the
+HAPS, ``NO_NODE`` no node.
 Quota rule used everywhere: a request for node c is granted only while c has a free slot counted at the
 start of the operation (Q_c − n_c); a slot freed by a UAV leaving c in the same operation becomes free
 for the next tick. That keeps n_c ≤ Q_c exactly, with no order-dependent reuse of freed slots.
@@ -11,8 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 from .compiled import grant_by_quota_kernel
-
-NONE = -1
 
 
 def grant_by_quota(targets: np.ndarray, priority: np.ndarray, free_slots: np.ndarray) -> np.ndarray:
@@ -28,8 +27,8 @@ def grant_by_quota(targets: np.ndarray, priority: np.ndarray, free_slots: np.nda
 
 
 def node_loads(serving: np.ndarray, n_nodes: int) -> np.ndarray:
-    """(n_nodes,) number of UAVs per node; ``serving`` (M,) with −1 for none."""
-    return np.bincount(serving + 1, minlength=n_nodes + 1)[1:]
+    """(n_nodes,) number of UAVs per node slot; ``serving`` (M,) slots, NO_NODE (< 0) for none."""
+    return np.bincount(serving[serving >= 0], minlength=n_nodes)
 
 
 def attach_to_bs(

@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit, vectorize
 
 from skylane.schemas.channel_config import AerialScenario
+from skylane.schemas.nodes import NO_NODE, NO_SECTOR
 
 C_MPS = 299_792_458.0
 
@@ -406,6 +407,12 @@ def _haps_rate(snr_per_hz: float, bw_hz: float) -> float:
     return bw_hz * math.log2(1.0 + snr_per_hz / bw_hz)
 
 
+@lazy_ufunc(_F8)
+def haps_rate_u(snr_per_hz: float, bw_hz: float) -> float:
+    """Eq. (10) elementwise (:func:`_haps_rate`): the array form ``haps_link.haps_rate_bps`` calls."""
+    return _haps_rate(snr_per_hz, bw_hz)
+
+
 @njit(cache=True)
 def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_sector, haps_snr, d_haps, par):
     """The per-UAV state of a tick from its associations (``model.ChannelModel._finalize``): UAVs per node,
@@ -442,7 +449,7 @@ def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_s
         on_h = s == haps
         haps_sinr_db[m] = 10.0 * math.log10(haps_snr[m] / ((frac_now if on_h else frac_join) * bw_haps))
         outage[m] = active[m] and s < 0
-        sector[m] = -1
+        sector[m] = NO_SECTOR
         if s < 0:
             rate[m] = 0.0
             wr[m] = 0.0
@@ -608,11 +615,11 @@ def first_outside_kernel(pos, lo, hi, active):
 
 @njit(cache=True)
 def release_inactive_kernel(serving, active):
-    """``serving[~active] = −1`` in place; returns how many active UAVs hold no node."""
+    """``serving[~active] = NO_NODE`` in place; returns how many active UAVs hold no node."""
     n = 0
     for m in range(serving.size):
         if not active[m]:
-            serving[m] = -1
+            serving[m] = NO_NODE
         elif serving[m] < 0:
             n += 1
     return n

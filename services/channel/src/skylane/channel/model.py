@@ -19,16 +19,15 @@ from skylane.schemas.channel_config import (
     InitialAssociation,
 )
 from skylane.schemas.haps import HapsActionKind
-from skylane.schemas.network import ChannelInfo, DenialReason, NetworkState, TeleAction, TeleKind
+from skylane.schemas.network import ChannelInfo, DenialReason, NetworkState, TeleAction
+from skylane.schemas.nodes import NO_NODE
 
 from . import compiled as kc
-from .association import NONE, attach_overflow, attach_to_bs, attach_to_haps, grant_by_quota, node_loads
+from .association import attach_overflow, attach_to_bs, attach_to_haps, grant_by_quota, node_loads
 from .haps_link import rician_power
 from .links import LinkCalculator, Links
 from .state import NetworkArrays
 
-STAY, HANDOVER, REQUEST_HAPS = 0, 1, 2
-_KIND_CODE = {TeleKind.stay: STAY, TeleKind.handover: HANDOVER, TeleKind.request_haps: REQUEST_HAPS}
 _FADE_BLOCK = 256  # ticks of fading drawn at once (fixed, so the sequence does not depend on call pattern)
 #: The compiled kernels' denial codes (``compiled.DENY_*``) as the reasons they stand for.
 DENIAL_REASONS = {
@@ -40,12 +39,11 @@ _NO_PRIORITY = np.zeros(0)
 
 
 def encode_tele_actions(actions: list[TeleAction], n_uavs: int) -> tuple[np.ndarray, np.ndarray]:
-    """(kind (M,) int8, target (M,) int) from TeleAction messages; target −1 where not a handover."""
+    """The tele columns (kind (M,) int8, target (M,) int64) of TeleAction objects (for clients and tests)."""
     if len(actions) != n_uavs:
         raise ValueError(f"tele_actions has {len(actions)} entries, the episode has {n_uavs} UAVs")
-    kind = np.array([_KIND_CODE[a.kind] for a in actions], dtype=np.int8)
-    target = np.array([-1 if a.target_bs is None else a.target_bs for a in actions], dtype=np.int64)
-    return kind, target
+    codes = np.array([a.codes for a in actions], dtype=np.int64).reshape(n_uavs, 2)
+    return codes[:, 0].astype(np.int8), codes[:, 1].copy()
 
 
 class ChannelModel:
@@ -94,7 +92,7 @@ class ChannelModel:
         self._shadow_z = np.random.default_rng(shadow_ss).standard_normal((m, b)) if self.config.shadow_fading else None
         self._fade_buf = np.empty((0, m))
         self._fade_pos = 0
-        self.serving = np.full(m, NONE, dtype=np.int64)
+        self.serving = np.full(m, NO_NODE, dtype=np.int64)
         self.prev_serving = self.serving.copy()
         self.offloaded = np.zeros(m, dtype=bool)
         self.ho_count = np.zeros(m, dtype=np.int64)
@@ -153,7 +151,8 @@ class ChannelModel:
         tele_target: np.ndarray | None,
         active: np.ndarray | None = None,
     ) -> NetworkArrays:
-        """``step`` with tele actions as arrays: kind (M,) in {0 stay, 1 handover, 2 request HAPS}, target (M,)."""
+        """``step`` with the tele columns: kind (M,) TELE_CODE (0 stay, 1 handover, 2 request HAPS), target (M,)
+        the BS of a handover (NO_NODE otherwise)."""
         m = self.n_uavs
         act = np.ones(m, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         if act.shape != (m,):
@@ -250,7 +249,7 @@ class ChannelModel:
         best BS with room, then the HAPS, then ``full_node_policy`` (soft quota: the least-loaded BS)."""
         c = self.config
         srv = self.serving
-        pending = np.flatnonzero(self.active & (srv == NONE))
+        pending = np.flatnonzero(self.active & (srv == NO_NODE))
         if pending.size == 0:
             return
         loads = self._loads()
@@ -299,7 +298,7 @@ class ChannelModel:
         loads = self._loads()
         loads[self.haps] -= movers.size
         trial = srv.copy()
-        trial[movers] = NONE
+        trial[movers] = NO_NODE
         rest = attach_to_bs(trial, movers.copy(), self.links.sinr_bs, loads, self.config.quota_per_node)
         if rest.size and self.config.full_node_policy is FullNodePolicy.soft_quota:
             allowed = np.zeros((self.n_uavs, self.n_bs + 1), dtype=bool)

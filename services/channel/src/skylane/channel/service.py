@@ -16,9 +16,7 @@ import logging
 import threading
 from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
-from itertools import chain
 
-import numpy as np
 from pydantic import Field
 from pydantic_settings import SettingsConfigDict
 
@@ -154,9 +152,7 @@ class ChannelService(Service):
                 return ep.last_state  # a retried request: the tick was already applied, answer it again
             if ep.last_tick is not None and req.tick < ep.last_tick:
                 raise ValueError(f"tick {req.tick} is before the last stepped tick {ep.last_tick}")
-            active = None if req.active is None else np.asarray(req.active, dtype=bool)
-            pos = np.fromiter(chain.from_iterable(req.positions_m), dtype=float, count=3 * m).reshape(m, 3)
-            ep.model.step(pos, req.tele_actions, active)
+            ep.model.step_arrays(req.positions_m, req.tele_kind, req.tele_target, req.active)
             ep.last_tick = req.tick
             ep.last_state = ep.model.to_message(req.episode_id, req.tick)
             return ep.last_state

@@ -7,9 +7,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from skylane.schemas.base import HAPS_NODE_ID, SCHEMA_VERSION
+from skylane.schemas.base import TICK_SCHEMA_VERSION
 from skylane.schemas.haps import HapsMetaObservation, HapsUserState
 from skylane.schemas.network import Denial, DenialReason, NetworkState
+from skylane.schemas.nodes import node_code, to_codes
 
 
 @functools.lru_cache(maxsize=1 << 16)
@@ -23,8 +24,9 @@ def _denial(uav: int, requested: int, reason: DenialReason) -> Denial:
 class NetworkArrays:
     """Per-UAV arrays are (M,); ``loads`` is (B+1,) with the HAPS last; ``best_sinr_db_per_bs`` is (M, B).
 
-    ``serving`` uses library indices: 0..B−1 BS, ``haps_index`` (= B) HAPS, −1 none. Rates: BS links are
-    downlink (BS → UAV), the HAPS link uplink (UAV → HAPS). NaN marks "no serving link" in float arrays.
+    ``serving`` holds slots of the loads layout (:mod:`skylane.schemas.nodes`): 0..B−1 BS, ``haps_index`` (= B)
+    HAPS, NO_NODE none. Rates: BS links are downlink (BS → UAV), the HAPS link uplink (UAV → HAPS). NaN marks
+    "no serving link" in float arrays, as in the message's nullable columns.
     """
 
     serving: np.ndarray
@@ -49,8 +51,8 @@ class NetworkArrays:
 
     @property
     def node_ids(self) -> np.ndarray:
-        """(M,) serving node in contract ids: 0..B−1 BS, −1 HAPS, −2 none."""
-        return np.where(self.serving == self.haps_index, HAPS_NODE_ID, np.where(self.serving < 0, -2, self.serving))
+        """(M,) serving node as node codes (:mod:`skylane.schemas.nodes`)."""
+        return to_codes(self.serving, self.haps_index)
 
     @property
     def capacity_violated(self) -> bool:
@@ -58,34 +60,30 @@ class NetworkArrays:
 
     def to_message(self, episode_id: str, tick: int) -> NetworkState:
         h = self.haps_index
-        srv = self.serving.tolist()
-        # NaN / −1 mark "no serving link" in the arrays; the message says None
-        node = [None if s < 0 else (HAPS_NODE_ID if s == h else s) for s in srv]
-        dist = [None if s < 0 else x for s, x in zip(srv, self.serving_distance_m.tolist(), strict=True)]
-        sinr = [None if s < 0 else x for s, x in zip(srv, self.sinr_db.tolist(), strict=True)]
-        # Built without validation: every value is this tick's own arrays (receivers over the wire validate,
-        # and tests/channel check it is what validation would give); this runs every tick.
+        # Built without validation, the arrays by reference (a message's arrays are values: this tick's arrays
+        # are never written again); receivers over the wire validate, and tests/channel check it is what
+        # validation would give. This runs every tick.
         return NetworkState.model_construct(
-            schema_version=SCHEMA_VERSION,
+            schema_version=TICK_SCHEMA_VERSION,
             episode_id=episode_id,
             tick=tick,
-            serving_node=node,
-            serving_distance_m=dist,
-            sinr_db=sinr,
-            rate_bps=self.rate_bps.tolist(),
-            weighted_rate_bps=self.weighted_rate_bps.tolist(),
-            handover=self.handover.tolist(),
-            handover_count=self.handover_count.tolist(),
-            loads=self.loads.tolist(),
+            serving_node=self.node_ids,
+            serving_distance_m=self.serving_distance_m,
+            sinr_db=self.sinr_db,
+            rate_bps=self.rate_bps,
+            weighted_rate_bps=self.weighted_rate_bps,
+            handover=self.handover,
+            handover_count=self.handover_count,
+            loads=self.loads,
             haps_load_bps=float(self.haps_load_bps),
             haps_capacity_bps=float(self.haps_capacity_bps),
-            offloaded=self.offloaded.nonzero()[0].tolist(),
-            denials=[_denial(u, HAPS_NODE_ID if n == h else n, r) for u, n, r in self.denials],
-            outage=self.outage.nonzero()[0].tolist(),
+            offloaded=self.offloaded.nonzero()[0],
+            denials=[_denial(u, node_code(n, h), r) for u, n, r in self.denials],
+            outage=self.outage.nonzero()[0],
             over_quota=int(self.over_quota),
-            serving_sector=[x if x >= 0 else None for x in self.serving_sector.tolist()],
-            best_sinr_db_per_bs=self.best_sinr_db_per_bs.tolist(),
-            haps_sinr_db=self.haps_sinr_db.tolist() if self.haps_sinr_db is not None else None,
+            serving_sector=self.serving_sector,
+            best_sinr_db_per_bs=self.best_sinr_db_per_bs,
+            haps_sinr_db=self.haps_sinr_db,
         )
 
     def meta_observation(

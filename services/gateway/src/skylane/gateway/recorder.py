@@ -58,6 +58,7 @@ from skylane.schemas.agent import LlmExchange, Reflection
 from skylane.schemas.episode import EpisodeState, EpisodeStatus, TickRequest
 from skylane.schemas.haps import HapsDirective
 from skylane.schemas.network import ChannelInfo, NetworkState
+from skylane.schemas.nodes import HAPS, NO_NODE, to_slots
 from skylane.schemas.scenario import ScenarioConfig
 from skylane.schemas.world import WorldState
 
@@ -150,10 +151,10 @@ def metric_series(name: str) -> tuple[str, float] | None:
 def node_colors(serving: list[int | None]) -> np.ndarray:
     """(n_uav, 3) uint8 colour per serving node: BS palette by index, HAPS orange, outage grey."""
     out = np.tile(_OUTAGE_COLOR, (len(serving), 1))
-    idx = np.array([-2 if s is None else s for s in serving], dtype=np.int64)
+    idx = np.array([NO_NODE if s is None else s for s in serving], dtype=np.int64)
     bs = idx >= 0
     out[bs] = _BS_COLORS[idx[bs] % len(_BS_COLORS)]
-    out[idx == -1] = _HAPS_COLOR
+    out[idx == HAPS] = _HAPS_COLOR
     return out
 
 
@@ -646,16 +647,16 @@ class EpisodeRecorder:
         self._ensure_info()
         self._at(n.tick)
         prev = self._serving
-        self._serving = list(n.serving_node)
+        self._serving = np.asarray(n.serving_node).tolist()
         rates = np.asarray(n.rate_bps, dtype=np.float64) / 1e6
-        sinr = np.array([np.nan if s is None else s for s in n.sinr_db], dtype=np.float64)
+        sinr = np.asarray(n.sinr_db, dtype=np.float64)  # NaN: no serving link
         self.rec.log("mbit_s/uav", rr.Scalars(rates))
         self.rec.log("db/uav", rr.Scalars(sinr))
         self._colour_series_by_node(len(rates))
         if len(rates):
             self.rec.log("mbit_s/fleet/fleet_mean", rr.Scalars([float(rates.mean())]))
         self.rec.log("mbit_s/haps", rr.Scalars([n.haps_load_bps / 1e6, n.haps_capacity_bps / 1e6]))
-        idx = np.array([-2 if s is None else s for s in n.serving_node], dtype=np.int64)
+        idx = np.asarray(n.serving_node, dtype=np.int64)  # node codes
         if self._info is not None:
             n_bs = len(self._info.bs_positions_m)
         elif self.scenario is not None:
@@ -663,23 +664,24 @@ class EpisodeRecorder:
         else:
             n_bs = int(max(idx.max(initial=-1) + 1, 0))
         self._log_node_series_styles(n_bs)
-        counts = np.bincount(np.where(idx >= 0, idx, np.where(idx == -1, n_bs, n_bs + 1)), minlength=n_bs + 2)
+        slots = to_slots(idx, n_bs)  # BSs, then the HAPS at B; outage counted at B + 1
+        counts = np.bincount(np.where(slots == NO_NODE, n_bs + 1, slots), minlength=n_bs + 2)
         self.rec.log("uavs/node", rr.Scalars(counts[: n_bs + 2].astype(np.float64)))
         changed = [
             (m, None if prev is None or m >= len(prev) else prev[m], node)
-            for m, node in enumerate(n.serving_node)
+            for m, node in enumerate(self._serving)
             if (prev is not None and (m >= len(prev) or prev[m] != node)) or (m < len(n.handover) and n.handover[m])
         ]
         for m, old, new in changed:
             self.rec.log("events/handover", rr.TextLog(f"tick {n.tick}: uav {m}: {_node(old)} → {_node(new)}"))
         pos = self._positions
         if pos is not None and len(pos) == len(n.serving_node) and self._info is not None:
-            # Node table: BSs 0..B-1 then the HAPS at row B, so node −1 indexes it as the last row.
-            nodes = np.vstack([np.asarray(self._info.bs_positions_m, dtype=np.float64).reshape(-1, 3),
+            # Node table in the loads layout: BSs 0..B-1 then the HAPS at row B.
+            table = np.vstack([np.asarray(self._info.bs_positions_m, dtype=np.float64).reshape(-1, 3),
                                np.asarray(self._haps_display, dtype=np.float64)])  # fmt: skip
-            idx = np.array([len(nodes) if s is None else s for s in n.serving_node], dtype=np.int64)
-            ok = (idx >= -1) & (idx < len(nodes) - 1)
-            ends = nodes[idx[ok]]  # (n_served, 3); −1 → the HAPS row
+            slot = to_slots(idx, len(table) - 1)
+            ok = (slot >= 0) & (slot < len(table))
+            ends = table[slot[ok]]  # (n_served, 3)
             strips = np.stack([pos[ok], ends], axis=1)  # (n_served, 2, 3)
             self.rec.log(
                 "world/associations",
@@ -745,7 +747,7 @@ def _float(text: str | None) -> float:
 
 
 def _node(node: int | None) -> str:
-    return "outage" if node is None else ("HAPS" if node == -1 else f"BS {node}")
+    return "outage" if node is None or node == NO_NODE else ("HAPS" if node == HAPS else f"BS {node}")
 
 
 def _entity(name: str) -> str:

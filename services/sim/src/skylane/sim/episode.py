@@ -48,10 +48,12 @@ from skylane.schemas import (
     HapsDirective,
     HapsMetaObservation,
     NetworkState,
-    TeleAction,
     TickRequest,
     keys,
 )
+from skylane.schemas.base import TICK_SCHEMA_VERSION
+from skylane.schemas.network import TELE_STAY
+from skylane.schemas.nodes import NO_NODE
 
 from .degraded import degraded_reasons
 from .hold import HoldLaw
@@ -73,8 +75,6 @@ HOLD_AFTER_MISSES = 2
 #: Seconds after a stop request by which the episode is reported stopped even if the tick in progress is
 #: still waiting for a slow answer (an LLM tick's deadline is 120 s); the full final status follows.
 STOP_GRACE_S = 1.0
-#: The default tele action (stay), shared by every UAV a host did not answer for.
-STAY = TeleAction()
 
 
 class EpisodeStopped(Exception):
@@ -296,7 +296,7 @@ class EpisodeRunner:
             if not ack.accepted:
                 raise RuntimeError(f"haps-meta refused the episode: {ack.detail}")
         targets = [tuple(map(float, t)) for t in self.world.targets_m]
-        self._targets = np.asarray(self.world.targets_m, dtype=float).tolist()  # fixed for the episode
+        self._targets = np.asarray(self.world.targets_m, dtype=float)  # fixed for the episode
         self.hosts = HostPool(self.bus, self.ep, sc, self.world.drone, targets, self.n_bs)
         if self.unanswering is not None:
             self.hosts.unanswering = self.unanswering
@@ -357,7 +357,7 @@ class EpisodeRunner:
         hover = float(world.hover_rpm)
         self._last_rpm = np.full((n, 4), hover)
         self._misses = dict.fromkeys(self.hosts.assignment, 0)
-        tele_prev: list[TeleAction] | None = None
+        tele_prev: tuple[np.ndarray, np.ndarray] | None = None  # (kind, target) columns decided at k−1
         prev: _Pending | None = None  # tick k−1, waiting for the network state of k to complete its reward
         prev_reward: np.ndarray | None = None
         realtime = sc.mode is EpisodeMode.realtime
@@ -373,12 +373,13 @@ class EpisodeRunner:
             # Built without validation: the positions are this process's own finite arrays and the tele
             # actions came validated from the hosts; the channel checks them against its airspace anyway.
             req = ChannelStepRequest.model_construct(
-                schema_version="1.0",
+                schema_version=TICK_SCHEMA_VERSION,
                 episode_id=self.ep,
                 tick=k,
-                positions_m=list(map(tuple, st.positions_m.tolist())),
-                tele_actions=tele_prev,
-                active=active.tolist(),
+                positions_m=st.positions_m,
+                tele_kind=tele_prev[0] if tele_prev is not None else None,
+                tele_target=tele_prev[1] if tele_prev is not None else None,
+                active=active,
             )
             pending_net = self.q_step.send(req, NetworkState)
             t_sent = time.perf_counter()
@@ -473,7 +474,7 @@ class EpisodeRunner:
         """The hosts' answers as (rpm (M, 4), tele actions, UAVs flown on the fallback, hosts that missed)."""
         m, n = self.metrics, self.sc.n_uavs
         rpm = self._last_rpm.copy() if realtime else np.full((n, 4), hover)
-        tele: list[TeleAction] = [STAY] * n  # one shared message: tele actions are never mutated
+        tele = (np.full(n, TELE_STAY, dtype=np.int8), np.full(n, NO_NODE, dtype=np.int64))  # stay, unless answered
         answered = np.zeros(n, dtype=bool)
         n_miss = 0
         replies = pending.collect()
@@ -544,11 +545,11 @@ class EpisodeRunner:
             tick=prev.tick,
             rewards=reward,
             active=prev.active,
-            rate_bps=np.asarray(net.rate_bps),
-            wr_bps=np.asarray(net.weighted_rate_bps),
-            handover=np.asarray(net.handover),
+            rate_bps=net.rate_bps,
+            wr_bps=net.weighted_rate_bps,
+            handover=net.handover,
             pairs=s.collisions,
-            haps_users=net.loads[-1] if net.loads else 0,
+            haps_users=int(net.loads[-1]) if len(net.loads) else 0,
             haps_load_bps=net.haps_load_bps,
             outage=len(net.outage),
             denials=net.denials,
@@ -611,23 +612,20 @@ class EpisodeRunner:
         return self.bus.request(keys.haps(self.ep, "decide"), meta, HapsDirective, self.sc.haps.decision_deadline_s)
 
     def _take_actions(
-        self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: list, answered: np.ndarray
+        self, batch: ActionBatch, allowed: set[int], rpm: np.ndarray, tele: tuple, answered: np.ndarray
     ) -> None:
         ids = batch.uav_ids
-        if allowed.issuperset(ids):  # the usual answer: its own UAVs only, taken whole
-            uavs, rpms, teles = ids, batch.rpm, batch.tele
-        else:
-            uavs, rpms, teles = [], [], []
-            for u, r, t in zip(ids, batch.rpm, batch.tele, strict=True):
-                if u in allowed:
-                    uavs.append(u), rpms.append(r), teles.append(t)
-                else:
-                    self.metrics.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
-        if uavs:
-            rpm[uavs] = rpms
-            answered[uavs] = True
-            for u, t in zip(uavs, teles, strict=True):
-                tele[u] = t
+        keep = slice(None)
+        if not allowed.issuperset(ids):  # the usual answer is its own UAVs only, taken whole
+            mask = np.array([u in allowed for u in ids], dtype=bool)
+            for u in np.asarray(ids)[~mask].tolist():
+                self.metrics.events.append(f"tick {batch.tick}: host answered for UAV {u} it does not fly; ignored")
+            ids, keep = [u for u, ok in zip(ids, mask.tolist(), strict=True) if ok], mask
+        if ids:
+            rpm[ids] = batch.rpm[keep]
+            answered[ids] = True
+            tele[0][ids] = batch.tele_kind[keep]
+            tele[1][ids] = batch.tele_target[keep]
         self._take_reports(batch)
 
     def _take_reports(self, batch: ActionBatch) -> None:
@@ -649,9 +647,9 @@ class EpisodeRunner:
             dist,
             rpm,
             euler,
-            np.asarray(net.weighted_rate_bps),
+            net.weighted_rate_bps,
             collided,
-            np.asarray(net.handover),
+            net.handover,
             self.sc.rewards,
             self._mission_len,
         )

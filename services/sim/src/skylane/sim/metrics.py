@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from skylane.schemas.nodes import HAPS, NO_NODE
+
 from .kernels.pairs import neighbour_lists
 
 TICK_COLUMNS = (
@@ -47,13 +49,10 @@ TICK_COLUMNS = (
     "close_encounters",
 )
 
-#: NetworkState's serving node of the HAPS (0..B−1 are the BSs, None no node), and no node as an integer.
-HAPS_NODE, NO_NODE = -1, -2
-
 
 def _nodes(serving) -> np.ndarray:
-    """NetworkState.serving_node (M,) as int64, None → NO_NODE."""
-    return np.array([NO_NODE if s is None else s for s in serving], dtype=np.int64)
+    """NetworkState.serving_node (M,) node codes as int64 (the column itself when it is one)."""
+    return np.asarray(serving, dtype=np.int64)
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -142,7 +141,7 @@ class EpisodeMetrics:
     ) -> None:
         """Record tick k. Arrays are (M, …); ``active`` marks the UAVs that flew during k.
 
-        ``serving`` (M,): NetworkState.serving_node of the state that completed tick k (None: no node), compared
+        ``serving`` (M,): NetworkState.serving_node of the state that completed tick k (node codes), compared
         with the previous tick's for the handover counts that include the HAPS's offloads and recalls;
         ``positions_m`` (M, 3): where the UAVs are at the end of tick k, for the close encounters (pairs of
         ``active`` UAVs closer than ``close_distance_m``). Either left out: that count stays 0."""
@@ -197,7 +196,7 @@ class EpisodeMetrics:
                     changed &= (srv != NO_NODE) & (prev != NO_NODE) & act
                     n_all = int(np.count_nonzero(changed))
                     if n_all:
-                        n_vertical = int(np.count_nonzero(changed & ((srv == HAPS_NODE) != (prev == HAPS_NODE))))
+                        n_vertical = int(np.count_nonzero(changed & ((srv == HAPS) != (prev == HAPS))))
             self._serving_prev = srv
             self.all_handovers += n_all
             self.vertical_handovers += n_vertical
@@ -401,7 +400,8 @@ class UavSeries:
         block[:, 7:10] = state.velocities_mps
         block[:, 10:13] = state.euler_rad
         block[:, 13:16] = state.angular_velocity_radps
-        block[:, 16] = np.asarray(net.serving_node, dtype=np.float64)  # None → NaN
+        srv = np.asarray(net.serving_node, dtype=np.float64)
+        block[:, 16] = np.where(srv == NO_NODE, np.nan, srv)  # an empty field in the CSV
         block[:, 17] = np.asarray(net.sinr_db, dtype=np.float64)
         block[:, 18] = np.asarray(net.rate_bps, dtype=np.float64) / 1e6
         block[:, 19] = np.linalg.norm(state.positions_m - self.targets_m, axis=1)

@@ -35,7 +35,13 @@ def act_joint(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray, t0: fl
         if hook is not None and batch.final_uav_ids:
             hook(batch)
         return ActionBatch(
-            episode_id=ep.id, tick=k, uav_ids=[], rpm=[], tele=[], decision_latency_s=time.perf_counter() - t0
+            episode_id=ep.id,
+            tick=k,
+            uav_ids=[],
+            rpm=[],
+            tele_kind=[],
+            tele_target=[],
+            decision_latency_s=time.perf_counter() - t0,
         )
     kin = batch_kinematics(batch)
     r.kin[rows] = kin
@@ -99,8 +105,9 @@ def act_joint(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray, t0: fl
         episode_id=ep.id,
         tick=k,
         uav_ids=list(batch.uav_ids),
-        rpm=rpm.tolist(),
-        tele=[ep.table[a] for a in tele.tolist()],
+        rpm=rpm,
+        tele_kind=ep.table.kind[tele],
+        tele_target=ep.table.target[tele],
         directives=directives,
         reflections=[],
         exchanges=[],

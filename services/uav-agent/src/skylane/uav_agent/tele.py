@@ -10,7 +10,8 @@ from typing import Protocol
 
 import numpy as np
 
-from skylane.schemas import HAPS_NODE_ID, ObservationBatch
+from skylane.schemas import ObservationBatch
+from skylane.schemas.nodes import HAPS, NO_NODE
 
 from .ddqn import DdqnPool
 from .tele_state import hint_sinr, serving_nodes
@@ -50,15 +51,15 @@ class GreedySelector:
             return np.zeros(n, dtype=np.int64)
         cand = np.full((n, b + 1), -np.inf)
         cand[:, :b] = hint_sinr(batch, b, pad=-np.inf)
-        haps = np.array(batch.haps_sinr_db, dtype=np.float64)
+        haps = batch.haps_sinr_db
         cand[:, b] = np.where(np.isnan(haps), -np.inf, haps)
         cand[np.asarray(offloaded, dtype=bool), b] = -np.inf
         node = serving_nodes(batch)
-        sinr = np.array(batch.sinr_db, dtype=np.float64)
-        serving = np.where(np.isnan(sinr) | (node == -2), -np.inf, sinr)
+        sinr = batch.sinr_db
+        serving = np.where(np.isnan(sinr) | (node == NO_NODE), -np.inf, sinr)
         best = cand.argmax(axis=1)
         best_val = cand[np.arange(n), best]
-        on_best = np.where(best == b, node == HAPS_NODE_ID, node == best)
+        on_best = np.where(best == b, node == HAPS, node == best)
         switch = np.isfinite(best_val) & ~on_best & (best_val > serving + self.hysteresis_db)
         action = np.where(best == b, b + 1, best + 1)
         return np.where(switch, action, 0).astype(np.int64)

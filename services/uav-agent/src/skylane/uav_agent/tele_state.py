@@ -23,12 +23,15 @@ Actions (``n_tele_actions(B) = 2 + B``): 0 = stay, 1..B = handover to BS b−1, 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from skylane.cognition.discretize import NO_NODE, batch_kinematics
-from skylane.schemas import HAPS_NODE_ID, ObservationBatch, TeleAction, TeleKind
+from skylane.cognition.discretize import batch_kinematics
+from skylane.schemas import ObservationBatch, TeleAction
+from skylane.schemas.network import TELE_HANDOVER, TELE_REQUEST_HAPS, TELE_STAY
+from skylane.schemas.nodes import HAPS, NO_NODE
 
 RATE_SCALE_BPS = 50e6
 
@@ -41,15 +44,9 @@ def n_tele_actions(n_bs: int) -> int:
     return 2 + n_bs
 
 
-def _column(values: list, fill: float) -> np.ndarray:
-    """A per-UAV column of optional numbers as float64, None → ``fill``."""
-    a = np.array(values, dtype=np.float64)  # None becomes NaN
-    return np.where(np.isnan(a), fill, a)
-
-
 def serving_nodes(batch: ObservationBatch) -> np.ndarray:
-    """(n,) int64 serving node per UAV: BS index, HAPS_NODE_ID, or NO_NODE (−2) in outage."""
-    return _column(batch.serving_node, float(NO_NODE)).astype(np.int64)
+    """(n,) int64 serving node code per UAV (:mod:`skylane.schemas.nodes`: BS index, HAPS, NO_NODE)."""
+    return batch.serving_node
 
 
 @lru_cache(maxsize=8)
@@ -91,13 +88,13 @@ def tele_inputs(
     link = np.array([batch.sinr_db, batch.rate_bps, batch.weighted_rate_bps, batch.serving_node, haps], np.float64)
     if hints:
         best = hint_sinr(batch, n_bs)
-        loads = np.asarray(_fit(batch.node_loads or [], n_bs + 1, 0.0), dtype=np.float64)
+        loads = np.asarray(_fit(batch.node_loads if batch.node_loads is not None else [], n_bs + 1, 0.0), np.float64)
     else:
         best, loads = _NO_HINTS, _NO_HINTS[0]
     tele_rows(
         kinematics, _kinematic_scale(tuple(airspace_m)), np.asarray(rpm, dtype=np.float64), float(rpm_max), link,
         np.asarray(offloaded, dtype=bool), n_bs, hints, best, loads, float(quota_per_node), RATE_SCALE_BPS,
-        NO_NODE, HAPS_NODE_ID, states, mask,
+        NO_NODE, HAPS, states, mask,
     )  # fmt: skip
     return states, mask
 
@@ -107,15 +104,12 @@ _NO_HINTS = np.zeros((1, 1))
 
 def hint_sinr(batch: ObservationBatch, n_bs: int, pad: float = -40.0) -> np.ndarray:
     """(n, B) best SINR per BS from the batch's hints, cut or padded with ``pad`` dB to B columns."""
-    rows = batch.best_sinr_db_per_bs or []
-    # Convert first and check the shape after: a per-row length check in Python costs as much as the conversion.
-    try:
-        a = np.asarray(rows, dtype=np.float64)
-    except ValueError:  # ragged rows
-        a = None
-    if a is not None and a.shape == (len(rows), n_bs):
-        return a
-    return np.asarray([_fit(r, n_bs, pad) for r in rows], dtype=np.float64).reshape(len(rows), n_bs)
+    rows = batch.best_sinr_db_per_bs
+    if rows is None:
+        return np.zeros((0, n_bs))
+    if rows.shape[1] == n_bs:
+        return rows
+    return np.asarray([_fit(r, n_bs, pad) for r in rows.tolist()], dtype=np.float64).reshape(len(rows), n_bs)
 
 
 def _fit(values: list, n: int, pad: float) -> list:
@@ -124,16 +118,29 @@ def _fit(values: list, n: int, pad: float) -> list:
     return v + [pad] * (n - len(v))
 
 
-def action_table(n_bs: int) -> list[TeleAction]:
-    """The 2+B TeleAction messages, indexed by action (shared, never mutated)."""
-    return [
-        TeleAction(),
-        *(TeleAction(kind=TeleKind.handover, target_bs=b) for b in range(n_bs)),
-        TeleAction(kind=TeleKind.request_haps),
-    ]
+@dataclass(frozen=True)
+class TeleTable:
+    """The tele columns of each action index: ``kind[a]``, ``target[a]`` (shared, never mutated)."""
+
+    kind: np.ndarray  # (2+B,) int8 TELE_CODE
+    target: np.ndarray  # (2+B,) int64: the BS for a handover, NO_NODE otherwise
+
+    def columns(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(tele_kind (n,), tele_target (n,)) of action indices (n,): one lookup each, new arrays."""
+        a = np.asarray(actions, dtype=np.int64)
+        return self.kind[a], self.target[a]
 
 
-def decode_actions(actions: np.ndarray, n_bs: int, table: list[TeleAction] | None = None) -> list[TeleAction]:
-    """Action indices (n,) → TeleAction messages."""
-    table = table or action_table(n_bs)
-    return [table[a] for a in np.asarray(actions, dtype=np.int64).tolist()]
+@lru_cache(maxsize=16)
+def action_table(n_bs: int) -> TeleTable:
+    """Action index → tele columns: 0 stay, 1..B handover to BS a−1, B+1 request HAPS."""
+    kind = np.array([TELE_STAY, *[TELE_HANDOVER] * n_bs, TELE_REQUEST_HAPS], dtype=np.int8)
+    target = np.array([NO_NODE, *range(n_bs), NO_NODE], dtype=np.int64)
+    kind.flags.writeable = target.flags.writeable = False
+    return TeleTable(kind, target)
+
+
+def decode_actions(actions: np.ndarray, n_bs: int) -> list[TeleAction]:
+    """Action indices (n,) → TeleAction objects (for clients and tests)."""
+    kind, target = action_table(n_bs).columns(actions)
+    return [TeleAction.of_codes(k, t) for k, t in zip(kind.tolist(), target.tolist(), strict=True)]
