@@ -55,7 +55,6 @@ except ImportError as exc:  # an optional extra: say how to get it rather than a
     raise ImportError(f"skylane.lab.env needs PettingZoo: pip install skylane-lab ({exc})") from exc
 
 from skylane.schemas.intents import N_INTENTS, joint_action_count
-from skylane.uav_agent.ddqn import DdqnConfig
 from skylane.uav_agent.joint import JOINT_REWARD_WEIGHTS
 from skylane.uav_agent.joint_state import joint_state_dim
 from skylane.uav_agent.tele import ExternalSelector, TeleRequest
@@ -79,9 +78,9 @@ class EnvConfig(BaseModel):
     )
     reward_weights: tuple[float, float, float, float] | None = Field(
         default=None,
-        description="w of the scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO]; None = the tele DDQN's "
-        "(DdqnConfig.reward_weights = (0, 1, 0, 1): R_tele − C_HO) for 'tele', ddqn-joint's "
-        "(JOINT_REWARD_WEIGHTS = (1, 0.1, 0.1, 1): each component O(1) per tick) for 'joint'.",
+        description="w of the scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO] (units: the scenario's "
+        "rewards.weights); None = the tele DDQN's (the scenario's rewards.tele_weights) for 'tele', ddqn-joint's "
+        "(skylane.uav_agent.joint.JOINT_REWARD_WEIGHTS) for 'joint'.",
     )
     vector_reward: bool = Field(
         default=False,
@@ -157,7 +156,7 @@ class SkylaneParallelEnv(ParallelEnv[str, np.ndarray, int]):
             self.metadata = {**self.metadata, "name": "skylane_joint_v0"}
         else:
             dim, n_act = tele_state_dim(self.n_bs), n_tele_actions(self.n_bs)
-            w = self.config.reward_weights or DdqnConfig(obs_dim=dim, n_actions=n_act).reward_weights
+            w = self.config.reward_weights or self.scenario.rewards.tele_weights
         self._n_actions = n_act
         self.reward_weights = np.asarray(w, dtype=np.float64)
         self.possible_agents = [f"uav-{i}" for i in range(self.scenario.n_uavs)]
