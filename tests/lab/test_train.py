@@ -92,3 +92,26 @@ def test_training_seeds_are_never_evaluation_or_warmup_seeds():
     assert heldout_seed(0, 0) not in {train_seed(s, e) for s in range(3) for e in range(0, 50_000, 997)}
     with pytest.raises(ValueError):
         train_seed(0, 50_000)
+
+
+@pytest.mark.slow
+def test_a_wall_budget_stops_training_and_ship_installs_a_finished_run(tmp_path, monkeypatch):
+    from skylane.lab import train as tr
+
+    out = tmp_path / "run"
+    res = CliRunner().invoke(app, ["ddqn-joint", *TINY, "--episodes", "50", "--max-wall-s", "1", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    curve = json.loads((out / "curve.json").read_text())
+    b = curve["budget"]  # the stack's start-up alone takes longer than 1 s: not one episode is flown
+    assert b["episodes"] == len(curve["episodes"]) < b["episodes_requested"] == 50 and b["max_wall_s"] == 1.0
+    assert "--max-wall-s 1.0" in curve["command"] and curve["evaluation"]["seeds"] == [heldout_seed(0, 0)]
+    dest = tmp_path / "data" / "ddqn_joint_default.pt"
+    dest.parent.mkdir()
+    monkeypatch.setitem(tr.SHIPPED, "ddqn-joint", dest)  # never the real package data in a test
+    res = CliRunner().invoke(app, ["ship", str(out)])
+    assert res.exit_code == 0, res.output
+    rec = json.loads(dest.with_suffix(".json").read_text())
+    assert dest.read_bytes() == (out / "checkpoint.pt").read_bytes()
+    assert rec["method"] == "ddqn-joint" and rec["budget"] == b and rec["checkpoint"] == dest.name
+    (out / "curve.json").write_text(json.dumps({**curve, "partial": True}))
+    assert CliRunner().invoke(app, ["ship", str(out)]).exit_code != 0  # an unfinished run is refused

@@ -91,7 +91,7 @@ METRICS = (
 )
 
 #: The training scenario when none is given: the default scenario (M = 10, mixed traffic, rule reasoners)
-#: with the vectorized physics and short episodes, the budget this machine affords (docs/agents.md).
+#: with the vectorized physics (docs/agents.md). Episodes default to 60 s (TRAIN_DURATION_S).
 DEFAULT_OVERRIDES = {"sim": {"backend": "vectorized"}}
 
 
@@ -520,7 +520,11 @@ def install(method: str, checkpoint: Path, meta: dict, curve_path: Path) -> Path
 
 _EPISODES = typer.Option(200, min=1, help="Training episodes.")
 _SEED = typer.Option(0, min=0, help="Training seed: the network, ε draws, replay sampling and the episodes' seeds.")
-_DURATION = typer.Option(20.0, help="Flight time per training episode, s.")
+#: Flight time of a training episode by default, s: the evaluation experiments' episode length. The default
+#: scenario's missions are 460–750 m long (35–55 s at the decoder's 14 m/s), so on the 20 s episodes used
+#: before no mission could ever be completed in training and a learner never saw an arrival.
+TRAIN_DURATION_S = 60.0
+_DURATION = typer.Option(TRAIN_DURATION_S, help="Flight time per training episode, s.")
 _OUT = typer.Option(None, help="Output folder (default runs/train/<method>-seed<S>).")
 _SCENARIO = typer.Option("default", help="Shipped scenario name or YAML file to train on.")
 _N_UAVS = typer.Option(None, help="M (default: the scenario's).")
