@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .compiled import haps_rate_u
 from .pathloss import fspl_db
 
 
@@ -30,6 +31,8 @@ def haps_gain_db(d3d_m: np.ndarray, fc_ghz: float, antenna_gain_dbi: float) -> n
 
 
 def haps_rate_bps(snr_per_hz: np.ndarray, bandwidth_fraction: np.ndarray | float, bandwidth_hz: float) -> np.ndarray:
-    """Eq. (10): b·B·log2(1 + p·P_max·G·|h|² / (b·B·N0·F)); ``snr_per_hz`` = p·P_max·G·|h|² / (N0·F) in Hz."""
-    bw = np.asarray(bandwidth_fraction) * bandwidth_hz
-    return bw * np.log2(1.0 + snr_per_hz / bw)
+    """Eq. (10): b·B·log2(1 + p·P_max·G·|h|² / (b·B·N0·F)); ``snr_per_hz`` = p·P_max·G·|h|² / (N0·F) in Hz.
+
+    The formula's one implementation is the compiled kernels' (:func:`.compiled._haps_rate`), here elementwise."""
+    bw = np.asarray(bandwidth_fraction, dtype=np.float64) * bandwidth_hz
+    return haps_rate_u(np.asarray(snr_per_hz, dtype=np.float64), bw)
