@@ -12,7 +12,8 @@ set-up (resets, host assignment, model loading) are excluded from × real time a
 
 ``--m-sweep``: scaling in one process (the vectorized backend, deployment (b) only) at M = 5, 30, 100, 300,
 1000 (``--sweep-m`` to change them), traffic 'corridor' (the default scenario otherwise): ms per tick of
-the loop, its split, the full (generation 2) garbage collections during each episode, and the exponent k
+the loop, its split, the full (generation 2) garbage collections during each episode (and how many of
+them ran while the tick loop did: the rest are set-up and teardown), and the exponent k
 of ms/tick ∝ M^k fitted (least squares on the logs) over the M from 30 up.
 """
 
@@ -86,13 +87,33 @@ def run_processes(sc: ScenarioConfig, runs: Path) -> dict:
     return st.metrics
 
 
+def _in_tick_loop() -> bool:
+    """Whether some episode worker thread of this process is inside the sim's tick loop right now."""
+    for frame in sys._current_frames().values():
+        while frame is not None:
+            code = frame.f_code
+            if code.co_name == "_loop" and code.co_filename.endswith(TICK_LOOP_FILE):
+                return True
+            frame = frame.f_back
+    return False
+
+
+#: The module whose ``_loop`` is the sim's tick loop.
+TICK_LOOP_FILE = str(Path("skylane", "sim", "episode.py"))
+
+
 def run_inprocess(sc: ScenarioConfig, runs: Path) -> dict:
     over = {"memory-store": {"db_path": str(runs / "mem-inproc.sqlite")}}
-    full = []  # wall time of each full (generation 2) collection while the episode runs in this process
+    # each full (generation 2) collection while the episode runs in this process: [start, ms, in the tick loop]
+    full: list[list] = []
 
     def on_gc(phase: str, info: dict) -> None:
-        if info["generation"] == 2:
-            full.append(time.perf_counter() if phase == "start" else time.perf_counter() - full.pop())
+        if info["generation"] != 2:
+            return
+        if phase == "start":
+            full.append([time.perf_counter(), None, _in_tick_loop()])
+        else:
+            full[-1][1] = (time.perf_counter() - full[-1][0]) * 1e3
 
     with InProcessStack(settings_overrides=over) as stack:
         gc.callbacks.append(on_gc)
@@ -102,7 +123,14 @@ def run_inprocess(sc: ScenarioConfig, runs: Path) -> dict:
             )
         finally:
             gc.callbacks.remove(on_gc)
-    return {**st.metrics, "gc_full_collections": {"n": len(full), "total_ms": round(sum(full) * 1e3, 1)}}
+    loop = [ms for _, ms, inside in full if inside]
+    gc_full = {
+        "n": len(full),
+        "total_ms": round(sum(ms for _, ms, _ in full), 1),
+        "in_tick_loop": len(loop),
+        "in_tick_loop_ms": round(sum(loop), 1),
+    }
+    return {**st.metrics, "gc_full_collections": gc_full}
 
 
 #: The M of ``--m-sweep``.
