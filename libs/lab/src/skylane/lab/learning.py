@@ -10,7 +10,7 @@ evaluated:
   order and can run on any worker.
 * ``carried``: the learner (network, target, optimizer, replay, ε) is carried from one episode to the next.
   Then an episode depends on every episode before it, so the cell's episodes run only as **one serial chain
-  in the fixed seed order** (seed index 0, 1, …) in one worker (:func:`skylane.lab.worker.run_chain`), and
+  in the fixed seed order** (seed index 0, 1, …) in one worker (:func:`skylane.lab.chain.run_chain`), and
   every record says so (``EpisodeRecord.learning``: mode, position in the chain, the learner's transitions
   so far). A chain starts from the shipped checkpoint, with a learner seeded by the chain's first scenario
   seed, so it is reproducible from (experiment, method, M).
