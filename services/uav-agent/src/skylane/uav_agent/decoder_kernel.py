@@ -306,23 +306,24 @@ def _mix_row(
     """The inverse X mixing of collective thrust and torque (t0, t1, t2) into RPMs with saturation
     priorities: roll/pitch torque first (scaled down, never distorted, when the rotors cannot deliver it),
     then collective thrust (shifted to fit), yaw last (scaled into the remaining headroom)."""
-    d = np.empty(4)
-    hi, lo = -math.inf, math.inf
-    for j in range(4):
-        d[j] = t0 * mix_rp[0, j] + t1 * mix_rp[1, j]
-        hi, lo = max(hi, d[j]), min(lo, d[j])
+    d0 = t0 * mix_rp[0, 0] + t1 * mix_rp[1, 0]
+    d1 = t0 * mix_rp[0, 1] + t1 * mix_rp[1, 1]
+    d2 = t0 * mix_rp[0, 2] + t1 * mix_rp[1, 2]
+    d3 = t0 * mix_rp[0, 3] + t1 * mix_rp[1, 3]
+    hi = max(max(max(max(-math.inf, d0), d1), d2), d3)
+    lo = min(min(min(min(math.inf, d0), d1), d2), d3)
     shrink = min(1.0, (f_max - f_min) / max(hi - lo, 1e-12))
     hi, lo = hi * shrink, lo * shrink
     base = _clip(collective * 0.25, f_min - lo, f_max - hi)
+    d0, d1, d2, d3 = base + d0 * shrink, base + d1 * shrink, base + d2 * shrink, base + d3 * shrink
     lam = math.inf
-    for j in range(4):
-        d[j] = base + d[j] * shrink
-        dy_ = t2 * mix_yaw[j]
-        room = f_max - d[j] if dy_ > 0 else d[j] - f_min
+    for dj, yj in ((d0, mix_yaw[0]), (d1, mix_yaw[1]), (d2, mix_yaw[2]), (d3, mix_yaw[3])):
+        dy_ = t2 * yj
+        room = f_max - dj if dy_ > 0 else dj - f_min
         lam = min(lam, room / max(abs(dy_), 1e-12))
     lam = _clip(lam, 0.0, 1.0)
-    for j in range(4):
-        fj = _clip(d[j] + lam * (t2 * mix_yaw[j]), f_min, f_max)
+    for j, dj in enumerate((d0, d1, d2, d3)):
+        fj = _clip(dj + lam * (t2 * mix_yaw[j]), f_min, f_max)
         out[i, j] = _clip(math.sqrt(fj * inv_kf), rpm_min, rpm_max)
 
 
