@@ -9,7 +9,10 @@ from __future__ import annotations
 import csv
 import json
 import math
+import time
 from collections import Counter, defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -254,6 +257,15 @@ class EpisodeMetrics:
             self._serving_prev = _nodes(net.serving_node)
         if self.series is not None:
             self.series.add(tick, state, net)
+
+    @contextmanager
+    def timed(self, tier: str, accumulate: bool = False) -> Iterator[None]:
+        """Times the block as one call of ``tier`` (``accumulate``: as more of the tier's last call)."""
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.add_latency(tier, time.perf_counter() - t, accumulate)
 
     def add_latency(self, tier: str, seconds: float, accumulate: bool = False) -> None:
         """One call of ``tier``; ``accumulate`` adds to the tier's last call (a tier done in two parts)."""
