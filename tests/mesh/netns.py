@@ -158,6 +158,18 @@ class Sites:
         self.procs.append((name, p))
         return p
 
+    def stop(self, name: str) -> None:
+        """Stop the process started as ``name`` (SIGTERM, SIGKILL after 5 s) and forget it."""
+        for entry in [e for e in self.procs if e[0] == name]:
+            p = entry[1]
+            p.terminate()
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+            self.procs.remove(entry)
+
     def log_tail(self, name: str, chars: int = 1500) -> str:
         path = self.log_dir / f"{name}.log"
         return path.read_text(errors="replace")[-chars:] if path.is_file() else "(no log)"
