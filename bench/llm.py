@@ -3,9 +3,10 @@ situations per LLM tick, side by side in one run.
 
   (1) baseline: one slot, no prompt cache, prompts v1 (P_stat names the UAV), full answers
       (directive menu + rationale) — the layout and schema before prefix caching;
-  (2) tuned: prompt caching (``--swa-full``), prompts v2 (P_stat byte-identical for every UAV and
-      tick), compact answers (an intent name of skylane.schemas.intents), requests in flight = slots;
-      one run per slot count in ``--slots``.
+  (2) tuned: prompt caching (``--swa-full``), prompts v3 (P_stat byte-identical for every UAV and
+      tick and explaining the encoding once; p_dyn one compact line of the situation) or v2 (p_dyn T(o)
+      in words plus a sentence of numbers), compact answers (an intent name of skylane.schemas.intents),
+      requests in flight = slots; one run per prompt version in ``--prompts`` and slot count in ``--slots``.
 
 Per run: decisions/s, first-try schema-valid %, prompt / generated / cached tokens, the reused-prefix
 share (cached prompt tokens / prompt tokens, from the server's per-request ``timings.cache_n``), the
@@ -13,9 +14,10 @@ server's prompt and generation tokens/s (its /metrics), and the implied limit on
     t_tick ≥ uncached prompt tokens / prompt tok/s + generated tokens / generation tok/s
 with the single-stream rates of the baseline run. Load average before and after each run.
 
-    .venv/bin/python bench/llm.py                          # M = 30, one tick each, slots 1 and 2, no memories
+    .venv/bin/python bench/llm.py                          # M = 30, one tick each: baseline, v3 on 1 slot
+    .venv/bin/python bench/llm.py --prompts v3,v2:1        # v3 for --ticks ticks and v2 for one, side by side
     .venv/bin/python bench/llm.py --memories 2             # two retrieved experiences in every P_mem
-    .venv/bin/python bench/llm.py --ticks 10 --slots 2     # >= 300 decisions for (2)
+    .venv/bin/python bench/llm.py --ticks 10 --slots 1,2   # >= 300 decisions for (2), on 1 and on 2 slots
     .venv/bin/python bench/llm.py --baseline-uavs 10       # a shorter baseline on a busy machine
 
 Needs ``make install-llm``. Progress on stderr, one JSON object on stdout (and ``--out``).
@@ -112,6 +114,8 @@ def run(
         "tick_s_max": round(max(tick_s), 2),
         # CPU time the server spent per decision: far less sensitive to other load than wall time
         "server_cpu_s_per_decision": round(cpu / n, 3),
+        # what one dedicated core would decide: the load-independent rate of this run
+        "decisions_per_server_cpu_s": round(n / cpu, 3) if cpu else None,
         "schema_valid_first_try_pct": round(100.0 * s["valid"] / n, 2),
         "retried": s["retried"],
         "fallback": s["fallback"],
@@ -137,7 +141,12 @@ def main() -> None:
     ap.add_argument(
         "--memories", type=int, default=0, help="retrieved experiences in each prompt's P_mem (0: a first LLM tick)"
     )
-    ap.add_argument("--slots", default="1,2", help="slot counts of the tuned runs, comma-separated")
+    ap.add_argument("--slots", default="1", help="slot counts of the tuned runs, comma-separated")
+    ap.add_argument(
+        "--prompts",
+        default="v3",
+        help="prompt versions of the tuned runs, comma-separated, each optionally ':<ticks>' (default --ticks)",
+    )
     ap.add_argument("--threads", type=int, help="server threads (default: LlamaServer's, cores - 1)")
     ap.add_argument("--out", type=Path, help="also write the JSON here")
     args = ap.parse_args()
@@ -147,10 +156,25 @@ def main() -> None:
     m = args.uavs
     k = args.memories
     v1 = {"prompt_version": "v1", "answer_style": "full"}
-    v2 = {"prompt_version": "v2", "answer_style": "compact"}
+    prompts = []
+    for entry in args.prompts.split(","):
+        version, _, ticks = entry.strip().partition(":")
+        prompts.append((version, int(ticks) if ticks else args.ticks))
+    load_first = load()
     base = run("baseline", 1, False, v1, args.baseline_uavs or m, args.baseline_ticks, k, args.threads)
     tuned = [
-        run(f"tuned_{s}_slots", s, True, v2, m, args.ticks, k, args.threads) for s in map(int, args.slots.split(","))
+        run(
+            f"tuned_{version}_{s}_slots",
+            s,
+            True,
+            {"prompt_version": version, "answer_style": "compact"},
+            m,
+            ticks,
+            k,
+            args.threads,
+        )
+        for version, ticks in prompts
+        for s in map(int, args.slots.split(","))
     ]
     # the implied limit of a tick: uncached prompt tokens at the prompt rate + generated tokens at the
     # generation rate, both single-stream (the baseline's one slot)
@@ -169,6 +193,8 @@ def main() -> None:
         "memories_per_prompt": k,
         "command": "bench/llm.py " + " ".join(sys.argv[1:]),
         "date": time.strftime("%Y-%m-%d %H:%M"),
+        "load_avg_1_5_15min_start": [load_first, *(round(x, 2) for x in os.getloadavg()[1:])],
+        "load_avg_1_5_15min_end": [round(x, 2) for x in os.getloadavg()],
         "runs": [base, *tuned],
         "best": best["run"],
         "speedup_best_vs_baseline": round(best["decisions_per_s"] / base["decisions_per_s"], 2),
