@@ -130,6 +130,25 @@ def test_neighbour_lists_equal_the_numpy_distance_matrix() -> None:
         assert (m < 30 or radius < 1) or len(ids) > 0
 
 
+def test_pairs_within_equals_all_pairs_on_random_clusters() -> None:
+    """Clustered, spread and lattice positions at radii from below to above the spacing (the grid's cell
+    pruning and widening included): the same pairs and distances as the distance matrix."""
+    rng = np.random.default_rng(21)
+    for trial in range(30):
+        m = int(rng.integers(2, 400))
+        pos = rng.uniform([0, 0, 100], [1000, 1000, 300], (m, 3))
+        k = int(rng.integers(0, m))
+        pos[:k] = pos[0] + rng.normal(0, rng.uniform(1, 80), (k, 3))
+        if trial % 3 == 0:
+            pos = np.round(pos / 15.0) * 15.0  # a lattice: many pairs exactly at the spacing
+        radius = float(rng.choice([1.0, 5.0, 15.0, 60.0, 150.0]))
+        active = rng.random(m) > 0.1
+        dist = ref.pairwise_distances(pos, active)
+        pairs, d = pairs_within(pos, active, radius)
+        np.testing.assert_array_equal(pairs, ref.close_pairs(dist, radius), err_msg=f"trial {trial}")
+        np.testing.assert_allclose(d, dist[pairs[:, 0], pairs[:, 1]], rtol=1e-15)
+
+
 def test_pairs_within_ignores_non_finite_positions() -> None:
     pos = np.array([[0.0, 0, 0], [1.0, 0, 0], [np.nan, 0, 0], [0.5, np.inf, 0]])
     pairs, d = pairs_within(pos, np.ones(4, dtype=bool), 10.0)

@@ -76,22 +76,34 @@ def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np
     out_d = np.empty(cap)
     row_j = np.empty(n, dtype=np.int64)
     row_d = np.empty(n)
+    # a squared distance below this may be a pair (the exact test, sqrt(d²) < radius, follows); above, never
+    r2_hi = radius * radius * (1.0 + 1e-9)
     k = 0
     for a in range(n):
         i = ids[a]
         p0, p1, p2 = pos[i, 0], pos[i, 1], pos[i, 2]
+        # offsets of the UAV inside its cell, from the cell's low corner: a neighbouring cell whose box is
+        # farther than the radius is skipped
+        q0 = p0 - lo[0] - coords[a, 0] * cell
+        q1 = p1 - lo[1] - coords[a, 1] * cell
+        q2 = p2 - lo[2] - coords[a, 2] * cell
         cnt = 0
         for ox in range(-1, 2):
             cx = coords[a, 0] + ox
             if cx < 0 or cx >= dims[0]:
                 continue
+            g0 = q0 if ox < 0 else (cell - q0 if ox > 0 else 0.0)
             for oy in range(-1, 2):
                 cy = coords[a, 1] + oy
                 if cy < 0 or cy >= dims[1]:
                     continue
+                g1 = q1 if oy < 0 else (cell - q1 if oy > 0 else 0.0)
                 for oz in range(-1, 2):
                     cz = coords[a, 2] + oz
                     if cz < 0 or cz >= dims[2]:
+                        continue
+                    g2 = q2 if oz < 0 else (cell - q2 if oz > 0 else 0.0)
+                    if g0 * g0 + g1 * g1 + g2 * g2 > r2_hi:
                         continue
                     key = (cx * dims[1] + cy) * dims[2] + cz
                     b, e = start[key], start[key + 1]
@@ -102,11 +114,13 @@ def pairs_within(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple[np
                         e0 = p0 - pos[j, 0]
                         e1 = p1 - pos[j, 1]
                         e2 = p2 - pos[j, 2]
-                        d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-                        if d < radius:
-                            row_j[cnt] = j
-                            row_d[cnt] = d
-                            cnt += 1
+                        d2 = e0 * e0 + e1 * e1 + e2 * e2
+                        if d2 < r2_hi:
+                            d = math.sqrt(d2)
+                            if d < radius:
+                                row_j[cnt] = j
+                                row_d[cnt] = d
+                                cnt += 1
         if cnt == 0:
             continue
         if k + cnt > cap:
