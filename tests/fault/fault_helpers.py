@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import socket
 import sys
 import threading
+import time
 from pathlib import Path
+
+import httpx
 
 from skylane.bus import Bus
 from skylane.cli.episodes import run_over_bus
@@ -77,3 +81,73 @@ class Episode:
         if isinstance(out, BaseException):
             raise out
         return out
+
+
+#: The supervised stack's gateway token and the episodes it runs (deadlines short enough for a test).
+STACK_TOKEN = "s" * 32
+AUTH = {"Authorization": f"Bearer {STACK_TOKEN}"}
+RUN = {"n_uavs": 4, "agents": {"decision_deadline_s": 2.0, "llm_decision_deadline_s": 5.0}}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Api:
+    """The gateway's REST API as a test uses it: launch with retries, poll until a condition."""
+
+    def __init__(self, url: str) -> None:
+        self.client = httpx.Client(base_url=url, timeout=5)
+
+    def get(self, ep: str) -> dict | None:
+        try:
+            r = self.client.get(f"/episodes/{ep}")
+        except httpx.TransportError:  # the gateway itself is down
+            return None
+        return r.json() if r.status_code == 200 else None
+
+    def launch(self, ep: str, duration_s: float, timeout_s: float = 60) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:  # right after a restart the gateway (or the sim behind it) may not answer yet
+            try:
+                r = self.client.post(
+                    "/episodes",
+                    json={"scenario": "default", "overrides": {**RUN, "duration_s": duration_s}, "episode_id": ep},
+                    headers=AUTH,
+                )
+                if r.status_code == 201:
+                    return
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, f"could not launch {ep}"
+            time.sleep(0.5)
+
+    def wait(self, ep: str, pred, timeout_s: float) -> dict:
+        deadline = time.monotonic() + timeout_s
+        body = None
+        while time.monotonic() < deadline:
+            body = self.get(ep)
+            if body is not None and pred(body):
+                return body
+            time.sleep(0.05)
+        raise AssertionError(f"{ep}: not reached within {timeout_s} s; last {body}")
+
+
+def finished(b: dict) -> bool:
+    return b["state"] not in ("queued", "running")
+
+
+def launcher_env(tmp_path: Path, port: int) -> dict[str, str]:
+    """The environment of a whole stack under the launcher: runs and registry in tmp_path, the API on ``port``."""
+    return {
+        "SKYLANE_SIM_RUNS_DIR": str(tmp_path / "runs"),
+        "SKYLANE_GATEWAY_RUNS_DIR": str(tmp_path / "runs"),
+        "SKYLANE_GATEWAY_REGISTRY_PATH": str(tmp_path / "registry.sqlite3"),
+        "SKYLANE_GATEWAY_PORT": str(port),
+        "SKYLANE_GATEWAY_AUTH_TOKEN": STACK_TOKEN,
+        "SKYLANE_GATEWAY_RECORD": "false",
+        "SKYLANE_GATEWAY_RERUN_WEB_PORT": str(free_port()),
+        "SKYLANE_LOG_LEVEL": "WARNING",
+    }

@@ -7,90 +7,28 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import threading
 import time
 from pathlib import Path
 
-import httpx
 import pytest
+from fault_helpers import Api, finished, free_port, launcher_env
 
 from skylane.launcher import SERVICES, Launcher, RestartPolicy
 from skylane.schemas import keys
 
 pytestmark = pytest.mark.slow
 
-TOKEN = "s" * 32
-AUTH = {"Authorization": f"Bearer {TOKEN}"}
-RUN = {"n_uavs": 4, "agents": {"decision_deadline_s": 2.0, "llm_decision_deadline_s": 5.0}}
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Api:
-    def __init__(self, url: str) -> None:
-        self.client = httpx.Client(base_url=url, timeout=5)
-
-    def get(self, ep: str) -> dict | None:
-        try:
-            r = self.client.get(f"/episodes/{ep}")
-        except httpx.TransportError:  # the gateway itself is down
-            return None
-        return r.json() if r.status_code == 200 else None
-
-    def launch(self, ep: str, duration_s: float, timeout_s: float = 60) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:  # right after a restart the gateway (or the sim behind it) may not answer yet
-            try:
-                r = self.client.post(
-                    "/episodes",
-                    json={"scenario": "default", "overrides": {**RUN, "duration_s": duration_s}, "episode_id": ep},
-                    headers=AUTH,
-                )
-                if r.status_code == 201:
-                    return
-            except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, f"could not launch {ep}"
-            time.sleep(0.5)
-
-    def wait(self, ep: str, pred, timeout_s: float) -> dict:
-        deadline = time.monotonic() + timeout_s
-        body = None
-        while time.monotonic() < deadline:
-            body = self.get(ep)
-            if body is not None and pred(body):
-                return body
-            time.sleep(0.05)
-        raise AssertionError(f"{ep}: not reached within {timeout_s} s; last {body}")
-
-
-def _finished(b: dict) -> bool:
-    return b["state"] not in ("queued", "running")
-
 
 def test_kill_9_of_each_service_under_supervision(router_endpoint: str, tmp_path: Path) -> None:
-    port = _port()
+    port = free_port()
     launcher = Launcher(
         services=SERVICES,
         router_endpoint=router_endpoint,
         log_dir=tmp_path / "logs",
         data_dir=tmp_path / "data",
         restart=RestartPolicy(initial_s=0.5),
-        env={
-            "SKYLANE_SIM_RUNS_DIR": str(tmp_path / "runs"),
-            "SKYLANE_GATEWAY_RUNS_DIR": str(tmp_path / "runs"),
-            "SKYLANE_GATEWAY_REGISTRY_PATH": str(tmp_path / "registry.sqlite3"),
-            "SKYLANE_GATEWAY_PORT": str(port),
-            "SKYLANE_GATEWAY_AUTH_TOKEN": TOKEN,
-            "SKYLANE_GATEWAY_RECORD": "false",
-            "SKYLANE_GATEWAY_RERUN_WEB_PORT": str(_port()),
-            "SKYLANE_LOG_LEVEL": "WARNING",
-        },
+        env=launcher_env(tmp_path, port),
     )
     launcher.start(ready_timeout_s=120)
     api = Api(f"http://127.0.0.1:{port}")
@@ -107,12 +45,12 @@ def test_kill_9_of_each_service_under_supervision(router_endpoint: str, tmp_path
             launcher.bus.watch_liveliness(key, on_join=lambda _k, e=back: e.set(), history=False)
             t0 = time.monotonic()
             os.kill(victim.proc.pid, signal.SIGKILL)
-            body = api.wait(ep, _finished, 120)
+            body = api.wait(ep, finished, 120)
             seen[svc] = {"state": body["state"], "reason": body["reason"], "after_s": time.monotonic() - t0}
             seen[svc]["degraded_reasons"] = body["metrics"].get("degraded_reasons", [])
             assert back.wait(60), f"{svc} was not restarted"
             api.launch(f"after-{svc}", duration_s=3)
-            nxt = api.wait(f"after-{svc}", _finished, 120)
+            nxt = api.wait(f"after-{svc}", finished, 120)
             assert nxt["state"] == "completed", (svc, nxt["reason"])
             seen[svc]["next"] = nxt["state"]
             print(svc, seen[svc])
