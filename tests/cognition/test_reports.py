@@ -3,18 +3,16 @@
 from __future__ import annotations
 
 import logging
-import threading
 from collections import Counter
 
 import numpy as np
 
-from skylane.bus import Bus
 from skylane.cognition import advisory
 from skylane.cognition.memory import InProcessMemory
 from skylane.cognition.policy import Outcome, OutcomeKind, ReflectionContext
-from skylane.cognition.reports import NOTE_CHARS, Reports, outcome_source, publish_reports
+from skylane.cognition.reports import NOTE_CHARS, Reports, outcome_source
 from skylane.cognition.rule import RuleHapsPolicy, RuleUavPolicy
-from skylane.schemas import LlmExchange, MemoryRecord, Reflection, keys
+from skylane.schemas import MemoryRecord
 
 LOG = logging.getLogger("test.reports")
 
@@ -72,27 +70,6 @@ def test_a_long_note_is_cut_to_what_a_record_holds():
     rep = Reports("ep", "uav", log_prompts=True)
     assert len(rep.reflect(Wordy(), _ctx("uav"))) == NOTE_CHARS
     assert len(rep.reflections[0].note) == NOTE_CHARS and len(rep.exchanges) == 1
-
-
-def test_publish_reports_puts_both_kinds_on_the_episode_events(peer: Bus, router: Bus):
-    got: list = []
-    done = threading.Event()
-
-    def on(msg, _key):
-        got.append(msg)
-        if len(got) == 2:
-            done.set()
-
-    router.subscribe(keys.events("ep-r", "reflection"), Reflection, on)
-    router.subscribe(keys.events("ep-r", "llm"), LlmExchange, on)
-    rep = Reports("ep-r", "haps", log_prompts=True)
-    rep.reflect(RuleHapsPolicy(), _ctx("haps"))
-    rep.exchange(_outcome(), "haps", 41)
-    for _ in range(50):  # the subscriptions reach the peer within a few ms
-        publish_reports(peer, "ep-r", rep.reflections, rep.exchanges)
-        if done.wait(0.1):
-            break
-    assert {type(m) for m in got} == {Reflection, LlmExchange}
 
 
 class _Down:

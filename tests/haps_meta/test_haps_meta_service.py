@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import threading
 
 import pytest
 
@@ -18,7 +17,6 @@ from skylane.schemas import (
     HapsUserState,
     HealthQuery,
     HealthReport,
-    Reflection,
     ScenarioConfig,
     keys,
 )
@@ -51,16 +49,14 @@ def meta(tick: int, load: float, users, sum_wr: float, ho: int) -> HapsMetaObser
 
 
 def test_reset_decide_reflect_end_over_the_bus(peer: Bus, meta_proc) -> None:
-    got: list[Reflection] = []
-    seen = threading.Event()
-    peer.subscribe(keys.events("ep-h", "reflection"), Reflection, lambda r, _k: (got.append(r), seen.set()))
     start = EpisodeStart(episode_id="ep-h", scenario=ScenarioConfig(n_uavs=4))
     assert peer.request(keys.haps("ep-h", "reset"), start, EpisodeAck, 10.0).accepted
     d = peer.request(keys.haps("ep-h", "decide"), meta(0, 130e6, [(0, 70e6), (1, 60e6)], 10e6, 0), HapsDirective, 5.0)
-    assert d.action is HapsActionKind.offload and d.uav_ids == [1] and d.source == "rule"
-    # still violated, 3 handovers: R = 5 − 50 − 15 < −10 → a reflection is published
-    peer.request(keys.haps("ep-h", "decide"), meta(100, 120e6, [(0, 120e6)], 5e6, 3), HapsDirective, 5.0)
-    assert seen.wait(5.0) and got[0].tier == "haps" and got[0].scalar_reward == -60.0
+    assert d.action is HapsActionKind.offload and d.uav_ids == [1] and d.source == "rule" and d.reflections == []
+    # still violated, 3 handovers: R = 5 − 50 − 15 < −10 → a reflection, in the directive (the sim publishes it)
+    d = peer.request(keys.haps("ep-h", "decide"), meta(100, 120e6, [(0, 120e6)], 5e6, 3), HapsDirective, 5.0)
+    (r,) = d.reflections
+    assert (r.tier, r.tick, r.scalar_reward) == ("haps", 0, -60.0) and d.exchanges == []  # rule: no prompt
     with pytest.raises(RemoteError) as e:
         peer.request(
             keys.haps("nope", "decide"),

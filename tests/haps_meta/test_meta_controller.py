@@ -39,11 +39,15 @@ def meta(tick, load, users, offloaded=(), sum_wr=None, ho_total=None, ep="e1") -
 
 def controller(**kw) -> tuple[MetaController, list]:
     refl: list = []
-    c = MetaController(
-        InProcessMemory(),
-        policy_factory=kw.pop("policy_factory", lambda sc: RuleHapsPolicy()),
-        on_reports=lambda r: refl.extend(r.reflections),
-    )
+    c = MetaController(InProcessMemory(), policy_factory=kw.pop("policy_factory", lambda sc: RuleHapsPolicy()))
+    decide = c.decide
+
+    def decide_and_keep_reflections(m: HapsMetaObservation):  # a decision's reflections travel in its directive
+        d = decide(m)
+        refl.extend(d.reflections)
+        return d
+
+    c.decide = decide_and_keep_reflections
     assert c.reset(EpisodeStart(episode_id="e1", scenario=ScenarioConfig(**kw))).accepted
     return c, refl
 

@@ -6,6 +6,7 @@ from enum import Enum
 
 from pydantic import Field, model_validator
 
+from .agent import LlmExchange, Reflection
 from .base import Model, TickMessage, UavId
 
 
@@ -56,6 +57,17 @@ class HapsDirective(TickMessage):
         default=False,
         description="Decided without memories: the memory request failed or passed its deadline (haps-meta's "
         "memory_timeout_s); counted in metrics.json memory_unavailable.",
+    )
+    reflections: list[Reflection] = Field(
+        default_factory=list,
+        description="Reflections made at this decision (on the previous decision's outcome, R_HAPS below "
+        "haps.reflection_threshold): the sim counts them (metrics.json reflections.haps) and publishes them on "
+        "events/reflection, as a host's in its ActionBatch.",
+    )
+    exchanges: list[LlmExchange] = Field(
+        default_factory=list,
+        description="The LLM exchanges of this decision and its reflection (haps.llm.log_prompts): published by "
+        "the sim on events/llm.",
     )
 
     @model_validator(mode="after")

@@ -7,17 +7,18 @@ module turns outcomes into the messages the rest of the stack sees, one implemen
 * :class:`Reports`: the :class:`~skylane.schemas.Reflection` notes and :class:`~skylane.schemas.LlmExchange`
   records (prompt and answer, when the tier's ``log_prompts`` is on) that one call of a tier produced;
   :meth:`Reports.reflect` is the reflection step of Algorithms 1 and 2 (ask the policy for a correction
-  note about a bad outcome, keep the note and its exchange);
-* :func:`publish_reports`: the one route of both tiers' reports to the bus
-  (``skylane/ep/<episode>/events/reflection`` and ``.../events/llm``).
+  note about a bad outcome, keep the note and its exchange).
+
+Both tiers return their reports in their reply to the sim (``ActionBatch``, ``HapsDirective``): the sim
+counts them in the episode's metrics and publishes them (``skylane/ep/<episode>/events/reflection`` and
+``.../events/llm``), one route to the bus for both.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from skylane.bus import Bus
-from skylane.schemas import LlmExchange, Reflection, keys
+from skylane.schemas import LlmExchange, Reflection
 
 from .policy import Outcome, OutcomeKind, ReflectionContext
 
@@ -82,12 +83,3 @@ class Reports:
         )
         self.exchange(res, ctx.agent_id, ctx.tick)
         return note
-
-
-def publish_reports(bus: Bus, episode_id: str, reflections: list[Reflection], exchanges: list[LlmExchange]) -> None:
-    """Both tiers' reports onto the bus: each reflection on ``events/reflection``, each exchange on
-    ``events/llm`` of the episode."""
-    for r in reflections:
-        bus.publish(keys.events(episode_id, "reflection"), r)
-    for x in exchanges:
-        bus.publish(keys.events(episode_id, "llm"), x)

@@ -13,6 +13,9 @@ Per decision (``decide``):
    passes the service's memory_timeout_s decides without memories (``HapsDirective.memory_unavailable``);
 5. the decision is checked against the observation: Offload only names current HAPS users, Recall only
    offloaded UAVs (others are dropped and counted); nothing left → Idle.
+
+The decision's reflection and LLM exchanges (:class:`skylane.cognition.reports.Reports`) travel in the
+HapsDirective, as a host's in its ActionBatch: the sim counts and publishes both tiers' reports.
 """
 
 from __future__ import annotations
@@ -92,13 +95,9 @@ class MetaController:
         memory: Memory | None = None,
         *,
         policy_factory: Callable[[ScenarioConfig], HapsPolicy] | None = None,
-        on_reports: Callable[[Reports], None] | None = None,
     ) -> None:
-        """``on_reports``: where each decision's reflections and LLM exchanges go (the service: onto the bus,
-        :func:`skylane.cognition.reports.publish_reports`); None drops them."""
         self.memory: Memory = memory if memory is not None else InProcessMemory()
         self._policy_factory = policy_factory or _default_policy
-        self.on_reports = on_reports
         self._episodes: dict[str, _Episode] = {}
         self._lock = threading.Lock()
         self.totals: Counter = Counter()
@@ -158,12 +157,12 @@ class MetaController:
             rationale=decision.rationale[:400],
             source=outcome_source(out),
             memory_unavailable=unavailable,
+            reflections=reports.reflections,
+            exchanges=reports.exchanges,
         )
         ep.counts[directive.action.value] += 1
         self.totals[f"outcome_{out.kind.value}"] += 1
         ep.prev = (feats, emb.tolist(), describe_haps_action(directive), meta.tick, len(directive.uav_ids))
-        if self.on_reports is not None and (reports.reflections or reports.exchanges):
-            self.on_reports(reports)
         return directive
 
     def _score_previous(self, ep: _Episode, meta: HapsMetaObservation, feats: dict[str, str], reports: Reports) -> None:

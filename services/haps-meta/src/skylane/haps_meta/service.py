@@ -1,8 +1,8 @@
 """The haps-meta service process: the :class:`~skylane.haps_meta.controller.MetaController` on the bus.
 
 Serves ``skylane/ep/*/haps/reset`` (EpisodeStart → EpisodeAck), ``.../decide`` (HapsMetaObservation →
-HapsDirective) and ``.../end`` (EpisodeStop → EpisodeAck); publishes reflections on
-``skylane/ep/<ep>/events/reflection`` and LLM exchanges on ``.../events/llm``.
+HapsDirective, with the decision's reflections and LLM exchanges: the sim publishes them) and ``.../end``
+(EpisodeStop → EpisodeAck).
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from pydantic_settings import SettingsConfigDict
 
 from skylane.bus import Bus
 from skylane.cognition.memory_client import DECISION_MEMORY_TIMEOUT_S, MemoryBackend, make_memory
-from skylane.cognition.reports import publish_reports
 from skylane.runtime import Service, ServiceSettings, episode_scoped, run_service
 from skylane.schemas import EpisodeStart, EpisodeStop, HapsMetaObservation, keys
 
@@ -40,7 +39,6 @@ class HapsMetaService(Service):
     def __init__(self, bus: Bus, settings: HapsMetaSettings, controller: MetaController | None = None) -> None:
         super().__init__(bus, settings)
         self.controller = controller or MetaController(make_memory(bus, settings.memory, settings.memory_timeout_s))
-        self.controller.on_reports = lambda r: publish_reports(bus, r.episode_id, r.reflections, r.exchanges)
 
     def on_start(self) -> None:
         c = self.controller

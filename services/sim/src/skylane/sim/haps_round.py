@@ -17,6 +17,7 @@ from skylane.schemas import (
 )
 
 from .metrics import EpisodeMetrics
+from .reporting import report_tiers
 
 
 class HapsRound:
@@ -49,6 +50,9 @@ class HapsRound:
         m.add_outcomes("haps", {directive.source: 1})
         if directive.memory_unavailable:
             m.memory_unavailable["haps"] += 1
+        if directive.reflections or directive.exchanges:
+            report_tiers(self.bus, self.ep, m, directive.reflections, directive.exchanges)
+            directive = directive.model_copy(update={"reflections": [], "exchanges": []})  # published once
         self.bus.publish(keys.events(self.ep, "haps"), directive)
         if directive.action is not HapsActionKind.idle:
             net = self.q_apply.request(directive, NetworkState)

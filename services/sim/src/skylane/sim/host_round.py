@@ -21,7 +21,7 @@ from .hold import HoldLaw
 from .hosts import HostPool
 from .metrics import EpisodeMetrics
 from .obs_messages import TickObservations
-from .reporting import HoldRecord
+from .reporting import HoldRecord, report_tiers
 from .tick import Actions, host_plan, merge_reply, miss_verdict
 
 log = logging.getLogger("skylane.sim.episode")
@@ -113,11 +113,7 @@ class HostRound:
         m.add_outcomes("uav", batch.outcomes)
         if batch.memory_unavailable:
             m.memory_unavailable["uav"] += batch.memory_unavailable
-        for r in batch.reflections:
-            m.reflections[r.tier] += 1
-            self.bus.publish(keys.events(self.ep, "reflection"), r)
-        for x in batch.exchanges:
-            self.bus.publish(keys.events(self.ep, "llm"), x)
+        report_tiers(self.bus, self.ep, m, batch.reflections, batch.exchanges)
 
 
 def end_hosts(bus: Bus, hosts: HostPool, stop: EpisodeStop) -> None:

@@ -1,5 +1,6 @@
 """What an episode reports: its outputs on disk (scenario.json, metrics.json, ticks.csv), the final summary,
-the degraded flag's inputs, and the reason a failed episode gives."""
+the degraded flag's inputs, the reason a failed episode gives, and the tiers' reports (reflections, LLM
+exchanges) on the bus."""
 
 from __future__ import annotations
 
@@ -8,9 +9,9 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from skylane.bus import BusError
+from skylane.bus import Bus, BusError
 from skylane.runtime.version import code_version
-from skylane.schemas import EpisodeState, EpisodeStatus, ScenarioConfig, keys
+from skylane.schemas import EpisodeState, EpisodeStatus, LlmExchange, Reflection, ScenarioConfig, keys
 
 from .degraded import degraded_reasons
 from .metrics import EpisodeMetrics
@@ -31,6 +32,19 @@ class EpisodeResult:
     reason: str
     metrics: dict
     out_dir: Path | None
+
+
+def report_tiers(
+    bus: Bus, episode_id: str, metrics: EpisodeMetrics, reflections: list[Reflection], exchanges: list[LlmExchange]
+) -> None:
+    """The one route of both tiers' reports (a host's in its ActionBatch, haps-meta's in its HapsDirective):
+    each reflection counted by tier (metrics.json ``reflections``) and published on ``events/reflection``,
+    each LLM exchange published on ``events/llm``."""
+    for r in reflections:
+        metrics.reflections[r.tier] += 1
+        bus.publish(keys.events(episode_id, "reflection"), r)
+    for x in exchanges:
+        bus.publish(keys.events(episode_id, "llm"), x)
 
 
 def failure_reason(exc: Exception) -> str:
