@@ -13,17 +13,12 @@ import httpx
 from skylane.bus import Bus
 from skylane.cli.episodes import run_over_bus
 from skylane.schemas import EpisodeStart, EpisodeStatus, ScenarioConfig, keys, scenarios
+from skylane.schemas.overrides import merge
 
 
 def scenario(name: str = "default", **overrides) -> ScenarioConfig:
-    """A shipped scenario with nested overrides merged."""
-    data = scenarios.load(name).model_dump()
-    for key, value in overrides.items():
-        if isinstance(value, dict) and isinstance(data.get(key), dict):
-            data[key] = {**data[key], **value}
-        else:
-            data[key] = value
-    return ScenarioConfig.model_validate(data)
+    """A shipped scenario with nested overrides merged (:func:`skylane.schemas.overrides.merge`)."""
+    return ScenarioConfig.model_validate(merge(scenarios.load(name).model_dump(), overrides))
 
 
 #: The gateway token of the fault suite's in-process gateways.
