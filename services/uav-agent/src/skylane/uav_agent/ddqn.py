@@ -1,8 +1,9 @@
 """Double DQN for the UAV tele action (the paper's a_tele = argmax_a Q(o, a_mot, a; θ)), in torch.
 
-Read top to bottom like CleanRL's ``dqn.py`` — config, network, ε schedule, replay, update — but
-importable: :class:`DdqnLearner` is one network with its target, optimizer and replay buffer;
-:class:`DdqnPool` holds one learner shared by all UAVs of a host, or one per UAV.
+Read top to bottom like CleanRL's ``dqn.py`` — config, network, update — but importable: :class:`DdqnLearner`
+is one network with its target, optimizer and replay buffer (the set-up, ε schedule, replay and ε-greedy
+choice it shares with the Envelope learner are :mod:`.qlearner`'s); :class:`DdqnPool` holds one learner
+shared by all UAVs of a host, or one per UAV.
 
 The update (``td_target`` then ``update``):
 
@@ -17,8 +18,7 @@ Checkpoints are ``torch.save`` of plain dicts (config + state_dicts) and load wi
 
 from __future__ import annotations
 
-import copy
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,71 +27,25 @@ from torch import nn
 
 from skylane.schemas import RewardConfig
 
+from .qlearner import QLearner, QLearnerConfig, ReplayBuffer, linear_schedule, mlp
+
+__all__ = ["DdqnConfig", "DdqnLearner", "DdqnPool", "QNetwork", "ReplayBuffer", "linear_epsilon"]
+
 CHECKPOINT_FORMAT = 1
 
 
 @dataclass
-class DdqnConfig:
-    obs_dim: int
-    """Length of the state feature vector (skylane.uav_agent.features.tele_state_dim(B))."""
-    n_actions: int
-    """2 + B: stay, HO to each BS, request HAPS."""
-    hidden: tuple[int, ...] = (128, 128)
-    """Hidden layer widths of the Q-network MLP (ReLU)."""
-    lr: float = 5e-4
-    """Adam learning rate."""
-    gamma: float = 0.8
-    """Discount per tick (0.05 s); 0.8 gives an effective horizon of ~5 ticks."""
-    batch_size: int = 64
-    """Transitions per gradient step."""
-    buffer_size: int = 50_000
-    """Uniform replay capacity (transitions, ring buffer)."""
-    learning_starts: int = 1_000
-    """Transitions stored before the first gradient step."""
-    train_frequency: int = 4
-    """Transitions added per gradient step (a host adding n transitions per tick makes n/train_frequency)."""
-    target_update_interval: int = 250
-    """Gradient steps between hard copies online → target."""
-    eps_start: float = 1.0
-    """ε at step 0 (train mode)."""
-    eps_end: float = 0.05
-    """Final ε (train mode)."""
-    eps_decay_steps: int = 20_000
-    """Transitions over which ε falls linearly from eps_start to eps_end."""
-    eps_eval: float = 0.0
-    """ε in eval mode (0 = greedy)."""
+class DdqnConfig(QLearnerConfig):
+    """The Double DQN's configuration: :class:`~.qlearner.QLearnerConfig`'s fields (defaults: the tele DDQN's,
+    a step = a tick of 0.05 s) and the fields below."""
+
     huber_delta: float = 1.0
     """Huber loss δ (smooth L1 beta)."""
-    max_grad_norm: float = 10.0
-    """Gradient-norm clip."""
     double: bool = True
     """Double DQN target (online argmax, target evaluates); False = plain DQN max over the target."""
     reward_weights: tuple[float, float, float, float] = RewardConfig.model_fields["tele_weights"].default
     """w·R scalarising [R_tran, R_tele, −C_safe, −C_HO] for this learner, stored in its checkpoint; the default
     is the scenario's ``rewards.tele_weights`` (its owner: meaning and units there)."""
-    seed: int = 0
-    """Seeds network init, ε draws and replay sampling."""
-    torch_threads: int = 1
-    """torch intra-op threads (process-wide). For this tiny MLP more threads only spin (``bench/ddqn.py``
-    compares one and two threads; docs/benchmarks.md)."""
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["hidden"] = list(self.hidden)
-        d["reward_weights"] = list(self.reward_weights)
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> DdqnConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown DdqnConfig fields in checkpoint: {sorted(unknown)}")
-        d = dict(d)
-        d["hidden"] = tuple(d.get("hidden", (128, 128)))
-        if "reward_weights" in d:
-            d["reward_weights"] = tuple(d["reward_weights"])
-        return cls(**d)
 
 
 class QNetwork(nn.Module):
@@ -99,101 +53,33 @@ class QNetwork(nn.Module):
 
     def __init__(self, obs_dim: int, n_actions: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
-        layers: list[nn.Module] = []
-        width = obs_dim
-        for h in hidden:
-            layers += [nn.Linear(width, h), nn.ReLU()]
-            width = h
-        layers.append(nn.Linear(width, n_actions))
-        self.net = nn.Sequential(*layers)
+        self.net = mlp(obs_dim, hidden, n_actions)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
 
 
-def linear_epsilon(step: int, cfg: DdqnConfig) -> float:
+def linear_epsilon(step: int, cfg: QLearnerConfig) -> float:
     """ε after ``step`` transitions: linear from eps_start to eps_end over eps_decay_steps, then flat."""
-    frac = min(step / max(cfg.eps_decay_steps, 1), 1.0)
-    return cfg.eps_start + frac * (cfg.eps_end - cfg.eps_start)
+    return linear_schedule(step, cfg.eps_start, cfg.eps_end, cfg.eps_decay_steps)
 
 
-@dataclass
-class ReplayBuffer:
-    """Uniform ring buffer of (s, a, r, s', terminated); arrays (capacity, …). ``reward_dim`` 0 stores scalar
-    rewards (capacity,); k > 0 stores reward vectors (capacity, k) (the Envelope learner's objectives)."""
-
-    capacity: int
-    obs_dim: int
-    reward_dim: int = 0
-    obs: np.ndarray = field(init=False)
-    next_obs: np.ndarray = field(init=False)
-    actions: np.ndarray = field(init=False)
-    rewards: np.ndarray = field(init=False)
-    terminated: np.ndarray = field(init=False)
-    pos: int = 0
-    size: int = 0
-
-    def __post_init__(self) -> None:
-        self.obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((self.capacity, self.obs_dim), dtype=np.float32)
-        self.actions = np.zeros(self.capacity, dtype=np.int64)
-        shape = (self.capacity, self.reward_dim) if self.reward_dim else (self.capacity,)
-        self.rewards = np.zeros(shape, dtype=np.float32)
-        self.terminated = np.zeros(self.capacity, dtype=np.float32)
-
-    def add(self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray, term: np.ndarray) -> None:
-        """Add n transitions: s, s2 (n, obs_dim); a, term (n,); r (n,) or (n, reward_dim)."""
-        n = len(a)
-        idx = (self.pos + np.arange(n)) % self.capacity
-        self.obs[idx], self.actions[idx], self.rewards[idx] = s, a, r
-        self.next_obs[idx], self.terminated[idx] = s2, term
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = int(min(self.size + n, self.capacity))
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        idx = rng.integers(0, self.size, size=batch_size)
-        return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
-
-
-class DdqnLearner:
+class DdqnLearner(QLearner):
     """One Q-network + target network + Adam + replay. ``train_mode`` switches ε and learning."""
 
+    cfg: DdqnConfig
+
     def __init__(self, cfg: DdqnConfig) -> None:
-        self.cfg = cfg
-        if cfg.torch_threads > 0 and torch.get_num_threads() != cfg.torch_threads:
-            torch.set_num_threads(cfg.torch_threads)
-        self.rng = np.random.default_rng(cfg.seed)
-        gen = torch.Generator().manual_seed(cfg.seed)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=gen)))
-            self.q = QNetwork(cfg.obs_dim, cfg.n_actions, cfg.hidden)
-        self.q_target = copy.deepcopy(self.q)
+        super().__init__(cfg)
         self._np_key: tuple = ()
         self._linears: list[nn.Linear] = []
         self._np_layers: list[tuple[np.ndarray, np.ndarray]] = []
-        self._opt: torch.optim.Adam | None = None
-        self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim)
-        self.train_mode = False
-        self.env_steps = 0
-        self.grad_steps = 0
-        self.resumed = False  # loaded from a trained checkpoint: learning starts after one batch (load_state)
-        self._since_update = 0
         self.reward_sum = 0.0
-        self.last_metrics: dict[str, float] = {}
 
-    @property
-    def opt(self) -> torch.optim.Adam:
-        """Built on the first update: an evaluating agent never needs it, and the first optimizer a
-        process builds imports torch's compiler stack (~2 s), which would land inside an episode."""
-        if self._opt is None:
-            self._opt = torch.optim.Adam(self.q.parameters(), lr=self.cfg.lr)
-        return self._opt
+    def make_network(self) -> nn.Module:
+        return QNetwork(self.cfg.obs_dim, self.cfg.n_actions, self.cfg.hidden)
 
     # action selection -----------------------------------------------------------------------------
-    @property
-    def epsilon(self) -> float:
-        return linear_epsilon(self.env_steps, self.cfg) if self.train_mode else self.cfg.eps_eval
-
     def q_values(self, states: np.ndarray) -> np.ndarray:
         """(n, obs_dim) → (n, n_actions) online action values.
 
@@ -232,20 +118,7 @@ class DdqnLearner:
 
     def act(self, states: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """ε-greedy actions (n,) int64 for states (n, obs_dim); mask (n, n_actions) bool of allowed actions."""
-        q = self.q_values(states)
-        if mask is not None:
-            q = np.where(mask, q, -np.inf)
-        greedy = q.argmax(axis=1)
-        eps = self.epsilon
-        if eps <= 0:
-            return greedy
-        explore = self.rng.random(len(states)) < eps
-        if mask is None:
-            rand = self.rng.integers(0, self.cfg.n_actions, size=len(states))
-        else:  # uniform over the allowed actions of each row
-            u = self.rng.random(mask.shape) * mask
-            rand = u.argmax(axis=1)
-        return np.where(explore, rand, greedy)
+        return self.epsilon_greedy(self.q_values(states), mask)
 
     # learning ---------------------------------------------------------------------------------------
     def td_target(self, rewards: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
@@ -263,21 +136,9 @@ class DdqnLearner:
         self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray, terminated: np.ndarray
     ) -> dict[str, float]:
         """Store n transitions; in train mode run the gradient steps due. Returns the last update's metrics."""
-        if len(a) == 0 or not self.train_mode:
-            return {}
-        self.replay.add(s, a, r, s2, terminated)
-        self.reward_sum += float(np.sum(r))
-        self.env_steps += len(a)
-        self._since_update += len(a)
-        metrics: dict[str, float] = {}
-        starts = self.cfg.batch_size if self.resumed else max(self.cfg.learning_starts, self.cfg.batch_size)
-        if self.replay.size >= starts:
-            while self._since_update >= self.cfg.train_frequency:
-                self._since_update -= self.cfg.train_frequency
-                metrics = self.update()
-        else:
-            self._since_update = 0
-        return metrics
+        if len(a) and self.train_mode:
+            self.reward_sum += float(np.sum(r))
+        return super().observe(s, a, r, s2, terminated)
 
     def update(self) -> dict[str, float]:
         """One gradient step on a uniform minibatch; hard target copy when due."""
@@ -285,13 +146,7 @@ class DdqnLearner:
         y = self.td_target(r, s2, term)
         q_sa = self.q(s).gather(1, a.unsqueeze(1)).squeeze(1)
         loss = nn.functional.smooth_l1_loss(q_sa, y, beta=self.cfg.huber_delta)
-        self.opt.zero_grad()
-        loss.backward()
-        grad_norm = nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
-        self.opt.step()
-        self.grad_steps += 1
-        if self.grad_steps % self.cfg.target_update_interval == 0:
-            self.q_target.load_state_dict(self.q.state_dict())
+        grad_norm = self.apply(loss)
         self.last_metrics = {
             "losses/td_loss": loss.item(),
             "losses/q_values": q_sa.mean().item(),

@@ -23,15 +23,24 @@ Checkpoints are ``torch.save`` of plain dicts and load with ``weights_only=True`
 
 from __future__ import annotations
 
-import copy
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
-from .ddqn import ReplayBuffer
+from .qlearner import QLearner, QLearnerConfig, linear_schedule, mlp
+
+__all__ = [
+    "EnvelopeConfig",
+    "EnvelopeLearner",
+    "MoQNetwork",
+    "check_preference",
+    "envelope_target",
+    "linear_schedule",
+    "sample_preferences",
+]
 
 CHECKPOINT_FORMAT = 1
 CHECKPOINT_KIND = "envelope"
@@ -41,54 +50,31 @@ REWARD_NAMES = ("R_tran", "R_tele", "-C_safe", "-C_HO")
 
 
 @dataclass
-class EnvelopeConfig:
-    obs_dim: int
-    """Length of the state vector (skylane.uav_agent.joint_state.joint_state_dim(B))."""
-    n_actions: int
-    """Joint actions: N_INTENTS · (B + 2)."""
+class EnvelopeConfig(QLearnerConfig):
+    """Envelope Q-learning's configuration: :class:`~.qlearner.QLearnerConfig`'s fields (on the joint space: a
+    step = a decision) with the defaults redeclared below, and the preference and homotopy fields."""
+
+    lr: float = 3e-4
+    """Adam learning rate."""
+    batch_size: int = 32
+    """Transitions per gradient step (each paired with every sampled preference: 128 rows with |W| = 4)."""
+    train_frequency: int = 1
+    """Transitions added per gradient step."""
+    eps_decay_steps: int = 10_000
+    """Transitions over which ε falls linearly."""
     objectives: tuple[int, ...] = (0, 3)
     """Which components of [R_tran, R_tele, −C_safe, −C_HO] are the objectives: by default transport
     efficiency and handover cost, the trade-off the paper describes; (0, 1, 2, 3) is the full vector."""
     eval_preference: tuple[float, ...] = (0.5, 0.5)
     """w the policy acts on in eval mode (one entry per objective, non-negative, summing to 1)."""
-    hidden: tuple[int, ...] = (128, 128)
-    """Hidden layer widths of the MLP on [s, w] (ReLU)."""
-    lr: float = 3e-4
-    """Adam learning rate."""
-    gamma: float = 0.8
-    """Discount per decision step."""
-    batch_size: int = 32
-    """Transitions per gradient step (each paired with every sampled preference: 128 rows with |W| = 4)."""
     n_weight_samples: int = 4
     """|W|: preferences sampled per gradient step (uniform on the simplex)."""
-    buffer_size: int = 50_000
-    """Uniform replay capacity (transitions)."""
-    learning_starts: int = 1_000
-    """Transitions stored before the first gradient step of a fresh network (a resumed one: one batch)."""
-    train_frequency: int = 1
-    """Transitions added per gradient step."""
-    target_update_interval: int = 250
-    """Gradient steps between hard copies online → target."""
-    eps_start: float = 1.0
-    """ε at step 0 (train mode)."""
-    eps_end: float = 0.05
-    """Final ε (train mode)."""
-    eps_decay_steps: int = 10_000
-    """Transitions over which ε falls linearly."""
-    eps_eval: float = 0.0
-    """ε in eval mode."""
     homotopy_start: float = 0.0
     """λ at step 0: the loss starts as the vector (Q) error alone."""
     homotopy_end: float = 1.0
     """Final λ: the scalarised (w·Q) error alone."""
     homotopy_steps: int = 10_000
     """Transitions over which λ moves linearly from homotopy_start to homotopy_end."""
-    max_grad_norm: float = 10.0
-    """Gradient-norm clip."""
-    seed: int = 0
-    """Seeds network init, ε and preference draws, replay sampling."""
-    torch_threads: int = 1
-    """torch intra-op threads (process-wide; see DdqnConfig.torch_threads)."""
 
     def __post_init__(self) -> None:
         k = len(self.objectives)
@@ -99,23 +85,6 @@ class EnvelopeConfig:
     @property
     def n_objectives(self) -> int:
         return len(self.objectives)
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        for key in ("objectives", "eval_preference", "hidden"):
-            d[key] = list(d[key])
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> EnvelopeConfig:
-        unknown = set(d) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown EnvelopeConfig fields in checkpoint: {sorted(unknown)}")
-        d = dict(d)
-        for key in ("objectives", "eval_preference", "hidden"):
-            if key in d:
-                d[key] = tuple(d[key])
-        return cls(**d)
 
 
 def check_preference(w, k: int, name: str = "preference") -> np.ndarray:
@@ -132,20 +101,10 @@ class MoQNetwork(nn.Module):
     def __init__(self, obs_dim: int, n_actions: int, k: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
         self.n_actions, self.k = n_actions, k
-        layers: list[nn.Module] = []
-        width = obs_dim + k
-        for h in hidden:
-            layers += [nn.Linear(width, h), nn.ReLU()]
-            width = h
-        layers.append(nn.Linear(width, n_actions * k))
-        self.net = nn.Sequential(*layers)
+        self.net = mlp(obs_dim + k, hidden, n_actions * k)
 
     def forward(self, obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, w], dim=-1)).view(-1, self.n_actions, self.k)
-
-
-def linear_schedule(step: int, start: float, end: float, steps: int) -> float:
-    return start + min(step / max(steps, 1), 1.0) * (end - start)
 
 
 def sample_preferences(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -176,40 +135,17 @@ def envelope_target(
     return rewards + gamma * (1.0 - terminated).unsqueeze(1) * v_next
 
 
-class EnvelopeLearner:
+class EnvelopeLearner(QLearner):
     """Q(s, a, w) + target + Adam + replay. ``train_mode`` switches ε, preference draws and learning."""
 
+    cfg: EnvelopeConfig
+
     def __init__(self, cfg: EnvelopeConfig) -> None:
-        self.cfg = cfg
-        if cfg.torch_threads > 0 and torch.get_num_threads() != cfg.torch_threads:
-            torch.set_num_threads(cfg.torch_threads)
-        self.rng = np.random.default_rng(cfg.seed)
-        gen = torch.Generator().manual_seed(cfg.seed)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=gen)))
-            self.q = MoQNetwork(cfg.obs_dim, cfg.n_actions, cfg.n_objectives, cfg.hidden)
-        self.q_target = copy.deepcopy(self.q)
-        self._opt: torch.optim.Adam | None = None
-        self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim, reward_dim=cfg.n_objectives)
-        self.train_mode = False
-        self.env_steps = 0
-        self.grad_steps = 0
-        self.resumed = False  # loaded from a checkpoint that had trained: learning starts after one batch
-        self._since_update = 0
-        self.last_metrics: dict[str, float] = {}
+        super().__init__(cfg, reward_dim=cfg.n_objectives)
 
-    @property
-    def opt(self) -> torch.optim.Adam:
-        if self._opt is None:
-            self._opt = torch.optim.Adam(self.q.parameters(), lr=self.cfg.lr)
-        return self._opt
-
-    @property
-    def epsilon(self) -> float:
+    def make_network(self) -> nn.Module:
         c = self.cfg
-        if not self.train_mode:
-            return c.eps_eval
-        return linear_schedule(self.env_steps, c.eps_start, c.eps_end, c.eps_decay_steps)
+        return MoQNetwork(c.obs_dim, c.n_actions, c.n_objectives, c.hidden)
 
     @property
     def homotopy(self) -> float:
@@ -232,35 +168,7 @@ class EnvelopeLearner:
     def act(self, states: np.ndarray, prefs: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """ε-greedy argmax_a w·Q(s, a, w) (n,) int64; ``mask`` (n, n_actions) bool of allowed actions."""
         q = np.einsum("nak,nk->na", self.q_values(states, prefs), np.asarray(prefs, dtype=np.float32))
-        if mask is not None:
-            q = np.where(mask, q, -np.inf)
-        greedy = q.argmax(axis=1)
-        eps = self.epsilon
-        if eps <= 0:
-            return greedy
-        explore = self.rng.random(len(states)) < eps
-        if mask is None:
-            rand = self.rng.integers(0, self.cfg.n_actions, size=len(states))
-        else:
-            rand = (self.rng.random(mask.shape) * mask).argmax(axis=1)
-        return np.where(explore, rand, greedy)
-
-    def observe(self, s, a, r, s2, terminated) -> dict[str, float]:
-        """Store n transitions (r: (n, k), the objectives already selected); run the gradient steps due."""
-        if len(a) == 0 or not self.train_mode:
-            return {}
-        self.replay.add(s, a, r, s2, terminated)
-        self.env_steps += len(a)
-        self._since_update += len(a)
-        starts = self.cfg.batch_size if self.resumed else max(self.cfg.learning_starts, self.cfg.batch_size)
-        metrics: dict[str, float] = {}
-        if self.replay.size >= starts:
-            while self._since_update >= self.cfg.train_frequency:
-                self._since_update -= self.cfg.train_frequency
-                metrics = self.update()
-        else:
-            self._since_update = 0
-        return metrics
+        return self.epsilon_greedy(q, mask)
 
     def update(self) -> dict[str, float]:
         """One gradient step: a minibatch × |W| sampled preferences, the envelope target, the homotopy loss."""
@@ -284,13 +192,7 @@ class EnvelopeLearner:
         vec_loss = nn.functional.mse_loss(q_sa, y)
         scal_loss = nn.functional.mse_loss((w * q_sa).sum(1), (w * y).sum(1))
         loss = (1.0 - lam) * vec_loss + lam * scal_loss
-        self.opt.zero_grad()
-        loss.backward()
-        grad_norm = nn.utils.clip_grad_norm_(self.q.parameters(), c.max_grad_norm)
-        self.opt.step()
-        self.grad_steps += 1
-        if self.grad_steps % c.target_update_interval == 0:
-            self.q_target.load_state_dict(self.q.state_dict())
+        grad_norm = self.apply(loss)
         self.last_metrics = {
             "losses/loss": loss.item(),
             "losses/vector_loss": vec_loss.item(),
