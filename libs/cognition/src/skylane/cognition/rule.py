@@ -226,7 +226,9 @@ class RuleUavPolicy:
             return [self._move(Maneuver.cruise, p.slow_speed_mps)]
         return [self._move(Maneuver.cruise, p.dense_speed_mps)]
 
-    def _move(self, m: Maneuver, speed_mps: float) -> SemanticDirective:
+    def _move(self, m: Maneuver, speed_mps: float, rationale: str | None = None) -> SemanticDirective:
+        """Maneuver ``m`` at ``speed_mps``; its altitude change and lane offset are the table's steps for ``m``
+        (±altitude_step_m for climb/descend, lane_offset_m for a lane change, else 0)."""
         p = self.p
         return SemanticDirective(
             maneuver=m,
@@ -235,51 +237,27 @@ class RuleUavPolicy:
             if m is Maneuver.climb
             else (-p.altitude_step_m if m is Maneuver.descend else 0.0),
             lane_offset_m=p.lane_offset_m if m.value.startswith("lane_change") else 0.0,
-            rationale=f"rule, memory-grounded: {m.value}",
+            rationale=f"rule, memory-grounded: {m.value}" if rationale is None else rationale,
         )
 
     def _table(self, f: dict[str, str]) -> SemanticDirective:
         p = self.p
         if f["progress"] == "arrived":
-            return SemanticDirective(maneuver=Maneuver.hold, speed_mps=0.0, rationale="rule: target reached, hold")
+            return self._move(Maneuver.hold, 0.0, "rule: target reached, hold")
         risk, threat, alt = f["risk"], f["threat"], f["altitude"]
         if risk in ("high", "imminent") and threat != "behind":
             speed = p.evade_speed_mps if risk == "imminent" else p.slow_speed_mps
             maneuver = self._evasion(threat, alt)
-            return SemanticDirective(
-                maneuver=maneuver,
-                speed_mps=speed,
-                altitude_change_m=p.altitude_step_m
-                if maneuver is Maneuver.climb
-                else (-p.altitude_step_m if maneuver is Maneuver.descend else 0.0),
-                lane_offset_m=p.lane_offset_m if maneuver.value.startswith("lane_change") else 0.0,
-                rationale=f"rule: {risk} risk, neighbour {threat}: {maneuver.value}",
-            )
+            return self._move(maneuver, speed, f"rule: {risk} risk, neighbour {threat}: {maneuver.value}")
         if alt == "below_band":
-            return SemanticDirective(
-                maneuver=Maneuver.climb,
-                speed_mps=p.slow_speed_mps,
-                altitude_change_m=p.altitude_step_m,
-                rationale="rule: below the corridor, climb",
-            )
+            return self._move(Maneuver.climb, p.slow_speed_mps, "rule: below the corridor, climb")
         if alt == "above_band":
-            return SemanticDirective(
-                maneuver=Maneuver.descend,
-                speed_mps=p.slow_speed_mps,
-                altitude_change_m=-p.altitude_step_m,
-                rationale="rule: above the corridor, descend",
-            )
+            return self._move(Maneuver.descend, p.slow_speed_mps, "rule: above the corridor, descend")
         if risk in ("medium", "high", "imminent"):
-            return SemanticDirective(
-                maneuver=Maneuver.cruise, speed_mps=p.slow_speed_mps, rationale=f"rule: {risk} risk, slow down"
-            )
+            return self._move(Maneuver.cruise, p.slow_speed_mps, f"rule: {risk} risk, slow down")
         if f["traffic"] == "dense":
-            return SemanticDirective(
-                maneuver=Maneuver.cruise, speed_mps=p.dense_speed_mps, rationale="rule: dense traffic, slow down"
-            )
-        return SemanticDirective(
-            maneuver=Maneuver.cruise, speed_mps=p.cruise_speed_mps, rationale="rule: keep lane and speed to target"
-        )
+            return self._move(Maneuver.cruise, p.dense_speed_mps, "rule: dense traffic, slow down")
+        return self._move(Maneuver.cruise, p.cruise_speed_mps, "rule: keep lane and speed to target")
 
     @staticmethod
     def _evasion(threat: str, altitude: str) -> Maneuver:
