@@ -12,20 +12,14 @@ Docstrings of the project's packages (schemas, libs, services) are read with ``a
 from __future__ import annotations
 
 import ast
-import importlib
 import importlib.util
 import re
 from pathlib import Path
 
 import pytest
+from names import DOTTED, PATH, ROOT, SOURCES, resolves
 
-ROOT = Path(__file__).resolve().parents[2]
-SOURCES = [ROOT / "schemas" / "src", *sorted((ROOT / "libs").glob("*/src")), *sorted((ROOT / "services").glob("*/src"))]
-TOP_DIRS = ("bench", "tests", "services", "libs", "schemas", "scripts", "docs", "docker")
-
-DOTTED = re.compile(r"(?<![\w./])skylane(?:\.[A-Za-z_]\w*)+")
 ROLE = re.compile(r":(?:mod|class|func|meth|data|attr|exc):`~?(\.[A-Za-z_][\w.]*)`")
-PATH = re.compile(rf"(?<![\w./-])((?:{'|'.join(TOP_DIRS)})/[\w./-]*\w\.(?:py|md|yaml|json|sh|toml))\b")
 
 
 def _modules() -> list[tuple[str, Path]]:
@@ -44,26 +38,6 @@ def _docstrings(path: Path) -> list[str]:
     tree = ast.parse(path.read_text())
     nodes = [tree, *(n for n in ast.walk(tree) if isinstance(n, ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef))]
     return [d for d in (ast.get_docstring(n, clean=False) for n in nodes) if d]
-
-
-def _resolves(name: str) -> str | None:
-    """None when ``name`` is an importable module, optionally followed by its attributes; else why not."""
-    parts = name.split(".")
-    for i in range(len(parts), 0, -1):
-        mod_name = ".".join(parts[:i])
-        try:
-            spec = importlib.util.find_spec(mod_name)
-        except (ModuleNotFoundError, ValueError):
-            spec = None
-        if spec is None:
-            continue
-        obj = importlib.import_module(mod_name)
-        for attr in parts[i:]:
-            if not hasattr(obj, attr):
-                return f"{mod_name} has no {'.'.join(parts[i:])}"
-            obj = getattr(obj, attr)
-        return None
-    return "no such module"
 
 
 def _named() -> list[tuple[str, str, str]]:
@@ -93,7 +67,7 @@ def test_every_name_a_docstring_gives_exists(kind):
     for where, k, name in _named():
         if k != kind:
             continue
-        why = _resolves(name) if kind == "module" else (None if (ROOT / name).exists() else "no such file")
+        why = resolves(name) if kind == "module" else (None if (ROOT / name).exists() else "no such file")
         if why is not None:
             missing.append(f"{where}: {name} ({why})")
     assert not missing, "docstrings name what does not exist:\n" + "\n".join(sorted(set(missing)))

@@ -1,0 +1,8 @@
+"""Contract tests: the name checks' shared helpers (``names``) import by name from this folder."""
+
+import sys
+from pathlib import Path
+
+_HERE = str(Path(__file__).resolve().parent)
+if _HERE not in sys.path:
+    sys.path.insert(0, _HERE)

@@ -1,0 +1,172 @@
+"""What the Markdown docs name exists: repository paths, ``skylane.*`` modules, and ``skylane`` commands with
+their options (the docstrings' sibling check is test_docstring_names.py).
+
+The docs are README.md, docs/*.md and every service's and library's README.md. What they name:
+
+* paths under a top folder (``bench/loop.py``, ``services/sim/``, ``tests/sim/sim_reference.py``) and paths
+  inside a package (``uav_agent/host.py``, ``sim/kernels/pairs.py``): the file or folder exists; a glob
+  (``schemas/json/*.json``) matches at least one; a placeholder (``<name>``) is not checked;
+* a bare Python file in backticks (```host_kernel.py```): some file of the repository has that name;
+* dotted names ``skylane.a.b[.Member…]``: as in the docstrings, the module imports and has the members;
+* command lines ``skylane …`` / ``.venv/bin/skylane …`` in code (fenced blocks and inline spans): every
+  word up to the command is a (sub)command of the ``skylane`` CLI and every ``--option`` is one of it.
+
+URLs are left out, and so are names of files a user or a run creates (no top folder, no package prefix:
+``runs/…``, ``metrics.json``).
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+from pathlib import Path
+
+import pytest
+import typer.main
+from names import DOTTED, ROOT, TOP_DIRS, packages, resolves
+
+from skylane.cli import app
+
+DOCS = [
+    ROOT / "README.md",
+    *sorted((ROOT / "docs").glob("*.md")),
+    *sorted(ROOT.glob("services/*/README.md")),
+    *sorted(ROOT.glob("libs/*/README.md")),
+]
+URL = re.compile(r"[a-z][a-z0-9+.-]*://[^\s)>\]`'\"]+")
+TOP_PATH = re.compile(rf"(?<![\w./-])((?:{'|'.join(TOP_DIRS)}|\.ci)/[\w./*<>{{}},-]*[\w/*>}}])")
+PACKAGE_PATH = re.compile(
+    rf"(?<![\w./-])((?:{'|'.join(sorted(packages()))})/(?:[\w-]+/)*[\w-]+\.(?:py|yaml|json|md|txt))\b"
+)
+BARE_PY = re.compile(r"`([A-Za-z_]\w*\.py)`")
+FENCE = re.compile(r"^```[^\n]*\n(.*?)^```", re.M | re.S)
+INLINE = re.compile(r"`([^`\n]+)`")
+COMMAND = re.compile(r"(?:^|&&|;|\$)\s*(?:\.venv/bin/)?skylane\s+([^\n]*)")
+#: Where a command line ends.
+ENDS = {"|", "||", "&&", ";", "&", ">", ">>", "2>", "2>&1", "<"}
+
+
+def _text(path: Path) -> str:
+    return URL.sub(" ", path.read_text())
+
+
+def _code(text: str) -> list[str]:
+    """Every line of the fenced blocks (continuations joined) and every inline code span."""
+    fenced = [b.replace("\\\n", " ") for b in FENCE.findall(text)]
+    rest = FENCE.sub(" ", text)
+    return [line for b in fenced for line in b.splitlines()] + INLINE.findall(rest)
+
+
+def _tracked() -> set[str]:
+    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    return set(out.split())
+
+
+def _path_exists(p: str) -> str | None:
+    if "<" in p or "{" in p:
+        return None  # a placeholder: skylane/<pkg>/, {a,b}
+    if "*" in p:
+        return None if next(ROOT.glob(p), None) is not None else "the glob matches nothing"
+    return None if (ROOT / p).exists() else "no such file or folder"
+
+
+def _package_path_exists(p: str) -> str | None:
+    pkg, _, rest = p.partition("/")
+    if (ROOT / p).exists() or any((d / rest).exists() for d in packages()[pkg]):
+        return None  # (schemas/ is a top folder and a package)
+    return "no such file in the package"
+
+
+def _words(line: str) -> list[str]:
+    try:
+        return shlex.split(line, comments=True)
+    except ValueError:
+        return line.split()
+
+
+def _options(cmd) -> dict[str, bool]:
+    """The options of a (click) command → whether each takes a value."""
+    out = {"--help": False}
+    for p in cmd.params:
+        takes = getattr(p, "param_type_name", "") == "option" and not p.is_flag and not p.count
+        for o in (*p.opts, *getattr(p, "secondary_opts", ())):
+            out[o] = takes
+    return out
+
+
+def _command_problem(words: list[str], root) -> str | None:
+    """None when ``skylane WORDS`` names a command of the CLI with options it has; else what is wrong."""
+    cmd, path = root, ["skylane"]
+    i = 0
+    while i < len(words):
+        w = words[i]
+        if w in ENDS or w.startswith(("#", ">", "2>")):
+            break
+        if w.startswith("-"):
+            name = w.split("=", 1)[0]
+            opts = _options(cmd)
+            if name not in opts:
+                return f"{' '.join(path)} has no option {name}"
+            i += 2 if opts[name] and "=" not in w else 1
+            continue
+        if hasattr(cmd, "list_commands"):  # a group (typer's own click)
+            if w.isupper() or w.startswith(("<", "[", "…")) or w in ("...", "…"):
+                break  # a placeholder for the command
+            sub = cmd.get_command(cmd.context_class(cmd), w)
+            if sub is None:
+                return f"{' '.join(path)} has no command {w!r}"
+            cmd, path = sub, [*path, w]
+        i += 1
+    return None
+
+
+def _named() -> list[tuple[str, str, str, str | None]]:
+    """(doc, kind, name, why it does not resolve or None) of everything the docs name."""
+    root = typer.main.get_command(app)
+    tracked = {Path(f).name for f in _tracked()}
+    out = []
+    for doc in DOCS:
+        where = str(doc.relative_to(ROOT))
+        text = _text(doc)
+        for m in TOP_PATH.finditer(text):
+            out.append((where, "path", m.group(1), _path_exists(m.group(1))))
+        for m in PACKAGE_PATH.finditer(text):
+            out.append((where, "path", m.group(1), _package_path_exists(m.group(1))))
+        for m in BARE_PY.finditer(text):
+            out.append((where, "path", m.group(1), None if m.group(1) in tracked else "no file has that name"))
+        for m in DOTTED.finditer(text):
+            name = m.group(0).rstrip(".")
+            out.append((where, "module", name, resolves(name)))
+        for line in _code(text):
+            for m in COMMAND.finditer(line):
+                words = _words(m.group(1))
+                out.append((where, "command", "skylane " + " ".join(words), _command_problem(words, root)))
+    return out
+
+
+def test_docs_name_something():
+    named = _named()
+    kinds = {k for _, k, _n, _w in named}
+    assert kinds == {"path", "module", "command"} and len(named) > 100
+
+
+@pytest.mark.parametrize("kind", ["path", "module", "command"])
+def test_every_name_the_docs_give_exists(kind):
+    missing = [f"{where}: {name} ({why})" for where, k, name, why in _named() if k == kind and why is not None]
+    assert not missing, "the docs name what does not exist:\n" + "\n".join(sorted(set(missing)))
+
+
+def test_the_command_check_fails_on_what_the_cli_lacks():
+    root = typer.main.get_command(app)
+    assert _command_problem(["lab", "train", "tele-ddqn", "--episodes", "3"], root) is None
+    assert "no command 'train'" in _command_problem(["train", "ddqn"], root)
+    assert "no option --no-such" in _command_problem(["episode", "run", "default", "--no-such"], root)
+
+
+def test_the_path_and_module_checks_fail_on_what_is_gone():
+    assert _path_exists("services/sim/src/skylane/sim/kernel.py") is not None  # split into sim/kernels/
+    assert _path_exists("services/sim/src/skylane/sim/kernels/") is None
+    assert _path_exists("schemas/json/*.json") is None and _path_exists("schemas/json/*.nothing") is not None
+    assert _package_path_exists("sim/kernel.py") is not None and _package_path_exists("sim/kernels/pairs.py") is None
+    assert resolves("skylane.sim.kernel") is not None and resolves("skylane.sim.kernels.pairs.neighbour_lists") is None
