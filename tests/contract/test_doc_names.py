@@ -9,7 +9,8 @@ The docs are README.md, docs/*.md and every service's and library's README.md. W
 * a bare Python file in backticks (```host_kernel.py```): some file of the repository has that name;
 * dotted names ``skylane.a.b[.Member…]``: as in the docstrings, the module imports and has the members;
 * command lines ``skylane …`` / ``.venv/bin/skylane …`` in code (fenced blocks and inline spans): every
-  word up to the command is a (sub)command of the ``skylane`` CLI and every ``--option`` is one of it.
+  word up to the command is a (sub)command of the ``skylane`` CLI and every ``--option`` is one of it;
+  ``bench/….py`` / ``scripts/….sh`` lines: every ``--option`` appears in that script's source.
 
 URLs are left out, and so are names of files a user or a run creates (no top folder, no package prefix:
 ``runs/…``, ``metrics.json``).
@@ -43,6 +44,8 @@ BARE_PY = re.compile(r"`([A-Za-z_]\w*\.py)`")
 FENCE = re.compile(r"^```[^\n]*\n(.*?)^```", re.M | re.S)
 INLINE = re.compile(r"`([^`\n]+)`")
 COMMAND = re.compile(r"(?:^|&&|;|\$)\s*(?:\.venv/bin/)?skylane\s+([^\n]*)")
+SCRIPT = re.compile(r"(?:^|\s)((?:bench|scripts)/[\w/-]+\.(?:py|sh))((?:\s+[^\s|;&>#]+)*)")
+SCRIPT_OPTION = re.compile(r"(?<![\w-])(--[a-z][\w-]*)")
 #: Where a command line ends.
 ENDS = {"|", "||", "&&", ";", "&", ">", ">>", "2>", "2>&1", "<"}
 
@@ -121,6 +124,18 @@ def _command_problem(words: list[str], root) -> str | None:
     return None
 
 
+def _script_options(line: str) -> list[tuple[str, str | None]]:
+    """(``script --option``, why not or None) for each option a ``bench/`` / ``scripts/`` call in ``line`` passes:
+    the option must appear in the script's source (its argparse or case table)."""
+    out = []
+    for m in SCRIPT.finditer(line):
+        script = ROOT / m.group(1)
+        source = script.read_text() if script.is_file() else ""
+        for opt in SCRIPT_OPTION.findall(m.group(2)):
+            out.append((f"{m.group(1)} {opt}", None if opt in source else f"{m.group(1)} does not define {opt}"))
+    return out
+
+
 def _named() -> list[tuple[str, str, str, str | None]]:
     """(doc, kind, name, why it does not resolve or None) of everything the docs name."""
     root = typer.main.get_command(app)
@@ -142,6 +157,7 @@ def _named() -> list[tuple[str, str, str, str | None]]:
             for m in COMMAND.finditer(line):
                 words = _words(m.group(1))
                 out.append((where, "command", "skylane " + " ".join(words), _command_problem(words, root)))
+            out.extend((where, "command", name, why) for name, why in _script_options(line))
     return out
 
 
@@ -162,6 +178,8 @@ def test_the_command_check_fails_on_what_the_cli_lacks():
     assert _command_problem(["lab", "train", "tele-ddqn", "--episodes", "3"], root) is None
     assert "no command 'train'" in _command_problem(["train", "ddqn"], root)
     assert "no option --no-such" in _command_problem(["episode", "run", "default", "--no-such"], root)
+    assert [why for _, why in _script_options(".venv/bin/python bench/loop.py --m-sweep")] == [None]
+    assert "does not define --no-such" in _script_options("python bench/loop.py --no-such 3")[0][1]
 
 
 def test_the_path_and_module_checks_fail_on_what_is_gone():
