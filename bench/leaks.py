@@ -2,10 +2,10 @@
 
 The episode services and the gateway run as their own processes (the launcher); episodes are launched one
 after the other through the gateway's REST API (each recorded to Rerun, as by default). After each episode
-the gateway's and the sim's thread counts and resident memory are read from /proc (psutil). The baseline is
-the value after ``--warmup`` episodes (default 5: the first episodes fill pools and allocator arenas — the
-sim's episode worker threads, the API's worker threads — measured to plateau by the fifth; the growth from
-the first episode is reported too); the bar: threads no more than after the warm-up, RSS within 10 %.
+once the gateway has released the episode (its recorder closed), the gateway's and the sim's thread counts
+and resident memory are read from /proc: RSS, and its shared part (``RssShmem``: Zenoh's shared-memory pool,
+a fixed 16 MiB segment in /dev/shm mapped on first use). The baseline is the value after ``--warmup``
+episodes (default 1, the bar of issue 18); the bar: threads no more than after the warm-up, RSS within 10 %.
 
 ``.venv/bin/python bench/leaks.py --episodes 50`` prints one JSON object (progress on stderr);
 tests/fault/test_leaks.py runs a short version.
@@ -37,11 +37,27 @@ def _port() -> int:
 
 def _sample(pid: int) -> dict:
     p = psutil.Process(pid)
-    return {"threads": p.num_threads(), "rss_mb": round(p.memory_info().rss / 2**20, 1)}
+    status = dict(ln.split(":", 1) for ln in Path(f"/proc/{pid}/status").read_text().splitlines() if ":" in ln)
+    shmem_kb = int(status.get("RssShmem", "0 kB").split()[0])
+    return {
+        "threads": p.num_threads(),
+        "rss_mb": round(p.memory_info().rss / 2**20, 1),
+        "rss_shmem_mb": round(shmem_kb / 2**10, 1),
+    }
+
+
+def _released(client: httpx.Client, timeout_s: float = 30.0) -> float:
+    """Seconds until the gateway holds no episode (its recorders closed), polled on GET /health."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        if not client.get("/health").json()["gateway"]["detail"].get("live_episodes"):
+            break
+        time.sleep(0.1)
+    return time.monotonic() - t0
 
 
 def run(
-    episodes: int, workdir: Path, duration_s: float = 2.0, n_uavs: int = 4, warmup: int = 5, progress: bool = True
+    episodes: int, workdir: Path, duration_s: float = 2.0, n_uavs: int = 4, warmup: int = 1, progress: bool = True
 ) -> dict:
     port = _port()
     launcher = Launcher(
@@ -75,8 +91,10 @@ def run(
             while client.get(f"/episodes/{ep}").json()["state"] in ("queued", "running"):
                 time.sleep(0.1)
             state = client.get(f"/episodes/{ep}").json()["state"]
-            time.sleep(0.5)  # the recorder closes after the final status
-            row = {"episode": i, "state": state, **{svc: _sample(pids[svc]) for svc in ("gateway", "sim")}}
+            released_s = _released(client)  # the recorder closes after the final status
+            time.sleep(0.5)  # the sim's episode worker trims its arena after the final status
+            row = {"episode": i, "state": state, "released_s": round(released_s, 2)}
+            row.update({svc: _sample(pids[svc]) for svc in ("gateway", "sim")})
             rows.append(row)
             if progress:
                 print(json.dumps(row), f"{time.monotonic() - t0:.0f} s", file=sys.stderr)
@@ -91,8 +109,20 @@ def run(
             "threads_last": last[svc]["threads"],
             "threads_max": max(r[svc]["threads"] for r in rows),
             "rss_mb_after_warmup": base[svc]["rss_mb"],
+            "rss_shmem_mb_after_warmup": base[svc]["rss_shmem_mb"],
+            "rss_shmem_mb_last": last[svc]["rss_shmem_mb"],
             "rss_mb_last": last[svc]["rss_mb"],
             "rss_growth_pct": round(100.0 * (last[svc]["rss_mb"] / base[svc]["rss_mb"] - 1.0), 1),
+            # what the process itself holds (RSS less the shared-memory segments it maps)
+            "rss_private_growth_pct": round(
+                100.0
+                * (
+                    (last[svc]["rss_mb"] - last[svc]["rss_shmem_mb"])
+                    / (base[svc]["rss_mb"] - base[svc]["rss_shmem_mb"])
+                    - 1.0
+                ),
+                1,
+            ),
             "rss_mb_per_episode": round((last[svc]["rss_mb"] - base[svc]["rss_mb"]) / max(episodes - warmup, 1), 3),
         }
     return out
@@ -102,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--duration-s", type=float, default=2.0)
-    ap.add_argument("--warmup", type=int, default=5, help="Episodes before the baseline is taken.")
+    ap.add_argument("--warmup", type=int, default=1, help="Episodes before the baseline is taken.")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as d:
         report = run(args.episodes, Path(d), args.duration_s, warmup=args.warmup)

@@ -41,31 +41,43 @@ MAX_RESULTS = 1000
 
 
 class _Workers:
-    """``n`` daemon threads that run episodes one after the other (admission is bounded by
-    max_concurrent_episodes, so one is always free). A thread per episode instead left each episode's
-    allocations in a fresh malloc arena: the sim grew 16–20 MB an episode (issue 18, item 8)."""
+    """``n`` daemon threads that run episodes (admission is bounded by max_concurrent_episodes, so one is always
+    free). An episode goes to the idle worker that finished last (a stack), so episodes one after the other run
+    on one thread and reuse its malloc arena. A thread per episode left each episode's allocations in a fresh
+    arena (the sim grew 16–20 MB an episode); a shared queue handed consecutive episodes to the four workers in
+    turn, filling four arenas over the first four episodes (+11 MB each, then falling back: 229 → 281 → 251 MB
+    over 10 episodes; with the stack 229 → 248 MB after the second, then flat; issue 18, item 8)."""
 
     def __init__(self, n: int) -> None:
-        self._q: queue.SimpleQueue = queue.SimpleQueue()
-        self._threads = [threading.Thread(target=self._loop, name=f"episode-worker-{i}", daemon=True) for i in range(n)]
+        self._idle_changed = threading.Condition()
+        self._inboxes = [queue.SimpleQueue() for _ in range(n)]
+        self._idle = list(reversed(self._inboxes))  # worker 0 on top
+        self._threads = [
+            threading.Thread(target=self._loop, args=(q,), name=f"episode-worker-{i}", daemon=True)
+            for i, q in enumerate(self._inboxes)
+        ]
         for t in self._threads:
             t.start()
 
     def submit(self, fn, *args) -> None:
-        self._q.put((fn, args))
+        # A slot is freed (the runner dropped) just before its worker is idle again: wait for that moment.
+        with self._idle_changed:
+            self._idle_changed.wait_for(lambda: bool(self._idle))
+            inbox = self._idle.pop()
+        inbox.put((fn, args))
 
     def close(self, timeout_s: float = 2.0) -> None:
         """Let each thread finish its episode and exit (a service stops its runners first); a stopped sim
         leaves no thread behind in the process that hosted it (the in-process stack, the RL env)."""
-        for _ in self._threads:
-            self._q.put(None)
+        for inbox in self._inboxes:
+            inbox.put(None)
         deadline = time.monotonic() + timeout_s
         for t in self._threads:
             t.join(max(0.0, deadline - time.monotonic()))
 
-    def _loop(self) -> None:
+    def _loop(self, inbox: queue.SimpleQueue) -> None:
         while True:
-            item = self._q.get()
+            item = inbox.get()
             if item is None:
                 return
             fn, args = item
@@ -73,6 +85,10 @@ class _Workers:
                 fn(*args)
             except Exception:  # _run reports its own failures; the worker must survive anything
                 log.exception("episode worker")
+            finally:
+                with self._idle_changed:
+                    self._idle.append(inbox)
+                    self._idle_changed.notify()
 
 
 def _release_freed_memory() -> None:
