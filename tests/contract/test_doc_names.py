@@ -6,6 +6,8 @@ The docs are README.md, docs/*.md and every service's and library's README.md. W
 * paths under a top folder (``bench/loop.py``, ``services/sim/``, ``tests/sim/sim_reference.py``) and paths
   inside a package (``uav_agent/host.py``, ``sim/kernels/pairs.py``): the file or folder exists; a glob
   (``schemas/json/*.json``) matches at least one; a placeholder (``<name>``) is not checked;
+* relative Markdown links (``[how](docs/results.md#how-these-numbers-were-made)``): the file exists and the anchor is
+  one of its headings;
 * a bare Python file in backticks (```host_kernel.py```): some file of the repository has that name;
 * dotted names ``skylane.a.b[.Member…]``: as in the docstrings, the module imports and has the members;
 * command lines ``skylane …`` / ``.venv/bin/skylane …`` in code (fenced blocks and inline spans): every
@@ -46,6 +48,8 @@ INLINE = re.compile(r"`([^`\n]+)`")
 COMMAND = re.compile(r"(?:^|&&|;|\$)\s*(?:\.venv/bin/)?skylane\s+([^\n]*)")
 SCRIPT = re.compile(r"(?:^|\s)((?:bench|scripts)/[\w/-]+\.(?:py|sh))((?:\s+[^\s|;&>#]+)*)")
 SCRIPT_OPTION = re.compile(r"(?<![\w-])(--[a-z][\w-]*)")
+LINK = re.compile(r"\]\(([^)\s]+)\)")
+HEADING = re.compile(r"^#+ (.*)$", re.M)
 #: Where a command line ends.
 ENDS = {"|", "||", "&&", ";", "&", ">", ">>", "2>", "2>&1", "<"}
 
@@ -124,6 +128,22 @@ def _command_problem(words: list[str], root) -> str | None:
     return None
 
 
+def _slug(heading: str) -> str:
+    """A heading's anchor as GitHub writes it: lower case, punctuation dropped, spaces → hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def _link_problem(doc: Path, target: str) -> str | None:
+    """None when a relative Markdown link of ``doc`` reaches a file, and its #anchor a heading of it."""
+    path, _, anchor = target.partition("#")
+    dest = (doc.parent / path) if path else doc
+    if not dest.exists():
+        return "no such file or folder"
+    if anchor and dest.suffix == ".md" and anchor not in {_slug(h) for h in HEADING.findall(dest.read_text())}:
+        return f"{dest.name} has no heading #{anchor}"
+    return None
+
+
 def _script_options(line: str) -> list[tuple[str, str | None]]:
     """(``script --option``, why not or None) for each option a ``bench/`` / ``scripts/`` call in ``line`` passes:
     the option must appear in the script's source (its argparse or case table)."""
@@ -144,6 +164,8 @@ def _named() -> list[tuple[str, str, str, str | None]]:
     for doc in DOCS:
         where = str(doc.relative_to(ROOT))
         text = _text(doc)
+        for m in LINK.finditer(text):
+            out.append((where, "path", m.group(1), _link_problem(doc, m.group(1))))
         for m in TOP_PATH.finditer(text):
             out.append((where, "path", m.group(1), _path_exists(m.group(1))))
         for m in PACKAGE_PATH.finditer(text):
@@ -187,4 +209,6 @@ def test_the_path_and_module_checks_fail_on_what_is_gone():
     assert _path_exists("services/sim/src/skylane/sim/kernels/") is None
     assert _path_exists("schemas/json/*.json") is None and _path_exists("schemas/json/*.nothing") is not None
     assert _package_path_exists("sim/kernel.py") is not None and _package_path_exists("sim/kernels/pairs.py") is None
+    assert _link_problem(ROOT / "docs" / "lab.md", "results.md#how-these-numbers-were-made") is None
+    assert "no heading #sweep" in _link_problem(ROOT / "docs" / "lab.md", "benchmarks.md#sweep")
     assert resolves("skylane.sim.kernel") is not None and resolves("skylane.sim.kernels.pairs.neighbour_lists") is None
