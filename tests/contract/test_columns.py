@@ -169,3 +169,14 @@ def test_the_node_codes_have_one_home() -> None:
             for rx in (_DEFINES, _LITERAL):
                 offenders += [f"{path.relative_to(ROOT)}: {m.group(0).strip()}" for m in rx.finditer(text)]
     assert not offenders, "node codes belong to skylane.schemas.nodes (HAPS, NO_NODE): " + "; ".join(offenders)
+
+
+def test_build_is_model_construct_without_its_overhead() -> None:
+    full = {**_net(), "schema_version": "2.0", "offloaded": np.zeros(0, dtype=np.int64), "denials": [],
+            "over_quota": 0, "serving_sector": None}  # fmt: skip
+    assert full.keys() == NetworkState.model_fields.keys()
+    fast = NetworkState.build(**full)
+    assert fast == NetworkState.model_construct(**full) == NetworkState.model_validate(full)
+    assert fast.model_dump_json() == NetworkState.model_validate(full).model_dump_json()
+    part = ChannelStepRequest.build(episode_id="e", tick=1, positions_m=np.zeros((2, 3)))  # defaults filled
+    assert part.schema_version == "2.0" and part.tele_kind is None and part.active is None

@@ -226,7 +226,7 @@ class ObservationBatch(TickColumns):
                 raise ValueError(f"{name} has {len(col)} rows for {n} UAVs")
         off = self.neighbour_offsets
         p = len(self.neighbour_ids)
-        if len(off) != n + 1 or off[0] != 0 or off[-1] != p or (np.diff(off) < 0).any():
+        if len(off) != n + 1 or off[0] != 0 or off[-1] != p or (n and (off[1:] < off[:-1]).any()):
             raise ValueError(f"neighbour_offsets must rise from 0 to {p} in {n + 1} entries")
         if len(self.neighbour_rel_position_m) != p or len(self.neighbour_rel_velocity_mps) != p:
             raise ValueError(f"neighbour columns must all have {p} rows")

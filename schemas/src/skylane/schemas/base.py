@@ -6,7 +6,7 @@ Every message carries ``schema_version``; messages that belong to an episode als
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -59,3 +59,17 @@ class TickColumns(ColumnsEq, TickMessage):
     """A per-tick message whose per-UAV data are array columns (:mod:`.columns`), schema 2.0."""
 
     schema_version: Literal["2.0"] = TICK_SCHEMA_VERSION  # type: ignore[assignment]
+
+    @classmethod
+    def build(cls, **values: Any) -> Self:
+        """A message from this process's own values, without validation (receivers over the wire validate):
+        the per-tick hot path. With every field given it skips what ``model_construct`` also does (defaults,
+        aliases), ~3× cheaper; otherwise it is ``model_construct``."""
+        if values.keys() != cls.model_fields.keys():
+            return cls.model_construct(**values)
+        m = cls.__new__(cls)
+        object.__setattr__(m, "__dict__", {k: values[k] for k in cls.model_fields})  # field order, as validated
+        object.__setattr__(m, "__pydantic_fields_set__", set(values))
+        object.__setattr__(m, "__pydantic_extra__", None)
+        object.__setattr__(m, "__pydantic_private__", None)
+        return m

@@ -19,6 +19,7 @@ checked by the message's own validator.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 from typing import Annotated, Any
 
 import numpy as np
@@ -43,10 +44,52 @@ class ColumnSpec:
 
     # --- pydantic -------------------------------------------------------------------------------
     def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
-        return core_schema.no_info_plain_validator_function(
-            self.validate,
-            serialization=core_schema.plain_serializer_function_ser_schema(self.to_json, when_used="json"),
+        # JSON: pydantic-core checks the nested lists (item type, finiteness, bounds, fixed widths) in one pass,
+        # then one np.array call; Python: arrays (by reference) or lists, checked here.
+        return core_schema.json_or_python_schema(
+            json_schema=core_schema.chain_schema(
+                [self._list_schema(), core_schema.no_info_plain_validator_function(self._from_lists)]
+            ),
+            python_schema=core_schema.no_info_plain_validator_function(self.validate),
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                self.to_json, when_used="json", return_schema=self._list_schema()
+            ),
         )
+
+    @property
+    def _flat_width(self) -> int:
+        """Row width of an (n, w) float column without nulls (0 for any other column)."""
+        ok = self.dtype == "float64" and not self.nullable and len(self.inner) == 1 and self.inner[0] is not None
+        return self.inner[0] if ok else 0
+
+    def _list_schema(self) -> core_schema.CoreSchema:
+        bounds = {k: v for k, v in (("ge", self.ge), ("le", self.le)) if v is not None}
+        if self.dtype == "float64":
+            item = core_schema.float_schema(allow_inf_nan=False, **bounds)
+        elif self.dtype == "bool":
+            item = core_schema.bool_schema(strict=True)
+        else:
+            item = core_schema.int_schema(strict=True, **{k: int(v) for k, v in bounds.items()})
+        if self.nullable:
+            item = core_schema.nullable_schema(item)
+        for n in reversed(self.inner):
+            item = core_schema.list_schema(item, min_length=n, max_length=n)
+        return core_schema.list_schema(item)
+
+    def _from_lists(self, value: list) -> np.ndarray:
+        """Checked nested lists (rectangular unless an inner width is free) → the array."""
+        try:
+            if self._flat_width and value:  # fixed-width float rows: one flat pass (cheaper than nested np.array)
+                a = np.fromiter(chain.from_iterable(value), np.float64, len(value) * self._flat_width)
+                return a.reshape(len(value), self._flat_width)
+            a = np.array(value, dtype=self.dtype)
+        except ValueError:
+            raise PydanticCustomError("column_shape", "not a rectangular array") from None
+        if a.ndim != 1 + len(self.inner):
+            if a.size == 0 and a.ndim == 1:
+                return a.reshape(0, *(n or 0 for n in self.inner))  # [] is an empty column of any rows
+            raise PydanticCustomError("column_shape", "not a rectangular array")
+        return a
 
     def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler) -> dict:
         item: dict[str, Any] = {"type": [_JSON_ITEM[self.dtype], "null"] if self.nullable else _JSON_ITEM[self.dtype]}
@@ -101,8 +144,7 @@ class ColumnSpec:
         return a
 
     def to_json(self, a: np.ndarray) -> list:
-        if self.nullable and a.size and np.isnan(a).any():
-            return np.where(np.isnan(a), None, a).tolist()  # object array: NaN → None
+        """The nested lists (NaN stays NaN here; the typed return schema writes it as JSON null)."""
         return a.tolist()
 
 

@@ -63,7 +63,7 @@ class NetworkArrays:
         # Built without validation, the arrays by reference (a message's arrays are values: this tick's arrays
         # are never written again); receivers over the wire validate, and tests/channel check it is what
         # validation would give. This runs every tick.
-        return NetworkState.model_construct(
+        return NetworkState.build(
             schema_version=TICK_SCHEMA_VERSION,
             episode_id=episode_id,
             tick=tick,

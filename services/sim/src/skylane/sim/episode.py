@@ -188,7 +188,7 @@ class EpisodeRunner(rep.StatusReports):
             # 1. network state for k (associations decided at k−1); the UAVs' own sensing meanwhile. Built
             # without validation: this process's own arrays (the channel checks them against its airspace).
             kind, target = tele_prev if tele_prev is not None else (None, None)
-            req = ChannelStepRequest.model_construct(schema_version=TICK_SCHEMA_VERSION, episode_id=ep, tick=k,
+            req = ChannelStepRequest.build(schema_version=TICK_SCHEMA_VERSION, episode_id=ep, tick=k,
                 positions_m=st.positions_m, tele_kind=kind, tele_target=target, active=active)  # fmt: skip
             with m.timed("channel"):
                 pending_net = self.q_step.send(req, NetworkState)

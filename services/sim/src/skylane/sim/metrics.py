@@ -11,8 +11,6 @@ import json
 import math
 import time
 from collections import Counter, defaultdict
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -258,14 +256,10 @@ class EpisodeMetrics:
         if self.series is not None:
             self.series.add(tick, state, net)
 
-    @contextmanager
-    def timed(self, tier: str, accumulate: bool = False) -> Iterator[None]:
-        """Times the block as one call of ``tier`` (``accumulate``: as more of the tier's last call)."""
-        t = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.add_latency(tier, time.perf_counter() - t, accumulate)
+    def timed(self, tier: str, accumulate: bool = False) -> _Timed:
+        """``with m.timed(tier):`` times the block as one call of ``tier`` (``accumulate``: as more of the
+        tier's last call)."""
+        return _Timed(self, tier, accumulate)
 
     def add_latency(self, tier: str, seconds: float, accumulate: bool = False) -> None:
         """One call of ``tier``; ``accumulate`` adds to the tier's last call (a tier done in two parts)."""
@@ -362,6 +356,21 @@ class EpisodeMetrics:
             w.writerows(self.rows)
         if self.series is not None:
             self.series.write(out_dir / "uav_series.csv")
+
+
+class _Timed:
+    """The context manager of :meth:`EpisodeMetrics.timed` (a class: cheaper than a generator per block)."""
+
+    __slots__ = ("accumulate", "m", "t0", "tier")
+
+    def __init__(self, m: EpisodeMetrics, tier: str, accumulate: bool) -> None:
+        self.m, self.tier, self.accumulate = m, tier, accumulate
+
+    def __enter__(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def __exit__(self, *exc) -> None:
+        self.m.add_latency(self.tier, time.perf_counter() - self.t0, self.accumulate)
 
 
 #: Columns of uav_series.csv, one row per UAV per tick (docs/metrics.md, "Per-UAV time series").

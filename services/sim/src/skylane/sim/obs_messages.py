@@ -97,7 +97,7 @@ class TickObservations:
             ids, rel_p, rel_v = self.nb_ids[sel], self.nb_rel_p[sel], self.nb_rel_v[sel]
         reward = c["last_reward"]
         fin = list(finals or []) if reward is not None else []
-        return ObservationBatch.model_construct(
+        return ObservationBatch.build(
             schema_version=TICK_SCHEMA_VERSION,
             episode_id=self.episode_id,
             tick=self.tick,

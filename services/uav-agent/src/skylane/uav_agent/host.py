@@ -45,6 +45,7 @@ from skylane.schemas import (
     EpisodeStop,
     ObservationBatch,
 )
+from skylane.schemas.base import TICK_SCHEMA_VERSION
 
 from .ddqn import DdqnPool
 from .directives import DirectiveScheduler
@@ -252,7 +253,8 @@ class AgentHost:
         ]
         self.totals["ticks"] += 1
         # Built without validation: every value is this host's own (receivers over the wire validate).
-        return ActionBatch.model_construct(
+        return ActionBatch.build(
+            schema_version=TICK_SCHEMA_VERSION,
             episode_id=ep.id,
             tick=k,
             uav_ids=list(batch.uav_ids),

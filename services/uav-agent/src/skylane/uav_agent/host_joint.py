@@ -14,6 +14,7 @@ import numpy as np
 
 from skylane.cognition.discretize import batch_kinematics
 from skylane.schemas import ActionBatch, DirectiveChange, ObservationBatch
+from skylane.schemas.base import TICK_SCHEMA_VERSION
 from skylane.schemas.intents import intent
 
 from .host_episode import HostEpisode
@@ -101,7 +102,8 @@ def act_joint(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray, t0: fl
     rpm_all = np.asarray(ep.decoder.act(r.kin[:, 0:3], r.kin[:, 3:6], r.kin[:, 6:9], r.kin[:, 9:12]), dtype=np.float64)
     r.last_rpm[:] = rpm_all
     rpm = rpm_all if full else rpm_all[rows]
-    return ActionBatch.model_construct(
+    return ActionBatch.build(
+        schema_version=TICK_SCHEMA_VERSION,
         episode_id=ep.id,
         tick=k,
         uav_ids=list(batch.uav_ids),
