@@ -89,7 +89,8 @@ deps() {
   if ! docker info >/dev/null 2>&1; then
     [[ $(id -u) == 0 ]] || die "no Docker daemon answers: start one (sudo dockerd &)"
     log "starting dockerd (log /var/log/skylane-dockerd.log)"
-    nohup dockerd >/var/log/skylane-dockerd.log 2>&1 &
+    # its own session: a timeout that stops this script's process group (.ci/run) must not stop the daemon
+    setsid nohup dockerd >/var/log/skylane-dockerd.log 2>&1 </dev/null &
     for _ in $(seq 60); do docker info >/dev/null 2>&1 && break; sleep 1; done
     docker info >/dev/null 2>&1 || die "dockerd did not come up: see /var/log/skylane-dockerd.log"
   fi
@@ -207,7 +208,10 @@ print(f"episode {ep}: completed in {time.monotonic() - t0:.1f} s, {m['ticks']} t
 PY
 }
 
-down() { dc down -v --remove-orphans >/dev/null 2>&1 || true; }
+down() { # the test project's containers, networks and volumes; the torch wheel a stopped build left in the context
+  dc down -v --remove-orphans >/dev/null 2>&1 || true
+  rm -f docker/wheels/*.whl
+}
 
 config() { # every compose file and profile through the compose config command
   local llm=() edge
@@ -239,10 +243,11 @@ all)
   timed base base
   timed build build
   trap down EXIT
+  trap 'log "interrupted: taking the stack down"; down; exit 143' TERM INT
   timed up up
   timed episode episode
   timed down down
-  trap - EXIT
+  trap - EXIT TERM INT
   log "all: $((SECONDS - t_all)) s (phases: $(tr '\n' ' ' <"$TIMES_FILE"))"
   ;;
 *) die "unknown phase $phase (all, deps, config, base, build, up, episode, down)" ;;
