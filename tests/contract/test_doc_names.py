@@ -12,7 +12,8 @@ The docs are README.md, docs/*.md and every service's and library's README.md. W
 * dotted names ``skylane.a.b[.Member…]``: as in the docstrings, the module imports and has the members;
 * command lines ``skylane …`` / ``.venv/bin/skylane …`` in code (fenced blocks and inline spans): every
   word up to the command is a (sub)command of the ``skylane`` CLI and every ``--option`` is one of it;
-  ``bench/….py`` / ``scripts/….sh`` lines: every ``--option`` appears in that script's source.
+  ``bench/….py`` / ``scripts/….sh`` lines: every ``--option`` appears in that script's source; ``make T``:
+  the Makefile has target T.
 
 URLs are left out, and so are names of files a user or a run creates (no top folder, no package prefix:
 ``runs/…``, ``metrics.json``).
@@ -48,6 +49,7 @@ INLINE = re.compile(r"`([^`\n]+)`")
 COMMAND = re.compile(r"(?:^|&&|;|\$)\s*(?:\.venv/bin/)?skylane\s+([^\n]*)")
 SCRIPT = re.compile(r"(?:^|\s)((?:bench|scripts)/[\w/-]+\.(?:py|sh))((?:\s+[^\s|;&>#]+)*)")
 SCRIPT_OPTION = re.compile(r"(?<![\w-])(--[a-z][\w-]*)")
+MAKE = re.compile(r"(?:^|&&|;|\$)\s*make\s+([a-z][\w-]*)")
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 HEADING = re.compile(r"^#+ (.*)$", re.M)
 #: Where a command line ends.
@@ -160,6 +162,7 @@ def _named() -> list[tuple[str, str, str, str | None]]:
     """(doc, kind, name, why it does not resolve or None) of everything the docs name."""
     root = typer.main.get_command(app)
     tracked = {Path(f).name for f in _tracked()}
+    targets = set(re.findall(r"^([a-z][\w-]*):", (ROOT / "Makefile").read_text(), re.M))
     out = []
     for doc in DOCS:
         where = str(doc.relative_to(ROOT))
@@ -180,6 +183,9 @@ def _named() -> list[tuple[str, str, str, str | None]]:
                 words = _words(m.group(1))
                 out.append((where, "command", "skylane " + " ".join(words), _command_problem(words, root)))
             out.extend((where, "command", name, why) for name, why in _script_options(line))
+            for m in MAKE.finditer(line):
+                why = None if m.group(1) in targets else "the Makefile has no such target"
+                out.append((where, "command", f"make {m.group(1)}", why))
     return out
 
 
