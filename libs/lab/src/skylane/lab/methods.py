@@ -162,7 +162,8 @@ CATALOGUE: dict[str, Method] = {
             kind=MethodKind.baseline,
             description="The paper's DDQN baseline: one Double DQN, shared by the UAVs, picks each UAV's motion "
             "intent (skylane.schemas.intents, flown by the same motion decoder G) and tele action together every "
-            "T_LLM, on w·R with w = (1, 1, 1, 1); no edge reasoner, no memory. The HAPS tier is the scenario's. "
+            "T_LLM, on w·R with w = (1, 0.01, 0.1, 1) (JOINT_REWARD_WEIGHTS); no edge reasoner, no memory. The HAPS "
+            "tier is the scenario's. "
             "Acts greedily from the shipped checkpoint uav_agent/data/ddqn_joint_default.pt (its training record "
             "beside it); agents.ddqn_train: true learns online within each episode from it.",
             overrides={"agents": {"motion_selector": "joint", "joint": {"algorithm": "ddqn", "checkpoint": "default"}}},
