@@ -10,6 +10,7 @@ The docs are README.md, docs/*.md and every service's and library's README.md. W
   one of its headings;
 * a bare Python file in backticks (```host_kernel.py```): some file of the repository has that name;
 * dotted names ``skylane.a.b[.Member…]``: as in the docstrings, the module imports and has the members;
+  a private name in backticks (```_act_joint```, ```Episode._loop```): some package module defines it;
 * command lines ``skylane …`` / ``.venv/bin/skylane …`` in code (fenced blocks and inline spans): every
   word up to the command is a (sub)command of the ``skylane`` CLI and every ``--option`` is one of it;
   ``bench/….py`` / ``scripts/….sh`` lines: every ``--option`` appears in that script's source; ``make T``:
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import pytest
 import typer.main
-from names import DOTTED, ROOT, TOP_DIRS, packages, resolves
+from names import DOTTED, ROOT, SOURCES, TOP_DIRS, packages, resolves
 
 from skylane.cli import app
 
@@ -49,6 +50,7 @@ INLINE = re.compile(r"`([^`\n]+)`")
 COMMAND = re.compile(r"(?:^|&&|;|\$)\s*(?:\.venv/bin/)?skylane\s+([^\n]*)")
 SCRIPT = re.compile(r"(?:^|\s)((?:bench|scripts)/[\w/-]+\.(?:py|sh))((?:\s+[^\s|;&>#]+)*)")
 SCRIPT_OPTION = re.compile(r"(?<![\w-])(--[a-z][\w-]*)")
+PRIVATE = re.compile(r"`(?:[A-Za-z]\w*\.)?(_[a-z]\w*)(?:\(\))?`")
 MAKE = re.compile(r"(?:^|&&|;|\$)\s*make\s+([a-z][\w-]*)")
 LINK = re.compile(r"\]\(([^)\s]+)\)")
 HEADING = re.compile(r"^#+ (.*)$", re.M)
@@ -158,10 +160,17 @@ def _script_options(line: str) -> list[tuple[str, str | None]]:
     return out
 
 
+def _private_names() -> set[str]:
+    """Every ``_name`` a package module defines (function, class, assignment, attribute of ``self``)."""
+    found = re.compile(r"(?:def |class |self\.|^\s*)(_[a-z]\w*)\s*[(:=]", re.M)
+    return {n for src in SOURCES for f in src.rglob("*.py") for n in found.findall(f.read_text())}
+
+
 def _named() -> list[tuple[str, str, str, str | None]]:
     """(doc, kind, name, why it does not resolve or None) of everything the docs name."""
     root = typer.main.get_command(app)
     tracked = {Path(f).name for f in _tracked()}
+    defined = _private_names()
     targets = set(re.findall(r"^([a-z][\w-]*):", (ROOT / "Makefile").read_text(), re.M))
     out = []
     for doc in DOCS:
@@ -175,6 +184,9 @@ def _named() -> list[tuple[str, str, str, str | None]]:
             out.append((where, "path", m.group(1), _package_path_exists(m.group(1))))
         for m in BARE_PY.finditer(text):
             out.append((where, "path", m.group(1), None if m.group(1) in tracked else "no file has that name"))
+        for m in PRIVATE.finditer(text):
+            why = None if m.group(1) in defined else "no package module defines it"
+            out.append((where, "module", m.group(1), why))
         for m in DOTTED.finditer(text):
             name = m.group(0).rstrip(".")
             out.append((where, "module", name, resolves(name)))
@@ -217,4 +229,5 @@ def test_the_path_and_module_checks_fail_on_what_is_gone():
     assert _package_path_exists("sim/kernel.py") is not None and _package_path_exists("sim/kernels/pairs.py") is None
     assert _link_problem(ROOT / "docs" / "lab.md", "results.md#how-these-numbers-were-made") is None
     assert "no heading #sweep" in _link_problem(ROOT / "docs" / "lab.md", "benchmarks.md#sweep")
+    assert "_loop" in _private_names() and "_act_joint" not in _private_names()
     assert resolves("skylane.sim.kernel") is not None and resolves("skylane.sim.kernels.pairs.neighbour_lists") is None
