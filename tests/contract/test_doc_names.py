@@ -6,6 +6,8 @@ The docs are README.md, docs/*.md and every service's and library's README.md. W
 * paths under a top folder (``bench/loop.py``, ``services/sim/``, ``tests/sim/sim_reference.py``) and paths
   inside a package (``uav_agent/host.py``, ``sim/kernels/pairs.py``): the file or folder exists; a glob
   (``schemas/json/*.json``) matches at least one; a placeholder (``<name>``) is not checked;
+* scenario keys in backticks (```agents.joint.period_ticks```, ```sim.traffic: corridor```): a field path of
+  :class:`skylane.schemas.ScenarioConfig`;
 * relative Markdown links (``[how](docs/results.md#how-these-numbers-were-made)``): the file exists and the anchor is
   one of its headings;
 * a bare Python file in backticks (```host_kernel.py```): some file of the repository has that name;
@@ -25,13 +27,16 @@ from __future__ import annotations
 import re
 import shlex
 import subprocess
+import typing
 from pathlib import Path
 
 import pytest
 import typer.main
 from names import DOTTED, ROOT, SOURCES, TOP_DIRS, packages, resolves
+from pydantic import BaseModel
 
 from skylane.cli import app
+from skylane.schemas import ScenarioConfig
 
 DOCS = [
     ROOT / "README.md",
@@ -50,6 +55,8 @@ INLINE = re.compile(r"`([^`\n]+)`")
 COMMAND = re.compile(r"(?:^|&&|;|\$)\s*(?:\.venv/bin/)?skylane\s+([^\n]*)")
 SCRIPT = re.compile(r"(?:^|\s)((?:bench|scripts)/[\w/-]+\.(?:py|sh))((?:\s+[^\s|;&>#]+)*)")
 SCRIPT_OPTION = re.compile(r"(?<![\w-])(--[a-z][\w-]*)")
+CONFIG_KEY = re.compile(r"`(?:scenario\.)?([a-z_]+(?:\.[a-z_]\w*)+)(?:[: =][^`]*)?`")
+FILE_SUFFIX = re.compile(r"\.(?:py|md|yaml|yml|json|csv|sh|toml|txt|png|pt|rrd|sqlite3?|jsonl)$")
 PRIVATE = re.compile(r"`(?:[A-Za-z]\w*\.)?(_[a-z]\w*)(?:\(\))?`")
 MAKE = re.compile(r"(?:^|&&|;|\$)\s*make\s+([a-z][\w-]*)")
 LINK = re.compile(r"\]\(([^)\s]+)\)")
@@ -160,6 +167,30 @@ def _script_options(line: str) -> list[tuple[str, str | None]]:
     return out
 
 
+def _config_problem(key: str) -> str | None:
+    """None when ``key`` (``agents.joint.period_ticks``) is a field path of the scenario; else why not."""
+    model: type[BaseModel] = ScenarioConfig
+    parts = key.split(".")
+    for i, name in enumerate(parts):
+        field = model.model_fields.get(name)
+        if field is None:
+            return f"the scenario has no field {'.'.join(parts[: i + 1])}"
+        if i < len(parts) - 1:
+            inner = _section(field.annotation)
+            if inner is None:  # a mapping (agents.decoder_gains.<name>) or a leaf
+                return None if "dict" in str(field.annotation).lower() else f"{'.'.join(parts[: i + 1])} is a value"
+            model = inner
+    return None
+
+
+def _section(annotation) -> type[BaseModel] | None:
+    """The pydantic model inside a field's annotation (``X``, ``X | None``), if any."""
+    for a in (annotation, *typing.get_args(annotation)):
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            return a
+    return None
+
+
 def _private_names() -> set[str]:
     """Every ``_name`` a package module defines (function, class, assignment, attribute of ``self``)."""
     found = re.compile(r"(?:def |class |self\.|^\s*)(_[a-z]\w*)\s*[(:=]", re.M)
@@ -184,6 +215,10 @@ def _named() -> list[tuple[str, str, str, str | None]]:
             out.append((where, "path", m.group(1), _package_path_exists(m.group(1))))
         for m in BARE_PY.finditer(text):
             out.append((where, "path", m.group(1), None if m.group(1) in tracked else "no file has that name"))
+        for m in CONFIG_KEY.finditer(text):
+            key = m.group(1)
+            if key.split(".")[0] in ScenarioConfig.model_fields and not FILE_SUFFIX.search(key):
+                out.append((where, "config", key, _config_problem(key)))
         for m in PRIVATE.finditer(text):
             why = None if m.group(1) in defined else "no package module defines it"
             out.append((where, "module", m.group(1), why))
@@ -204,10 +239,10 @@ def _named() -> list[tuple[str, str, str, str | None]]:
 def test_docs_name_something():
     named = _named()
     kinds = {k for _, k, _n, _w in named}
-    assert kinds == {"path", "module", "command"} and len(named) > 100
+    assert kinds == {"path", "module", "command", "config"} and len(named) > 100
 
 
-@pytest.mark.parametrize("kind", ["path", "module", "command"])
+@pytest.mark.parametrize("kind", ["path", "module", "command", "config"])
 def test_every_name_the_docs_give_exists(kind):
     missing = [f"{where}: {name} ({why})" for where, k, name, why in _named() if k == kind and why is not None]
     assert not missing, "the docs name what does not exist:\n" + "\n".join(sorted(set(missing)))
@@ -229,5 +264,7 @@ def test_the_path_and_module_checks_fail_on_what_is_gone():
     assert _package_path_exists("sim/kernel.py") is not None and _package_path_exists("sim/kernels/pairs.py") is None
     assert _link_problem(ROOT / "docs" / "lab.md", "results.md#how-these-numbers-were-made") is None
     assert "no heading #sweep" in _link_problem(ROOT / "docs" / "lab.md", "benchmarks.md#sweep")
+    assert _config_problem("agents.joint.period_ticks") is None and _config_problem("sim.traffic") is None
+    assert "no field agents.no_such" in _config_problem("agents.no_such")
     assert "_loop" in _private_names() and "_act_joint" not in _private_names()
     assert resolves("skylane.sim.kernel") is not None and resolves("skylane.sim.kernels.pairs.neighbour_lists") is None
