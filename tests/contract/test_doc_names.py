@@ -8,6 +8,8 @@ The docs are README.md, docs/*.md and every service's and library's README.md. W
   (``schemas/json/*.json``) matches at least one; a placeholder (``<name>``) is not checked;
 * scenario keys in backticks (```agents.joint.period_ticks```, ```sim.traffic: corridor```): a field path of
   :class:`skylane.schemas.ScenarioConfig`;
+* environment variables ``SKYLANE_…``: a settings class reads it (prefix + field) or the code, a script, a
+  compose file or an image names it;
 * relative Markdown links (``[how](docs/results.md#how-these-numbers-were-made)``): the file exists and the anchor is
   one of its headings;
 * a bare Python file in backticks (```host_kernel.py```): some file of the repository has that name;
@@ -24,6 +26,7 @@ URLs are left out, and so are names of files a user or a run creates (no top fol
 
 from __future__ import annotations
 
+import importlib
 import re
 import shlex
 import subprocess
@@ -38,6 +41,7 @@ from pydantic import BaseModel
 from skylane.cli import app
 from skylane.schemas import ScenarioConfig
 
+THIS = str(Path(__file__).resolve().relative_to(ROOT))
 DOCS = [
     ROOT / "README.md",
     *sorted((ROOT / "docs").glob("*.md")),
@@ -57,6 +61,19 @@ SCRIPT = re.compile(r"(?:^|\s)((?:bench|scripts)/[\w/-]+\.(?:py|sh))((?:\s+[^\s|
 SCRIPT_OPTION = re.compile(r"(?<![\w-])(--[a-z][\w-]*)")
 CONFIG_KEY = re.compile(r"`(?:scenario\.)?([a-z_]+(?:\.[a-z_]\w*)+)(?:[: =][^`]*)?`")
 FILE_SUFFIX = re.compile(r"\.(?:py|md|yaml|yml|json|csv|sh|toml|txt|png|pt|rrd|sqlite3?|jsonl)$")
+ENV = re.compile(r"\b(SKYLANE_[A-Z0-9_]*[A-Z0-9])\b")
+#: The modules that hold the settings classes (``pydantic_settings.BaseSettings``) of the services and core.
+SETTINGS_MODULES = (
+    "skylane.runtime.config",
+    "skylane.runtime.service",
+    "skylane.bus.settings",
+    "skylane.channel.service",
+    "skylane.gateway.settings",
+    "skylane.haps_meta.service",
+    "skylane.memory_store.service",
+    "skylane.sim.service",
+    "skylane.uav_agent.service",
+)
 PRIVATE = re.compile(r"`(?:[A-Za-z]\w*\.)?(_[a-z]\w*)(?:\(\))?`")
 MAKE = re.compile(r"(?:^|&&|;|\$)\s*make\s+([a-z][\w-]*)")
 LINK = re.compile(r"\]\(([^)\s]+)\)")
@@ -191,6 +208,24 @@ def _section(annotation) -> type[BaseModel] | None:
     return None
 
 
+def _environment_names() -> set[str]:
+    """Every environment variable the stack reads: a settings class's prefix + field, or a name written in the
+    code, scripts, compose files or images."""
+    from pydantic_settings import BaseSettings
+
+    names = set()
+    for module in SETTINGS_MODULES:
+        for obj in vars(importlib.import_module(module)).values():
+            if isinstance(obj, type) and issubclass(obj, BaseSettings) and obj is not BaseSettings:
+                prefix = obj.model_config.get("env_prefix", "")
+                names |= {(prefix + f).upper() for f in obj.model_fields}
+    readers = (".py", ".sh", ".yaml", ".yml", "Dockerfile", "Makefile", ".toml", ".json5")
+    for f in _tracked():
+        if f.endswith(readers) and not f.startswith("docs/") and f != THIS:
+            names |= set(ENV.findall((ROOT / f).read_text(errors="replace")))
+    return names
+
+
 def _private_names() -> set[str]:
     """Every ``_name`` a package module defines (function, class, assignment, attribute of ``self``)."""
     found = re.compile(r"(?:def |class |self\.|^\s*)(_[a-z]\w*)\s*[(:=]", re.M)
@@ -202,6 +237,7 @@ def _named() -> list[tuple[str, str, str, str | None]]:
     root = typer.main.get_command(app)
     tracked = {Path(f).name for f in _tracked()}
     defined = _private_names()
+    env = _environment_names()
     targets = set(re.findall(r"^([a-z][\w-]*):", (ROOT / "Makefile").read_text(), re.M))
     out = []
     for doc in DOCS:
@@ -219,6 +255,8 @@ def _named() -> list[tuple[str, str, str, str | None]]:
             key = m.group(1)
             if key.split(".")[0] in ScenarioConfig.model_fields and not FILE_SUFFIX.search(key):
                 out.append((where, "config", key, _config_problem(key)))
+        for name in sorted(set(ENV.findall(text))):
+            out.append((where, "config", name, None if name in env else "no setting or code reads it"))
         for m in PRIVATE.finditer(text):
             why = None if m.group(1) in defined else "no package module defines it"
             out.append((where, "module", m.group(1), why))
@@ -266,5 +304,7 @@ def test_the_path_and_module_checks_fail_on_what_is_gone():
     assert "no heading #sweep" in _link_problem(ROOT / "docs" / "lab.md", "benchmarks.md#sweep")
     assert _config_problem("agents.joint.period_ticks") is None and _config_problem("sim.traffic") is None
     assert "no field agents.no_such" in _config_problem("agents.no_such")
+    assert {"SKYLANE_SIM_RUNS_DIR", "SKYLANE_BUS_CONNECT"} <= _environment_names()
+    assert "SKYLANE_SIM_NO_SUCH" not in _environment_names()
     assert "_loop" in _private_names() and "_act_joint" not in _private_names()
     assert resolves("skylane.sim.kernel") is not None and resolves("skylane.sim.kernels.pairs.neighbour_lists") is None
