@@ -1,5 +1,6 @@
-"""What the Markdown docs name exists: repository paths, ``skylane.*`` modules, and ``skylane`` commands with
-their options (the docstrings' sibling check is test_docstring_names.py).
+"""What the Markdown docs name exists: repository paths and links, ``skylane.*`` modules, scenario keys,
+environment variables, and commands with their options (the docstrings' sibling check is
+test_docstring_names.py).
 
 The docs are README.md, docs/*.md and every service's and library's README.md. What they name:
 
