@@ -10,39 +10,17 @@ import warnings
 
 import numpy as np
 import pytest
+from env_helpers import SHORT, open_env, rollout, same
 from pettingzoo.test import parallel_api_test
 
 from skylane.lab.env import EnvConfig, SkylaneParallelEnv
 from skylane.uav_agent.tele_state import tele_state_dim
 
-SHORT = {"n_uavs": 3, "duration_s": 3.0}  # 60 ticks: two LLM ticks, one HAPS tick
-
 
 @pytest.fixture(scope="module")
 def env():
-    e = SkylaneParallelEnv(overrides=SHORT)
-    try:
+    with open_env() as e:
         yield e
-    finally:
-        e.close()
-
-
-def rollout(env: SkylaneParallelEnv, seed: int, n_steps: int, action_seed: int = 5):
-    """(observations, rewards, reward vectors) of ``n_steps`` steps under a fixed action sequence."""
-    rng = np.random.default_rng(action_seed)
-    obs, _ = env.reset(seed=seed)
-    seen_obs, seen_r, seen_vec = [obs], [], []
-    for _ in range(n_steps):
-        actions = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
-        obs, rew, _, _, infos = env.step(actions)
-        seen_obs.append(obs)
-        seen_r.append(rew)
-        seen_vec.append({a: i["reward_vector"] for a, i in infos.items()})
-    return seen_obs, seen_r, seen_vec
-
-
-def same(a: list[dict], b: list[dict]) -> bool:
-    return all(x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x) for x, y in zip(a, b, strict=True))
 
 
 def test_parallel_api_test(env):
@@ -72,11 +50,8 @@ def test_spaces_and_first_observation(env):
 def test_same_seed_same_episode(env):
     a = rollout(env, seed=11, n_steps=40)
     b = rollout(env, seed=11, n_steps=40)  # a reset of the same env
-    other = SkylaneParallelEnv(overrides=SHORT)  # and a second env with its own stack
-    try:
+    with open_env() as other:  # and a second env with its own stack
         c = rollout(other, seed=11, n_steps=40)
-    finally:
-        other.close()
     for x in (b, c):
         assert same(a[0], x[0]) and same(a[2], x[2])
         assert a[1] == x[1]

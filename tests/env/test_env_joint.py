@@ -9,43 +9,24 @@ import warnings
 
 import numpy as np
 import pytest
+from env_helpers import open_env, rollout, same
 from gymnasium import spaces
 from pettingzoo.test import parallel_api_test
 
 from skylane.cognition.discretize import UAV_EMBED_NAMES
-from skylane.lab.env import EnvConfig, SkylaneParallelEnv
+from skylane.lab.env import EnvConfig
 from skylane.schemas.intents import N_INTENTS, intent_index, joint_action
+from skylane.uav_agent.joint import JOINT_REWARD_WEIGHTS
 from skylane.uav_agent.joint_state import joint_state_dim
 from skylane.uav_agent.tele_state import tele_state_dim
 
-SHORT = {"n_uavs": 3, "duration_s": 3.0}
 JOINT = EnvConfig(action_space="joint")
 
 
 @pytest.fixture(scope="module")
 def env():
-    e = SkylaneParallelEnv(overrides=SHORT, config=JOINT)
-    try:
+    with open_env(config=JOINT) as e:
         yield e
-    finally:
-        e.close()
-
-
-def rollout(env: SkylaneParallelEnv, seed: int, n_steps: int, action_seed: int = 5):
-    rng = np.random.default_rng(action_seed)
-    obs, _ = env.reset(seed=seed)
-    seen_obs, seen_r, seen_vec = [obs], [], []
-    for _ in range(n_steps):
-        actions = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
-        obs, rew, _, _, infos = env.step(actions)
-        seen_obs.append(obs)
-        seen_r.append(rew)
-        seen_vec.append({a: i["reward_vector"] for a, i in infos.items()})
-    return seen_obs, seen_r, seen_vec
-
-
-def same(a: list[dict], b: list[dict]) -> bool:
-    return all(x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x) for x, y in zip(a, b, strict=True))
 
 
 def test_parallel_api_test_joint_space(env):
@@ -63,8 +44,9 @@ def test_joint_spaces_mask_and_scalar_reward(env):
         assert obs[a].shape == (joint_state_dim(env.n_bs),) and env.observation_space(a).contains(obs[a])
         assert infos[a]["action_mask"].shape == (n_act,)
     _, rew, _, _, infos = env.step(dict.fromkeys(env.agents, joint_action(intent_index("cruise"), 0, env.n_bs)))
-    for a in env.agents:  # w = JOINT_REWARD_WEIGHTS = 1: the scalar is Σ R
-        assert rew[a] == pytest.approx(float(np.sum(infos[a]["reward_vector"].astype(np.float64))), rel=1e-5)
+    w = np.asarray(JOINT_REWARD_WEIGHTS)
+    for a in env.agents:  # the scalar is w·R with ddqn-joint's w
+        assert rew[a] == pytest.approx(float(infos[a]["reward_vector"].astype(np.float64) @ w), rel=1e-5)
     with pytest.raises(ValueError, match=r"expected an integer in \[0, 59\] \(intent · 6 \+ tele"):
         env.step(dict.fromkeys(env.agents, n_act))
 
@@ -72,11 +54,8 @@ def test_joint_spaces_mask_and_scalar_reward(env):
 def test_same_seed_same_joint_episode(env):
     a = rollout(env, seed=11, n_steps=30)
     b = rollout(env, seed=11, n_steps=30)
-    other = SkylaneParallelEnv(overrides=SHORT, config=JOINT)
-    try:
+    with open_env(config=JOINT) as other:  # a second env with its own stack
         c = rollout(other, seed=11, n_steps=30)
-    finally:
-        other.close()
     for x in (b, c):
         assert same(a[0], x[0]) and same(a[2], x[2]) and a[1] == x[1]
     d = rollout(env, seed=11, n_steps=30, action_seed=6)  # other actions: the policy does fly the UAVs
@@ -102,8 +81,7 @@ def test_the_chosen_intent_flies_the_uav(env):
 def test_vector_reward_meets_momaland_contract():
     """MOMAland's MOParallelEnv: reward_space(agent) a Box returned as the same object; each step's reward
     a finite numeric numpy array of that space's shape (momaland/test/api_test.py, test_reward)."""
-    env = SkylaneParallelEnv(overrides=SHORT, config=EnvConfig(action_space="joint", vector_reward=True))
-    try:
+    with open_env(config=EnvConfig(action_space="joint", vector_reward=True)) as env:
         with warnings.catch_warnings():
             warnings.filterwarnings("error", module=r"pettingzoo\.")
             parallel_api_test(env, num_cycles=30)
@@ -116,5 +94,3 @@ def test_vector_reward_meets_momaland_contract():
                 assert space is env.reward_space(a) and isinstance(space, spaces.Box)
                 assert isinstance(r, np.ndarray) and r.shape == space.shape == (4,) and r.dtype == np.float32
                 assert np.isfinite(r).all() and np.array_equal(r, infos[a]["reward_vector"])
-    finally:
-        env.close()
