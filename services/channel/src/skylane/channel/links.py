@@ -71,8 +71,10 @@ class LinkCalculator:
         # Indexed by "shadow_z given": the shadowing branch is a flag, not a second compiled function.
         self._flags = (np.array([*flags, 0], dtype=np.int64), np.array([*flags, 1], dtype=np.int64))
         self._no_shadow = np.zeros((1, 1))
-        # Compile (or load from numba's cache) now, so that the episode's first tick is not seconds late.
+        # Compile (or load from numba's cache) now, so that the episode's first tick is not seconds late; the
+        # HAPS rate's ufunc too (the meta observation's candidate rates, on HAPS ticks).
         self.compute(np.array([[0.0, 0.0, 100.0]]), np.ones(1), np.zeros((1, c.n_bs)), np.zeros((1, c.n_bs)))
+        self.haps_rates(np.ones(1), 1.0)
 
     def compute(
         self, positions_m: np.ndarray, fading: np.ndarray, los_u: np.ndarray, shadow_z: np.ndarray | None
