@@ -12,61 +12,33 @@ import threading
 from collections import Counter, defaultdict
 
 import pytest
+from llm_helpers import llm_scenario, run_episode, serve
 
 from skylane.cognition import llama_server
 from skylane.cognition.prompting import MEMORY_HEADER
-from skylane.schemas import EpisodeStart, EpisodeState, HapsDecision, LlmExchange, SemanticDirective, keys, scenarios
+from skylane.schemas import EpisodeState, HapsDecision, LlmExchange, SemanticDirective, keys
 
 pytestmark = [pytest.mark.llm, pytest.mark.slow, pytest.mark.timeout(1800)]
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    missing = llama_server.available()
-    if missing:
-        pytest.skip(missing)
-    with llama_server.LlamaServer(log_path=tmp_path_factory.mktemp("llama") / "server.log") as srv:
-        yield srv
+    yield from serve(tmp_path_factory)
 
 
 def test_short_lockstep_episode_on_a_real_model(server, tmp_path):
-    from skylane.cli.episodes import run_over_bus
-    from skylane.lab.stack import InProcessStack
-
-    base = scenarios.load("default")
     # the full directive layout of prompts v1 (the defaults, v3 + compact answers: test_llm_smoke_arm.py)
     llm = server.config(timeout_s=120.0, prompt_version="v1", answer_style="full").model_dump()
-    sc = base.model_validate(
-        {
-            **base.model_dump(),
-            "name": "e2e-llm",
-            "n_uavs": 3,
-            "duration_s": 1.0,  # 20 ticks: LLM ticks 0 and 10 per UAV; HAPS tick 0
-            # Lockstep waits for the model: generous deadlines, so a loaded 2-core machine (~4 s per
-            # constrained answer when idle) slows the test down instead of turning answers into fallbacks.
-            "agents": {
-                **base.agents.model_dump(),
-                "edge": llm,
-                "llm_period_ticks": 10,
-                "memory_fresh": True,
-                "llm_decision_deadline_s": 600.0,
-                "decision_deadline_s": 120.0,
-            },
-            "haps": {**base.haps.model_dump(), "llm": llm, "period_ticks": 20, "decision_deadline_s": 600.0},
-        }
-    )
     ep = "e2e-llm-ep"
     exchanges: list[LlmExchange] = []
     lock = threading.Lock()
-    overrides = {"memory-store": {"db_path": str(tmp_path / "memory.sqlite3")}}
-    with InProcessStack(settings_overrides=overrides) as stack:
 
-        def keep(x: LlmExchange, _k: str) -> None:
-            with lock:
-                exchanges.append(x)
+    def keep(x: LlmExchange, _k: str) -> None:
+        with lock:
+            exchanges.append(x)
 
-        stack.bus.subscribe(keys.events(ep, "llm"), LlmExchange, keep)
-        st = run_over_bus(stack.bus, EpisodeStart(episode_id=ep, scenario=sc, runs_dir=str(tmp_path)), False)
+    subscribe = lambda bus: bus.subscribe(keys.events(ep, "llm"), LlmExchange, keep)  # noqa: E731
+    st = run_episode(llm_scenario(llm, "e2e-llm"), ep, tmp_path, on_bus=subscribe)
     assert st.state is EpisodeState.completed, st.reason
 
     decisions = [x for x in exchanges if "Answer (JSON)" in x.prompt and "went badly" not in x.prompt]

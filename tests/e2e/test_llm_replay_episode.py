@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import json
 import socket
-from pathlib import Path
 
 import pytest
+from llm_helpers import llm_scenario, run_episode, serve
 
-from skylane.cognition import llama_server
-from skylane.schemas import EpisodeStart, EpisodeState, ScenarioConfig, scenarios
+from skylane.schemas import EpisodeState
 
 pytestmark = [pytest.mark.llm, pytest.mark.slow, pytest.mark.timeout(1800)]
 
@@ -25,11 +24,7 @@ NON_DETERMINISTIC = {"wall_time_s", "setup_s", "real_time_factor", "latency_s", 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    missing = llama_server.available()
-    if missing:
-        pytest.skip(missing)
-    with llama_server.LlamaServer(slots=2, log_path=tmp_path_factory.mktemp("llama") / "server.log") as srv:
-        yield srv
+    yield from serve(tmp_path_factory, slots=2)
 
 
 def closed_port_url() -> str:
@@ -38,34 +33,7 @@ def closed_port_url() -> str:
         return f"http://127.0.0.1:{s.getsockname()[1]}/v1"
 
 
-def llm_scenario(llm: dict) -> ScenarioConfig:
-    base = scenarios.load("default")
-    return base.model_validate(
-        {
-            **base.model_dump(),
-            "name": "e2e-llm-replay",
-            "n_uavs": 3,
-            "duration_s": 1.0,  # 20 ticks: LLM ticks 0 and 10 per UAV; HAPS tick 0
-            "agents": {
-                **base.agents.model_dump(),
-                "edge": llm,
-                "llm_period_ticks": 10,
-                "memory_fresh": True,
-                "llm_decision_deadline_s": 600.0,
-                "decision_deadline_s": 120.0,
-            },
-            "haps": {**base.haps.model_dump(), "llm": llm, "period_ticks": 20, "decision_deadline_s": 600.0},
-        }
-    )
-
-
-def run(sc: ScenarioConfig, ep: str, tmp: Path):
-    from skylane.cli.episodes import run_over_bus
-    from skylane.lab.stack import InProcessStack
-
-    overrides = {"memory-store": {"db_path": str(tmp / f"{ep}.sqlite3")}}
-    with InProcessStack(settings_overrides=overrides) as stack:
-        return run_over_bus(stack.bus, EpisodeStart(episode_id=ep, scenario=sc, runs_dir=str(tmp)), False)
+NAME = "e2e-llm-replay"
 
 
 def test_record_then_replay_gives_the_same_episode_without_model_calls(server, tmp_path):
@@ -73,7 +41,7 @@ def test_record_then_replay_gives_the_same_episode_without_model_calls(server, t
     llm = server.config(
         timeout_s=120.0, prompt_version="v2", answer_style="compact", replay="record", replay_dir=str(replay_dir)
     ).model_dump(mode="json")
-    rec = run(llm_scenario(llm), "rec", tmp_path)
+    rec = run_episode(llm_scenario(llm, NAME), "rec", tmp_path)
     assert rec.state is EpisodeState.completed, rec.reason
     files = sorted(replay_dir.glob("*.jsonl"))
     assert {f.name.split("-")[0] for f in files} == {"uav", "haps"}
@@ -82,7 +50,7 @@ def test_record_then_replay_gives_the_same_episode_without_model_calls(server, t
     assert outcomes["uav"].get("valid", 0) + outcomes["uav"].get("retried", 0) >= 6, outcomes  # the model answered
 
     dead = {**llm, "base_url": closed_port_url(), "replay": "replay"}
-    rep = run(llm_scenario(dead), "rep", tmp_path)
+    rep = run_episode(llm_scenario(dead, NAME), "rep", tmp_path)
     assert rep.state is EpisodeState.completed, rep.reason
     strip = lambda m: {k: v for k, v in m.items() if k not in NON_DETERMINISTIC}  # noqa: E731
     assert strip(rep.metrics) == strip(rec.metrics)
@@ -92,6 +60,6 @@ def test_record_then_replay_gives_the_same_episode_without_model_calls(server, t
     assert sum(len(f.read_text().splitlines()) for f in files) == n_exchanges
 
     # the same scenario live against the closed port is refused at set-up
-    live = run(llm_scenario({**dead, "replay": "off", "replay_dir": None}), "dead", tmp_path)
+    live = run_episode(llm_scenario({**dead, "replay": "off", "replay_dir": None}, NAME), "dead", tmp_path)
     assert live.state is not EpisodeState.completed
     assert "is not reachable" in (live.reason or "") and dead["base_url"] in live.reason, live.reason

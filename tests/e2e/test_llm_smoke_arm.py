@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from llm_helpers import serve
 from typer.testing import CliRunner
 
-from skylane.cognition import llama_server
 from skylane.lab import experiments as xp
 from skylane.lab.records import read_records
 
@@ -22,11 +22,7 @@ pytestmark = [pytest.mark.llm, pytest.mark.slow, pytest.mark.timeout(900)]
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    missing = llama_server.available()
-    if missing:
-        pytest.skip(missing)
-    with llama_server.LlamaServer(slots=1, log_path=tmp_path_factory.mktemp("llama") / "server.log") as srv:
-        yield srv
+    yield from serve(tmp_path_factory, slots=1)
 
 
 def test_smoke_llm_arm_runs_and_reports_its_cost(server, tmp_path: Path):

@@ -106,6 +106,31 @@ def make_host() -> AgentHost:
     return AgentHost("h1", InProcessMemory(), decoder_factory=RecordingDecoder)
 
 
+def learning_host(sc: ScenarioConfig, **cfg) -> tuple[AgentHost, DdqnJoint]:
+    """A host flying ``sc``'s UAVs 0 and 1 with a ddqn-joint learner in train mode handed to it (``cfg``:
+    joint_ddqn_config overrides)."""
+    pol = DdqnJoint(DdqnPool(joint_ddqn_config(N_BS, 0, **cfg)))
+    pol.set_train(True)
+    host = make_host()
+    host.joint = pol
+    assert host.assign(assignment(sc)).accepted
+    return host, pol
+
+
+def finals_only(uav: int, tick: int, reward) -> ObservationBatch:
+    """A batch without observations, only ``uav``'s last reward (it stopped flying after the previous tick)."""
+    b = ObservationBatch.of([observation(uav, tick)], tick=tick).model_copy(
+        update={
+            "uav_ids": [],
+            **{c: [] for c in OBSERVATION_COLUMNS},
+            "neighbour_offsets": [0],
+            "final_uav_ids": [uav],
+            "final_rewards": [reward],
+        }
+    )
+    return ObservationBatch.model_validate(b.model_dump())
+
+
 def test_joint_state_stacks_tele_state_phi_and_the_current_intent():
     b = batch([0, 1], 3)
     rpm = np.full((2, 4), 4000.0)
@@ -171,12 +196,8 @@ def test_external_joint_actions_decide_every_period_hold_intents_and_hand_over_o
 
 
 def test_ddqn_joint_transitions_carry_the_mean_reward_end_on_a_crash_and_drop_at_the_episode_end():
-    pol = DdqnJoint(DdqnPool(joint_ddqn_config(N_BS, 0, learning_starts=2, batch_size=2)))
-    pol.set_train(True)
-    host = make_host()
-    host.joint = pol
     sc = scenario()
-    assert host.assign(assignment(sc)).accepted
+    host, pol = learning_host(sc, learning_starts=2, batch_size=2)
     for k in range(11):
         host.act(batch([0, 1], k, None if k == 0 else [0.1 * k, 1.0, 0.0, -1.0]))
     ln = pol.pool.learner(0)
@@ -193,17 +214,7 @@ def test_ddqn_joint_transitions_carry_the_mean_reward_end_on_a_crash_and_drop_at
     host.act(batch([1], 11, [1.1, 1.0, 0.0, -1.0]).model_copy(update={"final_uav_ids": [0], "final_rewards": [crash]}))
     assert rb.size == 5 and rb.rewards[4] == pytest.approx(np.asarray(crash) @ w) and rb.terminated[4] == 1
     # the episode's end (tick n_ticks): uav-1's open step is a truncation, dropped
-    end = ObservationBatch.of([observation(1, 12)]).model_copy(
-        update={
-            "uav_ids": [],
-            **{c: [] for c in OBSERVATION_COLUMNS},
-            "neighbour_offsets": [0],
-            "final_uav_ids": [1],
-            "final_rewards": [crash],
-            "tick": sc.n_ticks,
-        }
-    )
-    out = host.act(ObservationBatch.model_validate(end.model_dump()))
+    out = host.act(finals_only(1, sc.n_ticks, crash))
     assert out.uav_ids == [] and rb.size == 5
 
 
@@ -231,11 +242,7 @@ def test_arrival_is_told_from_the_last_observed_position_and_valued_as_an_absorb
 
 def test_a_mission_completion_ends_its_step_as_an_absorbing_goal_a_crash_as_a_plain_terminal():
     """Through the host: uav-0 stops next to its target (an arrival), uav-1 far from it (a crash)."""
-    pol = DdqnJoint(DdqnPool(joint_ddqn_config(N_BS, 0, learning_starts=10**6)))
-    pol.set_train(True)
-    host = make_host()
-    host.joint = pol
-    assert host.assign(assignment(scenario(period=5))).accepted
+    host, pol = learning_host(scenario(period=5), learning_starts=10**6)
     near = {"position_m": (895.0, 100.0, 150.0)}  # uav-0's target is (900, 100, 150)
     r = [0.6, 10.0, 0.0, 0.0]
 
@@ -249,16 +256,7 @@ def test_a_mission_completion_ends_its_step_as_an_absorbing_goal_a_crash_as_a_pl
     last = [0.9, 10.0, 0.0, 0.0]
     host.act(obs([1], 3).model_copy(update={"final_uav_ids": [0], "final_rewards": [last]}))
     crash = [0.1, 10.0, -100.0, 0.0]
-    empty = ObservationBatch.of([observation(1, 4)], tick=4).model_copy(
-        update={
-            "uav_ids": [],
-            **{c: [] for c in OBSERVATION_COLUMNS},
-            "neighbour_offsets": [0],
-            "final_uav_ids": [1],
-            "final_rewards": [crash],
-        }
-    )
-    host.act(ObservationBatch.model_validate(empty.model_dump()))
+    host.act(finals_only(1, 4, crash))
     rb = pol.pool.learner(0).replay
     w = np.asarray(JOINT_REWARD_WEIGHTS)
     arrival = np.mean([r, r, last], axis=0) @ w / (1 - JOINT_GAMMA)  # ticks 0, 1 booked at 1, 2; then the last

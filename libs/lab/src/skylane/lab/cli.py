@@ -47,6 +47,11 @@ def methods_cmd() -> None:
         if name not in methods.CATALOGUE:
             typer.echo(f"{name}  [planned]  {note}")
     typer.echo("(labels shown for the default scenario's reasoners; '{reasoner}' follows each experiment's scenario)")
+    typer.echo(
+        "(every method with a learned policy also runs as <name>-learn: learning within each episode from its "
+        "checkpoint, and <name>-carried: one learner carried across the cell's episodes, a serial chain in seed "
+        "order; skylane.lab.learning)"
+    )
 
 
 class _SweepCommand(typer.core.TyperCommand):
