@@ -52,8 +52,8 @@ DEFAULT_CHECKPOINTS: dict[JointAlgorithm, Path] = {
 #: progress toward the target, and a handover, w 1, pays off only for ~100 Mb/s·ticks more); C_safe is 0 or 100
 #: per tick of a separation violation (w 0.1 → −10, more than any second of the other terms). Measured
 #: (docs/agents.md): with w = (1, 1, 1, 1), R_tele was ~99 % of the sum and the learner learned handovers and
-#: no flying; with w_tele = 0.1 it learned to hover in strong coverage (R_tele·0.1 ≈ 1.2 per tick beat flying:
-#: mission completion 0.03 after 75 episodes of 60 s).
+#: no flying; with w_tele = 0.1 it still learned the telecom side and not the flying (completion 0.01–0.08 over
+#: episodes 40–75 of 60 s): staying in good coverage (0.1·R_tele ≈ 1.2 per tick) presumably paid more.
 #: Stored in the checkpoint as DdqnConfig.reward_weights, which is what the learner reads.
 JOINT_REWARD_WEIGHTS = (1.0, 0.01, 0.1, 1.0)
 
