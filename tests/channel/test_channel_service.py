@@ -27,7 +27,7 @@ from skylane.schemas import (
 )
 from skylane.schemas.channel_config import ChannelConfig
 from skylane.schemas.network import ChannelInfo, ChannelReset, ChannelStepRequest, NetworkState, TeleAction
-from skylane.schemas.nodes import HAPS as HAPS_NODE_ID
+from skylane.schemas.nodes import HAPS
 
 INSTANCE = "channel-test"
 
@@ -87,7 +87,7 @@ def test_episode_round_trip(bus: Bus):
     info = _reset(bus, "ep-a", 7)
     assert len(info.bs_positions_m) == 4 and info.quota_per_node == 5
     st = _step(bus, "ep-a", 0, 7)
-    assert int((st.serving_node == HAPS_NODE_ID).sum()) == 5 and len(st.best_sinr_db_per_bs) == 7
+    assert int((st.serving_node == HAPS).sum()) == 5 and len(st.best_sinr_db_per_bs) == 7
     st = _step(bus, "ep-a", 1, 7, [TeleAction()] * 7)
     meta = bus.request(keys.channel("ep-a", "meta"), TickRequest(episode_id="ep-a", tick=1), HapsMetaObservation)
     assert meta.load_bps == pytest.approx(st.haps_load_bps) and len(meta.haps_users) == 5
@@ -104,7 +104,7 @@ def test_episode_round_trip(bus: Bus):
 def test_episodes_are_isolated_and_end(bus: Bus):
     _reset(bus, "ep-b", 4)
     _reset(bus, "ep-c", 10)
-    assert int((_step(bus, "ep-b", 0, 4).serving_node == HAPS_NODE_ID).sum()) == 4
+    assert int((_step(bus, "ep-b", 0, 4).serving_node == HAPS).sum()) == 4
     assert len(_step(bus, "ep-c", 0, 10).serving_node) == 10
     ack = bus.request(keys.channel("ep-b", "end"), EpisodeStop(episode_id="ep-b"), EpisodeAck)
     assert ack.accepted

@@ -14,11 +14,10 @@ from skylane.schemas.network import TELE_HANDOVER as HANDOVER
 from skylane.schemas.network import TELE_REQUEST_HAPS as REQUEST_HAPS
 from skylane.schemas.network import TELE_STAY as STAY
 from skylane.schemas.network import Denial, DenialReason, TeleAction, TeleKind
-from skylane.schemas.nodes import HAPS as HAPS_NODE_ID
-from skylane.schemas.nodes import NO_NODE, NO_SECTOR
+from skylane.schemas.nodes import HAPS, NO_NODE, NO_SECTOR
 
 CFG = ChannelConfig()
-H = HAPS_NODE_ID
+H = HAPS
 
 
 def corridor(m: int, seed: int = 0) -> np.ndarray:
@@ -303,5 +302,5 @@ def test_network_state_message_is_what_validation_gives():
         assert NetworkState.model_validate_json(raw) == NetworkState.model_validate(msg.model_dump())
         assert NetworkState.model_validate_json(raw).model_dump_json() == raw
         assert msg.denials == [
-            Denial(uav_id=u, requested=HAPS_NODE_ID if n == ch.haps else n, reason=r) for u, n, r in arrays.denials
+            Denial(uav_id=u, requested=HAPS if n == ch.haps else n, reason=r) for u, n, r in arrays.denials
         ]

@@ -6,14 +6,14 @@ import numpy as np
 
 from skylane.channel.model import ChannelModel
 from skylane.schemas import ChannelConfig
-from skylane.schemas.nodes import HAPS as HAPS_NODE_ID
+from skylane.schemas.nodes import HAPS
 
 
 def test_haps_sinr_matches_the_serving_link_of_haps_users_and_totals_are_reported() -> None:
     model = ChannelModel(ChannelConfig(), 7, seed=3)
     pos = np.array([[100.0 + 110 * i, 500.0, 150.0] for i in range(7)])
     msg = model.step(pos).to_message("ep", 0)
-    on_haps = [i for i, n in enumerate(msg.serving_node) if n == HAPS_NODE_ID]
+    on_haps = [i for i, n in enumerate(msg.serving_node) if n == HAPS]
     assert on_haps, "the first tick puts UAVs on the HAPS"
     for i in on_haps:
         assert abs(msg.haps_sinr_db[i] - msg.sinr_db[i]) < 1e-9
