@@ -130,3 +130,27 @@ def test_the_timer_adds_one_call_or_more_of_the_last() -> None:
         pass
     assert len(m.latency_s["channel"]) == 1 and len(m.latency_s["physics"]) == 1
     assert m.latency_s["channel"][0] >= 0.0
+
+
+def test_the_tick_messages_hand_arrays_over_by_reference_and_equal_their_validated_form() -> None:
+    """In one process nothing converts the columns (the channel's arrays reach the host's batch as they are);
+    over the wire the same message is one encode and one decode away (what validation gives)."""
+    from skylane.channel.model import ChannelModel
+    from skylane.schemas import ObservationBatch, ScenarioConfig
+    from skylane.sim.obs_messages import TickObservations
+    from skylane.sim.world import World
+
+    sc = ScenarioConfig(n_uavs=6)
+    world, ch = World(sc.sim, 6, 3), ChannelModel(sc.episode_channel(), 6, 3)
+    arrays = ch.step(world.state().positions_m)
+    net = arrays.to_message("e", 0)
+    assert net.rate_bps is arrays.rate_bps and net.best_sinr_db_per_bs is arrays.best_sinr_db_per_bs
+    assert NetworkState.model_validate_json(net.model_dump_json()) == net
+    reward = np.zeros((6, 4))
+    obs = TickObservations(world.observe(np.random.default_rng(1)), np.asarray(world.targets_m), "e", 0, net, reward,
+                           None, True)  # fmt: skip
+    whole = obs.batch(list(range(6)))
+    assert whole.sinr_db is net.sinr_db and whole.serving_node is net.serving_node and whole.last_reward is reward
+    for batch in (whole, obs.batch([4, 1], finals=[2])):
+        again = ObservationBatch.model_validate_json(batch.model_dump_json())
+        assert again == batch and again.model_dump_json() == batch.model_dump_json()
