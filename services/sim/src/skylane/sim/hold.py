@@ -4,7 +4,10 @@ A UAV whose agent host is lost, frozen or keeps missing its deadlines has nobody
 Open-loop hover RPMs are not safe (the UAV keeps its velocity, drifts, tilts and falls: issue 18, fault 4),
 so the sim flies it with this small law until a host takes it over again. It is the sim's own law, written
 for this purpose on the sim's rotor model (:class:`.dynamics.RotorModel`); it is not the agent's motion
-decoder, which the sim does not import.
+decoder, which the sim does not import, and not a copy of it: the decoder follows lanes toward a goal with
+a discrete-time Euler-angle attitude loop and a priority mixer, this law is a position hold with a
+geometric (rotation-matrix) attitude error and an exact inverse of the mixing matrix, so no law is
+written twice.
 
 The law, per UAV, evaluated once per tick (the RPMs are then held for the tick, like any host's):
 
