@@ -38,6 +38,22 @@ class RecordCache:
         self._d.move_to_end(key)
         return rec
 
+    def get_many(self, pool: str, seqs: list[int]) -> dict[int, MemoryEntry | None]:
+        """``get`` of (pool, seq) for each of ``seqs`` (distinct), by seq: one call for a query's hits."""
+        d, out = self._d, {}
+        for seq in seqs:
+            key = (pool, seq)
+            rec = d.get(key)
+            if rec is not None:
+                if isinstance(rec, MemoryRecord):
+                    rec = d[key] = entry_of(rec)
+                d.move_to_end(key)
+            out[seq] = rec
+        found = sum(r is not None for r in out.values())
+        self.hits += found
+        self.misses += len(out) - found
+        return out
+
     def put(self, key: tuple[str, int], rec: MemoryEntry) -> None:
         if self.capacity <= 0:
             return

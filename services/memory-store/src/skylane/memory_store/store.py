@@ -16,7 +16,9 @@
 
 from __future__ import annotations
 
+import functools
 import logging
+import math
 import re
 import threading
 from collections.abc import Iterable
@@ -199,25 +201,27 @@ class MemoryStore:
         def where(i: int, pool: str) -> str:  # only for an error message
             return f"item {i} (pool {pool!r})" if len(items) > 1 else f"pool {pool!r}"
 
-        prepared = []
-        for i, (pool, records) in enumerate(items):
-            _check_pool(pool)
-            if records:
-                with np.errstate(over="ignore"):  # an overflow is refused just below, by name
-                    vecs = np.asarray([r.embedding for r in records], dtype=np.float32)
-            else:
-                vecs = None
-            if vecs is not None and vecs.ndim != 2:
-                raise ValueError(f"{where(i, pool)}: every embedding of one insert must have the same dimension")
-            if vecs is not None and not np.isfinite(vecs).all():
-                # finite in the request (float64 JSON) but not as the float32 the index holds: such a vector
-                # is at distance inf from every query and would break the pool's answers
-                j = int(np.flatnonzero(~np.isfinite(vecs).all(axis=1))[0])
-                raise ValueError(
-                    f"{where(i, pool)}: record {j}'s embedding does not fit float32 (|x| ≤ {_F32_MAX:.4g}, "
-                    "what the index stores): normalise φ(o)"
-                )
-            prepared.append((i, pool, records, vecs))
+        prepared = _prepared_at_once(items)
+        if prepared is None:  # checked item by item
+            prepared = []
+            for i, (pool, records) in enumerate(items):
+                _check_pool(pool)
+                if records:
+                    with np.errstate(over="ignore"):  # an overflow is refused just below, by name
+                        vecs = np.asarray([r.embedding for r in records], dtype=np.float32)
+                else:
+                    vecs = None
+                if vecs is not None and vecs.ndim != 2:
+                    raise ValueError(f"{where(i, pool)}: every embedding of one insert must have the same dimension")
+                if vecs is not None and not np.isfinite(vecs).all():
+                    # finite in the request (float64 JSON) but not as the float32 the index holds: such a vector
+                    # is at distance inf from every query and would break the pool's answers
+                    j = int(np.flatnonzero(~np.isfinite(vecs).all(axis=1))[0])
+                    raise ValueError(
+                        f"{where(i, pool)}: record {j}'s embedding does not fit float32 (|x| ≤ {_F32_MAX:.4g}, "
+                        "what the index stores): normalise φ(o)"
+                    )
+                prepared.append((i, pool, records, vecs))
         with self._lock:
             batch_dims: dict[str, int] = {}  # the batch's pools: dimension, size after the batch
             size: dict[str, int] = {}
@@ -299,11 +303,14 @@ class MemoryStore:
             dist = distances(idx.reconstruct_batch(found), q)
             order = np.lexsort((found, dist))
             seqs, dist = found[order], dist[order]
-        if not np.isfinite(dist).all():
+        seq_list, dist_list = seqs.tolist(), dist.tolist()
+        # sum() is non-finite iff a distance is (k finite float64 distances of float32 vectors cannot overflow)
+        if not math.isfinite(sum(dist_list)):
             # a record stored before inserts were checked (non-finite float32): never anyone's neighbour
             keep = np.isfinite(dist)
             seqs, dist = seqs[keep], dist[keep]
-        hits = self._hits(pool, seqs.tolist(), dist.tolist())
+            seq_list, dist_list = seqs.tolist(), dist.tolist()
+        hits = self._hits(pool, seq_list, dist_list)
         if with_embeddings:
             vecs = idx.vectors[seqs] if isinstance(idx, ExactIndex) else idx.reconstruct_batch(seqs)
             for h, v in zip(hits, vecs.tolist(), strict=True):
@@ -348,7 +355,7 @@ class MemoryStore:
         """The hits of ``seqs`` (nearest first) at distances ``dist``, their records from the cache or SQLite."""
         if not seqs:
             return []
-        recs = {seq: self._cache.get((pool, seq)) for seq in seqs}
+        recs = self._cache.get_many(pool, seqs)
         missing = [seq for seq, r in recs.items() if r is None]
         if missing:
             for seq, payload in self._records.payloads(pool, missing):
@@ -381,6 +388,29 @@ class MemoryStore:
             return 0 if p is None else p.index.ntotal
 
 
+def _prepared_at_once(items: list[tuple[str, list[MemoryRecord]]]) -> list[tuple] | None:
+    """``insert_many``'s checked items (index, pool, records, float32 vectors or None) from ONE conversion of
+    every embedding of the batch (an LLM tick: one record for each of hundreds of pools), or None when the
+    batch is not that simple (embeddings of several dimensions, a value that does not fit float32, a bad pool
+    name): then the items are checked one by one, and a bad one is refused by name."""
+    try:
+        for pool, _ in items:
+            _check_pool(pool)
+        with np.errstate(over="ignore"):
+            vecs = np.asarray([r.embedding for _, records in items for r in records], dtype=np.float32)
+    except (ValueError, TypeError):
+        return None
+    if vecs.ndim != 2 or not np.isfinite(vecs).all():
+        return None
+    out, n0 = [], 0
+    for i, (pool, records) in enumerate(items):
+        n = len(records)
+        out.append((i, pool, records, vecs[n0 : n0 + n] if n else None))
+        n0 += n
+    return out
+
+
+@functools.lru_cache(maxsize=4096)  # a valid name is checked once (a refusal raises: never cached)
 def _check_pool(pool: str) -> None:
     if not _POOL.match(pool):
         raise ValueError(f"pool name {pool!r} must match {_POOL.pattern}")
