@@ -102,12 +102,14 @@ class BusMemory:
         ``query`` would; a malformed item (bad pool name) is refused by the store as a whole request.
         """
         self._require_store()
-        items = []
-        for pool, embedding, k in requests:
+        for _, _, k in requests:
             if k <= 0:
                 raise ValueError(f"k must be ≥ 1, got {k}")
-            emb = np.asarray(embedding, dtype=float).reshape(-1).tolist()
-            items.append(MemoryQueryItem(pool=pool, embedding=emb, k=k, missing_ok=True))
+        embs = _as_lists([e for _, e, _ in requests])
+        items = [
+            MemoryQueryItem(pool=pool, embedding=emb, k=k, missing_ok=True)
+            for (pool, _, k), emb in zip(requests, embs, strict=True)
+        ]
         ins = {pool: recs for pool, recs in (inserts or {}).items() if recs}
         if ins and (not items or len(ins) > MAX_BATCH_ITEMS or sum(len(r) for r in ins.values()) > INSERT_CHUNK):
             self.insert_many(ins)
@@ -183,3 +185,15 @@ def make_memory(bus: Bus, backend: MemoryBackend, timeout_s: float = 5.0) -> Mem
     if backend is MemoryBackend.bus:
         return BusMemory(bus, timeout_s=timeout_s)
     return InProcessMemory()
+
+
+def _as_lists(embeddings: list[list[float] | np.ndarray]) -> list[list[float]]:
+    """Each embedding as a flat list of floats: one conversion when they have one length (a tick's UAVs), else
+    one by one."""
+    try:
+        rows = np.asarray(embeddings, dtype=float)
+    except ValueError:
+        rows = None
+    if rows is not None and rows.ndim == 2 and len(rows) == len(embeddings):
+        return rows.tolist()
+    return [np.asarray(e, dtype=float).reshape(-1).tolist() for e in embeddings]

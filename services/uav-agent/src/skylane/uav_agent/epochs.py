@@ -114,18 +114,25 @@ class Epochs:
         exemplars: the mean reward vector, c = ∅), per pool. ``next_texts[j]``: T(o') of ``rows[j]``, or None
         when the epochs end with the episode (no next observation)."""
         records: dict[str, list[MemoryRecord]] = {}
-        for j, i in enumerate(rows):
-            if self.feat[i] is None or self.reflected[i] or self.n[i] == 0:
+        rr = np.asarray(rows, dtype=np.int64)
+        # the closing epochs (no reflection, rewards booked; a decision made: below) and their mean rewards,
+        # as array operations over the rows (an LLM tick closes every UAV's epoch)
+        ends = ~self.reflected[rr] & (self.n[rr] != 0)
+        js = np.flatnonzero(ends)
+        means = (self.rsum[rr[js]] / self.n[rr[js]][:, None]).tolist()
+        ticks = self.tick[rr[js]].tolist()
+        for j, i, mean, tick in zip(js.tolist(), rr[js].tolist(), means, ticks, strict=True):
+            if self.feat[i] is None:
                 continue
             records.setdefault(pool_of(uav_ids[i]), []).append(
                 MemoryRecord(
                     embedding=self.emb[i].tolist(),
                     observation=self.text[i],
                     action=self.action[i],
-                    reward=(self.rsum[i] / self.n[i]).tolist(),
+                    reward=mean,
                     next_observation=next_texts[j] if next_texts is not None else "",
                     episode_id=episode_id,
-                    tick=int(self.tick[i]),
+                    tick=tick,
                 )
             )
         return records
