@@ -9,8 +9,9 @@ list; ``nullable`` float columns write NaN as ``null`` and read ``null`` back as
 exported JSON Schema says all of this, so a client in any language can validate a message.
 
 In one process the messages pass by reference (the bus's local path), so an array column is never converted
-to a list there; across processes a message is encoded once and decoded once. Arrays in a message are
-values: no service mutates an array it received or sent.
+to a list there; across processes a message is encoded once and decoded once (:mod:`skylane.bus.codec`, which
+writes the arrays straight from their buffers: :func:`column_fields` tells it which fields are columns).
+Arrays in a message are values: no service mutates an array it received or sent.
 
 Row counts that must agree between columns (every per-UAV column has one row per ``uav_ids`` entry) are
 checked by the message's own validator.
@@ -19,8 +20,9 @@ checked by the message's own validator.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from itertools import chain
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args
 
 import numpy as np
 from pydantic import BaseModel, GetCoreSchemaHandler, GetJsonSchemaHandler
@@ -186,3 +188,16 @@ class ColumnsEq:
         return mine.keys() == theirs.keys() and all(_same(v, theirs[k]) for k, v in mine.items())
 
     __hash__ = None  # type: ignore[assignment]
+
+
+@cache
+def column_fields(model: type[BaseModel]) -> frozenset[str]:
+    """Names of ``model``'s own array-column fields (``Column(...)``, optional or not), once per class: the
+    fields the bus's codec writes straight from the arrays."""
+
+    def has_spec(tp: Any, metadata: tuple | list = ()) -> bool:
+        if any(isinstance(m, ColumnSpec) for m in (*metadata, *getattr(tp, "__metadata__", ()))):
+            return True
+        return any(has_spec(a) for a in get_args(tp))
+
+    return frozenset(n for n, f in model.model_fields.items() if has_spec(f.annotation, f.metadata))

@@ -1,7 +1,7 @@
 """Typed pub/sub, request/reply and liveliness over Zenoh.
 
 This is the only module in Skylane that imports ``zenoh``. Messages are pydantic models encoded as
-JSON, with the model's name as the schema of the Zenoh encoding (``application/json;UavObservation``),
+JSON (:mod:`.codec`), with the model's name as the schema of the Zenoh encoding (``application/json;UavObservation``),
 so any client that has the JSON Schema files in ``schemas/json`` can speak to Skylane.
 
 Rules this module enforces, so services cannot get them wrong:
@@ -33,6 +33,8 @@ from pydantic import BaseModel, ValidationError
 from skylane.schemas import keys
 from skylane.schemas.network import ErrorReply
 
+from . import codec
+from .codec import encode
 from .errors import BusError, InvalidReply, NoResponder, RemoteError, RequestTimeout
 from .local import LocalCaller, LocalQueryable, LocalRoutes, expect
 from .settings import BusSettings, LocalDispatch
@@ -58,10 +60,6 @@ def encoding_for(model: type[BaseModel] | BaseModel) -> zenoh.Encoding:
     return enc
 
 
-def encode(msg: BaseModel) -> bytes:
-    return msg.__pydantic_serializer__.to_json(msg)
-
-
 def _check_encoding(encoding: zenoh.Encoding, model: type[BaseModel]) -> None:
     """Only ``application/json`` (optionally ``;<ModelName>``) carries a message: a JSON body under another
     encoding (``text/plain``, ``zenoh/bytes``: a client that did not say what it sends) is refused."""
@@ -73,23 +71,11 @@ def _check_encoding(encoding: zenoh.Encoding, model: type[BaseModel]) -> None:
         raise ValueError(f"expected schema {model.__name__}, got {schema[:100]}")
 
 
-def _short(err: ValidationError) -> str:
-    parts = []
-    for e in err.errors()[:5]:
-        loc = ".".join(str(x) for x in e["loc"]) or "<root>"
-        parts.append(f"{loc}: {e['msg']}")
-    more = err.error_count() - len(parts)
-    return "; ".join(parts) + (f"; … {more} more" if more > 0 else "")
-
-
 def decode(model: type[M], payload: bytes, encoding: zenoh.Encoding | None = None) -> M:
     """Validate a payload as ``model`` (and its encoding, if given); raise ``ValueError`` saying what is wrong."""
     if encoding is not None:
         _check_encoding(encoding, model)
-    try:
-        return model.model_validate_json(payload)
-    except ValidationError as err:
-        raise ValueError(f"invalid {model.__name__}: {_short(err)}") from None
+    return codec.decode(model, payload)
 
 
 class Publisher:
