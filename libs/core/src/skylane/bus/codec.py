@@ -36,13 +36,6 @@ def _as_list(obj: object) -> object:
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
-def _wire(v: object) -> object:
-    """A column's value as orjson should get it: the array itself where orjson writes the same values."""
-    if type(v) is np.ndarray and v.dtype not in _EXACT:
-        return v.tolist()
-    return v
-
-
 @cache
 def _columns_plan(cls: type[BaseModel]) -> tuple[frozenset[str], tuple[str, ...]] | None:
     """(column fields, field order) of a model the orjson path writes; None for pydantic's own path (no
@@ -61,7 +54,11 @@ def encode(msg: BaseModel) -> bytes:
     cols, order = plan
     rest = msg.__pydantic_serializer__.to_python(msg, mode="json", exclude=cols)
     values = msg.__dict__
-    body = {k: _wire(values[k]) if k in cols else rest[k] for k in order}
+    body = {k: values[k] if k in cols else rest[k] for k in order}
+    for k in cols:  # an array orjson would write in another dtype's form goes as tolist()'s values
+        v = body[k]
+        if type(v) is np.ndarray and v.dtype not in _EXACT:
+            body[k] = v.tolist()
     return orjson.dumps(body, option=_NUMPY, default=_as_list)
 
 
