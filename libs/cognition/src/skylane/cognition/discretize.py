@@ -26,6 +26,7 @@ perception radius); none without neighbours.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -126,6 +127,11 @@ class UavArrays:
     @property
     def n(self) -> int:
         return len(self.serving)
+
+    @functools.cached_property
+    def closest(self) -> ClosestNeighbours:
+        """:func:`closest_neighbours` of these arrays, computed once (T(·) and φ(·) of an LLM tick both read it)."""
+        return closest_neighbours(self)
 
     @classmethod
     def of_batch(cls, batch: ObservationBatch, rows: list[int], kinematics: np.ndarray | None = None) -> UavArrays:
@@ -263,7 +269,7 @@ def uav_features_many(a: UavArrays, sim: SimConfig | None = None) -> list[dict[s
     speed = np.linalg.norm(a.velocity_mps, axis=1)
     along = np.einsum("ij,ij->i", a.velocity_mps, to_target) / np.maximum(speed * dist, 1e-300)
     on_track = (dist > 1e-6) & (along > 0.8)
-    nb = closest_neighbours(a)
+    nb = a.closest
     track = _track_dirs(a)
     rel = nb.rel_position_m
     fwd = np.einsum("ij,ij->i", rel[:, :2], track)
@@ -323,7 +329,7 @@ def uav_embeddings(a: UavArrays, sim: SimConfig | None = None) -> np.ndarray:
     diag = float(np.linalg.norm(sim.airspace_m))
     to_target = (a.target_m - a.position_m) / diag
     lo, hi = sim.altitude_band_m
-    nb = closest_neighbours(a)
+    nb = a.closest
     node = a.serving
     out = np.empty((a.n, UAV_EMBED_DIM), dtype=np.float64)
     out[:, 0:3] = to_target
