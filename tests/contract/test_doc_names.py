@@ -222,7 +222,7 @@ def _environment_names() -> set[str]:
                 names |= {(prefix + f).upper() for f in obj.model_fields}
     readers = (".py", ".sh", ".yaml", ".yml", "Dockerfile", "Makefile", ".toml", ".json5")
     for f in _tracked():
-        if f.endswith(readers) and not f.startswith("docs/") and f != THIS:
+        if (f.endswith(readers) or f == ".ci/run") and not f.startswith("docs/") and f != THIS:
             names |= set(ENV.findall((ROOT / f).read_text(errors="replace")))
     return names
 

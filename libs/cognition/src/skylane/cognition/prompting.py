@@ -21,8 +21,8 @@ from importlib import resources
 from string import Template
 
 from skylane.schemas import AnswerStyle, MemoryHit, UavObservation
-from skylane.schemas.nodes import HAPS
 from skylane.schemas.intents import INTENTS
+from skylane.schemas.nodes import HAPS
 
 from .discretize import features_of_text
 from .policy import HapsContext, ReflectionContext, UavContext
