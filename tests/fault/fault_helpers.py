@@ -6,12 +6,15 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
 
 from skylane.bus import Bus
 from skylane.cli.episodes import run_over_bus
+from skylane.launcher import SERVICES, Launcher, RestartPolicy
 from skylane.schemas import EpisodeStart, EpisodeStatus, ScenarioConfig, keys, scenarios
 from skylane.schemas.overrides import merge
 
@@ -146,3 +149,24 @@ def launcher_env(tmp_path: Path, port: int) -> dict[str, str]:
         "SKYLANE_GATEWAY_RERUN_WEB_PORT": str(free_port()),
         "SKYLANE_LOG_LEVEL": "WARNING",
     }
+
+
+@contextmanager
+def supervised_stack(router_endpoint: str, tmp_path: Path) -> Iterator[tuple[Launcher, Api]]:
+    """Every service under ``Launcher`` supervision (restart backoff from 0.5 s, supervisor every 0.2 s) on
+    ``router_endpoint``, the gateway on a free port; yields (launcher, its API) and always stops the stack."""
+    port = free_port()
+    launcher = Launcher(
+        services=SERVICES,
+        router_endpoint=router_endpoint,
+        log_dir=tmp_path / "logs",
+        data_dir=tmp_path / "data",
+        restart=RestartPolicy(initial_s=0.5),
+        env=launcher_env(tmp_path, port),
+    )
+    launcher.start(ready_timeout_s=120)
+    try:
+        launcher.start_supervisor(period_s=0.2)
+        yield launcher, Api(f"http://127.0.0.1:{port}")
+    finally:
+        launcher.stop()

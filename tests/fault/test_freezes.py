@@ -15,9 +15,8 @@ import time
 from pathlib import Path
 
 import pytest
-from fault_helpers import Api, finished, free_port, launcher_env
+from fault_helpers import finished, supervised_stack
 
-from skylane.launcher import SERVICES, Launcher, RestartPolicy
 from skylane.schemas import keys
 
 pytestmark = pytest.mark.slow
@@ -27,20 +26,8 @@ CASES = [("haps-meta", 10.0), ("uav-agent", 10.0), ("channel", 1.0), ("channel",
 
 
 def test_sigstop_10_s_of_each_service_under_supervision(router_endpoint: str, tmp_path: Path) -> None:
-    port = free_port()
-    launcher = Launcher(
-        services=SERVICES,
-        router_endpoint=router_endpoint,
-        log_dir=tmp_path / "logs",
-        data_dir=tmp_path / "data",
-        restart=RestartPolicy(initial_s=0.5),
-        env=launcher_env(tmp_path, port),
-    )
-    launcher.start(ready_timeout_s=120)
-    api = Api(f"http://127.0.0.1:{port}")
     seen: dict[str, dict] = {}
-    try:
-        launcher.start_supervisor(period_s=0.2)
+    with supervised_stack(router_endpoint, tmp_path) as (launcher, api):
         for svc, freeze_s in CASES:
             ep = f"freeze-{svc}-{freeze_s:g}"
             api.launch(ep, duration_s=40)
@@ -87,8 +74,6 @@ def test_sigstop_10_s_of_each_service_under_supervision(router_endpoint: str, tm
             print(case, seen[case], flush=True)
             assert nxt["state"] == "completed", (case, nxt["reason"])
             assert seen[case]["next_degraded"] == [], (case, seen[case]["next_degraded"])
-    finally:
-        launcher.stop()
         api.client.close()
 
     def reasons(case: str) -> str:

@@ -12,29 +12,16 @@ import time
 from pathlib import Path
 
 import pytest
-from fault_helpers import Api, finished, free_port, launcher_env
+from fault_helpers import finished, supervised_stack
 
-from skylane.launcher import SERVICES, Launcher, RestartPolicy
 from skylane.schemas import keys
 
 pytestmark = pytest.mark.slow
 
 
 def test_kill_9_of_each_service_under_supervision(router_endpoint: str, tmp_path: Path) -> None:
-    port = free_port()
-    launcher = Launcher(
-        services=SERVICES,
-        router_endpoint=router_endpoint,
-        log_dir=tmp_path / "logs",
-        data_dir=tmp_path / "data",
-        restart=RestartPolicy(initial_s=0.5),
-        env=launcher_env(tmp_path, port),
-    )
-    launcher.start(ready_timeout_s=120)
-    api = Api(f"http://127.0.0.1:{port}")
     seen: dict[str, dict] = {}
-    try:
-        launcher.start_supervisor(period_s=0.2)
+    with supervised_stack(router_endpoint, tmp_path) as (launcher, api):
         for svc in ("haps-meta", "memory-store", "uav-agent", "channel", "gateway", "sim"):
             ep = f"kill-{svc}"
             api.launch(ep, duration_s=40)
@@ -54,8 +41,6 @@ def test_kill_9_of_each_service_under_supervision(router_endpoint: str, tmp_path
             assert nxt["state"] == "completed", (svc, nxt["reason"])
             seen[svc]["next"] = nxt["state"]
             print(svc, seen[svc])
-    finally:
-        launcher.stop()
         api.client.close()
 
     def reasons(svc: str) -> str:

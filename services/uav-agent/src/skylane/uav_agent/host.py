@@ -50,7 +50,7 @@ from skylane.schemas.base import TICK_SCHEMA_VERSION
 from .ddqn import DdqnPool
 from .directives import DirectiveScheduler
 from .epochs import pool_of
-from .host_episode import DecoderFactory, HostEpisode
+from .host_episode import DecoderFactory, HostEpisode, no_actions
 from .host_joint import act_joint
 from .joint import JointPolicy
 from .selection import DEFAULT_CHECKPOINT, resolve_checkpoint
@@ -202,17 +202,7 @@ class AgentHost:
             hook = getattr(ep.selector, "finals", None)  # a selector that reports rewards outward (the env)
             if hook is not None and batch.final_uav_ids:
                 hook(batch)
-            return ActionBatch(
-                episode_id=ep.id,
-                tick=k,
-                uav_ids=[],
-                rpm=[],
-                tele_kind=[],
-                tele_target=[],
-                reflections=reports.reflections,
-                exchanges=reports.exchanges,
-                decision_latency_s=time.perf_counter() - t0,
-            )
+            return no_actions(ep.id, k, t0, reports.reflections, reports.exchanges)
         r = ep.rows
         kin = batch_kinematics(batch)
         r.kin[rows] = kin

@@ -5,6 +5,7 @@ and selectors they fly with, and the motion decoder G of all its rows.
 from __future__ import annotations
 
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future
@@ -14,7 +15,7 @@ import numpy as np
 
 from skylane.cognition.policy import UavPolicy
 from skylane.cognition.rule import RuleUavPolicy
-from skylane.schemas import AgentAssignment, EpisodeMode
+from skylane.schemas import ActionBatch, AgentAssignment, EpisodeMode
 from skylane.schemas.joint_config import MotionSelector
 
 from .ddqn import DdqnPool
@@ -114,3 +115,19 @@ class HostEpisode:
         for i, d in enumerate(r.directive):
             if d is not None:
                 self.decoder.set_directive(i, d, tuple(r.kin[i, 0:3]), tuple(r.targets[i]))
+
+
+def no_actions(episode_id: str, tick: int, t0: float, reflections=(), exchanges=()) -> ActionBatch:
+    """The reply to a tick with no flying UAV of this host (only final rewards): no rows, the reports the
+    tick produced, and the decision latency since ``t0`` (``time.perf_counter()``)."""
+    return ActionBatch(
+        episode_id=episode_id,
+        tick=tick,
+        uav_ids=[],
+        rpm=[],
+        tele_kind=[],
+        tele_target=[],
+        reflections=list(reflections),
+        exchanges=list(exchanges),
+        decision_latency_s=time.perf_counter() - t0,
+    )

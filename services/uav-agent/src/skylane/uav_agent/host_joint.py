@@ -17,7 +17,7 @@ from skylane.schemas import ActionBatch, DirectiveChange, ObservationBatch
 from skylane.schemas.base import TICK_SCHEMA_VERSION
 from skylane.schemas.intents import intent
 
-from .host_episode import HostEpisode
+from .host_episode import HostEpisode, no_actions
 from .joint import arrived_mask
 from .joint_state import joint_inputs
 
@@ -35,15 +35,7 @@ def act_joint(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray, t0: fl
         hook = getattr(ep.joint, "finals", None)  # the env's hand-off reports the last rewards outward
         if hook is not None and batch.final_uav_ids:
             hook(batch)
-        return ActionBatch(
-            episode_id=ep.id,
-            tick=k,
-            uav_ids=[],
-            rpm=[],
-            tele_kind=[],
-            tele_target=[],
-            decision_latency_s=time.perf_counter() - t0,
-        )
+        return no_actions(ep.id, k, t0)
     kin = batch_kinematics(batch)
     r.kin[rows] = kin
     r.note_haps_directives(batch, rows)

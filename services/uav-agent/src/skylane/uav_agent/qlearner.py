@@ -13,6 +13,7 @@ hard copy of the online one. ``train_mode`` off → greedy (ε = eps_eval), noth
 from __future__ import annotations
 
 import copy
+from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -125,7 +126,7 @@ class ReplayBuffer:
         return self.obs[idx], self.actions[idx], self.rewards[idx], self.next_obs[idx], self.terminated[idx]
 
 
-class QLearner:
+class QLearner(ABC):
     """Online network + target + Adam + replay + ε-greedy + counters. A subclass builds its network
     (:meth:`make_network`) and implements :meth:`update` (one gradient step, ending in :meth:`apply`)."""
 
@@ -148,8 +149,9 @@ class QLearner:
         self._since_update = 0
         self.last_metrics: dict[str, float] = {}
 
+    @abstractmethod
     def make_network(self) -> nn.Module:
-        raise NotImplementedError
+        """The Q-network of this learner (its output layout is the subclass's)."""
 
     @property
     def opt(self) -> torch.optim.Adam:
@@ -201,8 +203,9 @@ class QLearner:
             self._since_update = 0
         return metrics
 
+    @abstractmethod
     def update(self) -> dict[str, float]:
-        raise NotImplementedError
+        """One gradient step on a replay batch with the subclass's target; its metrics."""
 
     def apply(self, loss: torch.Tensor) -> float:
         """Backpropagate ``loss``, clip the gradient norm, step Adam; hard target copy when due. The norm."""
