@@ -7,14 +7,14 @@ import pytest
 from numba.core.registry import CPUDispatcher
 
 from skylane.schemas import PhysicsBackend, RewardConfig, SimConfig
-from skylane.sim.kernels import observation, pairs, physics, rewards, safety
+from skylane.sim.kernels import metrics, observation, pairs, physics, rewards, safety
 from skylane.sim.metrics import EpisodeMetrics
 from skylane.sim.rewards import mission_lengths, uav_rewards
 from skylane.sim.world import World, warm_up
 
 
 def _signatures() -> dict[str, int]:
-    modules = (observation, pairs, physics, rewards, safety)
+    modules = (metrics, observation, pairs, physics, rewards, safety)
     return {
         f"{m.__name__}.{n}": len(f.signatures)
         for m in modules

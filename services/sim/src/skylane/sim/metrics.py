@@ -18,7 +18,8 @@ import numpy as np
 
 from skylane.schemas.nodes import HAPS, NO_NODE
 
-from .kernels.pairs import neighbour_lists
+from .kernels.metrics import node_changes, tick_sums
+from .kernels.pairs import pairs_within
 
 TICK_COLUMNS = (
     "tick",
@@ -54,6 +55,11 @@ TICK_COLUMNS = (
 def _nodes(serving) -> np.ndarray:
     """NetworkState.serving_node (M,) node codes as int64 (the column itself when it is one)."""
     return np.asarray(serving, dtype=np.int64)
+
+
+def _f64(a) -> np.ndarray:
+    """A float64 array (the column itself when it is one)."""
+    return np.asarray(a, dtype=np.float64)
 
 
 def _pct(values: list[float], q: float) -> float | None:
@@ -147,44 +153,36 @@ class EpisodeMetrics:
         ``positions_m`` (M, 3): where the UAVs are at the end of tick k, for the close encounters (pairs of
         ``active`` UAVs closer than ``close_distance_m``). Either left out: that count stays 0."""
         act = np.asarray(active, dtype=bool)
-        n_act = int(np.count_nonzero(act))
+        # One compiled pass: the sums as numpy computes them over the active rows (the same bits), the returns
+        # and the handover flags (:mod:`.kernels.metrics`).
+        n_act, r_tran, r_tele, rate, wr, n_ho = tick_sums(
+            _f64(rewards), act, _f64(rate_bps), _f64(wr_bps), np.asarray(handover, dtype=bool), self.return_per_uav
+        )
         self.uav_ticks += n_act
-        # While every UAV flies (most ticks), whole columns instead of masked copies: the same elements
-        # in the same order, so the same sums (numpy reduces a strided view as it does a packed copy).
-        every = n_act == act.size
-        sel = slice(None) if every else act
-        self.return_per_uav += rewards if every else np.where(act[:, None], rewards, 0.0)
-        # Each sum once; a mean below is that sum / n_act (what ndarray.mean computes, bit for bit).
-        r_tran, r_tele = float(rewards[sel, 0].sum()), float(rewards[sel, 1].sum())
-        rate = float(np.asarray(rate_bps)[sel].sum())
-        wr = float(np.asarray(wr_bps)[sel].sum())
         self.r_tran_sum += r_tran
         self.r_tele_sum += r_tele
         self.rate_sum_bps += rate
         self.wr_sum_bps += wr
-        n_ho = int(np.count_nonzero(np.asarray(handover, dtype=bool)[sel]))
         self.handovers += n_ho
-        pairs_now = {(int(min(a, b)), int(max(a, b))) for a, b in np.asarray(pairs).reshape(-1, 2).tolist()}
-        new_pairs = pairs_now - self._pairs_prev
-        self._pairs_prev = pairs_now
+        if len(pairs) or self._pairs_prev:
+            pairs_now = {(int(min(a, b)), int(max(a, b))) for a, b in np.asarray(pairs).reshape(-1, 2).tolist()}
+            new_pairs = pairs_now - self._pairs_prev
+            self._pairs_prev = pairs_now
+            for a, b in pairs_now:
+                self.collided_ever[a] = self.collided_ever[b] = True
+        else:  # the common tick: nobody within d_safe, now or before
+            pairs_now = new_pairs = self._pairs_prev
         self.separation_violations += len(pairs_now)
         self.collision_events += len(new_pairs)
-        for a, b in pairs_now:
-            self.collided_ever[a] = self.collided_ever[b] = True
         n_close = n_close_new = 0
         if positions_m is not None:
-            offsets, ids = neighbour_lists(
-                np.ascontiguousarray(positions_m, dtype=np.float64), act, self.close_distance_m
-            )
-            if ids.size:  # pairs i < j from i's ascending neighbour list
-                rows = np.repeat(np.arange(self.n_uavs), np.diff(offsets))
-                keep = ids > rows
-                close_now = set(zip(rows[keep].tolist(), ids[keep].tolist(), strict=True))
-                self.close_ever[ids] = True
-            else:
-                close_now = set()
-            n_close, n_close_new = len(close_now), len(close_now - self._close_prev)
-            self._close_prev = close_now
+            pos = np.ascontiguousarray(positions_m, dtype=np.float64)
+            close, _ = pairs_within(pos, act, self.close_distance_m)  # i < j, both active
+            if len(close) or self._close_prev:
+                close_now = set(zip(close[:, 0].tolist(), close[:, 1].tolist(), strict=True))
+                self.close_ever[close.reshape(-1)] = True
+                n_close, n_close_new = len(close_now), len(close_now - self._close_prev)
+                self._close_prev = close_now
             self.close_pair_ticks += n_close
             self.close_encounters += n_close_new
         n_all = n_vertical = 0
@@ -192,12 +190,7 @@ class EpisodeMetrics:
             srv = _nodes(serving)
             prev = self._serving_prev
             if prev is not None:
-                changed = srv != prev
-                if changed.any():  # most ticks: nobody moved
-                    changed &= (srv != NO_NODE) & (prev != NO_NODE) & act
-                    n_all = int(np.count_nonzero(changed))
-                    if n_all:
-                        n_vertical = int(np.count_nonzero(changed & ((srv == HAPS) != (prev == HAPS))))
+                n_all, n_vertical = node_changes(srv, prev, act, NO_NODE, HAPS)
             self._serving_prev = srv
             self.all_handovers += n_all
             self.vertical_handovers += n_vertical

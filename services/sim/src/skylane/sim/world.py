@@ -14,12 +14,14 @@ import functools
 import numpy as np
 
 from skylane.schemas import DroneModel, PhysicsBackend, RewardConfig, SimConfig, UavKinematics, WorldState
+from skylane.schemas.nodes import HAPS, NO_NODE
 
 from .backend_pybullet import PyBulletBackend
 from .backend_vectorized import VectorizedBackend
 from .drone import hover_rpm, load_drone_model
 from .dynamics import quat_to_euler
-from .kernels.pairs import neighbour_lists, pairs_within
+from .kernels.metrics import node_changes, tick_sums
+from .kernels.pairs import pairs_within
 from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, tick_checks
 from .missions import generate_missions, validate_scenario
 from .observation import Observations, observe
@@ -246,7 +248,9 @@ def warm_up(backend: PhysicsBackend, drone_model: str) -> None:
         w.observe(np.random.default_rng(0))
         w.step(np.full((2, 4), w.hover_rpm))
         dist, rpm, euler = w.transport_terms()
-        neighbour_lists(w.state().positions_m, w.state().active, 2.0 * cfg.d_safe_m)  # metrics: close encounters
+        pairs_within(w.state().positions_m, w.state().active, 2.0 * cfg.d_safe_m)  # metrics: close encounters
         length = mission_lengths(w.origins_m, w.targets_m, cfg.target_radius_m)
         no = np.zeros(2, dtype=bool)
-        uav_rewards(dist, rpm, euler, np.zeros(2), no, np.asarray([False, False]), RewardConfig(), length)
+        r = uav_rewards(dist, rpm, euler, np.zeros(2), no, np.asarray([False, False]), RewardConfig(), length)
+        tick_sums(r, no, np.zeros(2), np.zeros(2), no, np.zeros((2, 4)))  # the metrics' reductions
+        node_changes(np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64), no, NO_NODE, HAPS)
