@@ -3,8 +3,9 @@
 The episode services and the gateway run as their own processes (the launcher); episodes are launched one
 after the other through the gateway's REST API (each recorded to Rerun, as by default). After each episode
 once the gateway has released the episode (its recorder closed), the gateway's and the sim's thread counts
-and resident memory are read from /proc: RSS, and its shared part (``RssShmem``: Zenoh's shared-memory pool,
-a fixed 16 MiB segment in /dev/shm mapped on first use). The baseline is the value after ``--warmup``
+and resident memory are read from /proc: RSS, its shared part (``RssShmem``) and the Zenoh shared-memory pools
+the process maps (16 MiB segments in /dev/shm: its own, and those of the sessions that send it messages of
+3 KiB or more). The baseline is the value after ``--warmup``
 episodes (default 1, the bar of issue 18); the bar: threads no more than after the warm-up, RSS within 10 %.
 
 ``.venv/bin/python bench/leaks.py --episodes 50`` prints one JSON object (progress on stderr);
@@ -35,6 +36,12 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
+def _shm_pools(pid: int) -> int:
+    """How many Zenoh shared-memory pools (``/dev/shm/<n>.zenoh`` mappings of 8 MiB or more) the process maps."""
+    maps = psutil.Process(pid).memory_maps(grouped=False)
+    return len({m.path for m in maps if m.path.endswith(".zenoh") and m.size >= 8 << 20})
+
+
 def _sample(pid: int) -> dict:
     p = psutil.Process(pid)
     status = dict(ln.split(":", 1) for ln in Path(f"/proc/{pid}/status").read_text().splitlines() if ":" in ln)
@@ -43,6 +50,7 @@ def _sample(pid: int) -> dict:
         "threads": p.num_threads(),
         "rss_mb": round(p.memory_info().rss / 2**20, 1),
         "rss_shmem_mb": round(shmem_kb / 2**10, 1),
+        "shm_pools": _shm_pools(pid),
     }
 
 
@@ -111,6 +119,8 @@ def run(
             "rss_mb_after_warmup": base[svc]["rss_mb"],
             "rss_shmem_mb_after_warmup": base[svc]["rss_shmem_mb"],
             "rss_shmem_mb_last": last[svc]["rss_shmem_mb"],
+            "shm_pools_after_warmup": base[svc]["shm_pools"],
+            "shm_pools_last": last[svc]["shm_pools"],
             "rss_mb_last": last[svc]["rss_mb"],
             "rss_growth_pct": round(100.0 * (last[svc]["rss_mb"] / base[svc]["rss_mb"] - 1.0), 1),
             # what the process itself holds (RSS less the shared-memory segments it maps)

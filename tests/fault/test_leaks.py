@@ -22,11 +22,32 @@ def test_gateway_and_sim_stay_flat_over_episodes(tmp_path: Path) -> None:
         # threads: none kept per episode (was 4 Rerun threads an episode in the gateway); the bus and the API
         # start and end threads of their own meanwhile, so the count is compared at the end
         assert g["threads_last"] <= g["threads_after_warmup"] + 1, (svc, g)
-        # memory: what the process holds within 10 % of the value after one warm-up episode (the sim grew 16-20 MB
-        # an episode). RSS also counts the Zenoh shared-memory segments a process maps on first use (16 MiB pools,
-        # not per episode: the sim maps a second one at its second episode), bounded here; docs/reliability.md
-        assert g["rss_private_growth_pct"] < 10.0, (svc, g)
-        assert g["rss_shmem_mb_last"] <= 3 * 17.5, (svc, g)
+        # memory: RSS within 10 % of the value after one warm-up episode (the sim grew 16-20 MB an episode), and
+        # no Zenoh shared-memory pool (16 MiB, mapped whole) mapped after the warm-up: the sim mapped the gateway's
+        # at its second episode until the gateway had no pool of its own; docs/reliability.md, "Leaks"
+        assert g["rss_growth_pct"] < 10.0, (svc, g)
+        assert g["shm_pools_last"] == g["shm_pools_after_warmup"], (svc, g)
+    assert report["growth"]["gateway"]["shm_pools_last"] == 0, report["growth"]["gateway"]
+    assert report["growth"]["sim"]["shm_pools_last"] == 1, report["growth"]["sim"]  # its own
+
+
+def test_shm_pool_setting_reaches_zenoh() -> None:
+    """BusSettings.shm_pool_mib is the session's transport-optimisation pool: Zenoh's default size, another size,
+    or none (0, the gateway's: it sends only control messages)."""
+    import json
+
+    import zenoh
+
+    from skylane.bus import BusSettings
+
+    def pool(**kw) -> dict:
+        cfg = zenoh.Config.from_json5(BusSettings(**kw).zenoh_json5())
+        return json.loads(cfg.get_json("transport/shared_memory/transport_optimization"))
+
+    default = json.loads(zenoh.Config().get_json("transport/shared_memory/transport_optimization"))
+    assert pool() == default and default["enabled"] and default["pool_size"] == 16 << 20
+    assert pool(shm_pool_mib=4)["pool_size"] == 4 << 20
+    assert not pool(shm_pool_mib=0)["enabled"]
 
 
 def test_consecutive_episodes_run_on_one_worker_thread_and_concurrent_ones_on_others() -> None:

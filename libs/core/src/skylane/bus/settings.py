@@ -49,6 +49,14 @@ class BusSettings(BaseSettings):
     )
     lease_ms: int = Field(default=2000, ge=500, description="Link lease: how fast a frozen peer is declared dead.")
     query_timeout_s: float = Field(default=5.0, gt=0, description="Default timeout of a request.")
+    shm_pool_mib: int = Field(
+        default=16,
+        ge=0,
+        description="MiB of this session's own shared-memory pool (Zenoh's transport optimisation; default 16, "
+        "Zenoh's): a message of 3 KiB or more to a receiver on the same host is copied into it, and every such "
+        "receiver maps the whole pool. Zenoh creates the pool at the session's first such message and uses it from "
+        "the next. 0: no pool, for a session that sends only control messages; it still reads other sessions' pools.",
+    )
     local_dispatch: LocalDispatch = Field(
         default=LocalDispatch.inline,
         description="A request answered by a queryable of the same session skips encoding and the wire "
@@ -68,7 +76,15 @@ class BusSettings(BaseSettings):
             "connect": {"endpoints": list(self.connect)},
             "listen": {"endpoints": list(listen)},
             "scouting": {"multicast": {"enabled": False}},
-            "transport": {"link": {"tx": {"lease": self.lease_ms}}},
+            "transport": {
+                "link": {"tx": {"lease": self.lease_ms}},
+                "shared_memory": {
+                    "transport_optimization": {
+                        "enabled": self.shm_pool_mib > 0,
+                        "pool_size": max(self.shm_pool_mib, 1) << 20,
+                    }
+                },
+            },
         }
         if self.mode is BusMode.client and self.connect_timeout_s is not None:
             # A caller that only asks (``skylane status``) fails fast when no router is there.

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import secrets
 import threading
 import time
@@ -114,4 +115,8 @@ class GatewayService(Service):
 
 
 def main(argv: list[str] | None = None) -> int:
+    # The gateway sends only control messages; the one of 3 KiB or more (EpisodeStart, the whole scenario) would
+    # give it a 16 MiB shared-memory pool, used from its second launch, that the sim then maps as well (+17 MB in
+    # each; docs/reliability.md, "Leaks"). No pool of its own (SKYLANE_BUS_SHM_POOL_MIB): an operator's value wins.
+    os.environ.setdefault("SKYLANE_BUS_SHM_POOL_MIB", "0")
     return run_service(GatewayService, GatewaySettings, argv)
