@@ -66,6 +66,7 @@ class HoldLaw:
             [(*z.center_xy_m, z.radius_m, z.height_m) for z in config.no_fly_zones], dtype=float
         ).reshape(-1, 4)
         self.points = np.full((n_uavs, 3), np.nan)  # NaN: not holding
+        self.any_holding = False  # whether some UAV has a hold point (kept with ``points``)
         self.yaw = np.zeros(n_uavs)
         a = drone.arm_length_m / np.sqrt(2.0)
         c = drone.km_nm_per_rpm2 / drone.kf_n_per_rpm2
@@ -88,6 +89,7 @@ class HoldLaw:
 
     def release(self, ids) -> None:
         self.points[np.asarray(ids, dtype=np.int64)] = np.nan
+        self.any_holding = bool(self.holding().size)
 
     def hold_point(self, pos: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Where UAVs at ``pos`` moving at ``vel`` (K, 3) hold: stopping point, out of no-fly zones, in the airspace."""
@@ -113,6 +115,7 @@ class HoldLaw:
         if new.size:
             self.points[new] = self.hold_point(state.positions_m[new], state.velocities_mps[new])
             self.yaw[new] = state.euler_rad[new, 2]
+            self.any_holding = True
         return new
 
     def rpm(self, ids, state: KinematicState) -> np.ndarray:

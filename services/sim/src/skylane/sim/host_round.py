@@ -79,7 +79,7 @@ class HostRound:
                     self.hosts.fail_host(h, k, str(rep))
                 continue
             self.misses[h] = 0
-            for f in merge_reply(fallback, rep.uav_ids, rep.rpm, rep.tele_kind, rep.tele_target, set(u)):
+            for f in merge_reply(fallback, rep.uav_ids, rep.rpm, rep.tele_kind, rep.tele_target, u):
                 m.events.append(f"tick {rep.tick}: host answered for UAV {f} it does not fly; ignored")
             self.take_reports(rep)
         self._fly_hold(uncontrolled, fallback, active, state)
@@ -89,8 +89,10 @@ class HostRound:
         """UAVs without a controller this tick fly the hold-position law; the ones a host answered for again
         are released from it."""
         hold = self.hold
-        if hold.holding().size:
+        if hold.any_holding:
             hold.release([u for u in hold.holding().tolist() if acts.answered[u]])
+        if not uncontrolled:  # the usual tick: every UAV has its host
+            return
         ids = [u for u in uncontrolled if active[u] and not acts.answered[u]]
         if ids:
             acts.rpm[ids] = hold.rpm(ids, state())

@@ -11,6 +11,7 @@ ADS-B / Remote ID would), so both ends see consistent, equally noisy numbers.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,16 +76,20 @@ class Observations:
         }
 
 
+@functools.lru_cache(maxsize=64)
+def _stds(*stds: float) -> np.ndarray:
+    """The kernel's (5,) noise stds, built once per set of values (the kernel only reads it)."""
+    return np.array(stds, dtype=np.float64)
+
+
 def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) -> Observations:
     m = state.positions_m.shape[0]
-    stds = np.array(
-        [
-            config.position_noise_std_m,
-            config.velocity_noise_std_mps,
-            config.attitude_noise_std_rad,
-            config.rate_noise_std_radps,
-            config.rpm_noise_std,
-        ]
+    stds = _stds(
+        config.position_noise_std_m,
+        config.velocity_noise_std_mps,
+        config.attitude_noise_std_rad,
+        config.rate_noise_std_radps,
+        config.rpm_noise_std,
     )
     # One draw for the five noise arrays (position, velocity, attitude, rate: (M, 3) each; rpm (M, 4)), in
     # that order: the stream is the same as five rng.normal calls.

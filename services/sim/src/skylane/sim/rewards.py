@@ -20,12 +20,14 @@ WR / handover flags of k+1. That is the MDP's (s_k, a_k) → (r_k, s_{k+1}).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from skylane.schemas import RewardConfig
 from skylane.schemas.agent_config import TransportProgress
 
-from .kernels.rewards import LAYOUT, reward_rows
+from .kernels.rewards import LAYOUT, progress_normalised, reward_rows
 
 
 def transport_progress(distance_m: np.ndarray, mission_length_m: np.ndarray | None, cfg: RewardConfig) -> np.ndarray:
@@ -38,7 +40,7 @@ def transport_progress(distance_m: np.ndarray, mission_length_m: np.ndarray | No
             "rewards.transport_progress 'normalised' needs each UAV's mission length (mission_length_m): pass it, "
             "or set rewards.transport_progress: paper_exp"
         )
-    return np.clip(1.0 - d / np.asarray(mission_length_m, dtype=np.float64), 0.0, 1.0)
+    return progress_normalised(d, np.asarray(mission_length_m, dtype=np.float64))
 
 
 def mission_lengths(origins_m: np.ndarray, targets_m: np.ndarray, target_radius_m: float) -> np.ndarray:
@@ -62,13 +64,7 @@ def uav_rewards(
     distance_m (M,), rpm (M, 4), euler_rad (M, 3), weighted_rate_bps (M,), collided (M,) bool,
     handover (M,) bool, mission_length_m (M,) (:func:`mission_lengths`; needed by the 'normalised' progress).
     """
-    consts = LAYOUT.pack(
-        alpha=cfg.alpha,
-        rpm_scale=cfg.rpm_scale,
-        rate_scale_bps=cfg.rate_scale_bps,
-        rho_crash=cfg.rho_crash,
-        beta_ho=cfg.beta_ho,
-    )
+    consts = _consts(tuple(cfg.alpha), cfg.rpm_scale, cfg.rate_scale_bps, cfg.rho_crash, cfg.beta_ho)
     return reward_rows(
         transport_progress(distance_m, mission_length_m, cfg),
         np.ascontiguousarray(rpm, dtype=np.float64),
@@ -77,6 +73,15 @@ def uav_rewards(
         np.asarray(collided, dtype=bool),
         np.asarray(handover, dtype=bool),
         consts,
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _consts(alpha: tuple, rpm_scale: float, rate_scale_bps: float, rho_crash: float, beta_ho: float) -> np.ndarray:
+    """The kernel's constant vector (:data:`.kernels.rewards.LAYOUT`), packed once per set of values (the
+    kernel only reads it)."""
+    return LAYOUT.pack(
+        alpha=alpha, rpm_scale=rpm_scale, rate_scale_bps=rate_scale_bps, rho_crash=rho_crash, beta_ho=beta_ho
     )
 
 

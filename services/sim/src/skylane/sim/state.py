@@ -64,8 +64,10 @@ class StepEvents:
         collisions: np.ndarray = _NO_PAIRS,
         min_separation_m: np.ndarray | None = None,
         clipped_per_uav: np.ndarray | None = None,
+        clip_count: int | None = None,
     ) -> StepEvents:
-        """A tick where no UAV crashed, entered a no-fly zone, left or arrived (pairs within d_safe may exist)."""
+        """A tick where no UAV crashed, entered a no-fly zone, left or arrived (pairs within d_safe may exist);
+        ``clip_count``: the sum of ``clipped_per_uav`` when the caller knows it."""
         if clipped_per_uav is None:
             clipped_per_uav = np.zeros(n_uavs, dtype=np.int64)
         return cls(
@@ -79,5 +81,5 @@ class StepEvents:
             deactivated=_NO_IDS,
             min_separation_m=np.full(n_uavs, np.inf) if min_separation_m is None else min_separation_m,
             clipped_per_uav=clipped_per_uav,
-            clip_count=int(clipped_per_uav.sum()),
+            clip_count=int(clipped_per_uav.sum()) if clip_count is None else clip_count,
         )

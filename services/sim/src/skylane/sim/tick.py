@@ -15,6 +15,7 @@ What the episode runner (:mod:`.episode`) does between its bus calls, each testa
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,25 +52,50 @@ class Actions:
 
 def fallback_actions(n: int, hover_rpm: float, last_rpm: np.ndarray | None = None) -> Actions:
     """Every UAV on the safe fallback: stay, and ``last_rpm`` (M, 4) (a copy) or hover RPMs if None."""
-    rpm = np.full((n, 4), hover_rpm) if last_rpm is None else np.array(last_rpm, dtype=np.float64)
+    rpm, kind, target, answered = _fallback(n, hover_rpm)
     return Actions(
-        rpm, np.full(n, TELE_STAY, dtype=np.int8), np.full(n, NO_NODE, dtype=np.int64), np.zeros(n, dtype=bool)
+        rpm.copy() if last_rpm is None else np.array(last_rpm, dtype=np.float64),
+        kind.copy(),
+        target.copy(),
+        answered.copy(),
     )
 
 
+@functools.lru_cache(maxsize=16)
+def _fallback(n: int, hover_rpm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The fallback's columns for M = n, built once (read-only: :func:`fallback_actions` hands out copies)."""
+    cols = (
+        np.full((n, 4), hover_rpm),
+        np.full(n, TELE_STAY, dtype=np.int8),
+        np.full(n, NO_NODE, dtype=np.int64),
+        np.zeros(n, dtype=bool),
+    )
+    for c in cols:
+        c.flags.writeable = False
+    return cols
+
+
 def merge_reply(
-    acts: Actions, uav_ids: list[int], rpm: np.ndarray, kind: np.ndarray, target: np.ndarray, allowed: set[int]
+    acts: Actions,
+    uav_ids: list[int],
+    rpm: np.ndarray,
+    kind: np.ndarray,
+    target: np.ndarray,
+    allowed: set[int] | list[int],
 ) -> list[int]:
     """A host's answer (rows of ``uav_ids``) into ``acts``, for the UAVs in ``allowed`` (those it flies).
     Returns the UAVs it answered for but does not fly: their rows are ignored."""
     keep: slice | np.ndarray = slice(None)
     foreign: list[int] = []
-    ids = uav_ids
-    if not allowed.issuperset(ids):  # the usual answer is its own UAVs only, taken whole
+    ids: list[int] | np.ndarray = uav_ids
+    same = isinstance(uav_ids, list) and isinstance(allowed, list) and uav_ids == allowed
+    if not same and not set(allowed).issuperset(ids):  # the usual answer is its own UAVs only, taken whole
+        allowed = set(allowed)
         mask = np.array([u in allowed for u in ids], dtype=bool)
         foreign = [u for u, ok in zip(ids, mask.tolist(), strict=True) if not ok]
         ids, keep = [u for u, ok in zip(ids, mask.tolist(), strict=True) if ok], mask
-    if ids:
+    if len(ids):
+        ids = np.asarray(ids, dtype=np.int64)  # one conversion for the four assignments
         acts.rpm[ids] = rpm[keep]
         acts.kind[ids] = kind[keep]
         acts.target[ids] = target[keep]
@@ -79,7 +105,7 @@ def merge_reply(
 
 def fallback_count(acts: Actions, active: np.ndarray) -> int:
     """UAVs that flew this tick without an answer of their host (the fallback or the hold law)."""
-    return int((~acts.answered & active).sum())
+    return int(np.count_nonzero(active)) - int(np.count_nonzero(acts.answered & active))
 
 
 def miss_verdict(misses: int, realtime: bool) -> tuple[bool, bool]:

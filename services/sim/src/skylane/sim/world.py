@@ -22,7 +22,7 @@ from .drone import hover_rpm, load_drone_model
 from .dynamics import quat_to_euler
 from .kernels.metrics import node_changes, tick_sums
 from .kernels.pairs import pairs_within
-from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, tick_checks
+from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, all_within, tick_checks
 from .missions import generate_missions, validate_scenario
 from .observation import Observations, observe
 from .rewards import mission_lengths, uav_rewards
@@ -71,6 +71,9 @@ class World:
         self.backend.reset(origins)
         self.tick = 0
         self.active = np.ones(self.n_uavs, dtype=bool)
+        self._all_active = True  # until the first UAV leaves: no masking needed
+        self._no_clips = np.zeros(self.n_uavs, dtype=np.int64)
+        self._no_clips.flags.writeable = False
         self.rpm = np.full((self.n_uavs, 4), self.hover_rpm)
         self.clip_count = 0
         self.nan_count = 0
@@ -90,9 +93,9 @@ class World:
         if rpm.shape != (self.n_uavs, 4):
             raise ValueError(f"rpm must have shape ({self.n_uavs}, 4), got {rpm.shape}")
         lo, hi = self.drone.rpm_min, self.drone.rpm_max
+        if all_within(np.ascontiguousarray(rpm), lo, hi):  # the usual tick: one compiled pass, nothing clipped
+            return rpm.copy(), self._no_clips, 0
         ok = (rpm >= lo) & (rpm <= hi)  # False for NaN too
-        if ok.all():
-            return rpm.copy(), np.zeros(self.n_uavs, dtype=np.int64), 0
         bad_value = ~np.isfinite(rpm)
         clean = np.clip(np.where(bad_value, self.hover_rpm, rpm), lo, hi)
         per_uav = (~ok).sum(axis=1) * self.active
@@ -101,7 +104,8 @@ class World:
     def step(self, rpm: np.ndarray) -> StepEvents:
         """Advance one decision tick (physics_hz/decision_hz sub-steps) with the RPMs (M, 4) held."""
         clean, per_uav, nans = self.sanitize_rpm(rpm)
-        clean[~self.active] = 0.0
+        if not self._all_active:
+            clean[~self.active] = 0.0
         self.backend.step(clean, self.active)
         self.rpm = clean
         self.tick += 1
@@ -140,6 +144,7 @@ class World:
                 collisions=pairs,
                 min_separation_m=min_sep,
                 clipped_per_uav=clipped_per_uav,
+                clip_count=0 if clipped_per_uav is self._no_clips else None,
             )
         crashed = (flags & (GROUND | OUTSIDE | CONTACT)) != 0
         completed = ((flags & REACHED) != 0) & ~crashed
@@ -149,6 +154,7 @@ class World:
         if leave_ids.size:
             self.backend.deactivate(leave_ids)
             self.active = active & ~(crashed | completed)
+            self._all_active = False
             self.rpm[leave_ids] = 0.0
         return StepEvents(
             tick=self.tick,

@@ -46,3 +46,13 @@ def reward_rows(
         out[i, 2] = rho if collided[i] else 0.0
         out[i, 3] = neg_beta * (1.0 if handover[i] else 0.0)
     return out
+
+
+@njit(cache=True, fastmath=False)
+def progress_normalised(distance_m: np.ndarray, mission_length_m: np.ndarray) -> np.ndarray:
+    """(M,) clip(1 − d/L, 0, 1), as ``np.clip`` computes it (NaN stays NaN)."""
+    out = np.empty(distance_m.shape[0])
+    for i in range(distance_m.shape[0]):
+        x = 1.0 - distance_m[i] / mission_length_m[i]
+        out[i] = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+    return out

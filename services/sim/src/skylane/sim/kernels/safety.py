@@ -63,3 +63,14 @@ def tick_checks(
         if t0 * t0 + t1 * t1 + t2 * t2 < target_r * target_r:
             flags[i] |= REACHED
     return flags, min_sep, touching
+
+
+@njit(cache=True, fastmath=False)
+def all_within(a: np.ndarray, lo: float, hi: float) -> bool:
+    """Whether every value of ``a`` (M, 4) lies in [lo, hi] (False for a NaN)."""
+    for i in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            v = a[i, j]
+            if not (v >= lo and v <= hi):
+                return False
+    return True
