@@ -29,6 +29,11 @@ def cli_env() -> dict[str, str]:
     return {**env, "COLUMNS": "200", "TERM": "dumb"}
 
 
+def cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    """``skylane ARGS`` run from the checkout without this environment's SKYLANE_* variables; its output as text."""
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, env=cli_env(), cwd=REPO)
+
+
 def world_ticks(path: Path) -> list[int]:
     reader = rr.chunk.RrdReader(str(path))
     out: list[int] = []
@@ -43,14 +48,7 @@ def world_ticks(path: Path) -> list[int]:
 def test_inprocess_records_and_uses_the_data_dir(tmp_path: Path) -> None:
     runs, data, rrd = tmp_path / "runs", tmp_path / "data", tmp_path / "out" / "ep.rrd"
     args = [*SHORT, "--inprocess", "--runs-dir", str(runs), "--data-dir", str(data), "--record", str(rrd)]
-    out = subprocess.run(
-        [*CLI, *args, "--episode-id", "rec-a", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=240,
-        env=cli_env(),
-        cwd=REPO,
-    )
+    out = cli(*args, "--episode-id", "rec-a", "--json")
     assert out.returncode == 0, out.stderr[-3000:]
     assert json.loads(out.stdout)["ticks"] == 20  # --json stays parseable with a recorder on
     assert f"recording: {rrd}" in out.stderr and f"data: {data}/" in out.stderr
@@ -60,14 +58,7 @@ def test_inprocess_records_and_uses_the_data_dir(tmp_path: Path) -> None:
     assert (data / "memory.sqlite3").is_file(), "--inprocess put its memory database in --data-dir"
 
     # Without --data-dir: the episode's own directory, as in processes (never the checkout's runs/memory).
-    out = subprocess.run(
-        [*CLI, *SHORT, "--inprocess", "--runs-dir", str(runs), "--episode-id", "rec-b"],
-        capture_output=True,
-        text=True,
-        timeout=240,
-        env=cli_env(),
-        cwd=REPO,
-    )
+    out = cli(*SHORT, "--inprocess", "--runs-dir", str(runs), "--episode-id", "rec-b")
     assert out.returncode == 0, out.stderr[-3000:]
     assert (runs / "rec-b" / "memory" / "memory.sqlite3").is_file()
     assert not (runs / "rec-b" / "recording.rrd").exists(), "no recording unless asked"
@@ -76,14 +67,7 @@ def test_inprocess_records_and_uses_the_data_dir(tmp_path: Path) -> None:
     held = tmp_path / "held"
     store = MemoryStore(held / "memory.sqlite3")
     try:
-        out = subprocess.run(
-            [*CLI, *SHORT, "--inprocess", "--runs-dir", str(runs), "--data-dir", str(held)],
-            capture_output=True,
-            text=True,
-            timeout=240,
-            env=cli_env(),
-            cwd=REPO,
-        )
+        out = cli(*SHORT, "--inprocess", "--runs-dir", str(runs), "--data-dir", str(held))
     finally:
         store.close()
     assert out.returncode == 1 and out.stdout == ""
@@ -93,14 +77,7 @@ def test_inprocess_records_and_uses_the_data_dir(tmp_path: Path) -> None:
 
 
 def test_record_is_refused_as_a_directory(tmp_path: Path) -> None:
-    out = subprocess.run(
-        [*CLI, *SHORT, "--inprocess", "--runs-dir", str(tmp_path / "runs"), "--record", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=cli_env(),
-        cwd=REPO,
-    )
+    out = cli(*SHORT, "--inprocess", "--runs-dir", str(tmp_path / "runs"), "--record", str(tmp_path), timeout=120)
     assert out.returncode != 0 and out.stdout == ""
     lines = out.stderr.strip().splitlines()
     assert len(lines) <= 2 and "is a directory" in out.stderr, out.stderr

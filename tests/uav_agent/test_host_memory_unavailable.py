@@ -6,9 +6,7 @@ from __future__ import annotations
 
 from skylane.bus import Bus
 from skylane.cognition.memory_client import DECISION_MEMORY_TIMEOUT_S, BusMemory
-from skylane.schemas import AgentAssignment, ObservationBatch, ScenarioConfig, TeleSelector, UavObservation
-from skylane.sim.drone import load_drone_model
-from skylane.uav_agent.host import AgentHost
+from skylane.schemas import ObservationBatch, ScenarioConfig, TeleSelector, UavObservation
 from skylane.uav_agent.service import UavAgentSettings
 
 
@@ -29,23 +27,12 @@ def obs(uav: int, tick: int, llm: bool) -> UavObservation:
     )
 
 
-def test_directives_decided_without_memories_are_counted(peer: Bus):
+def test_directives_decided_without_memories_are_counted(peer: Bus, assign_two):
     assert UavAgentSettings().memory_timeout_s == DECISION_MEMORY_TIMEOUT_S == 0.5
-    host = AgentHost("h1", BusMemory(peer, timeout_s=DECISION_MEMORY_TIMEOUT_S))
     sc = ScenarioConfig.model_validate(
         {"n_uavs": 2, "agents": {"tele_selector": TeleSelector.stay.value, "ddqn_checkpoint": None}}
     )
-    a = AgentAssignment(
-        episode_id="ep",
-        tick=0,
-        host_id="h1",
-        uav_ids=[0, 1],
-        drone=load_drone_model(),
-        targets_m=[(900.0, 100.0, 150.0), (900.0, 150.0, 150.0)],
-        n_bs=4,
-        scenario=sc,
-    )
-    assert host.assign(a).accepted
+    host, a = assign_two(BusMemory(peer, timeout_s=DECISION_MEMORY_TIMEOUT_S), sc, "ep")
     first = host.act(ObservationBatch.of([obs(0, 0, True), obs(1, 0, True)], None, tick=0))
     assert len(first.directives) == 2 and all(c.source == "rule" for c in first.directives)  # decided anyway
     assert first.memory_unavailable == 2

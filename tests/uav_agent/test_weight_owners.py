@@ -11,10 +11,8 @@ import numpy as np
 
 from skylane.cognition.memory import InProcessMemory
 from skylane.cognition.rule import RuleUavParams
-from skylane.schemas import AgentAssignment, AgentConfig, RewardConfig, ScenarioConfig, TeleSelector
-from skylane.sim.drone import load_drone_model
+from skylane.schemas import AgentConfig, RewardConfig, ScenarioConfig, TeleSelector
 from skylane.uav_agent.ddqn import DdqnConfig
-from skylane.uav_agent.host import AgentHost
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,25 +23,14 @@ def test_the_defaults_come_from_the_scenario_config():
     assert RewardConfig().weights != RewardConfig().tele_weights  # two purposes, two vectors
 
 
-def test_a_scenarios_weights_reach_the_host():
+def test_a_scenarios_weights_reach_the_host(assign_two):
     sc = ScenarioConfig(
         n_uavs=2,
         seed=1,
         rewards={"weights": (1.0, 0.5, 1.0, 1.0), "tele_weights": (0.0, 1.0, 0.0, 2.0)},
         agents=AgentConfig(tele_selector=TeleSelector.ddqn, ddqn_checkpoint=None),
     )
-    host = AgentHost("h1", InProcessMemory())
-    a = AgentAssignment(
-        episode_id="ep1",
-        tick=0,
-        host_id="h1",
-        uav_ids=[0, 1],
-        drone=load_drone_model(),
-        targets_m=[(900.0, 100.0, 150.0), (900.0, 150.0, 150.0)],
-        n_bs=4,
-        scenario=sc,
-    )
-    assert host.assign(a).accepted
+    host, _ = assign_two(InProcessMemory(), sc, "ep1")
     ep = host._episodes["ep1"]
     assert ep.ddqn.cfg.reward_weights == (0.0, 1.0, 0.0, 2.0)  # a DDQN created for the episode learns with it
     assert np.array_equal(ep.w_tele, [0.0, 1.0, 0.0, 2.0]) and np.array_equal(ep.w, [1.0, 0.5, 1.0, 1.0])
