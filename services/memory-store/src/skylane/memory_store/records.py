@@ -5,6 +5,14 @@ of the process). Table ``records`` holds (pool, seq, embedding as float32 bytes,
 without its embedding); table ``pools`` each pool's dimension and size. Position ``i`` in a pool's index is
 the record with ``seq = i``, so a hit maps back to its record by (pool, seq).
 
+``records`` is a rowid table (rows in insertion order) with its (pool, seq) primary key as an index: an LLM
+tick appends one record to each of 30 pools, which lands on a few trailing pages instead of on one page per
+pool as in a table clustered by (pool, seq) (``WITHOUT ROWID``, what files written before 2026-12-22 hold:
+they keep it, every statement here reads and writes both). The WAL a commit writes shrank about five-fold
+and the commit's CPU time about threefold (30 pools × 1 record, measured with sqlite3 in a scratch
+script, not kept). A pool's records are no longer contiguous, so the store reads every vector at open in
+one scan of the table (:meth:`RecordDb.all_vectors`), not pool by pool.
+
 WAL checkpoints (copying the log into the database, with its fsyncs) run off the commit path, on a thread of
 their own (:class:`WalCheckpointer`); SQLite's automatic one ran inside every ~30th LLM tick's commit.
 """
@@ -31,7 +39,7 @@ CREATE TABLE IF NOT EXISTS pools (name TEXT PRIMARY KEY, dim INTEGER NOT NULL, n
 CREATE TABLE IF NOT EXISTS records (
     pool TEXT NOT NULL, seq INTEGER NOT NULL, embedding BLOB NOT NULL, payload TEXT NOT NULL,
     PRIMARY KEY (pool, seq)
-) WITHOUT ROWID;
+);
 """
 
 
@@ -77,6 +85,36 @@ class RecordDb:
             i += len(rows)
         if i != len(out):
             raise RuntimeError(f"pool {pool!r}: SQLite holds {start + i} records, its pools row says {stop}")
+        return out
+
+    def all_vectors(self, pools: dict[str, tuple[int, int]]) -> dict[str, np.ndarray]:
+        """The embeddings of seq 0..n−1 of each of ``pools`` (pool → (dim, n)) as (n, dim) float32, in ONE scan
+        of the table in its stored order (in a rowid table one indexed read per pool would visit most of the
+        file's pages again for each pool)."""
+        if not pools:
+            return {}
+        seqs: dict[str, list[int]] = {pool: [] for pool in pools}
+        blobs: dict[str, list[bytes]] = {pool: [] for pool in pools}
+        cur = self.db.execute("SELECT pool, seq, embedding FROM records")
+        while rows := cur.fetchmany(65536):
+            for pool, seq, emb in rows:
+                s = seqs.get(pool)
+                if s is not None:
+                    s.append(seq)
+                    blobs[pool].append(emb)
+        out = {}
+        for pool, (dim, n) in pools.items():
+            order = np.asarray(seqs[pool], dtype=np.int64)
+            vecs = np.frombuffer(b"".join(blobs.pop(pool)), dtype=np.float32).reshape(-1, dim)
+            keep = (order >= 0) & (order < n)
+            if not keep.all():
+                order, vecs = order[keep], vecs[keep]
+            if len(order) != n:  # (pool, seq) is the primary key: n distinct seqs in 0..n−1 are all of them
+                raise RuntimeError(
+                    f"pool {pool!r}: SQLite holds {len(order)} of its records 0..{n - 1}, its pools row says {n}"
+                )
+            out[pool] = arr = np.empty((n, dim), dtype=np.float32)
+            arr[order] = vecs
         return out
 
     def fingerprint(self, pool: str, count: int) -> str:

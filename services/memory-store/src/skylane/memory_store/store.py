@@ -120,10 +120,14 @@ class MemoryStore:
     def _open_pools(self) -> None:
         """Every pool's index at open: the persisted file plus the tail SQLite holds beyond it, or a rebuild."""
         with self._lock:
-            for name, dim, n in self._records.pools():
-                p = self._load_persisted(name, dim, n)
+            pools = self._records.pools()
+            loaded = {name: self._load_persisted(name, dim, n) for name, dim, n in pools}
+            # the pools rebuilt from SQLite: their vectors in one scan of the table
+            rebuild = self._records.all_vectors({name: (dim, n) for name, dim, n in pools if loaded[name] is None})
+            for name, dim, n in pools:
+                p = loaded[name]
                 if p is None:
-                    p = PoolIndex(build(self.params, dim, self._records.vectors(name, dim, 0, n)), dim)
+                    p = PoolIndex(build(self.params, dim, rebuild.pop(name)), dim)
                     self.opened[name] = {"source": "rebuilt", "file_records": 0, "tail_records": n}
                 else:
                     tail = n - p.index.ntotal
