@@ -224,7 +224,7 @@ class EpisodeRunner(rep.StatusReports):
                 )
             if prev is not None:
                 m.record_tick(**tick_record(prev, reward, net_k, world.state().positions_m))  # x(k+1) is not yet
-                if k % sc.sim.decision_hz == 0:
+                if k % sc.sim.decision_hz == 0 and self._live_status_due(realtime):
                     self._publish_status(self.status())
             self._publish(k, net)
             with m.timed("agents", accumulate=True):

@@ -36,6 +36,7 @@ class HostRound:
         self.bus, self.sc, self.ep, self.hosts, self.hold, self.m = bus, sc, hosts.episode_id, hosts, hold, metrics
         self.misses = dict.fromkeys(hosts.assignment, 0)
         self.held = held  # UAVs flown on the hold law (the degraded flag's record)
+        self._act_keys: dict[str, str] = {}
 
     def deadline_s(self, slot_left_s: float | None, slow_tick: bool) -> float:
         """A reply's deadline: what is left of the wall-clock slot (real time), else the agents' deadline."""
@@ -51,8 +52,15 @@ class HostRound:
             self.hosts.handle_loss(lost, k)
             self.misses = {h: self.misses.get(h, 0) for h in self.hosts.assignment}
         plan = host_plan(self.hosts.assignment, active, stopped)
-        reqs = [(keys.host(self.ep, h, "act"), obs.batch(u, f)) for h, u, f in plan]
+        reqs = [(self._act_key(h), obs.batch(u, f)) for h, u, f in plan]
         return [(h, u) for h, u, _ in plan], self.bus.send_many(reqs, ActionBatch, deadline_s)
+
+    def _act_key(self, host: str) -> str:
+        """The key of ``host``'s act op in this episode (built once per host)."""
+        key = self._act_keys.get(host)
+        if key is None:
+            key = self._act_keys[host] = keys.host(self.ep, host, "act")
+        return key
 
     def collect(self, k: int, asked, pending, active: np.ndarray, fallback: Actions, state, realtime: bool) -> int:
         """The replies merged into ``fallback`` (in place); UAVs without a controller fly the hold law

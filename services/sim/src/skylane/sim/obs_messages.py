@@ -9,6 +9,8 @@ process the host reads these very arrays.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from skylane.schemas import HapsActionKind, HapsDirective, NetworkState, ObservationBatch
@@ -18,6 +20,13 @@ from skylane.schemas.base import TICK_SCHEMA_VERSION
 from .observation import Observations
 
 _F, _I = np.float64, np.int64
+_COLUMNS = OBSERVATION_COLUMNS + OPTIONAL_OBSERVATION_COLUMNS
+
+
+@functools.lru_cache(maxsize=8)
+def _identity(m: int) -> list[int]:
+    """[0, …, m−1], built once per M (compared with, never handed out)."""
+    return list(range(m))
 
 
 class TickObservations:
@@ -76,20 +85,22 @@ class TickObservations:
         """The ObservationBatch of UAVs ``rows`` (in that order), and the last rewards of ``finals``: UAVs
         that stopped flying after the previous tick (their row of ``last_reward``)."""
         c, off = self.cols, self.nb_offsets
-        whole = len(rows) == self.m and rows == list(range(self.m))
-        idx = np.asarray(rows, dtype=_I)
-        out: dict = {}
-        for name in OBSERVATION_COLUMNS + OPTIONAL_OBSERVATION_COLUMNS:
-            col = c[name]
-            if col is None or whole:
-                out[name] = col
-            elif isinstance(col, list):
-                out[name] = [col[i] for i in rows]
-            else:
-                out[name] = col[idx]
-        if whole:
+        whole = len(rows) == self.m and rows == _identity(self.m)
+        out: dict
+        if whole:  # one host flies every UAV (in one process, the usual case): the columns by reference
+            out = {name: c[name] for name in _COLUMNS}
             offsets, ids, rel_p, rel_v = off, self.nb_ids, self.nb_rel_p, self.nb_rel_v
         else:
+            idx = np.asarray(rows, dtype=_I)
+            out = {}
+            for name in _COLUMNS:
+                col = c[name]
+                if col is None:
+                    out[name] = col
+                elif isinstance(col, list):
+                    out[name] = [col[i] for i in rows]
+                else:
+                    out[name] = col[idx]
             counts = off[idx + 1] - off[idx]
             offsets = np.zeros(len(rows) + 1, dtype=_I)
             np.cumsum(counts, out=offsets[1:])

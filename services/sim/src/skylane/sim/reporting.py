@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,10 @@ log = logging.getLogger("skylane.sim.episode")
 #: Seconds after a stop request by which the episode is reported stopped even if the tick in progress is
 #: still waiting for a slow answer (an LLM tick's deadline is 120 s); the full final status follows.
 STOP_GRACE_S = 1.0
+#: The live status goes out once a simulated second, but in lockstep at most once per this many wall seconds:
+#: an episode running 40× real time would otherwise publish (and every watcher decode) 40 statuses a second.
+#: Real-time episodes publish every simulated second.
+LIVE_STATUS_MIN_INTERVAL_S = 0.1
 #: Which service answers a per-episode key's segment, for the reason an episode fails with.
 _SERVICE_OF = {"channel": "channel", "haps": "haps-meta", "host": "uav-agent"}
 
@@ -142,6 +147,14 @@ class StatusReports:
         t = threading.Timer(STOP_GRACE_S, self._stop_overdue)
         t.daemon = True
         t.start()
+
+    def _live_status_due(self, realtime: bool) -> bool:
+        """Whether a live status goes out at this simulated second (see LIVE_STATUS_MIN_INTERVAL_S)."""
+        now = time.monotonic()
+        if realtime or now - getattr(self, "_status_at", -1e9) >= LIVE_STATUS_MIN_INTERVAL_S:
+            self._status_at = now
+            return True
+        return False
 
     def _stop_overdue(self) -> None:
         with self._final_lock:
