@@ -9,7 +9,16 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from skylane.lab.train import COMPACT_FIELDS, METHODS, app, convergence, heldout_seed, train_seed
+from skylane.lab.train import (
+    COMPACT_FIELDS,
+    METHODS,
+    app,
+    convergence,
+    heldout_seed,
+    method_label,
+    plot_curves,
+    train_seed,
+)
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 from skylane.uav_agent.ddqn import DdqnPool
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
@@ -67,6 +76,26 @@ def test_plot_draws_fig8_from_several_curves(tmp_path):
     assert [r["seed"] for r in runs] == [0, 1] and set(runs[0]["episodes"][0]) == set(COMPACT_FIELDS)
     res = CliRunner().invoke(app, ["plot", str(data), "--out", str(tmp_path / "again.png")])
     assert res.exit_code == 0 and json.loads(res.output.splitlines()[-1])["methods"]["ddqn-joint"]["seeds"] == [0, 1]
+
+
+def test_fig8_says_when_seeds_ran_different_lengths(tmp_path):
+    assert method_label("tele-ddqn", [40, 40, 40], 60.0) == "tele-ddqn: 60 s episodes, 3 seeds × 40 episodes"
+    label = method_label("ddqn-joint", [170, 71, 74], 60.0)
+    assert "170/71/74" in label and "first 71" in label and "wall budget" in label
+
+    def curve(method, seed, n):
+        rows = [{"total_return": float(e), "transport_return": 1.0, "telecom_return": 2.0} for e in range(n)]
+        return {
+            "method": method,
+            "seed": seed,
+            "episodes": rows,
+            "budget": {"n_uavs": 4, "duration_s": 2.0, "physics": "vectorized"},
+        }
+
+    png = plot_curves(
+        [curve("ddqn-joint", 0, 30), curve("ddqn-joint", 1, 12), curve("tele-ddqn", 0, 20)], tmp_path / "f.png", 3
+    )
+    assert png.stat().st_size > 10_000
 
 
 def test_the_shipped_folder_needs_ship(tmp_path):

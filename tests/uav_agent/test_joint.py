@@ -329,3 +329,20 @@ def test_a_joint_episode_never_builds_the_edge_llm_policy():
         assignment(directive).model_copy(update={"host_id": "h2"})
     )
     assert not ack.accepted
+
+
+def test_ddqn_joint_config_is_the_one_its_shipped_checkpoint_was_trained_with():
+    """The tele DDQN's replay and target period (DdqnConfig) are not ddqn-joint's: its command still trains
+    with the configuration its shipped record states."""
+    import json
+
+    from skylane.uav_agent.ddqn import DdqnConfig
+    from skylane.uav_agent.joint import DEFAULT_CHECKPOINTS
+
+    shipped = json.loads(DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn].with_suffix(".json").read_text())["config"]
+    assert joint_ddqn_config(4, seed=shipped["seed"]).to_dict() == shipped
+    tele = DdqnConfig(obs_dim=tele_state_dim(4), n_actions=6)
+    assert (tele.buffer_size, tele.target_update_interval) != (
+        shipped["buffer_size"],
+        shipped["target_update_interval"],
+    )

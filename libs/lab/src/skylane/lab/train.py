@@ -185,6 +185,7 @@ def _ddqn_stats(ln) -> dict:
         "grad_steps": ln.grad_steps,
         "epsilon": ln.epsilon,
         "loss": ln.last_metrics.get("losses/td_loss"),
+        "q_mean": ln.last_metrics.get("losses/q_values"),  # the scale of Q(s, a): a run-away shows here first
     }
 
 
@@ -348,8 +349,28 @@ PANELS = (
 )
 
 
+def _smoothed(y: list[float], smooth: int) -> np.ndarray:
+    y = np.asarray(y, dtype=float)
+    return np.convolve(y, np.ones(smooth) / smooth, mode="valid") if smooth > 1 else y
+
+
+def method_label(method: str, lengths: list[int], duration_s: float) -> str:
+    """The legend entry of one method: its episode length and seeds, and where their runs differ in length,
+    that the mean and band cover only the shortest (the longest run continues as a dashed line)."""
+    k = len(lengths)
+    if k == 1 or len(set(lengths)) == 1:
+        return f"{method}: {duration_s:g} s episodes, {k} seed{'s' if k > 1 else ''} × {lengths[0]} episodes"
+    runs = "/".join(str(n) for n in lengths)
+    return (
+        f"{method}: {duration_s:g} s episodes, {k} seeds of {runs} episodes (wall budget): "
+        f"mean and band over the first {min(lengths)}, dashed = the longest seed alone"
+    )
+
+
 def plot_curves(curves: list[dict], path: Path, smooth: int = 1) -> Path:
-    """Fig. 8: one line per method (mean over its curve files' seeds) with a min–max band, three panels."""
+    """Fig. 8: one line per method (mean over its curve files' seeds) with a min–max band, three panels.
+    Where a method's seeds ran different numbers of episodes (a wall budget stopped some), the mean and band
+    stop at the shortest run, the longest run goes on as a dashed line, and the legend says so."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -358,31 +379,36 @@ def plot_curves(curves: list[dict], path: Path, smooth: int = 1) -> Path:
     by_method: dict[str, list[dict]] = {}
     for c in curves:
         by_method.setdefault(c["method"], []).append(c)
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.6 + 0.3 * len(by_method)))
     for (key, title), ax in zip(PANELS, axes, strict=True):
         for i, (method, cs) in enumerate(sorted(by_method.items())):
-            n = min(len(c["episodes"]) for c in cs)
-            ys = np.array([[r[key] for r in c["episodes"][:n]] for c in cs], dtype=float)
-            if smooth > 1:
-                kernel = np.ones(smooth) / smooth
-                ys = np.array([np.convolve(y, kernel, mode="valid") for y in ys])
+            cs = sorted(cs, key=lambda c: c["seed"])
+            lengths = [len(c["episodes"]) for c in cs]
+            n = min(lengths)
+            ys = np.array([_smoothed([r[key] for r in c["episodes"][:n]], smooth) for c in cs])
             x = np.arange(ys.shape[1]) + (smooth - 1)
-            mean = ys.mean(axis=0)
-            ax.plot(x, mean, color=f"C{i}", label=f"{method} ({len(cs)} seeds)")
+            label = method_label(method, lengths, cs[0]["budget"]["duration_s"])
+            ax.plot(x, ys.mean(axis=0), color=f"C{i}", label=label)
             if len(cs) > 1:
                 ax.fill_between(x, ys.min(axis=0), ys.max(axis=0), color=f"C{i}", alpha=0.2, lw=0)
+            if max(lengths) > n:
+                longest = cs[int(np.argmax(lengths))]
+                y = _smoothed([r[key] for r in longest["episodes"]], smooth)
+                xl = np.arange(len(y)) + (smooth - 1)
+                ax.plot(xl[len(x) - 1 :], y[len(x) - 1 :], color=f"C{i}", ls="--", lw=1)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("training episode")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("per-UAV episode return")
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=1, fontsize=8, frameon=False)
     d = curves[0]["budget"]
     fig.suptitle(
-        f"skylane lab train — M = {d['n_uavs']}, {d['duration_s']:g} s episodes, {d['physics']} physics; "
-        f"line: mean over seeds, band: min–max" + (f", moving average of {smooth}" if smooth > 1 else ""),
+        f"skylane lab train — M = {d['n_uavs']}, {d['physics']} physics; line: mean over seeds, band: min–max"
+        + (f", moving average of {smooth}" if smooth > 1 else ""),
         fontsize=10,
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06 * len(by_method), 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

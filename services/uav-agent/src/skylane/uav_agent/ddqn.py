@@ -37,7 +37,17 @@ CHECKPOINT_FORMAT = 1
 @dataclass
 class DdqnConfig(QLearnerConfig):
     """The Double DQN's configuration: :class:`~.qlearner.QLearnerConfig`'s fields (defaults: the tele DDQN's,
-    a step = a tick of 0.05 s) and the fields below."""
+    a step = a tick of 0.05 s; the two redeclared below differ from the shared defaults) and its own fields."""
+
+    buffer_size: int = 200_000
+    """Uniform replay capacity (transitions). The tele DDQN stores M transitions a tick (10 000 per 50 s at
+    M = 10): 200k keeps ~20 episodes of 60 s, so the rare handover actions of the exploring episodes stay in
+    the batches. With 50k (the shared default, ~5 episodes) the values of rarely taken actions drifted up
+    once those were gone, and the greedy policy handed over in bursts (docs/agents.md, "the tele DDQN")."""
+    target_update_interval: int = 2_000
+    """Gradient steps between hard target copies. The tele DDQN makes M/train_frequency gradient steps a tick
+    (2.5 at M = 10): 2 000 is a copy every ~40 s of flight (250 was every 5 s, and an overestimated action
+    fed its own target within seconds: Q ran away to twice its scale in the diagnostic runs)."""
 
     huber_delta: float = 1.0
     """Huber loss δ (smooth L1 beta)."""

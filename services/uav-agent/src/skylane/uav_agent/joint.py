@@ -35,6 +35,7 @@ from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 from .ddqn import DdqnConfig, DdqnPool
 from .envelope import EnvelopeConfig, EnvelopeLearner, check_preference
 from .joint_state import JOINT_STATE_VERSION, joint_state_dim
+from .qlearner import QLearnerConfig
 from .tele import ExternalSelector
 
 DATA = Path(__file__).parent / "data"
@@ -125,8 +126,11 @@ def absorbing_reward(r: np.ndarray, arrived: np.ndarray | None, gamma: float) ->
 def joint_ddqn_config(n_bs: int, seed: int = 0, **overrides) -> DdqnConfig:
     """The ddqn-joint learner's configuration: DdqnConfig's defaults except for the joint space, the reward
     weights, the decision-step discount, one gradient step per transition (decisions are 20× rarer than
-    ticks) and an ε schedule over :data:`JOINT_EPS_DECAY_STEPS` decisions."""
+    ticks) and an ε schedule over :data:`JOINT_EPS_DECAY_STEPS` decisions. Replay and target period are the
+    shared QLearnerConfig values its shipped checkpoint was trained with (50k, 250), not the tele DDQN's."""
     base = {
+        "buffer_size": QLearnerConfig.buffer_size,
+        "target_update_interval": QLearnerConfig.target_update_interval,
         "obs_dim": joint_state_dim(n_bs),
         "n_actions": joint_action_count(n_bs),
         "reward_weights": JOINT_REWARD_WEIGHTS,
