@@ -88,7 +88,7 @@ def tele_inputs(
     link = np.array([batch.sinr_db, batch.rate_bps, batch.weighted_rate_bps, batch.serving_node, haps], np.float64)
     if hints:
         best = hint_sinr(batch, n_bs)
-        loads = np.asarray(_fit(batch.node_loads if batch.node_loads is not None else [], n_bs + 1, 0.0), np.float64)
+        loads = _loads(batch.node_loads, n_bs)
     else:
         best, loads = _NO_HINTS, _NO_HINTS[0]
     tele_rows(
@@ -100,6 +100,13 @@ def tele_inputs(
 
 
 _NO_HINTS = np.zeros((1, 1))
+
+
+def _loads(node_loads: np.ndarray | None, n_bs: int) -> np.ndarray:
+    """(B+1,) float64 UAVs per node from the batch's column, cut or padded with 0 to B+1 entries."""
+    if node_loads is not None and len(node_loads) == n_bs + 1:  # the usual case: one conversion
+        return np.asarray(node_loads, dtype=np.float64)
+    return np.asarray(_fit(node_loads if node_loads is not None else [], n_bs + 1, 0.0), np.float64)
 
 
 def hint_sinr(batch: ObservationBatch, n_bs: int, pad: float = -40.0) -> np.ndarray:
