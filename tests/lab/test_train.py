@@ -98,6 +98,20 @@ def test_fig8_says_when_seeds_ran_different_lengths(tmp_path):
     assert png.stat().st_size > 10_000
 
 
+@pytest.mark.slow
+def test_evaluate_flies_checkpoints_greedily_on_held_out_seeds(tmp_path):
+    out = tmp_path / "heldout.json"
+    args = ["evaluate", "tele-ddqn", str(DEFAULT_CHECKPOINT), "--episodes", "1", "--seed", "3", "--duration-s", "2"]
+    res = CliRunner().invoke(app, [*args, "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    r = json.loads(out.read_text())["results"][0]
+    assert r["seeds"] == [heldout_seed(3, 0)] and r["checkpoint"] == str(DEFAULT_CHECKPOINT)
+    assert {"mission_completion", "handover_probability", "transport_reward", "telecom_reward"} <= set(r)
+    res = CliRunner().invoke(app, ["evaluate", "tele-ddqn", str(tmp_path / "none.pt")])
+    text = "".join(c for c in res.output if c.isalnum())  # rich wraps the message in a box
+    assert res.exit_code == 2 and "nosuchcheckpointfile" in text
+
+
 def test_the_shipped_folder_needs_ship(tmp_path):
     res = CliRunner().invoke(app, ["ddqn-joint", *TINY, "--out", str(DEFAULT_CHECKPOINT.parent / "x")])
     assert res.exit_code != 0 and "use --ship" in res.output

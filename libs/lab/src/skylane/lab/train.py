@@ -622,6 +622,65 @@ def ship_cmd(run: Path = typer.Argument(..., help="Output folder of a finished '
     print(json.dumps({"shipped": str(dest), "record": str(dest.with_suffix(".json")), "method": curve["method"]}))
 
 
+def evaluate_checkpoint(
+    method: str, checkpoint: Path, base: ScenarioConfig, *, episodes: int, seed: int, duration_s: float, runs_dir: Path
+) -> dict:
+    """The greedy policy of ``checkpoint`` (ε = 0, no learning) on the held-out seeds ``heldout_seed(seed, i)``,
+    i < episodes: the means of :func:`episode_row` over them. Its own in-process stack, so the memory the
+    rule reasoner accumulates over the episodes is the same for every checkpoint evaluated this way."""
+    from .stack import InProcessStack
+
+    if method == "tele-ddqn":
+        agents = {"motion_selector": "directive", "tele_selector": "ddqn", "ddqn_checkpoint": str(checkpoint)}
+    else:
+        algorithm = {"ddqn-joint": JointAlgorithm.ddqn, "envelope-morl": JointAlgorithm.envelope}[method]
+        agents = {"motion_selector": "joint", "joint": {"algorithm": algorithm.value, "checkpoint": str(checkpoint)}}
+    rows = []
+    with InProcessStack(services=SERVICES, settings_overrides=IN_PROCESS_MEMORY) as stack:
+        for i in range(episodes):
+            over = {"seed": heldout_seed(seed, i), "duration_s": duration_s, "agents": {**agents, "ddqn_train": False}}
+            sc = ov.apply(ScenarioConfig, base, over)
+            rows.append(episode_row(run_one(stack, sc, f"heldout-{method}-s{seed}-{i:03d}", runs_dir)))
+    return {
+        "checkpoint": str(checkpoint),
+        "seeds": [heldout_seed(seed, i) for i in range(episodes)],
+        "duration_s": duration_s,
+        **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if rows[0][k] is not None},
+    }
+
+
+@app.command("evaluate")
+def evaluate_cmd(
+    method: str = typer.Argument(..., help=f"One of {', '.join(METHODS)}."),
+    checkpoints: list[Path] = typer.Argument(..., help="Checkpoint files to fly (each its own held-out run)."),
+    episodes: int = typer.Option(5, min=1, help="Held-out episodes per checkpoint."),
+    seed: int = typer.Option(0, min=0, help="Training seed whose held-out seeds are flown (never training seeds)."),
+    duration_s: float = _DURATION,
+    scenario: str = _SCENARIO,
+    physics: str | None = _PHYSICS,
+    out: Path | None = typer.Option(None, help="Also write the results here (JSON)."),
+) -> None:
+    """Held-out evaluation: each checkpoint's greedy policy on the same held-out seeds (what decides whether a
+    new checkpoint replaces a shipped one)."""
+    if method not in METHODS:
+        raise typer.BadParameter(f"unknown method {method!r}; known: {', '.join(METHODS)}", param_hint="METHOD")
+    base = _load_base(scenario, None, physics)
+    runs_dir = Path("runs") / "train" / "heldout"
+    res = []
+    for c in checkpoints:
+        if not c.is_file():
+            raise typer.BadParameter(f"{c}: no such checkpoint file", param_hint="CHECKPOINTS")
+        r = evaluate_checkpoint(method, c, base, episodes=episodes, seed=seed, duration_s=duration_s, runs_dir=runs_dir)
+        res.append(r)
+        print(json.dumps(r), flush=True)
+    if out is not None:
+        args = ["skylane", "lab", "train", "evaluate", method, *map(str, checkpoints), "--episodes", str(episodes)]
+        args += ["--seed", str(seed), "--duration-s", str(duration_s), "--scenario", scenario]
+        _write_json(
+            out, {"method": method, "command": shlex.join(args), "code_version": code_version().label, "results": res}
+        )
+
+
 #: What ``plot --data`` keeps of each episode row (the figure's inputs and the exploration rate).
 COMPACT_FIELDS = (
     "episode",
