@@ -205,7 +205,7 @@ class AgentHost:
             return no_actions(ep.id, k, t0, reports.reflections, reports.exchanges)
         r = ep.rows
         kin = batch_kinematics(batch)
-        r.kin[rows] = kin
+        r.set_kinematics(rows, kin)
         r.note_haps_directives(batch, rows)
         outcomes: Counter = Counter()
         j_r, rew = self._book_rewards(ep, batch, rows, k, reports)

@@ -37,7 +37,7 @@ def act_joint(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray, t0: fl
             hook(batch)
         return no_actions(ep.id, k, t0)
     kin = batch_kinematics(batch)
-    r.kin[rows] = kin
+    r.set_kinematics(rows, kin)
     r.note_haps_directives(batch, rows)
     if batch.last_reward is not None:
         r.jp_r[rows] += np.asarray(batch.last_reward, dtype=np.float64).reshape(n, -1)[:, :4]

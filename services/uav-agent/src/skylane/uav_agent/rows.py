@@ -72,6 +72,14 @@ class Rows:
             return self.all_rows
         return np.asarray([self.row[u] for u in uav_ids], dtype=np.int64)
 
+    def set_kinematics(self, rows: np.ndarray, kin: np.ndarray) -> None:
+        """The latest kinematics (len(rows), 12) of ``rows``; every row at once as a slice copy (a fancy-index
+        store of all rows cost ~4× as much)."""
+        if rows is self.all_rows:
+            self.kin[:] = kin
+        else:
+            self.kin[rows] = kin
+
     def note_haps_directives(self, batch: ObservationBatch, rows: np.ndarray) -> None:
         """Keep each UAV's 'offloaded' flag from the HAPS directives in the batch (offload sets, recall clears)."""
         if batch.haps_directive is not None:
