@@ -319,22 +319,20 @@ N_LINK_PARAMS = 14
 
 
 @njit(cache=True)
-def links_kernel(pos, bs, sector_az, color, haps, fading, los_u, shadow_z, par, flags):
+def links_kernel(pos, bs, sector_az, color, haps, fading, los_u, shadow_z, par, flags, links_f, best, los_out, haps_f):
     """pos (M, 3), bs (B, 3), sector_az (S,), color (B,) carrier of each BS, haps (3,), fading (M,),
     los_u (M, B), shadow_z (M, B) (read only when shadowing is on), par: packed floats (see the P_TX… indices),
     flags: scenario code, N elements, LoS drawn (1) or averaged (0), per-BS (1) or all-sector (0)
-    interference, shadowing on (1)."""
+    interference, shadowing on (1).
+
+    Writes the outputs given (an array a kernel returns costs more to hand back than to allocate here):
+    links_f (4, M, B) float: d3D, linear SINR, SINR dB, rate; best (M, B) int64 sector; los_out (M, B) bool;
+    haps_f (2, M) float: HAPS distance, HAPS SNR per Hz."""
     m_n, b_n, s_n = pos.shape[0], bs.shape[0], sector_az.shape[0]
     code, n_el, draw, per_bs, shadow = flags[0], flags[1], flags[2] == 1, flags[3] == 1, flags[4] == 1
     tx, peak, bw, cap, sla = par[P_TX], par[P_PEAK], par[P_BW], par[P_CAP], par[P_SLA]
-    d3d_out = np.empty((m_n, b_n))
-    sinr = np.empty((m_n, b_n))
-    sinr_db = np.empty((m_n, b_n))
-    rate = np.empty((m_n, b_n))
-    best = np.empty((m_n, b_n), dtype=np.int64)
-    los_out = np.empty((m_n, b_n), dtype=np.bool_)
-    d_h = np.empty(m_n)
-    snr_hz = np.empty(m_n)
+    d3d_out, sinr, sinr_db, rate = links_f[0], links_f[1], links_f[2], links_f[3]
+    d_h, snr_hz = haps_f[0], haps_f[1]
     p_mw = np.empty(b_n)  # serving-sector power of each BS at this UAV
     p_tot = np.empty(b_n)  # all sectors of each BS together (all-sector interference)
     for m in range(m_n):
@@ -397,7 +395,6 @@ def links_kernel(pos, bs, sector_az, color, haps, fading, los_u, shadow_z, par, 
         d = math.sqrt(hx * hx + hy * hy + hz * hz)
         d_h[m] = d
         snr_hz[m] = 10.0 ** ((par[P_HAPS_CONST] - fspl_db_scalar(d, par[P_HAPS_FC])) / 10.0) * fading[m]
-    return d3d_out, sinr, sinr_db, rate, best, los_out, d_h, snr_hz
 
 
 @njit(inline="always")
@@ -414,18 +411,23 @@ def haps_rate_u(snr_per_hz: float, bw_hz: float) -> float:
 
 
 @njit(cache=True)
-def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_sector, haps_snr, d_haps, par):
+def finalize_kernel(
+    srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_sector, haps_snr, d_haps, par, loads, out_f, out_i, out_b
+):
     """The per-UAV state of a tick from its associations (``model.ChannelModel._finalize``): UAVs per node,
     link rate, WR (eq. 11), HO, serving SINR / distance / sector, the HAPS SNR each UAV would see, ℓ and the
     over-quota count.
 
     par: (quota Q_c, B_HAPS in Hz, γ, HAPS WR divided by the share (1/0), HAPS split quota_slots (1) or
     equal_share (0)). Library node indices: 0..B−1 BS, B the HAPS, −1 none. NaN where a UAV has no serving link.
+
+    Writes the outputs given: loads (B+1,) int64; out_f (5, M) float: rate, WR, SINR dB, distance, HAPS SINR dB;
+    out_i (2, M) int64: handover count, sector; out_b (2, M) bool: handover, outage. Returns (ℓ, over quota).
     """
     m_n, b_n = rate_bs.shape
     haps = b_n
     quota, bw_haps, gamma, weighted_share, quota_slots = par[0], par[1], par[2], par[3] == 1.0, par[4] == 1.0
-    loads = np.zeros(b_n + 1, dtype=np.int64)
+    loads[:] = 0
     for m in range(m_n):
         if srv[m] >= 0:
             loads[srv[m]] += 1
@@ -434,15 +436,9 @@ def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_s
     frac_now = 1.0 / quota if quota_slots else 1.0 / max(n_h, 1)
     frac_join = 1.0 / quota if quota_slots else 1.0 / (n_h + 1)
     bw_h = frac_now * bw_haps
-    rate = np.empty(m_n)
-    wr = np.empty(m_n)
-    sinr_db = np.empty(m_n)
-    dist = np.empty(m_n)
-    ho = np.empty(m_n, dtype=np.bool_)
-    ho_count = np.empty(m_n, dtype=np.int64)
-    sector = np.empty(m_n, dtype=np.int64)
-    outage = np.empty(m_n, dtype=np.bool_)
-    haps_sinr_db = np.empty(m_n)
+    rate, wr, sinr_db, dist, haps_sinr_db = out_f[0], out_f[1], out_f[2], out_f[3], out_f[4]
+    ho_count, sector = out_i[0], out_i[1]
+    ho, outage = out_b[0], out_b[1]
     haps_load = 0.0
     for m in range(m_n):
         s = srv[m]
@@ -478,7 +474,7 @@ def finalize_kernel(srv, prev, active, ho_base, rate_bs, sinr_bs_db, d3d, best_s
     over = 0
     for c in range(b_n + 1):
         over += max(loads[c] - int(quota), 0)
-    return loads, rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over
+    return haps_load, over
 
 
 # --- associations: quota grants and the tele actions of a tick ---

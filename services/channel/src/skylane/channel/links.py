@@ -80,7 +80,9 @@ class LinkCalculator:
         self, positions_m: np.ndarray, fading: np.ndarray, los_u: np.ndarray, shadow_z: np.ndarray | None
     ) -> Links:
         """positions_m: (M, 3); fading: (M,) |h|² of the HAPS link; los_u: (M, B) uniforms; shadow_z: (M, B) or None."""
-        d3d, sinr, sinr_db, rate, best, los, d_h, snr_hz = k.links_kernel(
+        m, b = positions_m.shape[0], self.bs_m.shape[0]
+        f, best, los, h = np.empty((4, m, b)), np.empty((m, b), np.int64), np.empty((m, b), np.bool_), np.empty((2, m))
+        k.links_kernel(
             np.ascontiguousarray(positions_m, dtype=np.float64),
             self.bs_m,
             self.sector_az_deg,
@@ -91,16 +93,20 @@ class LinkCalculator:
             self._no_shadow if shadow_z is None else np.ascontiguousarray(shadow_z, dtype=np.float64),
             self._par,
             self._flags[shadow_z is not None],
+            f,
+            best,
+            los,
+            h,
         )
         return Links(
-            d3d_bs_m=d3d,
-            sinr_bs=sinr,
-            sinr_bs_db=sinr_db,
-            rate_bs_bps=rate,
+            d3d_bs_m=f[0],
+            sinr_bs=f[1],
+            sinr_bs_db=f[2],
+            rate_bs_bps=f[3],
             best_sector=best,
             los=los,
-            d_haps_m=d_h,
-            haps_snr_per_hz=snr_hz,
+            d_haps_m=h[0],
+            haps_snr_per_hz=h[1],
         )
 
     def haps_rates(self, snr_per_hz: np.ndarray, fraction: np.ndarray | float) -> np.ndarray:

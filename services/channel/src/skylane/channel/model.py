@@ -71,7 +71,10 @@ class ChannelModel:
         )
         # Compile (or load) the kernels now, as LinkCalculator does the link kernel: not at tick 0.
         one, z, yes = np.zeros(1, dtype=np.int64), np.zeros((1, self.n_bs)), np.ones(1, dtype=bool)
-        kc.finalize_kernel(one, one, yes, one, z, z, z, z.astype(np.int64), np.ones(1), np.ones(1), self._finalize_par)
+        kc.finalize_kernel(
+            one, one, yes, one, z, z, z, z.astype(np.int64), np.ones(1), np.ones(1), self._finalize_par,
+            np.empty(self.n_bs + 1, np.int64), np.empty((5, 1)), np.empty((2, 1), np.int64), np.empty((2, 1), bool),
+        )  # fmt: skip
         kc.first_outside_kernel(np.zeros((1, 3)), self._airspace_lo, self._airspace_hi, yes)
         kc.tele_requests_kernel(one.astype(np.int8), one, one, yes, yes, self.haps)
         kc.tele_grant_kernel(one - 1, one.copy(), yes, np.ones(0), np.ones(1), self.haps, self._tele_par)
@@ -328,7 +331,15 @@ class ChannelModel:
     # --- state ----------------------------------------------------------------------------------
     def _finalize(self) -> NetworkArrays:
         lk = self.links
-        out = kc.finalize_kernel(
+        m = self.n_uavs
+        # the outputs allocated here, the kernel writes them (cheaper than arrays handed back by it)
+        loads, f, i, b = (
+            np.empty(self.n_bs + 1, np.int64),
+            np.empty((5, m)),
+            np.empty((2, m), np.int64),
+            np.empty((2, m), bool),
+        )
+        haps_load, over = kc.finalize_kernel(
             self.serving,
             self.prev_serving,
             self.active,
@@ -340,8 +351,14 @@ class ChannelModel:
             lk.haps_snr_per_hz,
             lk.d_haps_m,
             self._finalize_par,
+            loads,
+            f,
+            i,
+            b,
         )
-        loads, rate, wr, sinr_db, dist, ho, ho_count, sector, outage, haps_sinr_db, haps_load, over = out
+        rate, wr, sinr_db, dist, haps_sinr_db = f
+        ho_count, sector = i
+        ho, outage = b
         self.ho_count = ho_count
         self.latest = NetworkArrays(
             serving=self.serving.copy(),

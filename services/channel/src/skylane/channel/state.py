@@ -20,6 +20,13 @@ def _denial(uav: int, requested: int, reason: DenialReason) -> Denial:
     return Denial(uav_id=uav, requested=requested, reason=reason)
 
 
+@functools.lru_cache(maxsize=256)
+def _denials(denials: tuple[tuple[int, int, DenialReason], ...], haps_index: int) -> tuple[Denial, ...]:
+    """The Denials of a tick's (UAV, requested slot, reason) triples, built once per distinct set: the same
+    requests are denied tick after tick until the node frees up."""
+    return tuple(_denial(u, node_code(n, haps_index), r) for u, n, r in denials)
+
+
 @dataclass
 class NetworkArrays:
     """Per-UAV arrays are (M,); ``loads`` is (B+1,) with the HAPS last; ``best_sinr_db_per_bs`` is (M, B).
@@ -78,7 +85,7 @@ class NetworkArrays:
             haps_load_bps=float(self.haps_load_bps),
             haps_capacity_bps=float(self.haps_capacity_bps),
             offloaded=self.offloaded.nonzero()[0],
-            denials=[_denial(u, node_code(n, h), r) for u, n, r in self.denials],
+            denials=list(_denials(tuple(self.denials), h)) if self.denials else [],
             outage=self.outage.nonzero()[0],
             over_quota=int(self.over_quota),
             serving_sector=self.serving_sector,

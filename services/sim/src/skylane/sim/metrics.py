@@ -203,9 +203,9 @@ class EpisodeMetrics:
         violation = haps_load_bps > self.haps_capacity_bps
         self.haps_violation_ticks += int(violation)
         self.outage_uav_ticks += outage
-        for d in denials:
-            reason = getattr(d, "reason", d)
-            self.denials[str(getattr(reason, "value", reason))] += 1
+        if denials:  # the same reasons recur (a UAV asking for a full node every tick): counted per reason
+            for reason, n in Counter(getattr(d, "reason", d) for d in denials).items():
+                self.denials[str(getattr(reason, "value", reason))] += n
         self.fallback_actions += fallback_actions
         self.deadline_misses += deadline_misses
         self.rows.append(

@@ -96,7 +96,8 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
     z = rng.standard_normal(16 * m)
     # neighbours by the true distance (the search is over a grid of perception-radius cells)
     offsets, ids = neighbour_lists(state.positions_m, state.active, config.perception_radius_m)
-    pos, vel, euler, rates, rpm, rel_p, rel_v = noisy_readings(
+    out, rpm, rel = np.empty((4, m, 3)), np.empty((m, 4)), np.empty((2, ids.shape[0], 3))
+    noisy_readings(
         state.positions_m,
         state.velocities_mps,
         state.euler_rad,
@@ -106,6 +107,10 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
         stds,
         offsets,
         ids,
+        out,
+        rpm,
+        rel,
     )
+    pos, vel, euler, rates = out
     euler[:, 2] = np.angle(np.exp(1j * euler[:, 2]))
-    return Observations(pos, vel, euler, rates, rpm, offsets, ids, rel_p, rel_v)
+    return Observations(pos, vel, euler, rates, rpm, offsets, ids, rel[0], rel[1])

@@ -22,7 +22,7 @@ from .drone import hover_rpm, load_drone_model
 from .dynamics import quat_to_euler
 from .kernels.metrics import node_changes, tick_sums
 from .kernels.pairs import pairs_within
-from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, all_within, tick_checks
+from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, all_within, distances, tick_checks
 from .missions import generate_missions, validate_scenario
 from .observation import Observations, observe
 from .rewards import mission_lengths, uav_rewards
@@ -196,7 +196,7 @@ class World:
     def transport_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(distance to target (M,), rpm (M, 4), euler (M, 3)) for R_tran = α1·P(d) − α2‖a_mot‖² − α3‖θ‖² (rewards)."""
         s = self.state()
-        return np.linalg.norm(s.positions_m - self.targets_m, axis=1), s.rpm, s.euler_rad
+        return distances(s.positions_m, self.targets_m), s.rpm, s.euler_rad
 
     def world_state(self, episode_id: str, tick: int | None = None) -> WorldState:
         """The WorldState message for the current tick (events are those of the last step)."""

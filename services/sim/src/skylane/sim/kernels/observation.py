@@ -17,38 +17,36 @@ def noisy_readings(
     stds: np.ndarray,  # (5,) position, velocity, attitude, rate, rpm noise std
     offsets: np.ndarray,  # (M+1,) neighbour lists (pairs.neighbour_lists)
     ids: np.ndarray,  # (P,)
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`..observation.observe`'s arithmetic in one call (yaw is wrapped by the caller).
+    out: np.ndarray,  # (4, M, 3) written: noisy pos, vel, euler, rates
+    rpm_n: np.ndarray,  # (M, 4) written: noisy rpm
+    rel: np.ndarray,  # (2, P, 3) written: neighbour − observer position, velocity
+) -> None:
+    """:func:`..observation.observe`'s arithmetic in one call (yaw is wrapped by the caller), into the arrays
+    given (cheaper than arrays handed back by the kernel).
 
     ``z`` holds the draws of the five ``rng.normal(0, std, (M, k))`` calls it replaces, in their order; each
     reading is ``true + (0.0 + std·z)``, what ``Generator.normal`` computes. Noisy RPMs are floored at 0.
-    Returns (pos, vel, euler, rates, rpm, nb_rel_pos (P, 3), nb_rel_vel (P, 3)): neighbour − observer.
     """
     m = pos.shape[0]
-    out = []
     o = 0
     for q, arr in enumerate((pos, vel, euler, rates)):
         s = stds[q]
-        r = np.empty((m, 3))
+        r = out[q]
         for i in range(m):
             for k in range(3):
                 r[i, k] = arr[i, k] + (0.0 + s * z[o])
                 o += 1
-        out.append(r)
     s = stds[4]
-    rpm_n = np.empty((m, 4))
     for i in range(m):
         for k in range(4):
             v = rpm[i, k] + (0.0 + s * z[o])
             o += 1
             rpm_n[i, k] = 0.0 if v < 0.0 else v  # np.maximum(v, 0): v is never −0 (noise is 0.0 + …)
     p_n, v_n = out[0], out[1]
-    rel_p = np.empty((ids.shape[0], 3))
-    rel_v = np.empty((ids.shape[0], 3))
+    rel_p, rel_v = rel[0], rel[1]
     for i in range(m):
         for n in range(offsets[i], offsets[i + 1]):
             j = ids[n]
             for k in range(3):
                 rel_p[n, k] = p_n[j, k] - p_n[i, k]
                 rel_v[n, k] = v_n[j, k] - v_n[i, k]
-    return out[0], out[1], out[2], out[3], rpm_n, rel_p, rel_v

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -74,3 +76,14 @@ def all_within(a: np.ndarray, lo: float, hi: float) -> bool:
             if not (v >= lo and v <= hi):
                 return False
     return True
+
+
+@njit(cache=True, fastmath=False)
+def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(M,) ‖a_i − b_i‖ of (M, 3) arrays, as ``np.linalg.norm(a − b, axis=1)`` computes it (the same bits:
+    the differences, their squares summed in axis order, the square root)."""
+    out = np.empty(a.shape[0])
+    for i in range(a.shape[0]):
+        d0, d1, d2 = a[i, 0] - b[i, 0], a[i, 1] - b[i, 1], a[i, 2] - b[i, 2]
+        out[i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    return out
