@@ -44,6 +44,13 @@ class ColumnSpec:
     le: float | None = None
     description: str = ""
 
+    def __post_init__(self) -> None:
+        # Derived once per column type (every decoded message converts each column): the row width of an
+        # (n, w) float column without nulls (0 for any other column), and the number of axes.
+        ok = self.dtype == "float64" and not self.nullable and len(self.inner) == 1 and self.inner[0] is not None
+        object.__setattr__(self, "_flat_width", self.inner[0] if ok else 0)
+        object.__setattr__(self, "_ndim", 1 + len(self.inner))
+
     # --- pydantic -------------------------------------------------------------------------------
     def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
         # JSON: pydantic-core checks the nested lists (item type, finiteness, bounds, fixed widths) in one pass,
@@ -57,12 +64,6 @@ class ColumnSpec:
                 self.to_json, when_used="json", return_schema=self._list_schema()
             ),
         )
-
-    @property
-    def _flat_width(self) -> int:
-        """Row width of an (n, w) float column without nulls (0 for any other column)."""
-        ok = self.dtype == "float64" and not self.nullable and len(self.inner) == 1 and self.inner[0] is not None
-        return self.inner[0] if ok else 0
 
     def _list_schema(self) -> core_schema.CoreSchema:
         bounds = {k: v for k, v in (("ge", self.ge), ("le", self.le)) if v is not None}
@@ -80,14 +81,14 @@ class ColumnSpec:
 
     def _from_lists(self, value: list) -> np.ndarray:
         """Checked nested lists (rectangular unless an inner width is free) → the array."""
+        w = self._flat_width
         try:
-            if self._flat_width and value:  # fixed-width float rows: one flat pass (cheaper than nested np.array)
-                a = np.fromiter(chain.from_iterable(value), np.float64, len(value) * self._flat_width)
-                return a.reshape(len(value), self._flat_width)
+            if w and value:  # fixed-width float rows: one flat pass (cheaper than nested np.array)
+                return np.fromiter(chain.from_iterable(value), np.float64, len(value) * w).reshape(len(value), w)
             a = np.array(value, dtype=self.dtype)
         except ValueError:
             raise PydanticCustomError("column_shape", "not a rectangular array") from None
-        if a.ndim != 1 + len(self.inner):
+        if a.ndim != self._ndim:
             if a.size == 0 and a.ndim == 1:
                 return a.reshape(0, *(n or 0 for n in self.inner))  # [] is an empty column of any rows
             raise PydanticCustomError("column_shape", "not a rectangular array")

@@ -16,14 +16,21 @@ Rules this module enforces, so services cannot get them wrong:
 * the session is closed on ``close()`` / context exit, which also undeclares every callback, so the
   process (and pytest) can exit;
 * a request answered by a queryable of this same session skips the wire (:mod:`skylane.bus.local`):
-  same errors, same deadline, no encoding (``BusSettings.local_dispatch``).
+  same errors, same deadline, no encoding (``BusSettings.local_dispatch``);
+* a repeated request (:class:`Querier`, :meth:`Bus.send_many`) whose last query was answered by a Skylane
+  queryable goes as a put straight to that queryable's own key, and its reply comes back as a put to the
+  requester's reply key (:class:`_Routes`, ``BusSettings.direct_replies``): the same JSON, validation,
+  errors and deadline as the query, in a cheaper Zenoh exchange than a query (``bench/bus.py``).
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
+import queue
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
@@ -128,7 +135,9 @@ class Querier:
         if local is not None:
             p = (self.key, True, bus._caller.submit(local, self.key, msg, self.timeout_s))
         else:
-            p = (self.key, False, self._q.get(payload=encode(msg), encoding=encoding_for(msg)))
+            payload = encode(msg)
+            direct = bus._routes_out.send(self.key, payload, encoding_for(msg))
+            p = (self.key, False, direct or self._q.get(payload=payload, encoding=encoding_for(msg)))
         return PendingReplies(bus, [p], reply_model, self.timeout_s, end)
 
     def undeclare(self) -> None:
@@ -139,11 +148,13 @@ class Querier:
 class Queryable:
     """A declared queryable; ``undeclare()`` removes it from the wire and from same-session delivery."""
 
-    def __init__(self, bus: Bus, zq: zenoh.Queryable, local: LocalQueryable) -> None:
-        self._bus, self._zq, self._local = bus, zq, local
+    def __init__(self, bus: Bus, zq: zenoh.Queryable, local: LocalQueryable, direct: zenoh.Subscriber | None) -> None:
+        self._bus, self._zq, self._local, self._direct = bus, zq, local, direct
 
     def undeclare(self) -> None:
         self._bus._routes.remove(self._local)
+        if self._direct is not None:
+            self._direct.undeclare()
         self._zq.undeclare()
         self._bus._forget(self)
 
@@ -173,8 +184,10 @@ class PendingReplies(Generic[R]):
             try:
                 if is_local:
                     out.append(bus._local_reply(key, p, self._model, max(self._end - time.monotonic(), 0.0), self._t))
+                elif isinstance(p, _Direct):
+                    out.append(bus._direct_reply(key, p, self._model, self._end, self._t))
                 else:
-                    out.append(bus._first_reply(key, p, self._model, self._t))
+                    out.append(bus._first_reply(key, p, self._model, self._t, learn=True))
             except BusError as exc:
                 out.append(exc)
         self._pending = []
@@ -186,6 +199,168 @@ class PendingReplies(Generic[R]):
         if isinstance(r, BusError):
             raise r
         return r
+
+
+class _Direct:
+    """A request in flight on a direct route: its id and where its reply lands."""
+
+    __slots__ = ("box", "rid", "route")
+
+    def __init__(self, rid: str, route: _Route) -> None:
+        self.rid, self.box, self.route = rid, queue.SimpleQueue(), route
+
+
+class _Route:
+    """A declared publisher on one queryable's direct key; ``matching`` kept by Zenoh's listener."""
+
+    def __init__(self, pub: zenoh.Publisher) -> None:
+        self.pub, self.answered = pub, False
+        self._listener = pub.declare_matching_listener(self._on_matching)
+        self.matching = pub.matching_status.matching
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self.matching = status.matching
+
+    def undeclare(self) -> None:
+        self._listener.undeclare()
+        self.pub.undeclare()
+
+
+class _Routes:
+    """Direct request/reply between Skylane sessions (``BusSettings.direct_replies``).
+
+    A Zenoh query costs both sides more than a put (its state, its timeout, its end-of-replies message, a
+    few more thread hand-overs): ``bench/bus.py`` measures both. Every :meth:`Bus.queryable` also listens on
+    a direct key of its own (``skylane/direct/<session id>/<n>``), named in the attachment of its query
+    replies. A :class:`Querier` or :meth:`Bus.send_many` that got such a reply on a key sends the next
+    request on that key as a put to the direct key, with the attachment ``<reply key> <request id> <key>``;
+    the queryable answers with a put to the requester's reply key (``skylane/reply/<session id>``),
+    attachment ``<request id> ok|err|none``, the payload exactly its query reply's. A route is used only
+    while Zenoh sees its queryable's subscriber (the process is there), and forgotten when a request on it
+    times out before it ever answered (a deployment whose access control lets the put through nowhere);
+    otherwise the request is a query as before. Off with ``direct_replies=False`` or a Zenoh config file.
+    """
+
+    #: Request keys remembered with their route (least recently used dropped beyond), and reply publishers.
+    MAX_KEYS = 256
+
+    def __init__(self, bus: Bus) -> None:
+        self._bus = bus
+        self.enabled = bus.settings.direct_replies and bus.settings.config_file is None
+        self._lock = threading.Lock()
+        self._by_key: OrderedDict[str, _Route] = OrderedDict()
+        self._by_direct: dict[str, _Route] = {}
+        self._replies_to: OrderedDict[str, zenoh.Publisher] = OrderedDict()
+        self._waiting: dict[str, _Direct] = {}
+        self._ids = itertools.count()
+        self._closed = False
+        # Declared now, not with the first route: a queryable must know it before it answers the first put.
+        self._reply_key = f"{keys.ROOT}/reply/{bus._session.zid()}"
+        self._reply_sub = bus._session.declare_subscriber(self._reply_key, self._on_reply) if self.enabled else None
+
+    # --- requester side --------------------------------------------------------------------------
+    def learn(self, key: str, direct_key: str) -> None:
+        """``key``'s queryable listens on ``direct_key`` too (from its reply's attachment)."""
+        if not self.enabled or not direct_key.startswith(f"{keys.ROOT}/direct/"):
+            return
+        session = self._bus._session
+        with self._lock:
+            if self._closed or key in self._by_key:
+                return
+            route = self._by_direct.get(direct_key)
+            if route is None:
+                pub = session.declare_publisher(
+                    direct_key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+                )
+                route = self._by_direct[direct_key] = _Route(pub)
+            self._by_key[key] = route
+            while len(self._by_key) > self.MAX_KEYS:
+                self._by_key.popitem(last=False)
+            self._drop_unused()
+
+    def _drop_unused(self) -> None:
+        used = {id(r) for r in self._by_key.values()}
+        for dk, r in list(self._by_direct.items()):
+            if id(r) not in used:
+                del self._by_direct[dk]
+                r.undeclare()
+
+    def send(self, key: str, payload: bytes, encoding: zenoh.Encoding) -> _Direct | None:
+        """Put the request on ``key``'s direct route, if it has one that is matched now; None: query it."""
+        route = self._by_key.get(key)
+        if route is None or not route.matching:
+            return None
+        p = _Direct(f"{next(self._ids)}", route)
+        self._waiting[p.rid] = p
+        route.pub.put(payload, encoding=encoding, attachment=f"{self._reply_key} {p.rid} {key}".encode())
+        return p
+
+    def _on_reply(self, sample: zenoh.Sample) -> None:
+        try:
+            rid, kind = sample.attachment.to_bytes().decode().split(" ", 1)
+        except Exception:
+            self._bus.stats.reject(str(sample.key_expr), "direct reply without a valid attachment")
+            return
+        p = self._waiting.pop(rid, None)
+        if p is not None:  # else late: its requester gave up at its deadline
+            p.box.put((kind, sample.payload.to_bytes(), sample.encoding))
+
+    def wait(self, key: str, p: _Direct, end: float, timeout_s: float) -> tuple[str, bytes, zenoh.Encoding]:
+        try:
+            got = p.box.get(timeout=max(end - time.monotonic(), 0.0))
+        except queue.Empty:
+            self._waiting.pop(p.rid, None)
+            if not p.route.answered:  # never answered on this route: take the query next time
+                with self._lock:
+                    if self._by_key.get(key) is p.route:
+                        del self._by_key[key]
+                    self._drop_unused()
+            raise RequestTimeout(f"no reply on {key} within {timeout_s} s") from None
+        p.route.answered = True
+        return got
+
+    # --- queryable side --------------------------------------------------------------------------
+    def answer(self, reply_to: str, rid: str, kind: str, msg: BaseModel | None) -> None:
+        """Send a direct reply (``kind`` ok / err / none) to a requester's reply key."""
+        if not reply_to.startswith(f"{keys.ROOT}/reply/"):
+            return
+        with self._lock:
+            if self._closed:
+                return
+            pub = self._replies_to.get(reply_to)
+            if pub is None:
+                pub = self._replies_to[reply_to] = self._bus._session.declare_publisher(
+                    reply_to, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
+                )
+                while len(self._replies_to) > self.MAX_KEYS:
+                    self._replies_to.popitem(last=False)[1].undeclare()
+            else:
+                self._replies_to.move_to_end(reply_to)
+        attachment = f"{rid} {kind}".encode()
+        try:
+            if msg is None:
+                pub.put(b"", attachment=attachment)
+            else:
+                pub.put(encode(msg), encoding=encoding_for(msg), attachment=attachment)
+        except Exception:  # the requester may have gone; nobody to tell
+            log.debug("could not send direct reply", exc_info=True)
+
+    def close(self) -> None:
+        with self._lock:
+            self._closed = True
+            for ent in [*self._by_direct.values(), *self._replies_to.values()]:
+                try:
+                    ent.undeclare()
+                except Exception:  # a dying session: nothing left to release
+                    pass
+            if self._reply_sub is not None:
+                try:
+                    self._reply_sub.undeclare()
+                except Exception:
+                    pass
+            self._by_key.clear()
+            self._by_direct.clear()
+            self._replies_to.clear()
 
 
 def _intersects(keyexpr: object, key: str) -> bool:
@@ -209,6 +384,8 @@ class Bus:
             self._session = zenoh.open(cfg)
         except Exception as exc:  # zenoh raises ZError, e.g. for a port already taken
             raise BusError(f"cannot open Zenoh session ({self.settings.mode.value}): {exc}") from exc
+        self._routes_out = _Routes(self)
+        self._direct_ids = itertools.count()
 
     # --- lifecycle -----------------------------------------------------------------------------
     def __enter__(self) -> Bus:
@@ -232,6 +409,7 @@ class Bus:
             except Exception:  # already gone with a dying session: nothing left to release
                 pass
         self._entities.clear()
+        self._routes_out.close()
         self._caller.close()
         self._session.close()
 
@@ -346,13 +524,50 @@ class Bus:
                 self._reply_error(query, exc.code, exc.detail)
                 return
             if reply is not None:
-                query.reply(query.key_expr, encode(reply), encoding=encoding_for(reply))
+                query.reply(query.key_expr, encode(reply), encoding=encoding_for(reply), attachment=route)
 
+        direct, route = None, None
+        if self._routes_out.enabled:
+            direct_key = f"{keys.ROOT}/direct/{self.zid()}/{next(self._direct_ids)}"
+            route = direct_key.encode()
+            direct = self._session.declare_subscriber(
+                direct_key, self._direct_server(key, zenoh.KeyExpr(key), request_model, run)
+            )
         zq = self._session.declare_queryable(key, on_query)
         local = LocalQueryable(key, zenoh.KeyExpr(key), request_model, run)
         if self.settings.local_dispatch is not LocalDispatch.off:
             self._routes.add(local)
-        return self._keep(Queryable(self, zq, local))
+        return self._keep(Queryable(self, zq, local, direct))
+
+    def _direct_server(self, key: str, keyexpr: zenoh.KeyExpr, request_model: type[M], run) -> Callable:
+        """The callback of a queryable's direct key: a request put there (attachment: reply key, request id,
+        the key it was meant for) is decoded, refused and answered as :meth:`queryable`'s query is."""
+
+        def on_request(sample: zenoh.Sample) -> None:
+            try:
+                reply_to, rid, k = sample.attachment.to_bytes().decode().split(" ", 2)
+                if not keyexpr.intersects(zenoh.KeyExpr(k)):
+                    raise ValueError(f"{k} is not served here")
+            except Exception as exc:  # no attachment, or not ours: nobody to answer
+                self.stats.reject(str(sample.key_expr), f"direct request: {exc!r}"[:300])
+                log.warning("rejected direct request", extra={"key": str(sample.key_expr), "error": repr(exc)})
+                return
+            answer = self._routes_out.answer
+            try:
+                req = decode(request_model, sample.payload.to_bytes(), sample.encoding)
+            except ValueError as exc:
+                self.stats.reject(k, str(exc))
+                log.warning("rejected request", extra={"key": k, "error": str(exc)})
+                answer(reply_to, rid, "err", ErrorReply(error="invalid_request", detail=str(exc)[:2000]))
+                return
+            try:
+                reply = run(req, k)
+            except RemoteError as exc:
+                answer(reply_to, rid, "err", ErrorReply(error=exc.code, detail=exc.detail[:2000]))
+                return
+            answer(reply_to, rid, "ok" if reply is not None else "none", reply)
+
+        return on_request
 
     def _runner(self, key: str, handler: Callable) -> Callable[[BaseModel, str], BaseModel | None]:
         """The handler with the queryable's accounting; a refusal is raised as :class:`RemoteError`
@@ -449,9 +664,10 @@ class Bus:
             if local is not None:
                 pending.append((key, True, self._caller.submit(local, key, msg, t)))
             else:
-                replies = self._session.get(
+                payload = encode(msg)
+                replies = self._routes_out.send(key, payload, encoding_for(msg)) or self._session.get(
                     key,
-                    payload=encode(msg),
+                    payload=payload,
                     encoding=encoding_for(msg),
                     timeout=t,
                     congestion_control=zenoh.CongestionControl.BLOCK,
@@ -485,19 +701,38 @@ class Bus:
                 out.append(("", self._error_from(key, reply.err)))
         return out
 
-    def _first_reply(self, key: str, replies, reply_model: type[R], timeout_s: float) -> R:
+    def _first_reply(self, key: str, replies, reply_model: type[R], timeout_s: float, learn: bool = False) -> R:
         for reply in replies:
             if reply.ok is not None:
-                try:
-                    msg = decode(reply_model, reply.ok.payload.to_bytes(), reply.ok.encoding)
-                except ValueError as exc:
-                    self.stats.reject(key, f"reply: {exc}")
-                    log.warning("rejected reply", extra={"key": key, "error": str(exc)})
-                    raise InvalidReply(f"{key}: {exc}") from None
-                self.stats.inc_in()
+                msg = self._validated(key, reply.ok.payload.to_bytes(), reply.ok.encoding, reply_model)
+                if learn and reply.ok.attachment is not None:  # the queryable's direct key, for the next request
+                    self._routes_out.learn(key, reply.ok.attachment.to_bytes().decode())
                 return msg
             raise self._error_from(key, reply.err, timeout_s)
         raise NoResponder(f"no queryable answers on {key}")
+
+    def _validated(self, key: str, payload: bytes, encoding: zenoh.Encoding, reply_model: type[R]) -> R:
+        try:
+            msg = decode(reply_model, payload, encoding)
+        except ValueError as exc:
+            self.stats.reject(key, f"reply: {exc}")
+            log.warning("rejected reply", extra={"key": key, "error": str(exc)})
+            raise InvalidReply(f"{key}: {exc}") from None
+        self.stats.inc_in()
+        return msg
+
+    def _direct_reply(self, key: str, p: _Direct, reply_model: type[R], end: float, timeout_s: float) -> R:
+        """The reply of a request sent to a queryable's direct key, by ``end`` (monotonic)."""
+        kind, payload, encoding = self._routes_out.wait(key, p, end, timeout_s)
+        if kind == "ok":
+            return self._validated(key, payload, encoding, reply_model)
+        if kind == "none":
+            raise NoResponder(f"no queryable answers on {key}")
+        try:
+            e = ErrorReply.model_validate_json(payload)
+        except ValidationError:
+            raise BusError(f"{key}: {payload[:300].decode(errors='replace')}") from None
+        raise RemoteError(key, e.error, e.detail)
 
     @staticmethod
     def _error_from(key: str, err: zenoh.ReplyError, timeout_s: float | None = None) -> BusError:

@@ -64,6 +64,14 @@ class BusSettings(BaseSettings):
         "deadline); off: every request goes through Zenoh, as between processes.",
     )
 
+    direct_replies: bool = Field(
+        default=True,
+        description="Repeated requests (a Querier, send_many) to a Skylane queryable go as a put to that "
+        "queryable's own key and come back as a put (skylane.bus.session._Routes): the same messages and errors "
+        "as the query, cheaper for Zenoh. Off: every request is a query. Always off with config_file (a "
+        "deployment's own Zenoh config, e.g. access control, may not allow those keys).",
+    )
+
     def zenoh_json5(self) -> str:
         """The session config as JSON5 text (JSON is valid JSON5)."""
         if self.config_file is not None:
