@@ -8,6 +8,10 @@ pub/sub ping-pong and by query/reply; 30 separate observations published and all
 fan-out of a 30-UAV episode); one-way throughput (messages/s, congestion control BLOCK); and a request
 answered inside the caller's own session by local_dispatch mode (inline / worker / off).
 
+``query_vs_direct_batch30``: the batch's request/reply as a Zenoh query and as the bus's direct put pair
+(``BusSettings.direct_replies``, what a Querier uses after its first reply), alternating, with the CPU each
+side spends per round trip (getrusage of both processes).
+
 ``idle_wakeup`` measures what an idle machine adds to every hop: the query round trip of one observation,
 alternately on the quiet machine and with a lowest-priority (nice 19) busy loop keeping the other CPUs
 awake, several rounds. On a VM whose idle vCPUs halt (``cpuidle``: the driver and, for haltpoll, how long a
@@ -21,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import socket
 import subprocess
 import sys
@@ -73,8 +78,17 @@ def child(endpoint: str) -> None:
             EpisodeStop,
             lambda _m, _k: EpisodeAck(episode_id="bench", accepted=True, detail=str(count["n"])),
         )
+        bus.queryable(
+            "bench/cpu", EpisodeStop, lambda _m, _k: EpisodeAck(episode_id="bench", accepted=True, detail=str(cpu_s()))
+        )
         bus.declare_token("bench/child-alive")
         sys.stdin.read()  # the parent closes stdin when done
+
+
+def cpu_s() -> float:
+    """CPU seconds of this process, all its threads (Zenoh's included)."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def pct(v: list[float]) -> dict:
@@ -112,6 +126,33 @@ def _round_trips(q, model, msg, n: int) -> list[float]:
 
 def queries(bus: Bus, key: str, model, msg, n: int) -> dict:
     return pct(_round_trips(bus.querier(key, 2.0), model, msg, n))
+
+
+def query_paths(endpoint: str, msg, n: int) -> dict:
+    """The 30-UAV batch's request/reply by query (``direct_replies`` off) and by the direct put pair (on, the
+    default: a Querier's requests after the first), alternating three times, from a requester session of
+    their own: round trip and CPU per round trip of the requester's and the responder's processes."""
+    out: dict = {"query": [], "direct": []}
+    with Bus(BusSettings(mode=BusMode.peer, connect=[endpoint])) as probe:
+        cpu_q = probe.querier("bench/cpu", 2.0)
+        child_cpu = lambda: float(cpu_q.request(EpisodeStop(episode_id="bench"), EpisodeAck).detail)  # noqa: E731
+        child_cpu()
+        for _ in range(3):
+            for path in ("query", "direct"):
+                with Bus(BusSettings(mode=BusMode.peer, connect=[endpoint], direct_replies=path == "direct")) as b:
+                    q = b.querier("bench/q-batch", 2.0)
+                    time.sleep(0.3)
+                    _round_trips(q, ObservationBatch, msg, 20)  # learns the route (direct)
+                    time.sleep(0.2)
+                    c0, r0 = child_cpu(), cpu_s()
+                    t = _round_trips(q, ObservationBatch, msg, n)
+                    c1, r1 = child_cpu(), cpu_s()
+                    k = n + 50
+                    row = pct(t)
+                    row["requester_cpu_us"] = round((r1 - r0) / k * 1e6, 1)  # this process (the router too)
+                    row["responder_cpu_us"] = round((c1 - c0) / k * 1e6, 1)
+                    out[path].append(row)
+    return out
 
 
 def _cpuidle() -> dict:
@@ -248,6 +289,7 @@ def main() -> None:
                 ),
                 "query_rtt_observation": queries(bus, "bench/q", UavObservation, one, args.n),
                 "query_rtt_batch30": queries(bus, "bench/q-batch", ObservationBatch, batch, args.n // 4),
+                "query_vs_direct_batch30": query_paths(endpoint, batch, args.n // 4),
                 "fanout30_separate_observations": fanout30(bus, args.n),
                 "one_way_throughput_observation": throughput(bus, 20000),
                 "same_session_request_batch30": same_session(batch, args.n // 4),

@@ -131,6 +131,29 @@ def test_a_gone_responder_falls_back_to_the_query(pair) -> None:
         q.request(stop("b"), EpisodeAck)
 
 
+def test_a_restarted_responder_teaches_its_new_route(pair, router_endpoint: str) -> None:
+    server, client, _seen = pair
+    q = client.querier(KEY, 2.0)
+    first(q, stop("a"))
+    direct_after_learning(client, KEY)
+    old = client._routes_out._by_key[KEY]
+    server.close()
+    with bus(router_endpoint) as again:  # the same service started again: a new session, a new direct key
+        again.queryable(SERVED, EpisodeStop, lambda r, k: EpisodeAck(episode_id="e1", accepted=True, detail="new"))
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:  # by query until the old route is seen gone and the new one learnt
+            try:
+                if q.request(stop("b"), EpisodeAck).detail == "new" and client._routes_out._by_key[KEY] is not old:
+                    break
+            except (NoResponder, RequestTimeout):
+                pass
+            time.sleep(0.05)
+        direct_after_learning(client, KEY)
+        p = q.send(stop("c"), EpisodeAck)
+        assert isinstance(p._pending[0][2], _Direct) and p.one().detail == "new"
+        assert len(client._routes_out._by_direct) == 1, "the gone queryable's publisher is undeclared"
+
+
 def test_off_by_setting_and_with_a_config_file(router: Bus, router_endpoint: str, tmp_path) -> None:
     with bus(router_endpoint, direct_replies=False) as server, bus(router_endpoint) as client:
         server.queryable(SERVED, EpisodeStop, lambda r, k: EpisodeAck(episode_id="e1", accepted=True))

@@ -265,15 +265,16 @@ class _Routes:
             return
         session = self._bus._session
         with self._lock:
-            if self._closed or key in self._by_key:
-                return
             route = self._by_direct.get(direct_key)
-            if route is None:
+            if self._closed or (route is not None and self._by_key.get(key) is route):
+                return
+            if route is None:  # a new queryable, or the same one restarted (a new session id in its key)
                 pub = session.declare_publisher(
                     direct_key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
                 )
                 route = self._by_direct[direct_key] = _Route(pub)
             self._by_key[key] = route
+            self._by_key.move_to_end(key)
             while len(self._by_key) > self.MAX_KEYS:
                 self._by_key.popitem(last=False)
             self._drop_unused()
