@@ -23,8 +23,8 @@ def test_gateway_and_sim_stay_flat_over_episodes(tmp_path: Path) -> None:
         # start and end threads of their own meanwhile, so the count is compared at the end
         assert g["threads_last"] <= g["threads_after_warmup"] + 1, (svc, g)
         # memory: RSS within 10 % of the value after one warm-up episode (the sim grew 16-20 MB an episode), and
-        # no Zenoh shared-memory pool (16 MiB, mapped whole) mapped after the warm-up: the sim mapped the gateway's
-        # at its second episode until the gateway had no pool of its own; docs/reliability.md, "Leaks"
+        # no Zenoh shared-memory pool (16 MiB, mapped whole) mapped after the warm-up: the gateway has none of its
+        # own, else the sim would map it at its second episode; docs/reliability.md, "Leaks"
         assert g["rss_growth_pct"] < 10.0, (svc, g)
         assert g["shm_pools_last"] == g["shm_pools_after_warmup"], (svc, g)
     assert report["growth"]["gateway"]["shm_pools_last"] == 0, report["growth"]["gateway"]
