@@ -196,7 +196,8 @@ FINALIZE_CONFIGS = [
 
 
 def _assert_state_equal(got, want):
-    for name in ("serving", "serving_sector", "handover", "handover_count", "loads", "offloaded", "outage"):
+    names = ("serving", "node_ids", "serving_sector", "handover", "handover_count", "loads", "offloaded", "outage")
+    for name in names:  # node_ids: the kernel's codes against to_codes of the reference's slots
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name), name)
     for name in ("serving_distance_m", "sinr_db", "rate_bps", "weighted_rate_bps", "haps_sinr_db"):
         _close(getattr(got, name), getattr(want, name), name)

@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit, vectorize
 
 from skylane.schemas.channel_config import AerialScenario
-from skylane.schemas.nodes import NO_NODE, NO_SECTOR
+from skylane.schemas.nodes import HAPS, NO_NODE, NO_SECTOR
 
 C_MPS = 299_792_458.0
 
@@ -422,7 +422,8 @@ def finalize_kernel(
     equal_share (0)). Library node indices: 0..B−1 BS, B the HAPS, −1 none. NaN where a UAV has no serving link.
 
     Writes the outputs given: loads (B+1,) int64; out_f (5, M) float: rate, WR, SINR dB, distance, HAPS SINR dB;
-    out_i (2, M) int64: handover count, sector; out_b (2, M) bool: handover, outage. Returns (ℓ, over quota).
+    out_i (3, M) int64: handover count, sector, serving node code (:mod:`skylane.schemas.nodes`); out_b (2, M)
+    bool: handover, outage. Returns (ℓ, over quota).
     """
     m_n, b_n = rate_bs.shape
     haps = b_n
@@ -437,12 +438,13 @@ def finalize_kernel(
     frac_join = 1.0 / quota if quota_slots else 1.0 / (n_h + 1)
     bw_h = frac_now * bw_haps
     rate, wr, sinr_db, dist, haps_sinr_db = out_f[0], out_f[1], out_f[2], out_f[3], out_f[4]
-    ho_count, sector = out_i[0], out_i[1]
+    ho_count, sector, code = out_i[0], out_i[1], out_i[2]
     ho, outage = out_b[0], out_b[1]
     haps_load = 0.0
     for m in range(m_n):
         s = srv[m]
         on_h = s == haps
+        code[m] = HAPS if on_h else s
         haps_sinr_db[m] = 10.0 * math.log10(haps_snr[m] / ((frac_now if on_h else frac_join) * bw_haps))
         outage[m] = active[m] and s < 0
         sector[m] = NO_SECTOR

@@ -73,7 +73,7 @@ class ChannelModel:
         one, z, yes = np.zeros(1, dtype=np.int64), np.zeros((1, self.n_bs)), np.ones(1, dtype=bool)
         kc.finalize_kernel(
             one, one, yes, one, z, z, z, z.astype(np.int64), np.ones(1), np.ones(1), self._finalize_par,
-            np.empty(self.n_bs + 1, np.int64), np.empty((5, 1)), np.empty((2, 1), np.int64), np.empty((2, 1), bool),
+            np.empty(self.n_bs + 1, np.int64), np.empty((5, 1)), np.empty((3, 1), np.int64), np.empty((2, 1), bool),
         )  # fmt: skip
         kc.first_outside_kernel(np.zeros((1, 3)), self._airspace_lo, self._airspace_hi, yes)
         kc.tele_requests_kernel(one.astype(np.int8), one, one, yes, yes, self.haps)
@@ -336,7 +336,7 @@ class ChannelModel:
         loads, f, i, b = (
             np.empty(self.n_bs + 1, np.int64),
             np.empty((5, m)),
-            np.empty((2, m), np.int64),
+            np.empty((3, m), np.int64),
             np.empty((2, m), bool),
         )
         haps_load, over = kc.finalize_kernel(
@@ -357,7 +357,7 @@ class ChannelModel:
             b,
         )
         rate, wr, sinr_db, dist, haps_sinr_db = f
-        ho_count, sector = i
+        ho_count, sector, codes = i
         ho, outage = b
         self.ho_count = ho_count
         self.latest = NetworkArrays(
@@ -380,6 +380,7 @@ class ChannelModel:
             haps_distance_m=lk.d_haps_m,
             denials=list(self._denials),
             haps_sinr_db=haps_sinr_db,
+            codes=codes,
         )
         return self.latest
 

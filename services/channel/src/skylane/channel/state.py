@@ -55,11 +55,12 @@ class NetworkArrays:
     haps_distance_m: np.ndarray
     denials: list[tuple[int, int, DenialReason]] = field(default_factory=list)
     haps_sinr_db: np.ndarray | None = None  # (M,) SNR of each UAV's HAPS link if it were on the HAPS now
+    codes: np.ndarray | None = None  # (M,) ``serving`` as node codes, when the kernel wrote them (node_ids)
 
     @property
     def node_ids(self) -> np.ndarray:
         """(M,) serving node as node codes (:mod:`skylane.schemas.nodes`)."""
-        return to_codes(self.serving, self.haps_index)
+        return to_codes(self.serving, self.haps_index) if self.codes is None else self.codes
 
     @property
     def capacity_violated(self) -> bool:
