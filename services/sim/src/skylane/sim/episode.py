@@ -202,12 +202,12 @@ class EpisodeRunner(rep.StatusReports):
             # UAVs that stopped flying after k−1 get that tick's reward all the same (a crash's penalty
             # included): in their host's next batch, or in a last one when the episode ends now
             stopped = stopped_uavs(prev.active if prev else None, active)
-            if k == sc.n_ticks or not active.any():
+            if k == sc.n_ticks or not np.count_nonzero(active):
                 if prev is not None:
                     m.record_tick(**tick_record(prev, reward, net_k, world.state().positions_m))
                     last = TickObservations(sensed, self._targets, ep, k, net_k, reward, None, False)
                     self.round.send_finals(last, prev.active)
-                if not active.any():
+                if not np.count_nonzero(active):
                     self._end = "every UAV finished or left the airspace"
                 break
             # 2. HAPS tick: directive applied before any UAV decides

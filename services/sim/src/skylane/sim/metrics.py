@@ -115,6 +115,7 @@ class EpisodeMetrics:
     _close_prev: set = field(default_factory=set)
     _serving_prev: np.ndarray | None = None
     _completed_total: int = 0
+    _timers: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.return_per_uav = np.zeros((self.n_uavs, 4))
@@ -252,14 +253,19 @@ class EpisodeMetrics:
     def timed(self, tier: str, accumulate: bool = False) -> _Timed:
         """``with m.timed(tier):`` times the block as one call of ``tier`` (``accumulate``: as more of the
         tier's last call)."""
-        return _Timed(self, tier, accumulate)
+        key = (tier, accumulate)
+        t = self._timers.get(key)
+        if t is None:  # one per tier and mode, reused every tick (tiers are not nested in themselves)
+            t = self._timers[key] = _Timed(self, tier, accumulate)
+        return t
 
     def add_latency(self, tier: str, seconds: float, accumulate: bool = False) -> None:
         """One call of ``tier``; ``accumulate`` adds to the tier's last call (a tier done in two parts)."""
-        if accumulate and self.latency_s[tier]:
-            self.latency_s[tier][-1] += seconds
+        calls = self.latency_s[tier]
+        if accumulate and calls:
+            calls[-1] += seconds
         else:
-            self.latency_s[tier].append(seconds)
+            calls.append(seconds)
 
     def add_outcomes(self, tier: str, counts: dict[str, int]) -> None:
         for k, v in counts.items():
@@ -354,16 +360,21 @@ class EpisodeMetrics:
 class _Timed:
     """The context manager of :meth:`EpisodeMetrics.timed` (a class: cheaper than a generator per block)."""
 
-    __slots__ = ("accumulate", "m", "t0", "tier")
+    __slots__ = ("accumulate", "calls", "t0")
 
     def __init__(self, m: EpisodeMetrics, tier: str, accumulate: bool) -> None:
-        self.m, self.tier, self.accumulate = m, tier, accumulate
+        self.calls, self.accumulate = m.latency_s[tier], accumulate  # the tier's list of call durations
 
     def __enter__(self) -> None:
         self.t0 = time.perf_counter()
 
     def __exit__(self, *exc) -> None:
-        self.m.add_latency(self.tier, time.perf_counter() - self.t0, self.accumulate)
+        d = time.perf_counter() - self.t0
+        calls = self.calls
+        if self.accumulate and calls:
+            calls[-1] += d
+        else:
+            calls.append(d)
 
 
 #: Columns of uav_series.csv, one row per UAV per tick (docs/metrics.md, "Per-UAV time series").

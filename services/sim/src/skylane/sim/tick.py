@@ -127,7 +127,7 @@ def host_plan(
     return [(h, u, f) for h, u, f in plan if u or f]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Flown:
     """A tick that has flown, waiting for the next network state to complete its reward and metrics row.
 
