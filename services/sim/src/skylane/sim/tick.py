@@ -61,6 +61,12 @@ def fallback_actions(n: int, hover_rpm: float, last_rpm: np.ndarray | None = Non
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _identity(n: int) -> list[int]:
+    """[0, …, n−1], built once per M (compared with, never handed out)."""
+    return list(range(n))
+
+
 @functools.lru_cache(maxsize=16)
 def _fallback(n: int, hover_rpm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The fallback's columns for M = n, built once (read-only: :func:`fallback_actions` hands out copies)."""
@@ -94,7 +100,10 @@ def merge_reply(
         mask = np.array([u in allowed for u in ids], dtype=bool)
         foreign = [u for u, ok in zip(ids, mask.tolist(), strict=True) if not ok]
         ids, keep = [u for u, ok in zip(ids, mask.tolist(), strict=True) if ok], mask
-    if len(ids):
+    n = len(acts.answered)
+    if same and len(ids) == n and ids == _identity(n):  # one host flies every UAV (in one process, the usual)
+        acts.rpm[:], acts.kind[:], acts.target[:], acts.answered[:] = rpm, kind, target, True
+    elif len(ids):
         ids = np.asarray(ids, dtype=np.int64)  # one conversion for the four assignments
         acts.rpm[ids] = rpm[keep]
         acts.kind[ids] = kind[keep]
@@ -122,6 +131,8 @@ def host_plan(
     assignment: dict[str, list[int]], active: np.ndarray, stopped: np.ndarray
 ) -> list[tuple[str, list[int], list[int]]]:
     """Per host that has any: (host, its flying UAVs, its UAVs whose last reward is owed), in assignment order."""
+    if np.count_nonzero(active) == active.size and not np.count_nonzero(stopped):  # every UAV flies: no filtering
+        return [(h, list(u), []) for h, u in assignment.items() if u]
     act, stop = active.tolist(), stopped.tolist()
     plan = [(h, [i for i in u if act[i]], [i for i in u if stop[i]]) for h, u in assignment.items()]
     return [(h, u, f) for h, u, f in plan if u or f]
