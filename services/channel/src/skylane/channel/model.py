@@ -129,7 +129,7 @@ class ChannelModel:
                 f"[0, {c.area_m[0]}] × [0, {c.area_m[1]}] × [0, {c.airspace_height_m}] m "
                 f"(± {c.airspace_margin_m} m)"
             )
-        if not active.all():  # inactive UAVs hold no link; park them somewhere harmless for the arithmetic
+        if np.count_nonzero(active) < active.size:  # inactive UAVs hold no link: parked somewhere harmless
             pos = pos.copy()
             pos[~active] = (c.area_m[0] / 2.0, c.area_m[1] / 2.0, c.airspace_height_m / 2.0)
         return pos

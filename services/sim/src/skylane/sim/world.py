@@ -137,7 +137,7 @@ class World:
         engine_ground = self.backend.ground_contacts()
         if engine_ground is not None:
             flags[engine_ground] |= GROUND
-        if not flags.any():  # the common tick: nothing happened (pairs need flags only when touching)
+        if not np.count_nonzero(flags):  # the common tick: nothing happened (pairs need flags only when touching)
             return StepEvents.empty(
                 self.n_uavs,
                 self.tick,
