@@ -39,10 +39,13 @@ x-bus-healthcheck: &bus-healthcheck
       skylane status --connect tcp/zenohd:7447 --json | python -c "import json,socket,sys;
       h=socket.gethostname()+'-'; sys.exit(0 if any(r['instance'].startswith(h) and r['status']=='ok'
       and r['alive'] for r in json.load(sys.stdin)) else 1)"
+  # One check is a CLI start (~2.5 s at load 10 on 2 cores) plus 2.5 s of waiting for replies; 8 s was exceeded
+  # at load 12 (six containers checking at once), which marked a running stack unhealthy and made Compose 1.29
+  # refuse to start the gateway. Slow is not unhealthy: 30 s per check, 60 s to start (imports, numba caches).
   interval: 10s
-  timeout: 8s
+  timeout: 30s
   retries: 3
-  start_period: 20s
+  start_period: 60s
 
 services:
   zenohd:
@@ -143,11 +146,11 @@ services:
       - runs:/runs
       - llm-config:/config:ro
     healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/health', timeout=5)"]
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/health', timeout=25)"]
       interval: 10s
-      timeout: 8s
+      timeout: 30s
       retries: 3
-      start_period: 20s
+      start_period: 60s
 
   # --- profile llm: Ollama on a GPU, both tiers switched to it ------------------------------------------
   # Qwen 3.5 needs Ollama >= 0.17.5 (release notes: 0.17.4 adds Qwen 3.5, 0.17.5 the 0.8B-9B sizes and a

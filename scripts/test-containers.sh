@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # make test-containers: build the six images and run the stack in containers on this machine, for real.
 #
-#   scripts/test-containers.sh [all | deps | config | base | build | up | episode | down]   (default: all)
+#   scripts/test-containers.sh [all | deps | config | base | build | up | episode | down | cache-state]   (default: all)
 #
 # all = deps, config, base, build, then up + health + one episode through the gateway + down (always torn down).
 #   deps     root: apt-get install docker.io debootstrap docker-compose (Debian's Compose 1.29) when missing,
@@ -14,11 +14,18 @@
 #            (or any image that provides the same) to skip it where the official image can be pulled.
 #   build    the six images (docker-compose build) with --build-arg BASE_IMAGE; uav-agent's torch from a CPU
 #            wheel in $TORCH_WHEEL_DIR (default /opt/wheels) when one is there, else PyTorch's CPU index.
+#            Each image's third-party dependencies are a layer of their own, made from the pyproject files alone
+#            (docker/deps.py): with docker's layer cache a source change rebuilds only the Skylane packages'
+#            --no-deps install and the layers after it. A successful build records what those dependency layers
+#            were made of (cache-state) in $STATE_DIR (default /var/cache/skylane-containers, outside any clone).
 #   up       the stack with the router this machine can provide: ROUTER=python (default) runs the project's
 #            router (python -m skylane.bus.router, compose.pyrouter.yaml) as service zenohd; ROUTER=zenohd the
 #            eclipse/zenoh image of compose.yaml. Waits until every service's healthcheck says healthy.
 #   episode  one episode through the gateway's API (POST /episodes, follow to completed, metrics, recording).
 #   down     docker-compose down -v.
+#   cache-state  prints `warm` when the last successful build on this machine had the same dependency inputs
+#            (base image id, docker/deps.py, every pyproject.toml and Dockerfile, the torch wheel), else `cold`
+#            (.ci/run picks its time limit from it).
 # Prints the seconds each phase took; exits non-zero at the first failure, naming it.
 set -euo pipefail
 
@@ -31,6 +38,7 @@ MIRROR="${MIRROR:-http://deb.debian.org/debian}"
 TORCH_WHEEL_DIR="${TORCH_WHEEL_DIR:-/opt/wheels}"
 ROUTER="${ROUTER:-python}"
 PROJECT="${PROJECT:-skylane-test}"
+STATE_DIR="${STATE_DIR:-/var/cache/skylane-containers}"
 free_ports() { # free_ports N: the first of N consecutive free loopback ports
   python3 -c 'import random, socket, sys
 n = int(sys.argv[1])
@@ -127,10 +135,29 @@ base() {
     die "the base image has no python 3.11 with pip at /usr/local"
 }
 
+torch_wheel() { ls "$TORCH_WHEEL_DIR"/torch-*+cpu-cp311-*.whl 2>/dev/null | head -1 || true; }
+
+deps_key() { # what the images' dependency layers are made of (any change: their pip installs run again)
+  {
+    docker image inspect --format '{{.Id}}' "$BASE_IMAGE" 2>/dev/null || echo "no base"
+    cat docker/deps.py schemas/pyproject.toml libs/*/pyproject.toml services/*/pyproject.toml services/*/Dockerfile
+    local wheel
+    wheel="$(torch_wheel)"
+    [[ -z "$wheel" ]] || stat --format '%n %s %Y' "$wheel"
+  } | sha256sum | cut -c1-16
+}
+
+cache-state() {
+  local key
+  key="$(deps_key)"
+  if [[ "$(cat "$STATE_DIR/deps-key" 2>/dev/null)" == "$key" ]]; then echo warm; else echo cold; fi
+}
+
 build() {
   local torch=()
-  local wheel
-  wheel="$(ls "$TORCH_WHEEL_DIR"/torch-*+cpu-cp311-*.whl 2>/dev/null | head -1 || true)"
+  local wheel key
+  key="$(deps_key)"
+  wheel="$(torch_wheel)"
   rm -f docker/wheels/*.whl
   if [[ -n "$wheel" ]]; then
     cp "$wheel" docker/wheels/
@@ -139,14 +166,19 @@ build() {
   fi
   dc build --build-arg "BASE_IMAGE=$BASE_IMAGE" "${torch[@]}"
   rm -f docker/wheels/*.whl
+  mkdir -p "$STATE_DIR" && echo "$key" >"$STATE_DIR/deps-key"
   docker image ls --format '{{.Repository}}:{{.Tag}} {{.Size}}' | grep '^skylane/' >&2
 }
 
-wait_healthy() {
-  local deadline=$((SECONDS + HEALTH_TIMEOUT_S)) ids states
+SERVICES=(zenohd memory-store channel haps-meta uav-agent sim gateway)
+
+wait_healthy() { # every service of the stack has a container, and every container says healthy
+  local deadline=$((SECONDS + HEALTH_TIMEOUT_S)) ids states svc
   while ((SECONDS < deadline)); do
+    for svc in "${SERVICES[@]}"; do
+      [[ -n "$(dc ps -q "$svc")" ]] || { log "up: service $svc has no container"; dc logs --tail 30 >&2; return 1; }
+    done
     ids="$(dc ps -q)"
-    [[ -n "$ids" ]] || die "no containers"
     # shellcheck disable=SC2086
     states="$(docker inspect --format '{{.Name}} {{.State.Status}} {{if .State.Health}}{{.State.Health.Status}}{{else}}none{{end}}' $ids)"
     if ! grep -qv ' running healthy$' <<<"$states"; then
@@ -163,7 +195,9 @@ wait_healthy() {
 }
 
 up() {
-  dc up -d --no-build
+  # Compose waits for each dependency's healthcheck (depends_on: service_healthy) and gives up on one that is
+  # unhealthy at that moment: that is a failure here, with the logs.
+  dc up -d --no-build || { dc ps >&2; dc logs --tail 30 >&2; return 1; }
   wait_healthy
 }
 
@@ -234,6 +268,7 @@ config() { # every compose file and profile through the compose config command
 phase="${1:-all}"
 case "$phase" in
 deps | config | base | build | up | episode | down) timed "$phase" "$phase" ;;
+cache-state) cache-state ;;
 all)
   TIMES_FILE="${TIMES_FILE:-$(mktemp /tmp/skylane-containers-times.XXXXXX)}"
   export TIMES_FILE
@@ -250,5 +285,5 @@ all)
   trap - EXIT TERM INT
   log "all: $((SECONDS - t_all)) s (phases: $(tr '\n' ' ' <"$TIMES_FILE"))"
   ;;
-*) die "unknown phase $phase (all, deps, config, base, build, up, episode, down)" ;;
+*) die "unknown phase $phase (all, deps, config, base, build, up, episode, down, cache-state)" ;;
 esac

@@ -1,24 +1,39 @@
 # skylane-channel: radio links, associations, quotas and HAPS capacity (the network side).
 # Build from the repository root:  docker build -f services/channel/Dockerfile .
 # Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
+# Layers: the third-party dependencies first, from the pyproject files alone (rebuilt only when one of them
+# changes), then the Skylane sources with --no-deps (all that a source change rebuilds: seconds).
 # The base image: any Debian-like image with python 3.11 as `python` and pip (scripts/test-containers.sh builds
 # one with debootstrap where the official image cannot be pulled).
 ARG BASE_IMAGE=python:3.11-slim-bookworm
 FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
+# 1. Third-party dependencies into /deps (docker/deps.py lists them from the pyproject files), and the build
+#    backend (hatchling) into the build stage's python for the no-deps install below.
+COPY docker/deps.py /src/docker/deps.py
+COPY schemas/pyproject.toml /src/schemas/pyproject.toml
+COPY libs/core/pyproject.toml /src/libs/core/pyproject.toml
+COPY services/channel/pyproject.toml /src/services/channel/pyproject.toml
+RUN python /src/docker/deps.py /src/schemas /src/libs/core /src/services/channel >/src/requirements.txt \
+ && pip install --prefix=/deps -r /src/requirements.txt \
+ && pip install $(python /src/docker/deps.py --build /src/schemas /src/libs/core /src/services/channel)
+# 2. The Skylane packages from source, without dependencies.
 COPY schemas /src/schemas
 COPY libs/core /src/libs/core
 COPY services/channel /src/services/channel
-RUN pip install --prefix=/install /src/schemas /src/libs/core /src/services/channel
+RUN pip install --prefix=/install --no-deps --no-build-isolation /src/schemas /src/libs/core /src/services/channel
 
 FROM ${BASE_IMAGE}
 RUN useradd --create-home --uid 10001 skylane
+# The dependencies' layer first: the same files after a source change, so docker reuses it.
+COPY --from=build /deps /usr/local
 COPY --from=build /install /usr/local
-# Compile the channel's kernels into numba's cache beside the package now, so that a container's first
-# episode loads them (~0.2 s) instead of compiling them (~7 s); on another CPU model numba compiles again.
-RUN python -c "from skylane.channel.model import ChannelModel; from skylane.schemas import ChannelConfig; ChannelModel(ChannelConfig(), 1)"
 USER skylane
 WORKDIR /home/skylane
+# numba's kernels loaded once as the user that runs the service (docker/warm_up.py): its ~/.cache/numba then
+# holds them and a container's start loads them instead of compiling them (tens of seconds on a loaded machine).
+COPY docker/warm_up.py /tmp/warm_up.py
+RUN python /tmp/warm_up.py channel
 ENV PYTHONUNBUFFERED=1
 CMD ["python", "-m", "skylane.channel"]

@@ -1,26 +1,45 @@
 # skylane-uav-agent: the edge agents: semantic directive, motion decoder, DDQN handover, reflection.
 # Build from the repository root:  docker build -f services/uav-agent/Dockerfile .
 # Installs only this service's package and what its pyproject.toml needs; runs as a non-root user.
+# Layers: the third-party dependencies first, from the pyproject files alone (rebuilt only when one of them
+# changes), then the Skylane sources with --no-deps (all that a source change rebuilds: seconds).
 # The base image: any Debian-like image with python 3.11 as `python` and pip (scripts/test-containers.sh builds
 # one with debootstrap where the official image cannot be pulled).
 ARG BASE_IMAGE=python:3.11-slim-bookworm
 FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
-COPY schemas /src/schemas
-COPY libs/core /src/libs/core
-COPY libs/cognition /src/libs/cognition
-COPY services/uav-agent /src/services/uav-agent
+# 1. Third-party dependencies into /deps (docker/deps.py lists them from the pyproject files), and the build
+#    backend (hatchling) into the build stage's python for the no-deps install below.
 # Where torch comes from: PyTorch's CPU index by default (the PyPI wheel would bring CUDA and 15 nvidia-*
 # wheels); --build-arg TORCH_PIP_ARGS="--find-links /wheels" takes a wheel from docker/wheels/ instead.
 ARG TORCH_PIP_ARGS="--extra-index-url https://download.pytorch.org/whl/cpu"
 COPY docker/wheels /wheels
-RUN pip install --prefix=/install ${TORCH_PIP_ARGS} /src/schemas /src/libs/core /src/libs/cognition /src/services/uav-agent
+COPY docker/deps.py /src/docker/deps.py
+COPY schemas/pyproject.toml /src/schemas/pyproject.toml
+COPY libs/core/pyproject.toml /src/libs/core/pyproject.toml
+COPY libs/cognition/pyproject.toml /src/libs/cognition/pyproject.toml
+COPY services/uav-agent/pyproject.toml /src/services/uav-agent/pyproject.toml
+RUN python /src/docker/deps.py /src/schemas /src/libs/core /src/libs/cognition /src/services/uav-agent >/src/requirements.txt \
+ && pip install --prefix=/deps ${TORCH_PIP_ARGS} -r /src/requirements.txt \
+ && pip install $(python /src/docker/deps.py --build /src/schemas /src/libs/core /src/libs/cognition /src/services/uav-agent)
+# 2. The Skylane packages from source, without dependencies.
+COPY schemas /src/schemas
+COPY libs/core /src/libs/core
+COPY libs/cognition /src/libs/cognition
+COPY services/uav-agent /src/services/uav-agent
+RUN pip install --prefix=/install --no-deps --no-build-isolation /src/schemas /src/libs/core /src/libs/cognition /src/services/uav-agent
 
 FROM ${BASE_IMAGE}
 RUN useradd --create-home --uid 10001 skylane
+# The dependencies' layer first: the same files after a source change, so docker reuses it.
+COPY --from=build /deps /usr/local
 COPY --from=build /install /usr/local
 USER skylane
 WORKDIR /home/skylane
+# numba's kernels loaded once as the user that runs the service (docker/warm_up.py): its ~/.cache/numba then
+# holds them and a container's start loads them instead of compiling them (tens of seconds on a loaded machine).
+COPY docker/warm_up.py /tmp/warm_up.py
+RUN python /tmp/warm_up.py uav-agent
 ENV PYTHONUNBUFFERED=1
 CMD ["python", "-m", "skylane.uav_agent"]

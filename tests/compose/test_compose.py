@@ -12,6 +12,8 @@ import importlib
 import json
 import re
 import shlex
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -76,8 +78,8 @@ def test_dockerfile_installs_the_package_the_launcher_starts(svc):
     assert SVCS[svc]["build"] == {"context": ".", "dockerfile": f"services/{svc}/Dockerfile"}
     cmd = re.search(r"^CMD (.+)$", text, re.M)
     assert cmd and json.loads(cmd.group(1)) == ["python", "-m", module_of(svc)]
-    install = re.search(r"^RUN pip install (.+)$", text, re.M)
-    assert install, "no pip install line"
+    install = re.search(r"^RUN pip install --prefix=/install --no-deps --no-build-isolation (.+)$", text, re.M)
+    assert install, "no no-deps pip install of the Skylane packages"
     paths = [a for a in shlex.split(install.group(1)) if a.startswith("/src/")]
     assert f"/src/services/{svc}" in paths
     # The installed distributions are exactly the service's own and its skylane dependencies.
@@ -93,10 +95,26 @@ def test_dockerfile_installs_the_package_the_launcher_starts(svc):
     assert set(paths) == want, f"{svc}: installs {sorted(paths)}, pyproject needs {sorted(want)}"
     for p in paths:
         assert f"COPY {p.removeprefix('/src/')} {p}" in text, f"{p} installed but not copied"
+    # The third-party dependencies are a layer of their own, before any source is copied: from the same
+    # packages' pyproject files alone (docker/deps.py), so that a source change reuses it (docs/deploy.md).
+    layer = re.search(r"^RUN python /src/docker/deps.py (.+) >/src/requirements.txt \\$", text, re.M)
+    assert layer, "no dependency layer (python /src/docker/deps.py ... >/src/requirements.txt)"
+    assert shlex.split(layer.group(1)) == paths, "the dependency layer lists other packages than are installed"
+    assert re.search(
+        r"^ && pip install --prefix=/deps (\$\{TORCH_PIP_ARGS\} )?-r /src/requirements.txt \\$", text, re.M
+    )
+    first_source = min(text.index(f"COPY {p.removeprefix('/src/')} {p}\n") for p in paths)
+    assert layer.start() < first_source, "the dependency layer must come before the sources are copied"
+    copied_before = re.findall(r"^COPY (?!--from)(\S+) (\S+)$", text[: layer.start()], re.M)
+    assert set(copied_before) <= {("docker/deps.py", "/src/docker/deps.py"), ("docker/wheels", "/wheels")} | {
+        (f"{p.removeprefix('/src/')}/pyproject.toml", f"{p}/pyproject.toml") for p in paths
+    }, f"only pyproject files before the dependency layer: {copied_before}"
+    assert text.index("COPY --from=build /deps /usr/local") < text.index("COPY --from=build /install /usr/local")
     if any(d.startswith("torch") for d in project["dependencies"]):
         # torch's source is a build argument: PyTorch's CPU index by default, a local wheel directory on request
         assert re.search(r'^ARG TORCH_PIP_ARGS="--extra-index-url https://download.pytorch.org/whl/cpu"$', text, re.M)
-        assert "${TORCH_PIP_ARGS}" in install.group(1) and "COPY docker/wheels /wheels" in text
+        assert "${TORCH_PIP_ARGS}" in text[layer.start() : first_source]
+        assert text.index("COPY docker/wheels /wheels") < layer.start()
     # Small and unprivileged: multi-stage on one base image, a build argument that defaults to the slim image,
     # a non-root user at run time.
     assert re.search(r"^ARG BASE_IMAGE=python:3\.11-slim-bookworm$", text, re.M), "base image: a build argument"
@@ -244,3 +262,38 @@ def test_dockerignore_keeps_the_context_to_what_the_dockerfiles_copy():
     for dockerfile in (ROOT / "services").glob("*/Dockerfile"):
         for src in re.findall(r"^COPY (?!--from)(\S+) ", dockerfile.read_text(), re.M):
             assert any(src == a or src.startswith(a + "/") for a in allowed), f"{dockerfile}: {src} not in the context"
+
+
+def test_dependency_layer_lists_exactly_the_third_party_requirements(tmp_path):
+    """docker/deps.py (the Dockerfiles' dependency layer): every non-Skylane requirement of the given packages,
+    once; the build backend with --build; a missing pyproject.toml is a clear error, not a traceback."""
+    dirs = [ROOT / d for d in ("schemas", "libs/core", "libs/cognition", "services/uav-agent")]
+    out = subprocess.run([sys.executable, ROOT / "docker/deps.py", *dirs], capture_output=True, text=True, check=True)
+    reqs = out.stdout.split()
+    want = []
+    for d in dirs:
+        for r in tomllib.loads((d / "pyproject.toml").read_text())["project"]["dependencies"]:
+            if not r.startswith("skylane-") and r not in want:
+                want.append(r)
+    assert reqs == want and "torch==2.13.0" in reqs and not any(r.startswith("skylane") for r in reqs)
+    build = subprocess.run([sys.executable, ROOT / "docker/deps.py", "--build", *dirs], capture_output=True, text=True)
+    assert build.stdout.split() == ["hatchling>=1.25"]
+    bad = subprocess.run([sys.executable, ROOT / "docker/deps.py", tmp_path], capture_output=True, text=True)
+    assert bad.returncode == 2 and f"no {tmp_path}/pyproject.toml" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.parametrize("svc", SERVICES)
+def test_numba_kernels_are_cached_for_the_user_that_runs_the_service(svc):
+    """numba keeps a cache only where it may write: a warm-up as root (into the package directory) is ignored
+    at run time, and the uav-agent's decoder then compiled past the sim's assignment deadline. Every image
+    whose service depends on numba loads its kernels after ``USER skylane`` (docker/warm_up.py)."""
+    text = (ROOT / "services" / svc / "Dockerfile").read_text()
+    project = tomllib.loads((ROOT / "services" / svc / "pyproject.toml").read_text())["project"]
+    run = f"RUN python /tmp/warm_up.py {svc}\n"
+    if not any(re.split(r"[<>=\[ ]", d)[0] == "numba" for d in project["dependencies"]):
+        assert run not in text
+        return
+    assert run in text and "COPY docker/warm_up.py /tmp/warm_up.py\n" in text
+    assert text.index(run) > text.index("USER skylane\n"), "warmed up as root: numba would not use that cache"
+    warm = subprocess.run([sys.executable, ROOT / "docker/warm_up.py", "nothing"], capture_output=True, text=True)
+    assert warm.returncode == 2 and svc in warm.stderr
