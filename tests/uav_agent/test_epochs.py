@@ -8,7 +8,6 @@ import pytest
 
 from skylane.cognition.reports import Reports
 from skylane.cognition.rule import RuleUavPolicy
-from skylane.schemas import SimConfig
 from skylane.uav_agent.epochs import Epochs, pool_of
 
 W = np.ones(4)
@@ -27,8 +26,8 @@ def _epochs() -> Epochs:
 
 def _book(e: Epochs, rows, r, k, reports):
     return e.book(
-        np.asarray(rows, dtype=np.int64), np.asarray(r, dtype=np.float64), [UAVS[i] for i in rows], lambda b: None, k,
-        w=W, rho=-10.0, policy=RuleUavPolicy(), reports=reports, sim=SimConfig(),
+        np.asarray(rows, dtype=np.int64), np.asarray(r, dtype=np.float64), [UAVS[i] for i in rows],
+        lambda bs: [""] * len(bs), k, w=W, rho=-10.0, policy=RuleUavPolicy(), reports=reports,
     )  # fmt: skip
 
 

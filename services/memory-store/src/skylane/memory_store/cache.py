@@ -33,23 +33,24 @@ class RecordCache:
             self.misses += 1
             return None
         self.hits += 1
-        if isinstance(rec, MemoryRecord):
+        if type(rec) is not MemoryEntry:
             rec = self._d[key] = entry_of(rec)
         self._d.move_to_end(key)
         return rec
 
     def get_many(self, pool: str, seqs: list[int]) -> dict[int, MemoryEntry | None]:
         """``get`` of (pool, seq) for each of ``seqs`` (distinct), by seq: one call for a query's hits."""
-        d, out = self._d, {}
+        d, out, found = self._d, {}, 0
+        get, to_end = d.get, d.move_to_end
         for seq in seqs:
             key = (pool, seq)
-            rec = d.get(key)
+            rec = get(key)
             if rec is not None:
-                if isinstance(rec, MemoryRecord):
+                found += 1
+                if type(rec) is not MemoryEntry:  # an inserted record (a MemoryRecord), on its first hit
                     rec = d[key] = entry_of(rec)
-                d.move_to_end(key)
+                to_end(key)
             out[seq] = rec
-        found = sum(r is not None for r in out.values())
         self.hits += found
         self.misses += len(out) - found
         return out
@@ -77,6 +78,17 @@ class RecordCache:
 
 
 def entry_of(rec: MemoryRecord) -> MemoryEntry:
-    """An inserted record's content as a hit carries it (no embedding). Validated: pydantic's constructor is
-    faster than model_construct for a model this small (pydantic 2.14)."""
-    return MemoryEntry(**{**rec.__dict__, "embedding": []})
+    """An inserted record's content as a hit carries it (no embedding). The record was validated when it
+    arrived and its fields are MemoryEntry's, so the entry takes them as they are (a validated constructor
+    cost ~8 µs a record, pydantic's model_construct more; this ~1 µs)."""
+    e = _new_entry(MemoryEntry)
+    fields = {**rec.__dict__, "embedding": []}
+    _set(e, "__dict__", fields)
+    _set(e, "__pydantic_fields_set__", set(fields))  # every field given, as to the constructor
+    _set(e, "__pydantic_extra__", None)
+    _set(e, "__pydantic_private__", None)
+    return e
+
+
+_new_entry = MemoryEntry.__new__
+_set = object.__setattr__

@@ -17,10 +17,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from skylane.cognition.discretize import features_text, uav_features
 from skylane.cognition.policy import ReflectionContext, UavPolicy
 from skylane.cognition.reports import Reports
-from skylane.schemas import MemoryRecord, SimConfig, UavObservation
+from skylane.schemas import MemoryRecord
 
 from .host_kernel import book_rows
 
@@ -64,24 +63,27 @@ class Epochs:
         rr: np.ndarray,
         r: np.ndarray,
         uav_ids: list[int],
-        observation: Callable[[int], UavObservation | None],
+        next_texts: Callable[[list[int]], list[str]],
         k: int,
         *,
         w: np.ndarray,
         rho: float,
         policy: UavPolicy,
         reports: Reports,
-        sim: SimConfig,
     ) -> dict[str, list[MemoryRecord]]:
         """Add the reward vectors ``r`` (n, 4) of rows ``rr`` (UAVs ``uav_ids``) to their epochs; reflect, once
-        per epoch, where w·R < ``rho``. ``observation(b)``: the b-th UAV's observation now (o' of its memory
-        record), or None. Returns the reflections' memory records per pool."""
+        per epoch, where w·R < ``rho``. ``next_texts(bs)``: T(o') now of the UAVs at indices ``bs`` (the o' of
+        their memory records; "" when there is none), asked once for all that reflect. Returns the
+        reflections' memory records per pool."""
         scalar = r @ w
         bad = np.empty(len(rr), dtype=np.int64)
         bad = bad[: book_rows(rr, r, scalar, rho, self.tick, self.rsum, self.n, self.reflected, bad)]
         records: dict[str, list[MemoryRecord]] = {}
-        for b in bad.tolist():
-            i, uav, o = int(rr[b]), uav_ids[b], observation(b)
+        if not len(bad):
+            return records
+        bs = bad.tolist()
+        for b, o_next in zip(bs, next_texts(bs), strict=True):
+            i, uav = int(rr[b]), uav_ids[b]
             ctx = ReflectionContext(
                 tier="uav",
                 agent_id=pool_of(uav),
@@ -99,7 +101,7 @@ class Epochs:
                     observation=self.text[i],
                     action=self.action[i],
                     reward=r[b].tolist(),
-                    next_observation=features_text(uav_features(o, sim)) if o is not None else "",
+                    next_observation=o_next,
                     correction=note,
                     episode_id=reports.episode_id,
                     tick=ctx.tick,

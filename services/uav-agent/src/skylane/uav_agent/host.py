@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from skylane.cognition import advisory
-from skylane.cognition.discretize import batch_kinematics
+from skylane.cognition.discretize import UavArrays, batch_kinematics, features_text, uav_features_many
 from skylane.cognition.memory import InProcessMemory, Memory
 from skylane.cognition.policy import UavPolicy
 from skylane.cognition.reports import Reports, outcome_source
@@ -208,7 +208,7 @@ class AgentHost:
         r.set_kinematics(rows, kin)
         r.note_haps_directives(batch, rows)
         outcomes: Counter = Counter()
-        j_r, rew = self._book_rewards(ep, batch, rows, k, reports)
+        j_r, rew = self._book_rewards(ep, batch, rows, k, reports, kin)
         # directives: on LLM/HAPS ticks, and for any UAV that has none yet
         new_dir = self._directives.tick(ep, batch, rows, k, kin, reports, outcomes)
         # every tick: G → RPMs, then the tele selector on (o, a_mot)
@@ -261,12 +261,19 @@ class AgentHost:
 
     # --- rewards: epochs, reflection, the DDQN's transitions --------------------------------------
     def _book_rewards(
-        self, ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray, k: int, reports: Reports
+        self,
+        ep: HostEpisode,
+        batch: ObservationBatch,
+        rows: np.ndarray,
+        k: int,
+        reports: Reports,
+        kin: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Book the batch's last_reward (tick k−1) into the epochs, and the last rewards of its final UAVs;
         reflect where w·R < ρ_thresh; the reflections' records go to memory.
 
-        Returns (batch indices that carried a reward (n_r,), their reward vectors (n_r, 4)).
+        Returns (batch indices that carried a reward (n_r,), their reward vectors (n_r, 4)). ``kin``: the
+        batch's :func:`batch_kinematics` when the caller has them (None: converted if a reflection needs them).
         """
         if batch.final_uav_ids:
             try:
@@ -275,19 +282,22 @@ class AgentHost:
                 raise ValueError(f"final UAV {exc.args[0]} is not assigned to host {self.host_id!r}") from None
             r_f = np.asarray(batch.final_rewards, dtype=np.float64).reshape(len(final_rows), -1)[:, :4]
             # A UAV that stopped flying has no next observation: o' stays empty in its memory record.
-            self._book(ep, final_rows, r_f, batch.final_uav_ids, lambda b: None, k, reports)
+            self._book(ep, final_rows, r_f, batch.final_uav_ids, lambda bs: [""] * len(bs), k, reports)
         if batch.last_reward is None or batch.n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 4))
         r = np.asarray(batch.last_reward, dtype=np.float64).reshape(batch.n, -1)[:, :4]
-        self._book(ep, rows, r, batch.uav_ids, batch.observation, k, reports)
+
+        def next_texts(bs: list[int]) -> list[str]:  # T(o') of the reflecting UAVs, from the batch's columns
+            return [features_text(f) for f in uav_features_many(UavArrays.of_batch(batch, bs, kin), ep.sc.sim)]
+
+        self._book(ep, rows, r, batch.uav_ids, next_texts, k, reports)
         return np.arange(batch.n), r
 
-    def _book(self, ep: HostEpisode, rr, r, uav_ids, observation, k: int, reports: Reports) -> None:
+    def _book(self, ep: HostEpisode, rr, r, uav_ids, next_texts, k: int, reports: Reports) -> None:
         n0 = len(reports.reflections)
         records = ep.epochs.book(
-            rr, r, uav_ids, observation, k,
-            w=ep.w, rho=ep.sc.rewards.rho_thresh, policy=ep.policy, reports=reports, sim=ep.sc.sim,
-        )  # fmt: skip
+            rr, r, uav_ids, next_texts, k, w=ep.w, rho=ep.sc.rewards.rho_thresh, policy=ep.policy, reports=reports
+        )
         advisory.insert(self.memory, records, self.totals, log)
         self.totals["reflections"] += len(reports.reflections) - n0
 
