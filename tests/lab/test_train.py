@@ -107,6 +107,7 @@ def test_evaluate_flies_checkpoints_greedily_on_held_out_seeds(tmp_path):
     r = json.loads(out.read_text())["results"][0]
     assert r["seeds"] == [heldout_seed(3, 0)] and r["checkpoint"] == str(DEFAULT_CHECKPOINT)
     assert {"mission_completion", "handover_probability", "transport_reward", "telecom_reward"} <= set(r)
+    assert [e["seed"] for e in r["episodes"]] == r["seeds"]  # the per-episode rows, for a paired comparison
     res = CliRunner().invoke(app, ["evaluate", "tele-ddqn", str(tmp_path / "none.pt")])
     text = "".join(c for c in res.output if c.isalnum())  # rich wraps the message in a box
     assert res.exit_code == 2 and "nosuchcheckpointfile" in text

@@ -640,12 +640,14 @@ def evaluate_checkpoint(
         for i in range(episodes):
             over = {"seed": heldout_seed(seed, i), "duration_s": duration_s, "agents": {**agents, "ddqn_train": False}}
             sc = ov.apply(ScenarioConfig, base, over)
-            rows.append(episode_row(run_one(stack, sc, f"heldout-{method}-s{seed}-{i:03d}", runs_dir)))
+            episode_id = f"heldout-{method}-{checkpoint.parent.name}-{checkpoint.stem}-s{seed}-{i:03d}"
+            rows.append({"seed": sc.seed, **episode_row(run_one(stack, sc, episode_id, runs_dir))})
     return {
         "checkpoint": str(checkpoint),
         "seeds": [heldout_seed(seed, i) for i in range(episodes)],
         "duration_s": duration_s,
-        **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if rows[0][k] is not None},
+        **{k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "seed" and rows[0][k] is not None},
+        "episodes": rows,
     }
 
 
