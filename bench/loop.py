@@ -5,10 +5,12 @@
 
 (a) every tier in its own OS process over Zenoh (the launcher's topology), (b) every tier in this process
 on one Zenoh session (the in-process stack). Same scenario and seed in both, so the work is identical.
-Prints JSON: simulated seconds per wall second (× real time) of the tick loop, the ratio (b)/(a), and
-the per-tick time split by tier (median per call, and mean ms per tick: channel step, agents' decisions,
-HAPS, physics, observation assembly, publishing, and the rest of the loop). Process start-up and episode
-set-up (resets, host assignment, model loading) are excluded from × real time and reported as setup_s.
+Prints JSON: simulated seconds per wall second (× real time) of the tick loop, the ratio (b)/(a), the CPU
+time per tick of (b) (this process over the episode, set-up included: what the wall clock of a loaded shared
+machine cannot tell), and the per-tick time split by tier (median per call, and mean ms per tick: channel
+step, agents' decisions, HAPS, physics, observation assembly, publishing, and the rest of the loop).
+Process start-up and episode set-up (resets, host assignment, model loading) are excluded from × real time
+and reported as setup_s.
 
 ``--m-sweep``: scaling in one process (the vectorized backend, deployment (b) only) at M = 5, 30, 100, 300,
 1000 (``--sweep-m`` to change them), traffic 'corridor' (the default scenario otherwise): ms per tick of
@@ -117,11 +119,13 @@ def run_inprocess(sc: ScenarioConfig, runs: Path) -> dict:
 
     with InProcessStack(settings_overrides=over) as stack:
         gc.callbacks.append(on_gc)
+        cpu0 = time.process_time()
         try:
             st = run_over_bus(
                 stack.bus, EpisodeStart(episode_id="bench-inproc", scenario=sc, runs_dir=str(runs)), False
             )
         finally:
+            cpu_s = time.process_time() - cpu0
             gc.callbacks.remove(on_gc)
     loop = [ms for _, ms, inside in full if inside]
     gc_full = {
@@ -130,7 +134,10 @@ def run_inprocess(sc: ScenarioConfig, runs: Path) -> dict:
         "in_tick_loop": len(loop),
         "in_tick_loop_ms": round(sum(loop), 1),
     }
-    return {**st.metrics, "gc_full_collections": gc_full}
+    # CPU time of this process (every tier's threads) over the episode, set-up included: on a shared machine
+    # the wall clock also measures everyone else's load, the CPU time what this deployment costs
+    ticks = max(st.metrics.get("ticks", 0), 1)
+    return {**st.metrics, "gc_full_collections": gc_full, "cpu_s": cpu_s, "cpu_ms_per_tick": cpu_s / ticks * 1e3}
 
 
 #: The M of ``--m-sweep``.
@@ -165,6 +172,7 @@ def m_sweep(ms: list[int], duration_s: float, repeats: int) -> dict:
                         round(max(split(x, x["ticks"])["loop"]["per_tick_ms"] for x in runs), 3),
                     ],
                     "x_real_time": round(r["real_time_factor"], 2),
+                    "cpu_ms_per_tick": round(r["cpu_ms_per_tick"], 3),
                     "ticks": r["ticks"],
                     "gc_full_collections": r["gc_full_collections"],
                     "split_ms_per_tick": {k: v["per_tick_ms"] for k, v in tier.items() if k not in ("loop",)},
@@ -216,6 +224,7 @@ def main() -> None:
                 runs_a.append(run_processes(sc, Path(tmp) / f"a-{backend}-{rep}"))
             a, b = median_run(runs_a), median_run(runs_b)
             timing = ("wall_time_s", "setup_s", "real_time_factor", "latency_s", "events", "gc_full_collections")
+            timing += ("cpu_s", "cpu_ms_per_tick")
             same = all(
                 {k: v for k, v in r.items() if k not in timing} == {k: v for k, v in a.items() if k not in timing}
                 for r in runs_a + runs_b
@@ -228,6 +237,7 @@ def main() -> None:
                     "repeats": args.repeats,
                     "a_processes_x_real_time": round(a["real_time_factor"], 2),
                     "b_one_process_x_real_time": round(b["real_time_factor"], 2),
+                    "b_cpu_ms_per_tick": round(b["cpu_ms_per_tick"], 3),
                     "a_range": [
                         round(min(r["real_time_factor"] for r in runs_a), 2),
                         round(max(r["real_time_factor"] for r in runs_a), 2),
