@@ -32,7 +32,8 @@ test-fast: install
 
 # The six images built and the stack run in containers on this machine (root: installs docker.io, debootstrap
 # and Debian's docker-compose, starts dockerd, builds a local base image once per machine); the router is the
-# project's own (compose.pyrouter.yaml) unless ROUTER=zenohd. Times and what was run: docs/deploy.md.
+# project's own (compose.pyrouter.yaml) unless ROUTER=zenohd. .ci/run runs it after `make test` (bounded; with
+# docker's layer cache a source change rebuilds only the Skylane layers). Times and what was run: docs/deploy.md.
 test-containers:
 	@bash scripts/test-containers.sh all
 
