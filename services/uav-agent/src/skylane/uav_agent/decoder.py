@@ -235,6 +235,9 @@ class MotionDecoder:
         self._via_done = np.zeros(n, dtype=bool)
         self._warm = False
         self._all_latched = False
+        #: per UAV, the (directive, target) of its last cruise latch, None after any other: the same cruise
+        #: directive toward the same target again (every LLM tick, for most UAVs) is a fixed point of the latch
+        self._cruise: list[tuple | None] = [None] * n
 
     # -- directives ------------------------------------------------------------------------
     def set_directive(self, i: int, directive: SemanticDirective, position_m, target_m) -> None:
@@ -243,13 +246,18 @@ class MotionDecoder:
             raise ValueError(f"UAV index {i} out of range 0..{self.n - 1}")
         pos = np.asarray(position_m, dtype=float).reshape(3)
         target = np.asarray(target_m, dtype=float).reshape(3)
+        target_list = target.tolist()
         # math and min/max on the three floats: numpy's isfinite/all/clip are per-call overhead on scalars,
         # ×30 UAVs per LLM tick
-        if not all(map(math.isfinite, (*pos.tolist(), *target.tolist()))):
+        if not all(map(math.isfinite, (*pos.tolist(), *target_list))):
             raise ValueError("position_m and target_m must be finite")
+        kind = directive.maneuver
+        last = self._cruise[i]
+        if last is not None and last[0] is directive and last[1] == target_list:
+            return  # latched by this very cruise directive toward this target: latching again changes nothing
+        self._cruise[i] = (directive, target_list) if kind == Maneuver.cruise else None
         lo, hi = self.band
         g = self.gains
-        kind = directive.maneuver
         self.altitude_only[i] = kind in (Maneuver.climb, Maneuver.descend)
         if not self.latched[i]:
             self.alt_ref_m[i] = _clip1(pos[2], lo, hi)
