@@ -12,8 +12,11 @@ import threading
 from typing import Protocol
 
 import numpy as np
+from pydantic import TypeAdapter
 
 from skylane.schemas import MemoryHit, MemoryRecord
+
+_HITS = TypeAdapter(list[MemoryHit])
 
 
 class Memory(Protocol):
@@ -111,8 +114,10 @@ class InProcessMemory:
         d2s = np.array([d for d, _ in order], dtype=np.float32)
         dist = np.sqrt(np.maximum(d2s, np.float32(0.0))).tolist()  # the float32 root, as the stored distance
         recs = self._recs[pool]
-        # validated: for this two-field model pydantic's compiled validation is faster than model_construct
-        return [MemoryHit(distance=d, record=recs[i]) for d, (_, i) in zip(dist, order, strict=True)]
+        # One validation of the whole list: cheaper than a constructor per hit, and model_construct is slower still
+        return _HITS.validate_python(
+            [{"distance": d, "record": recs[i]} for d, (_, i) in zip(dist, order, strict=True)]
+        )
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
         for pool, recs in records.items():
