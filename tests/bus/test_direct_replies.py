@@ -4,6 +4,7 @@ direct key and their replies come back as puts, with the query's messages, error
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 
@@ -129,6 +130,23 @@ def test_a_gone_responder_falls_back_to_the_query(pair) -> None:
         time.sleep(0.02)
     with pytest.raises(NoResponder):  # what a query says when nobody serves the key
         q.request(stop("b"), EpisodeAck)
+
+
+def test_a_request_waiting_on_a_responder_that_goes_ends_at_once(pair) -> None:
+    """As a query does when its queryable's session goes (a frozen process whose lease runs out): no waiting
+    for the deadline (tests/fault/test_freezes.py: a frozen channel ends the episode within seconds)."""
+    server, client, _seen = pair
+    q = client.querier(KEY, 10.0)
+    first(q, stop("a"))
+    direct_after_learning(client, KEY)
+    p = q.send(stop("sleep3"), EpisodeAck)
+    assert isinstance(p._pending[0][2], _Direct)
+    time.sleep(0.3)
+    t = time.monotonic()
+    threading.Thread(target=server.close).start()  # its handler is still busy
+    with pytest.raises(NoResponder):
+        p.one()
+    assert time.monotonic() - t < 2.5 and not client._routes_out._waiting
 
 
 def test_a_restarted_responder_teaches_its_new_route(pair, router_endpoint: str) -> None:

@@ -213,13 +213,15 @@ class _Direct:
 class _Route:
     """A declared publisher on one queryable's direct key; ``matching`` kept by Zenoh's listener."""
 
-    def __init__(self, pub: zenoh.Publisher) -> None:
-        self.pub, self.answered = pub, False
+    def __init__(self, pub: zenoh.Publisher, on_gone: Callable[[_Route], None]) -> None:
+        self.pub, self.answered, self._on_gone = pub, False, on_gone
         self._listener = pub.declare_matching_listener(self._on_matching)
         self.matching = pub.matching_status.matching
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         self.matching = status.matching
+        if not status.matching:  # its queryable's session went (closed, or its lease ran out: a frozen process)
+            self._on_gone(self)
 
     def undeclare(self) -> None:
         self._listener.undeclare()
@@ -272,7 +274,7 @@ class _Routes:
                 pub = session.declare_publisher(
                     direct_key, congestion_control=zenoh.CongestionControl.BLOCK, reliability=zenoh.Reliability.RELIABLE
                 )
-                route = self._by_direct[direct_key] = _Route(pub)
+                route = self._by_direct[direct_key] = _Route(pub, self._gone)
             self._by_key[key] = route
             self._by_key.move_to_end(key)
             while len(self._by_key) > self.MAX_KEYS:
@@ -295,6 +297,12 @@ class _Routes:
         self._waiting[p.rid] = p
         route.pub.put(payload, encoding=encoding, attachment=f"{self._reply_key} {p.rid} {key}".encode())
         return p
+
+    def _gone(self, route: _Route) -> None:
+        """The requests waiting on ``route`` end now, as a query to a queryable that went ends: no responder."""
+        for p in list(self._waiting.values()):
+            if p.route is route and self._waiting.pop(p.rid, None) is p:
+                p.box.put(("gone", b"", None))
 
     def _on_reply(self, sample: zenoh.Sample) -> None:
         try:
@@ -727,7 +735,7 @@ class Bus:
         kind, payload, encoding = self._routes_out.wait(key, p, end, timeout_s)
         if kind == "ok":
             return self._validated(key, payload, encoding, reply_model)
-        if kind == "none":
+        if kind in ("none", "gone"):
             raise NoResponder(f"no queryable answers on {key}")
         try:
             e = ErrorReply.model_validate_json(payload)
