@@ -93,7 +93,7 @@ def test_all_vectors_equals_the_per_pool_read_and_refuses_a_short_pool(tmp_path)
         got = db.all_vectors(pools)
         for name, (dim, n) in pools.items():
             np.testing.assert_array_equal(got[name], db.vectors(name, dim, 0, n))
-        with pytest.raises(RuntimeError, match="p0.*its pools row says 91"):
+        with pytest.raises(RuntimeError, match=r"p0.*its pools row says 91"):
             db.all_vectors({"p0": (DIM, 91)})
         assert db.all_vectors({}) == {}
     finally:
