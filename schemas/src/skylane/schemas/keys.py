@@ -13,6 +13,8 @@ Layout::
     skylane/ep/<episode>/host/<host>/<op>         queryables on a uav-agent host (HOST_OPS)
     skylane/ep/<episode>/events/<kind>            pub: reflections, LLM exchanges, handovers
     skylane/memory/<op>                           queryables on memory-store (MEMORY_OPS)
+    skylane/direct/<session>/<n>                  sub: a queryable's direct requests (skylane.bus, not a service)
+    skylane/reply/<session>                       sub: a requester's direct replies (skylane.bus)
 
 Per-episode keys sit under ``skylane/ep/<episode>`` so episodes are isolated by prefix and a
 recorder can subscribe to ``skylane/ep/<episode>/**``. The ``*_OPS`` tuples are what each service
@@ -53,6 +55,20 @@ def alive(service: str, instance: str) -> str:
 
 def alive_all(service: str | None = None) -> str:
     return f"{ROOT}/alive/{_seg(service, 'service')}/*" if service else f"{ROOT}/alive/**"
+
+
+def direct(session: str, n: int) -> str:
+    """Where the ``n``-th queryable of bus session ``session`` takes direct requests (BusSettings.direct_replies)."""
+    return f"{ROOT}/direct/{_seg(session, 'session')}/{_seg(n, 'n')}"
+
+
+def reply(session: str) -> str:
+    """Where bus session ``session`` takes the direct replies to its requests."""
+    return f"{ROOT}/reply/{_seg(session, 'session')}"
+
+
+#: Prefixes of the two key spaces above (what a received direct key or reply key must start with).
+DIRECT_PREFIX, REPLY_PREFIX = f"{ROOT}/direct/", f"{ROOT}/reply/"
 
 
 def health(service: str, instance: str) -> str:

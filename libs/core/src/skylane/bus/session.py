@@ -257,13 +257,13 @@ class _Routes:
         self._ids = itertools.count()
         self._closed = False
         # Declared now, not with the first route: a queryable must know it before it answers the first put.
-        self._reply_key = f"{keys.ROOT}/reply/{bus._session.zid()}"
+        self._reply_key = keys.reply(str(bus._session.zid()))
         self._reply_sub = bus._session.declare_subscriber(self._reply_key, self._on_reply) if self.enabled else None
 
     # --- requester side --------------------------------------------------------------------------
     def learn(self, key: str, direct_key: str) -> None:
         """``key``'s queryable listens on ``direct_key`` too (from its reply's attachment)."""
-        if not self.enabled or not direct_key.startswith(f"{keys.ROOT}/direct/"):
+        if not self.enabled or not direct_key.startswith(keys.DIRECT_PREFIX):
             return
         session = self._bus._session
         with self._lock:
@@ -331,7 +331,7 @@ class _Routes:
     # --- queryable side --------------------------------------------------------------------------
     def answer(self, reply_to: str, rid: str, kind: str, msg: BaseModel | None) -> None:
         """Send a direct reply (``kind`` ok / err / none) to a requester's reply key."""
-        if not reply_to.startswith(f"{keys.ROOT}/reply/"):
+        if not reply_to.startswith(keys.REPLY_PREFIX):
             return
         with self._lock:
             if self._closed:
@@ -537,7 +537,7 @@ class Bus:
 
         direct, route = None, None
         if self._routes_out.enabled:
-            direct_key = f"{keys.ROOT}/direct/{self.zid()}/{next(self._direct_ids)}"
+            direct_key = keys.direct(str(self.zid()), next(self._direct_ids))
             route = direct_key.encode()
             direct = self._session.declare_subscriber(
                 direct_key, self._direct_server(key, zenoh.KeyExpr(key), request_model, run)
