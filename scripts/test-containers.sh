@@ -164,7 +164,12 @@ build() {
     torch=(--build-arg "TORCH_PIP_ARGS=--find-links /wheels")
     log "build: torch from $wheel"
   fi
-  dc build --build-arg "BASE_IMAGE=$BASE_IMAGE" "${torch[@]}"
+  # the commit every output of the images carries (skylane.runtime.version); dirty when the tree has changes
+  local commit dirty=0
+  commit="$(git rev-parse HEAD 2>/dev/null || true)"
+  [[ -n "$(git status --porcelain 2>/dev/null)" ]] && dirty=1
+  dc build --build-arg "BASE_IMAGE=$BASE_IMAGE" --build-arg "SKYLANE_GIT_COMMIT=$commit" \
+    --build-arg "SKYLANE_GIT_DIRTY=$dirty" "${torch[@]}"
   rm -f docker/wheels/*.whl
   mkdir -p "$STATE_DIR" && echo "$key" >"$STATE_DIR/deps-key"
   docker image ls --format '{{.Repository}}:{{.Tag}} {{.Size}}' | grep '^skylane/' >&2
@@ -203,10 +208,11 @@ up() {
 
 episode() {
   local api="http://127.0.0.1:$API_PORT" ep="ctr-$(date +%s)"
-  python3 - "$api" "$TOKEN" "$ep" "$EPISODE_TIMEOUT_S" <<'PY'
+  python3 - "$api" "$TOKEN" "$ep" "$EPISODE_TIMEOUT_S" "$(git rev-parse HEAD 2>/dev/null || true)" <<'PY'
 import json, sys, time, urllib.error, urllib.request
 
 api, token, ep, timeout_s = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4])
+want_commit = sys.argv[5] or None
 
 def call(method, path, body=None):
     req = urllib.request.Request(api + path, method=method, data=None if body is None else json.dumps(body).encode(),
@@ -236,6 +242,8 @@ assert metrics["final"] and metrics["metrics"]["ticks"] == 200, metrics
 status, rrd = call("GET", f"/episodes/{ep}/recording")
 assert status == 200 and len(rrd) > 10_000, (status, len(rrd))
 m = metrics["metrics"]
+# the images were built with this checkout's commit (build --build-arg SKYLANE_GIT_COMMIT): their outputs carry it
+assert m.get("code_version", {}).get("commit") == want_commit, (m.get("code_version"), want_commit)
 print(f"episode {ep}: completed in {time.monotonic() - t0:.1f} s, {m['ticks']} ticks, "
       f"mission_completion {m.get('mission_completion')}, recording {len(rrd)} bytes, "
       f"code_version {m.get('code_version')}", file=sys.stderr)

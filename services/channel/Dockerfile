@@ -35,5 +35,8 @@ WORKDIR /home/skylane
 # holds them and a container's start loads them instead of compiling them (tens of seconds on a loaded machine).
 COPY docker/warm_up.py /tmp/warm_up.py
 RUN python /tmp/warm_up.py channel
-ENV PYTHONUNBUFFERED=1
+# The code's commit (skylane.runtime.version: an image has no .git), last so a new commit rebuilds only this layer.
+ARG SKYLANE_GIT_COMMIT=
+ARG SKYLANE_GIT_DIRTY=
+ENV PYTHONUNBUFFERED=1 SKYLANE_GIT_COMMIT=${SKYLANE_GIT_COMMIT} SKYLANE_GIT_DIRTY=${SKYLANE_GIT_DIRTY}
 CMD ["python", "-m", "skylane.channel"]

@@ -32,5 +32,8 @@ COPY --from=build /deps /usr/local
 COPY --from=build /install /usr/local
 USER skylane
 WORKDIR /home/skylane
-ENV PYTHONUNBUFFERED=1
+# The code's commit (skylane.runtime.version: an image has no .git), last so a new commit rebuilds only this layer.
+ARG SKYLANE_GIT_COMMIT=
+ARG SKYLANE_GIT_DIRTY=
+ENV PYTHONUNBUFFERED=1 SKYLANE_GIT_COMMIT=${SKYLANE_GIT_COMMIT} SKYLANE_GIT_DIRTY=${SKYLANE_GIT_DIRTY}
 CMD ["python", "-m", "skylane.gateway"]

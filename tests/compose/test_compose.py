@@ -297,3 +297,19 @@ def test_numba_kernels_are_cached_for_the_user_that_runs_the_service(svc):
     assert text.index(run) > text.index("USER skylane\n"), "warmed up as root: numba would not use that cache"
     warm = subprocess.run([sys.executable, ROOT / "docker/warm_up.py", "nothing"], capture_output=True, text=True)
     assert warm.returncode == 2 and svc in warm.stderr
+
+
+@pytest.mark.parametrize("svc", SERVICES)
+def test_images_carry_the_commit_in_their_last_layer(svc):
+    """An image has no .git: its outputs carry the commit only through SKYLANE_GIT_COMMIT (skylane.runtime.version),
+    a build argument that scripts/test-containers.sh passes. Set after every RUN, so a new commit rebuilds only the
+    ENV layer, never the dependencies or the numba warm-up."""
+    text = (ROOT / "services" / svc / "Dockerfile").read_text()
+    final = text[text.rindex("\nFROM ") :]
+    env = re.search(
+        r"^ENV .*SKYLANE_GIT_COMMIT=\$\{SKYLANE_GIT_COMMIT\} SKYLANE_GIT_DIRTY=\$\{SKYLANE_GIT_DIRTY\}$", final, re.M
+    )
+    assert env and "ARG SKYLANE_GIT_COMMIT=\n" in final and "ARG SKYLANE_GIT_DIRTY=\n" in final
+    assert all(m.start() < env.start() for m in re.finditer(r"^(RUN|COPY) ", final, re.M))
+    script = (ROOT / "scripts/test-containers.sh").read_text()
+    assert '--build-arg "SKYLANE_GIT_COMMIT=$commit"' in script and '--build-arg "SKYLANE_GIT_DIRTY=$dirty"' in script
