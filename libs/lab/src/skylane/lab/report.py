@@ -6,6 +6,9 @@ Reads ``DIR/episodes.jsonl`` (:mod:`skylane.lab.results`) and writes into ``--ou
 * ``cost.csv`` / ``cost_episodes.csv``: what the episodes cost per (method, M) and per episode — model
   calls, prompt / cached / generated tokens, wall and CPU time, fallback rate per tier (:mod:`.cost`; also
   a table in ``summary.md``);
+* ``capacity_violations.csv``: HAPS capacity violations per (method, M) as violating ticks / ticks, and
+  (from the episodes' ``ticks.csv``) what the violating ticks had in the same tick (:mod:`.capacity`; also a
+  table in ``summary.md``);
 * ``cells.csv``: every metric of the catalogue for every (method, M): mean, 95 % CI, episode count, failed
   episodes, episodes missing the metric, and the paired difference from ``proposed`` (absolute and %);
 * ``fig9a.csv`` / ``fig9a.png``: transport reward vs M per method;
@@ -34,8 +37,8 @@ import numpy as np
 
 from skylane.schemas.nodes import HAPS
 
+from . import capacity, cost, stats
 from . import claims as cl
-from . import cost, stats
 from .records import EpisodeRecord
 from .results import PROPOSED, Cell, ReportError, Results, decision_sources, load_results, metric_spec
 
@@ -85,6 +88,7 @@ class Report:
     written: list[Path] = field(default_factory=list)
     skipped: dict[str, str] = field(default_factory=dict)  # figure → why it was not drawn
     claims: list[cl.ClaimResult] = field(default_factory=list)
+    capacity: list[dict] = field(default_factory=list)  # capacity.cell_rows
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -598,6 +602,7 @@ def summary_md(res: Results, rep: Report) -> str:
         if len(failed) > 20:
             lines.append(f"- … {len(failed) - 20} more")
     lines += ["", *cost.summary_lines(res, lambda m: method_label(res, m))]
+    lines += ["", *capacity.summary_lines(rep.capacity, lambda m: method_label(res, m))]
     lines += [
         "",
         f"Statistics: mean per cell, 95 % CI by {stats.METHOD} bootstrap over episodes ({stats.N_RESAMPLES} "
@@ -640,6 +645,8 @@ def build_report(results_dir: Path | str, out: Path | str | None = None) -> Repo
     rep.written.append(write_csv(out_dir / "cells.csv", cell_rows(res, tuple(res.metric_names)), CELL_COLUMNS))
     rep.written.append(write_csv(out_dir / "cost.csv", cost.method_rows(res), cost.METHOD_COLUMNS))
     rep.written.append(write_csv(out_dir / "cost_episodes.csv", cost.episode_rows(res), cost.EPISODE_COLUMNS))
+    rep.capacity = capacity.cell_rows(res)
+    rep.written.append(write_csv(out_dir / "capacity_violations.csv", rep.capacity, capacity.COLUMNS))
     wanted = figures_for(res)
     for name in ALL_FIGURES:
         if name not in wanted:
