@@ -503,14 +503,15 @@ def grant_by_quota_kernel(targets, priority, free_slots):
 
 
 @njit(cache=True)
-def tele_requests_kernel(kind, target, serving, active, offloaded, haps):
-    """The node each UAV's tele action asks to move to (−1: none: Stay, inactive, or already there).
+def tele_requests_kernel(kind, target, serving, active, offloaded, haps, req):
+    """Writes ``req`` (M,) int64: the node each UAV's tele action asks to move to (−1: none: Stay, inactive, or
+    already there).
 
-    kind (M,): 0 stay, 1 handover to ``target``, 2 request HAPS (node ``haps`` = B). Returns (req, number of
+    kind (M,): 0 stay, 1 handover to ``target``, 2 request HAPS (node ``haps`` = B). Returns (number of
     movers, number of movers not gated by their offload mark — the requests that draw a priority —, the first
     UAV whose handover names no BS or −1)."""
     m_n = kind.size
-    req = np.full(m_n, -1, dtype=np.int64)
+    req[:] = -1
     bad = -1
     n_move = 0
     n_cand = 0
@@ -529,7 +530,7 @@ def tele_requests_kernel(kind, target, serving, active, offloaded, haps):
         n_move += 1
         if not (r == haps and offloaded[m]):
             n_cand += 1
-    return req, n_move, n_cand, bad
+    return n_move, n_cand, bad
 
 
 @njit(cache=True)

@@ -76,7 +76,7 @@ class ChannelModel:
             np.empty(self.n_bs + 1, np.int64), np.empty((5, 1)), np.empty((3, 1), np.int64), np.empty((2, 1), bool),
         )  # fmt: skip
         kc.first_outside_kernel(np.zeros((1, 3)), self._airspace_lo, self._airspace_hi, yes)
-        kc.tele_requests_kernel(one.astype(np.int8), one, one, yes, yes, self.haps)
+        kc.tele_requests_kernel(one.astype(np.int8), one, one, yes, yes, self.haps, np.empty(1, np.int64))
         kc.tele_grant_kernel(one - 1, one.copy(), yes, np.ones(0), np.ones(1), self.haps, self._tele_par)
         grant_by_quota(one, np.ones(1), one)
         kc.release_inactive_kernel(one.copy(), yes)
@@ -168,9 +168,12 @@ class ChannelModel:
             if tele_kind.shape != (m,) or tele_target.shape != (m,):
                 raise ValueError(f"tele actions must have one entry per UAV ({m})")
             # Before any state changes: the requests of active UAVs see the association they will be applied to.
-            tele = kc.tele_requests_kernel(tele_kind, tele_target, self.serving, act, self.offloaded, self.haps)
-            if tele[3] >= 0:
-                u = tele[3]
+            req = np.empty(m, dtype=np.int64)
+            n_move, n_cand, u = kc.tele_requests_kernel(
+                tele_kind, tele_target, self.serving, act, self.offloaded, self.haps, req
+            )
+            tele = (req, n_move, n_cand)
+            if u >= 0:
                 raise ValueError(
                     f"UAV {u} requests handover to BS {int(tele_target[u])}, but the BS ids are 0..{self.n_bs - 1}"
                 )
@@ -189,7 +192,7 @@ class ChannelModel:
         if c.association_mode is AssociationMode.greedy:
             self._greedy()
         elif tele is not None and self.n_steps > 0:
-            self._apply_tele(*tele[:3])
+            self._apply_tele(*tele)
         if n_unserved:
             self._attach_unserved(first=self.n_steps == 0)
         self.n_steps += 1

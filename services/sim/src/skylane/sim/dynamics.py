@@ -33,7 +33,8 @@ def quat_to_rot(q: np.ndarray) -> np.ndarray:
 
 def quat_to_euler(q: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (M, 3) from quaternions (M, 4) xyzw."""
-    a = euler_args(np.ascontiguousarray(q, dtype=np.float64))  # the algebra compiled, one call a tick
+    a = np.empty((5, q.shape[0]))
+    euler_args(np.ascontiguousarray(q, dtype=np.float64), a)  # the algebra compiled, one call a tick
     out = np.empty((q.shape[0], 3))
     np.arctan2(a[0], a[1], out=out[:, 0])
     np.arcsin(a[2], out=out[:, 1])

@@ -173,65 +173,73 @@ class EpisodeRunner(rep.StatusReports):
     def _loop(self) -> None:
         sc, world, m, ep = self.sc, self.world, self.metrics, self.ep
         n, hover, realtime = sc.n_uavs, float(world.hover_rpm), sc.mode is EpisodeMode.realtime
+        n_ticks, decision_hz, llm_period = sc.n_ticks, sc.sim.decision_hz, sc.agents.llm_period_ticks
+        haps_period = sc.haps.period_ticks if sc.haps.enabled else 0
+        rewards_cfg, mission_len, targets = sc.rewards, self._mission_len, self._targets
+        # the tiers' timers, one per tier and mode (``accumulate``: the second part of the tier's call)
+        t_channel, t_channel_more = m.timed("channel"), m.timed("channel", accumulate=True)
+        t_observe, t_observe_more = m.timed("observe"), m.timed("observe", accumulate=True)
+        t_agents, t_agents_more, t_physics = m.timed("agents"), m.timed("agents", accumulate=True), m.timed("physics")
         acts = fallback_actions(n, hover)
         tele_prev: tuple[np.ndarray, np.ndarray] | None = None  # the (kind, target) columns decided at k−1
         prev: Flown | None = None  # tick k−1, waiting for the network state of k to complete its reward
         reward: np.ndarray | None = None
         slot_end = (lambda k: self._wall0 + (k + 1) * sc.sim.tick_s / sc.speed_factor) if realtime else None
         self._wall0 = time.monotonic()
-        for k in range(sc.n_ticks + 1):
+        for k in range(n_ticks + 1):
             if self._stop.is_set():
                 raise EpisodeStopped()
             self.tick = k
-            st = world.state()
-            active = np.asarray(st.active, dtype=bool)
+            st = world.state()  # x(k): the state after tick k−1's physics (also where tick k−1 ended)
+            active = st.active
             # 1. network state for k (associations decided at k−1); the UAVs' own sensing meanwhile. Built
             # without validation: this process's own arrays (the channel checks them against its airspace).
             kind, target = tele_prev if tele_prev is not None else (None, None)
             req = ChannelStepRequest.build(schema_version=TICK_SCHEMA_VERSION, episode_id=ep, tick=k,
                 positions_m=st.positions_m, tele_kind=kind, tele_target=target, active=active)  # fmt: skip
-            with m.timed("channel"):
+            with t_channel:
                 pending_net = self.q_step.send(req, NetworkState)
-            with m.timed("observe"):
+            with t_observe:
                 sensed = world.observe(self.obs_rng)
-            with m.timed("channel", accumulate=True):
+            with t_channel_more:
                 net_k = pending_net.one()
             m.on_network_state(k, st, net_k)
             if prev is not None:  # the reward of k−1 completes now
-                reward = complete_reward(prev, net_k, sc.rewards, self._mission_len)
+                reward = complete_reward(prev, net_k, rewards_cfg, mission_len)
             # UAVs that stopped flying after k−1 get that tick's reward all the same (a crash's penalty
             # included): in their host's next batch, or in a last one when the episode ends now
             stopped = stopped_uavs(prev.active if prev else None, active)
-            if k == sc.n_ticks or not np.count_nonzero(active):
+            if k == n_ticks or not np.count_nonzero(active):
                 if prev is not None:
-                    m.record_tick(**tick_record(prev, reward, net_k, world.state().positions_m))
-                    last = TickObservations(sensed, self._targets, ep, k, net_k, reward, None, False)
+                    m.record_tick(**tick_record(prev, reward, net_k, st.positions_m))
+                    last = TickObservations(sensed, targets, ep, k, net_k, reward, None, False)
                     self.round.send_finals(last, prev.active)
                 if not np.count_nonzero(active):
                     self._end = "every UAV finished or left the airspace"
                 break
             # 2. HAPS tick: directive applied before any UAV decides
-            haps_tick = sc.haps.enabled and k % sc.haps.period_ticks == 0
+            haps_tick = haps_period > 0 and k % haps_period == 0
             directive, net = self.haps.decide(k, net_k) if haps_tick else (None, net_k)
             # 3. agents decide on their own partial observations; the sim books tick k−1 while they think
-            llm_tick = k % sc.agents.llm_period_ticks == 0
-            with m.timed("observe", accumulate=True):
-                obs = TickObservations(sensed, self._targets, ep, k, net, reward, directive, llm_tick, haps_tick)
-            with m.timed("agents"):
+            llm_tick = k % llm_period == 0
+            with t_observe_more:
+                obs = TickObservations(sensed, targets, ep, k, net, reward, directive, llm_tick, haps_tick)
+            with t_agents:
                 slot_left = slot_end(k) - time.monotonic() if slot_end else None
                 asked, pending = self.round.ask(
                     k, obs, active, stopped, self.round.deadline_s(slot_left, llm_tick or haps_tick)
                 )
             if prev is not None:
-                m.record_tick(**tick_record(prev, reward, net_k, world.state().positions_m))  # x(k+1) is not yet
-                if k % sc.sim.decision_hz == 0 and self._live_status_due(realtime):
+                m.record_tick(**tick_record(prev, reward, net_k, st.positions_m))  # x(k+1) is not yet
+                if k % decision_hz == 0 and self._live_status_due(realtime):
                     self._publish_status(self.status())
-            self._publish(k, net)
-            with m.timed("agents", accumulate=True):
+            if self.pub_world is not None:
+                self._publish(k, net)
+            with t_agents_more:
                 acts = fallback_actions(n, hover, acts.rpm if realtime else None)
                 n_miss = self.round.collect(k, asked, pending, active, acts, world.state, realtime)
             # 4. physics for one slot
-            with m.timed("physics"):
+            with t_physics:
                 step = world.step(acts.rpm)
                 prev = Flown(k, active, step, world.transport_terms(), fallback_count(acts, active), n_miss,
                              directive.action.value if directive is not None else "")  # fmt: skip

@@ -19,7 +19,7 @@ import numpy as np
 from skylane.schemas.nodes import HAPS, NO_NODE
 
 from .kernels.metrics import node_changes, tick_sums
-from .kernels.pairs import pairs_within
+from .kernels.pairs import pair_list
 
 TICK_COLUMNS = (
     "tick",
@@ -50,6 +50,10 @@ TICK_COLUMNS = (
     "close_pairs",
     "close_encounters",
 )
+
+
+#: A denial's reason (a DenialReason, or its text) → the key it is counted under, built once per reason.
+_REASON_NAMES: dict = {}
 
 
 def _nodes(serving) -> np.ndarray:
@@ -178,7 +182,7 @@ class EpisodeMetrics:
         n_close = n_close_new = 0
         if positions_m is not None:
             pos = np.ascontiguousarray(positions_m, dtype=np.float64)
-            close, _ = pairs_within(pos, act, self.close_distance_m)  # i < j, both active
+            close = pair_list(pos, act, self.close_distance_m)  # i < j, both active
             if len(close) or self._close_prev:
                 close_now = set(zip(close[:, 0].tolist(), close[:, 1].tolist(), strict=True))
                 self.close_ever[close.reshape(-1)] = True
@@ -205,8 +209,13 @@ class EpisodeMetrics:
         self.haps_violation_ticks += int(violation)
         self.outage_uav_ticks += outage
         if denials:  # the same reasons recur (a UAV asking for a full node every tick): counted per reason
-            for reason, n in Counter(getattr(d, "reason", d) for d in denials).items():
-                self.denials[str(getattr(reason, "value", reason))] += n
+            counts, names = self.denials, _REASON_NAMES
+            for d in denials:
+                reason = getattr(d, "reason", d)
+                name = names.get(reason)
+                if name is None:
+                    name = names[reason] = str(getattr(reason, "value", reason))
+                counts[name] += 1
         self.fallback_actions += fallback_actions
         self.deadline_misses += deadline_misses
         self.rows.append(

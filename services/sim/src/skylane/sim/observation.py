@@ -19,7 +19,7 @@ import numpy as np
 from skylane.schemas import Neighbour, SimConfig
 
 from .kernels.observation import noisy_readings
-from .kernels.pairs import neighbour_lists
+from .kernels.pairs import neighbour_ids
 from .state import KinematicState
 
 
@@ -95,7 +95,8 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
     # that order: the stream is the same as five rng.normal calls.
     z = rng.standard_normal(16 * m)
     # neighbours by the true distance (the search is over a grid of perception-radius cells)
-    offsets, ids = neighbour_lists(state.positions_m, state.active, config.perception_radius_m)
+    offsets = np.empty(m + 1, dtype=np.int64)
+    ids = neighbour_ids(state.positions_m, state.active, config.perception_radius_m, offsets)
     out, rpm, rel = np.empty((4, m, 3)), np.empty((m, 4)), np.empty((2, ids.shape[0], 3))
     noisy_readings(
         state.positions_m,

@@ -21,8 +21,8 @@ from .backend_vectorized import VectorizedBackend
 from .drone import hover_rpm, load_drone_model
 from .dynamics import quat_to_euler
 from .kernels.metrics import node_changes, tick_sums
-from .kernels.pairs import pairs_within
-from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, all_within, distances, tick_checks
+from .kernels.pairs import pair_list
+from .kernels.safety import CONTACT, GROUND, NO_FLY, OUTSIDE, REACHED, all_within, distances, step_checks
 from .missions import generate_missions, validate_scenario
 from .observation import Observations, observe
 from .rewards import mission_lengths, uav_rewards
@@ -81,6 +81,7 @@ class World:
         self.crashed_mask = np.zeros(self.n_uavs, dtype=bool)
         self.last_events = StepEvents.empty(self.n_uavs)
         self._state: KinematicState | None = None
+        self._target_dist: np.ndarray | None = None  # (M,) distance to target after the last step
 
     @property
     def sim_time_s(self) -> float:
@@ -119,9 +120,9 @@ class World:
 
     def _check(self, clipped_per_uav: np.ndarray) -> StepEvents:
         pos, quat = self.backend.pos, self.backend.quat  # read-only here: no copies
-        active = self.active
-        pairs, dist = pairs_within(pos, active, self.config.d_safe_m)
-        flags, min_sep, touching = tick_checks(
+        active, m, c = self.active, self.n_uavs, self.config
+        flags, min_sep, self._target_dist = np.empty(m, dtype=np.int64), np.empty(m), np.empty(m)
+        pairs, touching = step_checks(
             pos,
             quat,
             active,
@@ -129,10 +130,12 @@ class World:
             self._zones,
             self._bounds,
             self._half_extents,
-            pairs,
-            dist,
-            self.config.crash_distance_m,
-            self.config.target_radius_m,
+            c.d_safe_m,
+            c.crash_distance_m,
+            c.target_radius_m,
+            flags,
+            min_sep,
+            self._target_dist,
         )
         engine_ground = self.backend.ground_contacts()
         if engine_ground is not None:
@@ -196,7 +199,9 @@ class World:
     def transport_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(distance to target (M,), rpm (M, 4), euler (M, 3)) for R_tran = α1·P(d) − α2‖a_mot‖² − α3‖θ‖² (rewards)."""
         s = self.state()
-        return distances(s.positions_m, self.targets_m), s.rpm, s.euler_rad
+        # the distances of the last step's checks (the same positions), computed there in the same pass
+        dist = self._target_dist if self._target_dist is not None else distances(s.positions_m, self.targets_m)
+        return dist, s.rpm, s.euler_rad
 
     def world_state(self, episode_id: str, tick: int | None = None) -> WorldState:
         """The WorldState message for the current tick (events are those of the last step)."""
@@ -254,7 +259,7 @@ def warm_up(backend: PhysicsBackend, drone_model: str) -> None:
         w.observe(np.random.default_rng(0))
         w.step(np.full((2, 4), w.hover_rpm))
         dist, rpm, euler = w.transport_terms()
-        pairs_within(w.state().positions_m, w.state().active, 2.0 * cfg.d_safe_m)  # metrics: close encounters
+        pair_list(w.state().positions_m, w.state().active, 2.0 * cfg.d_safe_m)  # metrics: close encounters
         length = mission_lengths(w.origins_m, w.targets_m, cfg.target_radius_m)
         no = np.zeros(2, dtype=bool)
         r = uav_rewards(dist, rpm, euler, np.zeros(2), no, np.asarray([False, False]), RewardConfig(), length)

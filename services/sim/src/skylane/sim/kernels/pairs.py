@@ -179,3 +179,18 @@ def neighbour_lists(pos: np.ndarray, active: np.ndarray, radius: float) -> tuple
         ids[cursor[j]] = i
         cursor[j] += 1
     return offsets, ids
+
+
+@njit(cache=True, fastmath=False)
+def neighbour_ids(pos: np.ndarray, active: np.ndarray, radius: float, offsets: np.ndarray) -> np.ndarray:
+    """:func:`neighbour_lists` with its offsets written into ``offsets`` (M+1,) int64; returns the ids (P,)
+    (one array handed back to Python instead of two)."""
+    o, ids = neighbour_lists(pos, active, radius)
+    offsets[:] = o
+    return ids
+
+
+@njit(cache=True, fastmath=False)
+def pair_list(pos: np.ndarray, active: np.ndarray, radius: float) -> np.ndarray:
+    """The pairs (K, 2) of :func:`pairs_within`, without their distances."""
+    return pairs_within(pos, active, radius)[0]

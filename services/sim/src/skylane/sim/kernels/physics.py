@@ -245,13 +245,11 @@ def store_states(
 
 
 @njit(cache=True, fastmath=False)
-def euler_args(q: np.ndarray) -> np.ndarray:
-    """(5, M): the arguments of :func:`..dynamics.quat_to_euler`'s arctan2 (roll), arcsin (pitch, clipped to
-    [−1, 1]) and arctan2 (yaw) for quaternions (M, 4) xyzw. The trigonometry stays numpy's (one vectorized
-    call per angle a tick)."""
-    m = q.shape[0]
-    out = np.empty((5, m))
-    for i in range(m):
+def euler_args(q: np.ndarray, out: np.ndarray) -> None:
+    """Writes ``out`` (5, M): the arguments of :func:`..dynamics.quat_to_euler`'s arctan2 (roll), arcsin (pitch,
+    clipped to [−1, 1]) and arctan2 (yaw) for quaternions (M, 4) xyzw. The trigonometry stays numpy's (one
+    vectorized call per angle a tick)."""
+    for i in range(q.shape[0]):
         x, y, z, w = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
         out[0, i] = 2 * (w * x + y * z)
         out[1, i] = 1 - 2 * (x * x + y * y)
@@ -263,4 +261,3 @@ def euler_args(q: np.ndarray) -> np.ndarray:
         out[2, i] = s
         out[3, i] = 2 * (w * z + x * y)
         out[4, i] = 1 - 2 * (y * y + z * z)
-    return out

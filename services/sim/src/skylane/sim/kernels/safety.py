@@ -7,6 +7,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .pairs import pairs_within
+
 #: Bits of the per-UAV flags returned by :func:`tick_checks`.
 NO_FLY, OUTSIDE, GROUND, REACHED, CONTACT = 1, 2, 4, 8, 16
 
@@ -87,3 +89,32 @@ def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         d0, d1, d2 = a[i, 0] - b[i, 0], a[i, 1] - b[i, 1], a[i, 2] - b[i, 2]
         out[i] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     return out
+
+
+@njit(cache=True, fastmath=False)
+def step_checks(
+    pos: np.ndarray,  # (M, 3)
+    quat: np.ndarray,  # (M, 4)
+    active: np.ndarray,  # (M,) bool
+    targets: np.ndarray,  # (M, 3)
+    zones: np.ndarray,  # (Z, 4)
+    bounds: np.ndarray,  # (3,)
+    half_extents: np.ndarray,  # (3,)
+    d_safe: float,
+    crash_d: float,
+    target_r: float,
+    flags: np.ndarray,  # out (M,) int64
+    min_sep: np.ndarray,  # out (M,)
+    target_dist: np.ndarray,  # out (M,)
+) -> tuple[np.ndarray, np.ndarray]:
+    """The world's checks at the end of a tick in one call: the pairs closer than ``d_safe``
+    (:func:`.pairs.pairs_within`), :func:`tick_checks` on them, and every UAV's distance to its target
+    (:func:`distances`). Writes flags, min_sep and target_dist; returns (pairs (K, 2), touching (K,))."""
+    pairs, dist = pairs_within(pos, active, d_safe)
+    f, sep, touching = tick_checks(
+        pos, quat, active, targets, zones, bounds, half_extents, pairs, dist, crash_d, target_r
+    )
+    flags[:] = f
+    min_sep[:] = sep
+    target_dist[:] = distances(pos, targets)
+    return pairs, touching
