@@ -146,3 +146,58 @@ def test_numpy_action_values_follow_the_network_through_updates_and_loads(tmp_pa
     other.q_values(x)  # build its cache, then overwrite its parameters
     other.q.load_state_dict(ln.q.state_dict())
     np.testing.assert_allclose(other.q_values(x), after, rtol=1e-5, atol=1e-6)
+
+
+def _numpy_forward(ln: DdqnLearner, states: np.ndarray) -> np.ndarray:
+    """The all-numpy acting forward (matmul, ``x += b``, ``np.maximum``) the compiled bias pass replaces."""
+    layers = ln._numpy_layers()
+    x = np.asarray(states, dtype=np.float32)
+    for i, (w_t, b) in enumerate(layers):
+        x = x @ w_t
+        x += b
+        if i < len(layers) - 1:
+            np.maximum(x, 0.0, out=x)
+    return x
+
+
+def test_acting_forward_is_bit_identical_to_the_numpy_forward():
+    from skylane.uav_agent.selection import DEFAULT_CHECKPOINT
+
+    ln = DdqnPool.load(DEFAULT_CHECKPOINT).learner(0)
+    rng = np.random.default_rng(5)
+    for n in (1, 5, 30, 33, 100):
+        x = rng.normal(0.3, 1.0, size=(n, ln.cfg.obs_dim)).astype(np.float32)
+        x[0, :4] = 0.0
+        np.testing.assert_array_equal(ln.q_values(x), _numpy_forward(ln, x))
+    x = np.zeros((3, ln.cfg.obs_dim), np.float32)
+    x[1, 2] = np.nan
+    got, want = ln.q_values(x), _numpy_forward(ln, x)
+    np.testing.assert_array_equal(got, want)
+    assert np.isnan(got[1]).all()
+
+
+def test_bias_relu_kernel_is_numpys_add_and_maximum_bit_for_bit():
+    from skylane.uav_agent.qnet_kernel import bias_relu
+
+    x = np.array([[-0.0, 0.0, np.nan, -1.5, 2.0, -np.inf, np.inf, 1e-45]], np.float32)
+    b = np.array([-0.0, -0.0, 1.0, 1.5, -2.0, 1.0, -1.0, -1e-45], np.float32)
+    for relu in (True, False):
+        want = x + b
+        if relu:
+            np.maximum(want, 0.0, out=want)
+        got = x.copy()
+        bias_relu(got, b, relu)
+        np.testing.assert_array_equal(got.view(np.int32), want.view(np.int32))  # signs of zero and NaNs too
+
+
+def test_masked_greedy_choice_is_numpys_where_argmax():
+    ln = DdqnLearner(DdqnConfig(obs_dim=2, n_actions=6))
+    rng = np.random.default_rng(1)
+    q = rng.integers(-2, 3, size=(400, 6)).astype(np.float32)  # many ties
+    q[rng.random(q.shape) < 0.05] = np.nan
+    q[rng.random(q.shape) < 0.05] = -np.inf
+    mask = rng.random(q.shape) < 0.6
+    mask[:5] = False  # nothing allowed: action 0, as argmax over all −inf
+    want = np.where(mask, q, -np.inf).argmax(axis=1)
+    np.testing.assert_array_equal(ln.epsilon_greedy(q, mask), want)
+    np.testing.assert_array_equal(ln.epsilon_greedy(q, None), q.argmax(axis=1))

@@ -28,6 +28,7 @@ from torch import nn
 from skylane.schemas import RewardConfig
 
 from .qlearner import QLearner, QLearnerConfig, ReplayBuffer, linear_schedule, mlp
+from .qnet_kernel import bias_relu
 
 __all__ = ["DdqnConfig", "DdqnLearner", "DdqnPool", "QNetwork", "ReplayBuffer", "linear_epsilon"]
 
@@ -81,10 +82,12 @@ class DdqnLearner(QLearner):
 
     def __init__(self, cfg: DdqnConfig) -> None:
         super().__init__(cfg)
-        self._np_key: tuple = ()
-        self._linears: list[nn.Linear] = []
+        self._np_key: list = []
+        self._params: list[torch.Tensor] = []
         self._np_layers: list[tuple[np.ndarray, np.ndarray]] = []
         self.reward_sum = 0.0
+        # a load with assign=True replaces the Parameter objects: list them again on the next forward
+        self.q.register_load_state_dict_post_hook(self._forget_params)
 
     def make_network(self) -> nn.Module:
         return QNetwork(self.cfg.obs_dim, self.cfg.n_actions, self.cfg.hidden)
@@ -96,17 +99,16 @@ class DdqnLearner(QLearner):
         Acting runs the MLP in numpy on copies of the online network's parameters: for 30 rows torch's
         per-op dispatch outweighs the three small matmuls (``bench/ddqn.py`` compares the two). The weights
         are copied transposed and contiguous (x @ Wᵀ on torch's (out, in) layout as a view was slower in
-        OpenBLAS), and
-        copied again whenever a parameter changes: torch bumps a tensor's version on every in-place update
-        (optimizer steps, ``load_state_dict``), and its storage moves when it is replaced."""
+        OpenBLAS), and copied again whenever a parameter changes: torch bumps a tensor's version on every
+        in-place update (optimizer steps, ``load_state_dict``), and its storage moves when it is replaced.
+        Each layer is one numpy matmul and one compiled bias(+ReLU) pass in place (:mod:`.qnet_kernel`: the
+        same float32 arithmetic as ``x += b; np.maximum(x, 0, out=x)``)."""
         layers = self._numpy_layers()
         x = np.asarray(states, dtype=np.float32)
         last = len(layers) - 1
         for i, (w_t, b) in enumerate(layers):
             x = x @ w_t
-            x += b
-            if i < last:
-                np.maximum(x, 0.0, out=x)
+            bias_relu(x, b, i < last)
         return x
 
     def q_values_torch(self, states: np.ndarray) -> np.ndarray:
@@ -114,14 +116,19 @@ class DdqnLearner(QLearner):
         with torch.no_grad():
             return self.q(torch.as_tensor(states, dtype=torch.float32)).numpy()
 
+    def _forget_params(self, *_) -> None:
+        self._params = []
+
     def _numpy_layers(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        if not self._linears:
-            self._linears = [m for m in self.q.net if isinstance(m, nn.Linear)]
-        params = [(m._parameters["weight"], m._parameters["bias"]) for m in self._linears]
-        key = tuple((p.data_ptr(), p._version) for pair in params for p in pair)
+        if not self._params:
+            linears = [m for m in self.q.net if isinstance(m, nn.Linear)]
+            self._params = [p for m in linears for p in (m._parameters["weight"], m._parameters["bias"])]
+        key = [(p.data_ptr(), p._version) for p in self._params]
         if self._np_key != key:
+            ps = self._params
             self._np_layers = [
-                (np.ascontiguousarray(w.detach().numpy().T), b.detach().numpy().copy()) for w, b in params
+                (np.ascontiguousarray(w.detach().numpy().T), b.detach().numpy().copy())
+                for w, b in zip(ps[0::2], ps[1::2], strict=True)
             ]
             self._np_key = key
         return self._np_layers

@@ -20,6 +20,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from .qnet_kernel import masked_argmax
+from .qnet_kernel import warm_up as warm_kernels
+
 
 @dataclass
 class QLearnerConfig:
@@ -140,6 +143,7 @@ class QLearner(ABC):
             torch.manual_seed(int(torch.randint(0, 2**31 - 1, (1,), generator=gen)))
             self.q = self.make_network()
         self.q_target = copy.deepcopy(self.q)
+        warm_kernels()  # loaded (or compiled) now, not on the first tick
         self._opt: torch.optim.Adam | None = None
         self.replay = ReplayBuffer(cfg.buffer_size, cfg.obs_dim, reward_dim=reward_dim)
         self.train_mode = False
@@ -173,9 +177,11 @@ class QLearner(ABC):
     def epsilon_greedy(self, scores: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
         """(n,) int64: argmax of ``scores`` (n, n_actions) over the allowed actions of ``mask`` (n, n_actions)
         bool, each row replaced with probability ε by a uniform draw among its allowed actions."""
-        if mask is not None:
-            scores = np.where(mask, scores, -np.inf)
-        greedy = scores.argmax(axis=1)
+        if mask is None:
+            greedy = scores.argmax(axis=1)
+        else:  # np.where(mask, scores, −inf).argmax(axis=1) in one compiled pass
+            greedy = np.empty(len(scores), dtype=np.int64)
+            masked_argmax(scores, mask, greedy)
         eps = self.epsilon
         if eps <= 0:
             return greedy
