@@ -261,9 +261,36 @@ def serving_label(node: int | None) -> str:
     return node_label(node)
 
 
-def uav_features_many(a: UavArrays, sim: SimConfig | None = None) -> list[dict[str, str]]:
-    """T(o^m) of n UAVs (see the module docstring): the numbers for all at once, then one dict per UAV."""
-    sim = sim or _SIM
+#: The UAV features, in the order T(o) lists them (its dict's keys, its text's parts).
+UAV_FEATURE_NAMES: tuple[str, ...] = (
+    "signal",
+    "risk",
+    "threat",
+    "traffic",
+    "progress",
+    "heading",
+    "altitude",
+    "serving",
+    "haps_directive",
+)
+
+
+def _named(names: tuple[str, ...], codes: np.ndarray) -> list[str]:
+    """``names[c]`` for each code."""
+    return [names[c] for c in codes.tolist()]
+
+
+def _bands(values: np.ndarray, edges: tuple[float, ...]) -> np.ndarray:
+    """:func:`_band`'s choice for each value, as an index into its names: how many edges are ≤ the value (a NaN,
+    never below an edge: the last name)."""
+    return np.searchsorted(np.asarray(edges, dtype=np.float64), values, side="right")
+
+
+def _uav_feature_columns(a: UavArrays, sim: SimConfig) -> list[list[str]]:
+    """T(o^m) of n UAVs as one list per feature (UAV_FEATURE_NAMES' order), every rule of the module docstring
+    decided on the arrays at once: :func:`signal_band`, :func:`risk_level`, :func:`_bearing`, :func:`_band` of
+    the numbers, compared in the same order with the same floating-point operations (tests/cognition checks
+    them against the one-UAV functions)."""
     to_target = a.target_m - a.position_m
     dist = np.linalg.norm(to_target, axis=1)
     speed = np.linalg.norm(a.velocity_mps, axis=1)
@@ -274,47 +301,81 @@ def uav_features_many(a: UavArrays, sim: SimConfig | None = None) -> list[dict[s
     rel = nb.rel_position_m
     fwd = np.einsum("ij,ij->i", rel[:, :2], track)
     left = rel[:, 0] * -track[:, 1] + rel[:, 1] * track[:, 0]
+    up = rel[:, 2]
     lo, hi = sim.altitude_band_m
-    counts = np.diff(a.nb_offsets).tolist()
-    sinr = [None if math.isnan(x) else x for x in a.sinr_db.tolist()]
-    out = []
-    for d, v, ot, z, has, nd, nc, f, le, up, cnt, sv, node, hd in zip(
-        dist.tolist(),
-        speed.tolist(),
-        on_track.tolist(),
-        a.position_m[:, 2].tolist(),
-        nb.has.tolist(),
-        nb.distance_m.tolist(),
-        nb.closing_mps.tolist(),
-        fwd.tolist(),
-        left.tolist(),
-        rel[:, 2].tolist(),
-        counts,
-        sinr,
-        a.serving.tolist(),
-        a.haps_directive,
-        strict=True,
-    ):
-        if z < lo:
-            altitude = "below_band"
-        elif z > hi:
-            altitude = "above_band"
-        else:
-            altitude = _band((z - lo) / (hi - lo), (1 / 3, 2 / 3), ("low", "mid", "high"))
-        out.append(
-            {
-                "signal": signal_band(sv),
-                "risk": risk_level(nd if has else None, nc, sim.d_safe_m),
-                "threat": _bearing(f, le, up) if has else "none",
-                "traffic": "sparse" if cnt <= 1 else ("moderate" if cnt <= 3 else "dense"),
-                "progress": "arrived" if d < sim.target_radius_m else _band(d, (100.0, 400.0), ("near", "mid", "far")),
-                "heading": "stationary" if v < 1.0 else ("on_track" if ot else "off_track"),
-                "altitude": altitude,
-                "serving": serving_label(node),
-                "haps_directive": hd or "none",
-            }
+    counts = np.diff(a.nb_offsets)
+    has = nb.has
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # signal: NaN is no link (outage)
+        sinr = a.sinr_db
+        signal = np.where(np.isnan(sinr), 4, _bands(sinr, (0.0, 5.0, 15.0)))
+        # risk (risk_level): the closest neighbour's distance and time to reach d_safe
+        d, c, ds = nb.distance_m, nb.closing_mps, sim.d_safe_m
+        ttc = np.where(c > 1e-6, (d - ds) / np.where(c > 1e-6, c, 1.0), math.inf)
+        ttc = np.where(ttc > 0.0, ttc, np.where(np.isnan(ttc), ttc, 0.0))  # max(ttc, 0.0), NaN kept
+        risk = np.select(
+            [
+                ~has,
+                (d < 1.5 * ds) | (ttc < 1.0),
+                (d < 3 * ds) | (ttc < 3.0),
+                (d < 4 * ds) | ((d < 6 * ds) & (c > 0.5)) | (ttc < 6.0),
+            ],
+            [0, 4, 3, 2],
+            1,
         )
-    return out
+        # threat (_bearing): the dominant of six directions, the first of equal magnitudes
+        af, al, au = np.abs(fwd), np.abs(left), np.abs(up)
+        first = (af >= al) & (af >= au)
+        second = ~first & (al >= au)
+        threat = np.where(
+            ~has,
+            0,
+            np.where(
+                first, np.where(fwd >= 0, 1, 2), np.where(second, np.where(left >= 0, 3, 4), np.where(up >= 0, 5, 6))
+            ),
+        )
+        traffic = np.where(counts <= 1, 0, np.where(counts <= 3, 1, 2))
+        progress = np.where(dist < sim.target_radius_m, 0, 1 + _bands(dist, (100.0, 400.0)))
+        heading = np.where(speed < 1.0, 2, np.where(on_track, 0, 1))
+        z = a.position_m[:, 2]
+        altitude = np.where(z < lo, 0, np.where(z > hi, 4, 1 + _bands((z - lo) / (hi - lo), (1 / 3, 2 / 3))))
+    labels = _NODE_LABELS
+    serving = []
+    for node in a.serving.tolist():
+        name = labels.get(node)
+        if name is None:
+            name = labels[node] = serving_label(node)
+        serving.append(name)
+    return [
+        _named(("weak", "fair", "good", "strong", "outage"), signal),
+        _named(("none", "low", "medium", "high", "imminent"), risk),
+        _named(("none", "ahead", "behind", "left", "right", "above", "below"), threat),
+        _named(("sparse", "moderate", "dense"), traffic),
+        _named(("arrived", "near", "mid", "far"), progress),
+        _named(("on_track", "off_track", "stationary"), heading),
+        _named(("below_band", "low", "mid", "high", "above_band"), altitude),
+        serving,
+        [hd or "none" for hd in a.haps_directive],
+    ]
+
+
+#: node code → serving_label (a few nodes per scenario)
+_NODE_LABELS: dict[int, str] = {}
+
+
+def uav_features_many(a: UavArrays, sim: SimConfig | None = None) -> list[dict[str, str]]:
+    """T(o^m) of n UAVs (see the module docstring): the numbers and the rules for all at once, then one dict
+    per UAV."""
+    cols = _uav_feature_columns(a, sim or _SIM)
+    return [dict(zip(UAV_FEATURE_NAMES, row, strict=True)) for row in zip(*cols, strict=True)]
+
+
+def uav_features_texts(a: UavArrays, sim: SimConfig | None = None) -> tuple[list[dict[str, str]], list[str]]:
+    """:func:`uav_features_many` and the :func:`features_text` of each, built together from the same columns."""
+    cols = _uav_feature_columns(a, sim or _SIM)
+    feats = [dict(zip(UAV_FEATURE_NAMES, row, strict=True)) for row in zip(*cols, strict=True)]
+    parts = [[f"{name}={v}" for v in col] for name, col in zip(UAV_FEATURE_NAMES, cols, strict=True)]
+    return feats, ["; ".join(row) for row in zip(*parts, strict=True)]
 
 
 def uav_features(obs: UavObservation, sim: SimConfig | None = None) -> dict[str, str]:

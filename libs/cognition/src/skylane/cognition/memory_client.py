@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from enum import Enum
 
 import numpy as np
+from pydantic import TypeAdapter
 
 from skylane.bus import Bus, LiveSet, NoResponder, RemoteError
 from skylane.schemas import (
@@ -44,6 +45,8 @@ INSERT_CHUNK = 500
 #: SKYLANE_HAPS_META_MEMORY_TIMEOUT_S). An LLM tick's 30-pool batch takes far less (docs/memory.md).
 DECISION_MEMORY_TIMEOUT_S = 0.5
 _OPS = keys.MEMORY_OPS
+_QUERY_ITEMS = TypeAdapter(list[MemoryQueryItem])
+_INSERT_ITEMS = TypeAdapter(list[MemoryInsertItem])
 
 
 class BusMemory:
@@ -106,10 +109,13 @@ class BusMemory:
             if k <= 0:
                 raise ValueError(f"k must be ≥ 1, got {k}")
         embs = _as_lists([e for _, e, _ in requests])
-        items = [
-            MemoryQueryItem(pool=pool, embedding=emb, k=k, missing_ok=True)
-            for (pool, _, k), emb in zip(requests, embs, strict=True)
-        ]
+        # one validation of all the items (cheaper than a constructor per item)
+        items = _QUERY_ITEMS.validate_python(
+            [
+                {"pool": pool, "embedding": emb, "k": k, "missing_ok": True}
+                for (pool, _, k), emb in zip(requests, embs, strict=True)
+            ]
+        )
         ins = {pool: recs for pool, recs in (inserts or {}).items() if recs}
         if ins and (not items or len(ins) > MAX_BATCH_ITEMS or sum(len(r) for r in ins.values()) > INSERT_CHUNK):
             self.insert_many(ins)
@@ -117,7 +123,7 @@ class BusMemory:
         key = keys.memory("query_batch")
         out: list[list[MemoryHit]] = []
         for i in range(0, len(items), MAX_BATCH_ITEMS):
-            first = [MemoryInsertItem(pool=p, records=r) for p, r in ins.items()] if i == 0 else []
+            first = _INSERT_ITEMS.validate_python([{"pool": p, "records": r} for p, r in ins.items()]) if i == 0 else []
             reply = self._q["query_batch"].request(
                 MemoryQueryBatch(items=items[i : i + MAX_BATCH_ITEMS], inserts=first), MemoryResultBatch
             )

@@ -35,6 +35,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+from pydantic import TypeAdapter
+
 from skylane.schemas import HapsActionKind, HapsDecision, Maneuver, MemoryHit, RewardConfig, SemanticDirective
 
 from .cases import choose, failed_candidates
@@ -88,6 +90,11 @@ class _Candidates:
         self.grounded: dict[tuple[int, bool], SemanticDirective] = {}
 
 
+#: What every rule outcome says about itself.
+_RULE_OUTCOME = {"kind": OutcomeKind.rule, "backend": "rule", "model": RULE_MODEL}
+_OUTCOMES = TypeAdapter(list[Outcome])
+
+
 def _outcome(value, t0: float) -> Outcome:
     return Outcome(
         value=value, kind=OutcomeKind.rule, backend="rule", model=RULE_MODEL, latency_s=time.perf_counter() - t0
@@ -109,16 +116,17 @@ class RuleUavPolicy:
         self._situations: dict[str, _Key | None] = {}
 
     def decide(self, contexts: list[UavContext]) -> list[Outcome[SemanticDirective]]:
-        out = []
         grounded = self.p.memory_grounded
+        clock = time.perf_counter
+        answers = []
         for ctx in contexts:
-            t0 = time.perf_counter()
+            t0 = clock()
             if grounded and ctx.memories:
                 d = self.grounded_directive(ctx.features, ctx.memories)
             else:
                 d = self.directive(ctx.features)
-            out.append(_outcome(d, t0))
-        return out
+            answers.append({**_RULE_OUTCOME, "value": d, "latency_s": clock() - t0})
+        return _OUTCOMES.validate_python(answers)  # one validation for all (cheaper than a constructor each)
 
     def directive(self, f: dict[str, str]) -> SemanticDirective:
         """The rule table applied to one T(o) (memoised on the features it reads)."""

@@ -104,6 +104,25 @@ def _encode(vecs, lo, s, codes, n0, errs):  # errs: out
 
 
 @njit(cache=True)
+def _encode_marked(vecs, lo, s, codes, n0, slack, worst, inside):
+    """:func:`_encode`, then each record's bound on ‖x − x̃‖, (err + ``slack``)·(1 + ρ), marked in ``inside``
+    (1 within ``worst``: in the grid; 0: an outlier). Returns (the largest in-grid bound, outliers) in one call
+    (an LLM tick appends one record to each of tens of pools)."""
+    errs = np.empty(len(vecs), dtype=np.float64)
+    _encode(vecs, lo, s, codes, n0, errs)
+    err, n_out = 0.0, 0
+    for i in range(len(vecs)):
+        e = (errs[i] + slack) * (1 + _RHO)
+        if e <= worst:
+            inside[n0 + i] = 1
+            err = max(err, e)
+        else:
+            inside[n0 + i] = 0
+            n_out += 1
+    return err, n_out
+
+
+@njit(cache=True)
 def _threshold(dk, band):
     """Largest integer sum a top-K record can have when the k-th smallest sum is ``dk``."""
     t = (math.sqrt(np.float64(dk)) * (1 + _RHO) + band) ** 2 * (1 + _RHO)
@@ -182,6 +201,32 @@ def _rerank(vecs, q, cand, k):
 
 
 @njit(cache=True)
+def _rerank_all(vecs, n, q, k, dist, out_seqs, out_dist):
+    """:func:`_rerank` of every record 0..n−1 into ``out_seqs[:m]`` / ``out_dist[:m]``; returns m = min(k, n).
+    ``dist``: scratch of ≥ n float64 (no row list and no result arrays to allocate: a small pool's query)."""
+    _distances_into_all(vecs, n, q, dist)
+    order = np.argsort(dist[:n], kind="mergesort")[:k]  # stable: ties stay in seq order
+    m = len(order)
+    for i in range(m):
+        out_seqs[i] = order[i]
+        out_dist[i] = dist[order[i]]
+    return m
+
+
+@njit(cache=True)
+def _distances_into_all(vecs, n, q, out):
+    """:func:`_distances_into` of rows 0..n−1 (the same formula, the same order of the sum)."""
+    d = vecs.shape[1]
+    for i in range(n):
+        v = vecs[i]
+        acc = 0.0
+        for j in range(d):
+            t = np.float64(v[j]) - np.float64(q[j])
+            acc += t * t
+        out[i] = math.sqrt(acc)
+
+
+@njit(cache=True)
 def _search(codes, inside, vecs, n, q, lo, s, clip, err, scale, k, outliers, ids, sums, best, qc):
     e_q = _query_codes(q, lo, s, clip, qc)
     slack = _ABS * scale
@@ -218,6 +263,9 @@ class ExactIndex:
         self._sums = np.empty(0, dtype=np.int32)
         self._best = np.empty(0, dtype=np.int32)
         self._qc = np.empty(dim, dtype=np.int32)
+        self._dist = np.empty(0, dtype=np.float64)  # scratch of a whole-pool re-rank
+        self._out_seqs = np.empty(0, dtype=np.int64)
+        self._out_dist = np.empty(0, dtype=np.float64)
 
     @property
     def ntotal(self) -> int:
@@ -284,17 +332,13 @@ class ExactIndex:
         self._encode(0, self.vectors)
 
     def _encode(self, n0: int, vecs: np.ndarray) -> None:
-        errs = np.empty(len(vecs), dtype=np.float64)
-        _encode(vecs, self._lo, self._s, self._codes, n0, errs)
-        errs = (errs + _ABS * self._scale) * (1 + _RHO)
         worst = math.sqrt(self.d) * self._s / 2 * (1 + 1e-6)  # the largest error of a record inside the grid
-        inside = errs <= worst
-        self._inside[n0 : n0 + len(vecs)] = inside
-        if not inside.all():
-            self._out += (n0 + np.flatnonzero(~inside)).tolist()
+        err, n_out = _encode_marked(vecs, self._lo, self._s, self._codes, n0, _ABS * self._scale, worst, self._inside)
+        if n_out:
+            self._out += (n0 + np.flatnonzero(self._inside[n0 : n0 + len(vecs)] == 0)).tolist()
             self._outliers = np.asarray(self._out, dtype=np.int64)
-        if inside.any():
-            self.err = max(self.err, float(errs[inside].max()))
+        if n_out < len(vecs):
+            self.err = max(self.err, err)
 
     def search(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(seqs, distances) of the ``min(k, ntotal)`` nearest records, nearest first, ties by seq.
@@ -302,7 +346,12 @@ class ExactIndex:
         n = self._n
         q = np.asarray(q, dtype=np.float32).reshape(-1)
         if n <= SMALL_POOL or k >= n or not self._grid_ok:
-            return _rerank(self._vecs, q, np.arange(n), k)
+            if len(self._dist) < n:
+                self._dist = np.empty(len(self._vecs), dtype=np.float64)
+            if len(self._out_seqs) < k:
+                self._out_seqs, self._out_dist = np.empty(k, dtype=np.int64), np.empty(k, dtype=np.float64)
+            m = _rerank_all(self._vecs, n, q, k, self._dist, self._out_seqs, self._out_dist)
+            return self._out_seqs[:m].copy(), self._out_dist[:m].copy()
         if len(self._best) < k:
             self._best = np.empty(k, dtype=np.int32)
         seqs, dist, self.last_candidates = _search(

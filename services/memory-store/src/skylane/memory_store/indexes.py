@@ -104,6 +104,9 @@ def configure(params: IndexParams, idx: ExactIndex | faiss.Index) -> None:
 
 def add(params: IndexParams, p: PoolIndex, vecs: np.ndarray) -> None:
     """Append ``vecs`` to a pool's index; a pool that crosses the IVF threshold is converted once."""
+    if params.kind is IndexKind.flat:  # exact pools only: no FAISS, no OpenMP
+        p.index.add(vecs)
+        return
     faiss.omp_set_num_threads(params.search_threads)
     if (
         params.kind is IndexKind.ivf

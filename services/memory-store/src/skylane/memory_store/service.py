@@ -15,7 +15,7 @@ import logging
 import threading
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, TypeAdapter
 from pydantic_settings import SettingsConfigDict
 
 from skylane.bus import Bus
@@ -41,6 +41,7 @@ from skylane.schemas.memory import (
 from .store import IndexKind, IndexParams, MemoryStore, StoreInUse
 
 log = logging.getLogger("skylane.memory_store")
+_RESULT_ITEMS = TypeAdapter(list[MemoryResultItem])
 
 
 class MemoryStoreSettings(ServiceSettings):
@@ -146,14 +147,16 @@ class MemoryStoreService(Service):
         if req.inserts:  # first, so the queries see them (the paper's order: store the epoch, then retrieve)
             store.insert_many((it.pool, it.records) for it in req.inserts)
         answers = store.query_many((q.pool, q.embedding, q.k, q.missing_ok, q.with_embeddings) for q in req.items)
-        return MemoryResultBatch(
-            results=[
-                MemoryResultItem(pool=q.pool, hits=[], error=str(a))
+        # one validation of the reply's items (cheaper than a constructor per item)
+        results = _RESULT_ITEMS.validate_python(
+            [
+                {"pool": q.pool, "hits": [], "error": str(a)}
                 if isinstance(a, Exception)
-                else MemoryResultItem(pool=q.pool, hits=a)
+                else {"pool": q.pool, "hits": a}
                 for q, a in zip(req.items, answers, strict=True)
             ]
         )
+        return MemoryResultBatch(results=results)
 
     def _count(self, req: MemoryPoolRequest, _key: str) -> MemoryPoolReply:
         return MemoryPoolReply(pool=req.pool, count=self._tick("count").count(req.pool))

@@ -44,6 +44,7 @@ __all__ = ["MAX_K", "IndexKind", "IndexParams", "MemoryStore", "StoreInUse", "Un
 log = logging.getLogger("skylane.memory_store")
 
 _HITS = TypeAdapter(list[MemoryHit])
+_HITS_MANY = TypeAdapter(list[list[MemoryHit]])
 _POOL = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 MAX_K = 100
 #: The largest magnitude an embedding component may have: what float32 (the index's dtype) holds.
@@ -275,12 +276,14 @@ class MemoryStore:
         A hit's record has no embedding unless ``with_embeddings`` (then: the stored float32 vector)."""
         q = np.asarray(embedding, dtype=np.float32).reshape(1, -1)
         with self._lock:
-            return self._query(pool, q, bool(np.isfinite(q).all()), k, missing_ok, with_embeddings)
+            found = self._query(pool, q, bool(np.isfinite(q).all()), k, missing_ok, with_embeddings)
+        return _HITS.validate_python(found) if found else []
 
     def _query(
         self, pool: str, q: np.ndarray, finite: bool, k: int, missing_ok: bool, with_embeddings: bool
-    ) -> list[MemoryHit]:
-        """``query`` of the float32 row ``q`` (shape (1, d)), under the lock; ``finite``: q holds no NaN/inf."""
+    ) -> list[dict]:
+        """``query`` of the float32 row ``q`` (shape (1, d)), under the lock; ``finite``: q holds no NaN/inf.
+        The hits as the dicts a :class:`MemoryHit` validates from (the caller validates a batch's at once)."""
         _check_pool(pool)
         if not 1 <= k <= MAX_K:
             raise ValueError(f"k must be in 1..{MAX_K}, got {k}")
@@ -318,7 +321,7 @@ class MemoryStore:
         if with_embeddings:
             vecs = idx.vectors[seqs] if isinstance(idx, ExactIndex) else idx.reconstruct_batch(seqs)
             for h, v in zip(hits, vecs.tolist(), strict=True):
-                h.record = h.record.model_copy(update={"embedding": v})
+                h["record"] = h["record"].model_copy(update={"embedding": v})
         return hits
 
     def query_many(
@@ -338,7 +341,7 @@ class MemoryStore:
             finite = np.isfinite(qs).all(axis=1).tolist()
         else:
             qs = None
-        out: list[list[MemoryHit] | ValueError] = []
+        out: list[list[dict] | ValueError] = []
         with self._lock:  # one acquisition for the batch: the items do not interleave with inserts
             for i, (pool, embedding, k, missing_ok, with_embeddings) in enumerate(requests):
                 try:
@@ -353,10 +356,18 @@ class MemoryStore:
                     # a cycle through ``out``), which then lived until a GC run, and the requester's get
                     # returned only at its timeout (measured: 5 s for a batch with one refused item).
                     out.append(exc.with_traceback(None))
-        return out
+        # One validation of every hit of the batch, cheaper than one per query or a constructor per hit (and
+        # constructors are faster than model_construct for models this small, pydantic 2.14); the cached
+        # entries in them pass as they are
+        try:
+            found = iter(_HITS_MANY.validate_python([a for a in out if not isinstance(a, ValueError)]))
+        except ValueError:  # a query's hits refused (none should be): each query answered on its own
+            return [a if isinstance(a, ValueError) else _validated(a) for a in out]
+        return [a if isinstance(a, ValueError) else next(found) for a in out]
 
-    def _hits(self, pool: str, seqs: list[int], dist: list[float]) -> list[MemoryHit]:
-        """The hits of ``seqs`` (nearest first) at distances ``dist``, their records from the cache or SQLite."""
+    def _hits(self, pool: str, seqs: list[int], dist: list[float]) -> list[dict]:
+        """The hits of ``seqs`` (nearest first) at distances ``dist`` as MemoryHit dicts, their records from
+        the cache or SQLite."""
         if not seqs:
             return []
         recs = self._cache.get_many(pool, seqs)
@@ -365,9 +376,7 @@ class MemoryStore:
             for seq, payload in self._records.payloads(pool, missing):
                 recs[seq] = rec = MemoryEntry.model_validate_json(payload)  # the payload has no embedding
                 self._cache.put((pool, seq), rec)
-        # One validation of the whole list, cheaper than a constructor per hit (and constructors are faster
-        # than model_construct for models this small, pydantic 2.14); cached entries pass as they are
-        return _HITS.validate_python([{"distance": d, "record": recs[s]} for s, d in zip(seqs, dist, strict=True)])
+        return [{"distance": d, "record": recs[s]} for s, d in zip(seqs, dist, strict=True)]
 
     def export(self, pool: str, offset: int = 0, limit: int = 1000) -> tuple[int, list[MemoryRecord]]:
         """(pool size, records[offset : offset + limit]) in insertion order."""
@@ -390,6 +399,13 @@ class MemoryStore:
             self._cache.drop_pool(pool)
             self._records.clear(pool)
             return 0 if p is None else p.index.ntotal
+
+
+def _validated(hits: list[dict]) -> list[MemoryHit] | ValueError:
+    try:
+        return _HITS.validate_python(hits)
+    except ValueError as exc:
+        return exc.with_traceback(None)
 
 
 def _prepared_at_once(items: list[tuple[str, list[MemoryRecord]]]) -> list[tuple] | None:

@@ -17,15 +17,10 @@ from collections.abc import Callable
 from concurrent.futures import Future
 
 import numpy as np
+from pydantic import TypeAdapter
 
 from skylane.cognition import advisory
-from skylane.cognition.discretize import (
-    UavArrays,
-    describe_uav_action,
-    features_text,
-    uav_embeddings,
-    uav_features_many,
-)
+from skylane.cognition.discretize import UavArrays, describe_uav_action, uav_embeddings, uav_features_texts
 from skylane.cognition.memory import Memory
 from skylane.cognition.policy import Outcome, UavContext, UavPolicy
 from skylane.cognition.reports import Reports
@@ -38,6 +33,7 @@ log = logging.getLogger("skylane.uav_agent.host")
 
 #: (batch index, host row, context) of one UAV asked for a directive
 Asked = tuple[int, int, UavContext]
+_CONTEXTS = TypeAdapter(list[UavContext])
 
 
 def due(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray) -> list[int]:
@@ -106,9 +102,9 @@ class DirectiveScheduler:
         with_obs = getattr(policy, "reads_observation", True)
         ids = batch.uav_ids
         arrays = UavArrays.of_batch(batch, refresh, kin)
-        feats = uav_features_many(arrays, ep.sc.sim)
-        texts = [features_text(f) for f in feats]  # T(o') of the closing epochs, T(o) of the new ones
-        closed = ep.epochs.closed_records([int(rows[j]) for j in refresh], ep.rows.uav_ids, ep.id, texts)
+        feats, texts = uav_features_texts(arrays, ep.sc.sim)  # texts: T(o') of the closing epochs, T(o) of the new
+        ii = rows[refresh].tolist()  # the refreshing UAVs' host rows
+        closed = ep.epochs.closed_records(ii, ep.rows.uav_ids, ep.id, texts)
         embs = list(uav_embeddings(arrays, ep.sc.sim))
         all_hits: list[list] = [[] for _ in refresh]
         memory = self._memory()
@@ -122,13 +118,22 @@ class DirectiveScheduler:
                 all_hits = found
         else:
             advisory.insert(memory, closed, self.totals, log)
-        out = []
-        for j, f, text, emb, hits in zip(refresh, feats, texts, embs, all_hits, strict=True):
-            i = int(rows[j])
+        for i, f, text, emb in zip(ii, feats, texts, embs, strict=True):
             ep.epochs.begin(i, f, text, emb, k)
-            o = batch.observation(j) if with_obs else None
-            out.append((j, i, UavContext(agent_id=pool_of(ids[j]), tick=k, observation=o, features=f, memories=hits)))
-        return out
+        # one validation of the tick's contexts (cheaper than a constructor per UAV)
+        contexts = _CONTEXTS.validate_python(
+            [
+                {
+                    "agent_id": pool_of(ids[j]),
+                    "tick": k,
+                    "observation": batch.observation(j) if with_obs else None,
+                    "features": f,
+                    "memories": hits,
+                }
+                for j, f, hits in zip(refresh, feats, all_hits, strict=True)
+            ]
+        )
+        return list(zip(refresh, ii, contexts, strict=True))
 
     def _apply(
         self,

@@ -16,12 +16,15 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from pydantic import TypeAdapter
 
 from skylane.cognition.policy import ReflectionContext, UavPolicy
 from skylane.cognition.reports import Reports
 from skylane.schemas import MemoryRecord
 
 from .host_kernel import book_rows
+
+_RECORDS = TypeAdapter(list[MemoryRecord])
 
 
 def pool_of(uav_id: int) -> str:
@@ -115,26 +118,36 @@ class Epochs:
         """The memory records of the epochs of ``rows`` that end now and had no reflection (positive
         exemplars: the mean reward vector, c = ∅), per pool. ``next_texts[j]``: T(o') of ``rows[j]``, or None
         when the epochs end with the episode (no next observation)."""
-        records: dict[str, list[MemoryRecord]] = {}
         rr = np.asarray(rows, dtype=np.int64)
         # the closing epochs (no reflection, rewards booked; a decision made: below) and their mean rewards,
         # as array operations over the rows (an LLM tick closes every UAV's epoch)
         ends = ~self.reflected[rr] & (self.n[rr] != 0)
-        js = np.flatnonzero(ends)
-        means = (self.rsum[rr[js]] / self.n[rr[js]][:, None]).tolist()
-        ticks = self.tick[rr[js]].tolist()
-        for j, i, mean, tick in zip(js.tolist(), rr[js].tolist(), means, ticks, strict=True):
-            if self.feat[i] is None:
-                continue
-            records.setdefault(pool_of(uav_ids[i]), []).append(
-                MemoryRecord(
-                    embedding=self.emb[i].tolist(),
-                    observation=self.text[i],
-                    action=self.action[i],
-                    reward=mean,
-                    next_observation=next_texts[j] if next_texts is not None else "",
-                    episode_id=episode_id,
-                    tick=tick,
-                )
-            )
+        feat = self.feat
+        js = [j for j, i in zip(np.flatnonzero(ends).tolist(), rr[ends].tolist(), strict=True) if feat[i] is not None]
+        if not js:
+            return {}
+        ri = rr[js]
+        means = (self.rsum[ri] / self.n[ri][:, None]).tolist()
+        ticks = self.tick[ri].tolist()
+        ii = ri.tolist()
+        embs = np.asarray([self.emb[i] for i in ii]).tolist()  # one conversion for the tick's records
+        text, action = self.text, self.action
+        # one validation of the tick's records (cheaper than a constructor per record)
+        recs = _RECORDS.validate_python(
+            [
+                {
+                    "embedding": e,
+                    "observation": text[i],
+                    "action": action[i],
+                    "reward": mean,
+                    "next_observation": next_texts[j] if next_texts is not None else "",
+                    "episode_id": episode_id,
+                    "tick": tick,
+                }
+                for j, i, e, mean, tick in zip(js, ii, embs, means, ticks, strict=True)
+            ]
+        )
+        records: dict[str, list[MemoryRecord]] = {}
+        for i, rec in zip(ii, recs, strict=True):
+            records.setdefault(pool_of(uav_ids[i]), []).append(rec)
         return records
