@@ -45,12 +45,25 @@ class EpisodeMemory(InProcessMemory):
         super().clear(pool)
         self.written.pop(pool, None)
 
+    @classmethod
+    def copy_of(cls, base: InProcessMemory) -> EpisodeMemory:
+        """New pools holding what ``base`` holds, none of it counted as written: the same records (shared,
+        never modified) and a copy of each pool's embedding matrix, so that what the episode inserts never
+        reaches ``base``. A copy of arrays instead of rebuilding them from the records' lists."""
+        mem = cls()
+        with base._lock:
+            mem._vecs = {pool: vecs.copy() for pool, vecs in base._vecs.items()}
+            mem._n = dict(base._n)
+            mem._recs = {pool: list(recs) for pool, recs in base._recs.items()}
+        return mem
+
 
 @dataclass
 class Snapshot:
     meta: dict[str, Any]
     pools: dict[str, list[MemoryRecord]] = field(default_factory=dict)
     sha: str = ""
+    _base: EpisodeMemory | None = field(default=None, repr=False, compare=False)  # built on the first memory()
 
     @property
     def label(self) -> str:
@@ -58,11 +71,14 @@ class Snapshot:
         return f"warmup:{self.sha}"
 
     def memory(self) -> EpisodeMemory:
-        """New pools holding the snapshot (the snapshot itself is never written to)."""
-        mem = EpisodeMemory()
-        for pool, recs in self.pools.items():
-            InProcessMemory.insert(mem, pool, recs)  # not counted as written by the episode
-        return mem
+        """New pools holding the snapshot (the snapshot itself is never written to). The pools are built
+        from the records once per snapshot object; every call after the first copies them."""
+        if self._base is None:
+            base = EpisodeMemory()
+            for pool, recs in self.pools.items():
+                InProcessMemory.insert(base, pool, recs)  # not counted as written by the episode
+            self._base = base
+        return EpisodeMemory.copy_of(self._base)
 
     def save(self, path: Path) -> Path:
         """Write atomically (temporary file, fsync, rename); sets :attr:`sha`."""

@@ -60,6 +60,12 @@ class EpisodeRecord(BaseModel):
     cpu_s: float | None = Field(
         default=None, ge=0, description="CPU time of the worker process (all its threads) during the episode, s."
     )
+    first_use_s: float | None = Field(
+        default=None,
+        ge=0,
+        description="Of wall_s, what the worker spent once for all its episodes: starting its stack, the method's "
+        "priming episode, loading the memory snapshot (near 0 when done before); None in older records, s.",
+    )
     learning: LearningInfo | None = Field(
         default=None,
         description="None: the policy acted from its checkpoint; else how it learned (skylane.lab.learning): within "

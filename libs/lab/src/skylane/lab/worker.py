@@ -62,7 +62,10 @@ class EpisodeTask(BaseModel):
 
 # --- per-process state ------------------------------------------------------------------------------
 _STACKS: dict[str, object] = {}
+#: Memory snapshots loaded by this worker, oldest first: one per density of the sweep (the grid's tasks
+#: cycle through the densities for every seed, so keeping only the last would reload one almost every task).
 _SNAPSHOTS: dict[tuple[str, str], Snapshot] = {}
+SNAPSHOTS_KEPT = 8
 _PRIMED: set[tuple[str, str]] = set()
 _WORKER = f"{socket.gethostname()}:{os.getpid()}"
 
@@ -136,7 +139,8 @@ def _snapshot(path: str, sha: str | None) -> Snapshot:
         snap = load_snapshot(Path(path))
         if sha and snap.sha != sha:
             raise RuntimeError(f"memory snapshot {path} changed since the sweep started (sha {snap.sha}, not {sha})")
-        _SNAPSHOTS.clear()  # one density's snapshot at a time is enough: tasks come ordered by seed, then M
+        while len(_SNAPSHOTS) >= SNAPSHOTS_KEPT:
+            _SNAPSHOTS.pop(next(iter(_SNAPSHOTS)))
         _SNAPSHOTS[(path, sha or "")] = snap
     return snap
 
@@ -194,12 +198,14 @@ def run_episode(task: EpisodeTask) -> EpisodeRecord:
         method = mth.get(task.method)
         if method.learning is not LearningMode.off:
             rec["learning"] = LearningInfo(mode=method.learning)  # a chain (skylane.lab.chain) adds its place
+        t_once = time.monotonic()
         stack, key = _stack(method.stack_settings)
         _prime(stack, key, sc, method)
-        if task.memory is None:
+        snap = _snapshot(task.memory, task.memory_sha) if task.memory is not None else None
+        rec["first_use_s"] = time.monotonic() - t_once
+        if snap is None:
             mem, rec["memory"] = EpisodeMemory(), "fresh"
         else:
-            snap = _snapshot(task.memory, task.memory_sha)
             mem, rec["memory"] = snap.memory(), snap.label
         install(stack, mem)
         used = usage.snapshot()  # the episode's LLM calls and tokens (one episode at a time per worker)
