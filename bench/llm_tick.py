@@ -9,7 +9,7 @@ and, inside it, the parts named in ``PARTS`` that the sources on the path have. 
 CPU time (``time.thread_time``: what a loaded machine's wall clock cannot tell) and its wall time, in ms per
 call, over the calls that refreshed every UAV (LLM and HAPS ticks: ``refresh_all``) and the others. Prints
 JSON with the episode's metrics digest (``metrics_sha``: equal digests, equal episodes), so two trees can be
-compared run for run (``/tmp/...bx.sh <commit> bench/llm_tick.py``, alternating).
+compared run for run: run it on clean exports of the two commits alternately, at the same load.
 """
 
 from __future__ import annotations

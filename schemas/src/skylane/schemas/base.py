@@ -65,10 +65,11 @@ class TickColumns(ColumnsEq, TickMessage):
         """A message from this process's own values, without validation (receivers over the wire validate):
         the per-tick hot path. With every field given it skips what ``model_construct`` also does (defaults,
         aliases), ~3× cheaper; otherwise it is ``model_construct``."""
-        if values.keys() != cls.model_fields.keys():
+        fields = cls.__pydantic_fields__  # not cls.model_fields: a deprecated class property on pydantic 2.11+
+        if values.keys() != fields.keys():
             return cls.model_construct(**values)
         m = cls.__new__(cls)
-        object.__setattr__(m, "__dict__", {k: values[k] for k in cls.model_fields})  # field order, as validated
+        object.__setattr__(m, "__dict__", {k: values[k] for k in fields})  # field order, as validated
         object.__setattr__(m, "__pydantic_fields_set__", set(values))
         object.__setattr__(m, "__pydantic_extra__", None)
         object.__setattr__(m, "__pydantic_private__", None)

@@ -140,6 +140,9 @@ class StatusReports:
     """The episode runner's status messages and its stop request (a base of :class:`.episode.EpisodeRunner`,
     which sets the attributes read here)."""
 
+    #: time.monotonic() of the last live status (none yet: long ago)
+    _status_at: float = -1e9
+
     def stop(self, reason: str = "stopped by request") -> None:
         """Stop at the next tick; reported stopped within STOP_GRACE_S even if this tick waits longer."""
         self._stop_reason = reason
@@ -151,7 +154,7 @@ class StatusReports:
     def _live_status_due(self, realtime: bool) -> bool:
         """Whether a live status goes out at this simulated second (see LIVE_STATUS_MIN_INTERVAL_S)."""
         now = time.monotonic()
-        if realtime or now - getattr(self, "_status_at", -1e9) >= LIVE_STATUS_MIN_INTERVAL_S:
+        if realtime or now - self._status_at >= LIVE_STATUS_MIN_INTERVAL_S:
             self._status_at = now
             return True
         return False
