@@ -16,13 +16,15 @@ from skylane.lab.train import (
     convergence,
     heldout_seed,
     method_label,
+    objective_weights,
+    paired_comparison,
     plot_curves,
     train_seed,
 )
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 from skylane.uav_agent.ddqn import DdqnPool
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
-from skylane.uav_agent.joint import DdqnJoint, EnvelopeJoint, load_joint_policy
+from skylane.uav_agent.joint import DEFAULT_CHECKPOINTS, DdqnJoint, EnvelopeJoint, load_joint_policy
 
 TINY = ["--episodes", "2", "--duration-s", "2", "--eval-episodes", "1", "--n-uavs", "4"]
 
@@ -101,16 +103,46 @@ def test_fig8_says_when_seeds_ran_different_lengths(tmp_path):
 @pytest.mark.slow
 def test_evaluate_flies_checkpoints_greedily_on_held_out_seeds(tmp_path):
     out = tmp_path / "heldout.json"
-    args = ["evaluate", "tele-ddqn", str(DEFAULT_CHECKPOINT), "--episodes", "1", "--seed", "3", "--duration-s", "2"]
+    ck = str(DEFAULT_CHECKPOINT)
+    args = ["evaluate", "tele-ddqn", ck, ck, "--episodes", "1", "--seed", "3", "--duration-s", "2"]
     res = CliRunner().invoke(app, [*args, "--out", str(out)])
     assert res.exit_code == 0, res.output
-    r = json.loads(out.read_text())["results"][0]
+    data = json.loads(out.read_text())
+    r = data["results"][0]
+    # the same checkpoint twice: greedy on the same seeds, the same episodes, so a zero paired difference
+    (p,) = data["paired"]
+    assert p["objective"]["mean"] == 0.0 and p["wins"] == 0 and p["weights"] == [0.0, 1.0, 0.0, 1.0]
     assert r["seeds"] == [heldout_seed(3, 0)] and r["checkpoint"] == str(DEFAULT_CHECKPOINT)
     assert {"mission_completion", "handover_probability", "transport_reward", "telecom_reward"} <= set(r)
     assert [e["seed"] for e in r["episodes"]] == r["seeds"]  # the per-episode rows, for a paired comparison
     res = CliRunner().invoke(app, ["evaluate", "tele-ddqn", str(tmp_path / "none.pt")])
     text = "".join(c for c in res.output if c.isalnum())  # rich wraps the message in a box
     assert res.exit_code == 2 and "nosuchcheckpointfile" in text
+
+
+def test_objective_weights_are_what_each_shipped_learner_maximised():
+    assert objective_weights(DEFAULT_CHECKPOINT) == (0.0, 1.0, 0.0, 1.0)  # R_tele − C_HO
+    assert objective_weights(DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn]) == (1.0, 0.01, 0.1, 1.0)
+    assert objective_weights(DEFAULT_CHECKPOINTS[JointAlgorithm.envelope]) == (0.5, 0.0, 0.0, 0.5)
+
+
+def test_paired_comparison_on_hand_built_episodes():
+    def res(name, returns):
+        eps = [
+            {"seed": s, "transport_return": t, "telecom_return": c, "safety_return": 0.0, "handover_return": h,
+             "collision_rate": 0.0, "mission_completion": None}
+            for s, (t, c, h) in zip((7, 8, 9), returns, strict=True)
+        ]  # fmt: skip
+        return {"checkpoint": name, "seeds": [7, 8, 9], "episodes": eps}
+
+    base = res("a.pt", [(1.0, 10.0, -1.0), (1.0, 20.0, -2.0), (1.0, 30.0, -3.0)])
+    new = res("b.pt", [(5.0, 12.0, -1.0), (0.0, 19.0, -1.0), (1.0, 33.0, -3.0)])
+    p = paired_comparison(base, new, (0.0, 1.0, 0.0, 1.0))  # objective R_tele − C_HO: +2, 0, +3
+    assert p["objective"]["mean"] == pytest.approx(5 / 3) and p["wins"] == 2 and p["episodes"] == 3
+    assert p["transport_return"]["mean"] == pytest.approx(1.0)  # each metric's paired difference too
+    assert "mission_completion" not in p  # a metric missing in an episode is left out, not compared
+    with pytest.raises(ValueError, match="not paired"):
+        paired_comparison(base, {**new, "seeds": [1, 2, 3]}, (0.0, 1.0, 0.0, 1.0))
 
 
 def test_the_shipped_folder_needs_ship(tmp_path):

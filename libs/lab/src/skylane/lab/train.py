@@ -25,6 +25,7 @@ import json
 import logging
 import shlex
 import shutil
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -651,6 +652,52 @@ def evaluate_checkpoint(
     }
 
 
+def objective_weights(checkpoint: Path) -> tuple[float, ...]:
+    """The weights over [R_tran, R_tele, −C_safe, −C_HO] of what the checkpoint's learner maximised: a DDQN's
+    ``reward_weights``; an Envelope learner's ``eval_preference`` on its ``objectives`` (0 elsewhere)."""
+    import torch
+
+    cfg = torch.load(checkpoint, weights_only=True, map_location="cpu")["config"]
+    if "objectives" in cfg:
+        w = [0.0] * len(REWARD_NAMES)
+        for i, p in zip(cfg["objectives"], cfg["eval_preference"], strict=True):
+            w[int(i)] = float(p)
+        return tuple(w)
+    return tuple(float(x) for x in cfg["reward_weights"])
+
+
+#: Per-episode returns in the order of the weights of :func:`objective_weights`.
+RETURNS = ("transport_return", "telecom_return", "safety_return", "handover_return")
+
+
+def paired_comparison(base: dict, other: dict, weights: tuple[float, ...]) -> dict:
+    """``other − base`` over the held-out episodes both flew (the same seeds, paired): the learner's objective
+    w · (per-UAV episode returns) with its mean difference, 95 % bootstrap CI and the episodes ``other`` won,
+    and the mean difference with CI of every per-tick metric. What decides whether ``other`` replaces ``base``."""
+    from .stats import paired_difference
+
+    if base["seeds"] != other["seeds"]:
+        raise ValueError(f"{other['checkpoint']} flew other seeds than {base['checkpoint']}: not paired")
+
+    def objective(r: dict) -> list[float]:
+        return [float(np.dot(weights, [e[k] for k in RETURNS])) for e in r["episodes"]]
+
+    a, b = objective(other), objective(base)
+    out = {
+        "base": base["checkpoint"],
+        "checkpoint": other["checkpoint"],
+        "weights": list(weights),
+        "objective": paired_difference(a, b)[0].model_dump(),
+        "wins": int(sum(x > y for x, y in zip(a, b, strict=True))),
+        "episodes": len(a),
+    }
+    for k in (*RETURNS, *METRICS):
+        xa, xb = [e.get(k) for e in other["episodes"]], [e.get(k) for e in base["episodes"]]
+        if None not in xa and None not in xb:
+            out[k] = paired_difference(xa, xb)[0].model_dump()
+    return out
+
+
 @app.command("evaluate")
 def evaluate_cmd(
     method: str = typer.Argument(..., help=f"One of {', '.join(METHODS)}."),
@@ -662,8 +709,9 @@ def evaluate_cmd(
     physics: str | None = _PHYSICS,
     out: Path | None = typer.Option(None, help="Also write the results here (JSON)."),
 ) -> None:
-    """Held-out evaluation: each checkpoint's greedy policy on the same held-out seeds (what decides whether a
-    new checkpoint replaces a shipped one)."""
+    """Held-out evaluation: each checkpoint's greedy policy on the same held-out seeds, and each after the first
+    against the first, paired by seed, on its learner's objective (what decides whether a new checkpoint
+    replaces a shipped one: give the shipped one first)."""
     if method not in METHODS:
         raise typer.BadParameter(f"unknown method {method!r}; known: {', '.join(METHODS)}", param_hint="METHOD")
     base = _load_base(scenario, None, physics)
@@ -675,11 +723,26 @@ def evaluate_cmd(
         r = evaluate_checkpoint(method, c, base, episodes=episodes, seed=seed, duration_s=duration_s, runs_dir=runs_dir)
         res.append(r)
         print(json.dumps(r), flush=True)
+    paired = [paired_comparison(res[0], r, objective_weights(Path(r["checkpoint"]))) for r in res[1:]]
+    for p in paired:
+        o = p["objective"]
+        print(
+            f"{p['checkpoint']} − {p['base']}: objective w·R per UAV-episode {o['mean']:+.2f} "
+            f"[{o['lo']:+.2f}, {o['hi']:+.2f}] (95 % CI), {p['wins']} of {p['episodes']} episodes won",
+            file=sys.stderr,
+        )
     if out is not None:
         args = ["skylane", "lab", "train", "evaluate", method, *map(str, checkpoints), "--episodes", str(episodes)]
         args += ["--seed", str(seed), "--duration-s", str(duration_s), "--scenario", scenario]
         _write_json(
-            out, {"method": method, "command": shlex.join(args), "code_version": code_version().label, "results": res}
+            out,
+            {
+                "method": method,
+                "command": shlex.join(args),
+                "code_version": code_version().label,
+                "results": res,
+                "paired": paired,
+            },
         )
 
 
