@@ -716,10 +716,11 @@ def evaluate_cmd(
         raise typer.BadParameter(f"unknown method {method!r}; known: {', '.join(METHODS)}", param_hint="METHOD")
     base = _load_base(scenario, None, physics)
     runs_dir = Path("runs") / "train" / "heldout"
-    res = []
-    for c in checkpoints:
+    for c in checkpoints:  # all checked before the first is flown
         if not c.is_file():
             raise typer.BadParameter(f"{c}: no such checkpoint file", param_hint="CHECKPOINTS")
+    res = []
+    for c in checkpoints:
         r = evaluate_checkpoint(method, c, base, episodes=episodes, seed=seed, duration_s=duration_s, runs_dir=runs_dir)
         res.append(r)
         print(json.dumps(r), flush=True)
