@@ -20,6 +20,8 @@ from skylane.lab.train import (
     paired_comparison,
     plot_curves,
     train_seed,
+    training_verdict,
+    value_runaway,
 )
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 from skylane.uav_agent.ddqn import DdqnPool
@@ -158,6 +160,23 @@ def test_convergence_rule():
     assert not convergence([float(x) for x in rising])["converged"]  # 19.5 vs 17.5: 11 %
     assert convergence([1.0] * 19)["window"] == 1  # 10 % of 19 episodes rounds down to 1 per window
     assert convergence([1.0] * 5)["reason"].startswith("5 episodes")
+
+
+def test_a_run_whose_q_values_ran_away_is_not_converged():
+    # returns settled on a lower plateau in both late windows: the return rule alone says converged
+    returns = [12_500.0] * 20 + [9_000.0] * 20
+    healthy = [0.0, 20.0, 40.0] + [60.0 + (i % 5) for i in range(37)]  # Q finds its scale, then stays
+    runaway = healthy[:20] + [60.0 * 2 ** (i / 2) for i in range(20)]  # doubling every 2 episodes
+    rows = lambda q: [{"total_return": r, "q_mean": x} for r, x in zip(returns, q, strict=True)]  # noqa: E731
+    assert convergence(returns)["converged"]
+    ok, bad = training_verdict(rows(healthy)), training_verdict(rows(runaway))
+    assert ok["converged"] and ok["q_runaway"] is False and 60 <= ok["q_scale"] <= 64
+    assert not bad["converged"] and bad["q_runaway"] and "ran away" in bad["reason"]
+    # no Q-values (Envelope's curves) or too few episodes: not judged, the return rule decides
+    assert value_runaway([None] * 40) == {"q_runaway": None}
+    assert value_runaway([1.0] * 5) == {"q_runaway": None}
+    assert value_runaway([None, *healthy])["q_runaway"] is False  # before the first gradient step: no Q yet
+    assert training_verdict([{"total_return": r} for r in returns])["converged"]
 
 
 def test_training_seeds_are_never_evaluation_or_warmup_seeds():

@@ -238,6 +238,36 @@ def convergence(values: list[float], share: float = 0.1, tol: float = 0.05) -> d
     return {"converged": bool(rel <= tol), "window": w, "last": last, "before": before, "relative_change": rel}
 
 
+def value_runaway(q_means: list[float | None], share: float = 0.1, ratio: float = 3.0) -> dict:
+    """Whether a Q-learner's value scale ran away: the mean Q(s, a) of the last ``share`` of the episodes (each
+    episode's last gradient step, the curves' ``q_mean``) above ``ratio`` × its median over the episodes from
+    the end of the first window to half-way (after ε's decay, where the values have found their scale). A
+    diverged run can look converged by :func:`convergence` (two late windows on a worse plateau: docs/agents.md,
+    "The 200-episode runs"). Episodes before the first gradient step have none (skipped); learners without
+    ``q_mean`` (Envelope) are not judged (``q_runaway`` None)."""
+    first = next((i for i, x in enumerate(q_means) if x is not None), len(q_means))
+    q = q_means[first:]
+    n = len(q)
+    w = int(n * share)
+    if None in q or w < 1 or n // 2 <= w:
+        return {"q_runaway": None}
+    scale, last = float(np.median(q[w : n // 2])), float(np.mean(q[n - w :]))
+    return {"q_runaway": bool(last > ratio * scale), "q_scale": scale, "q_last": last, "q_ratio_limit": ratio}
+
+
+def training_verdict(rows: list[dict]) -> dict:
+    """:func:`convergence` of the total returns and :func:`value_runaway` of the Q-values: converged only
+    when the returns have settled and the values did not run away."""
+    out = {**convergence([r["total_return"] for r in rows]), **value_runaway([r.get("q_mean") for r in rows])}
+    if out["q_runaway"]:
+        out["converged"] = False
+        out["reason"] = (
+            f"Q-values ran away: mean q_mean of the last window {out['q_last']:.4g} > "
+            f"{out['q_ratio_limit']:g} × {out['q_scale']:.4g} (median after the first window, to half-way)"
+        )
+    return out
+
+
 @dataclass
 class TrainResult:
     method: str
@@ -337,7 +367,9 @@ def train(
         "training_seeds": [train_seed(seed, 0), train_seed(seed, flown - 1)] if flown else [],
         "heldout_seeds": out.evaluation.get("seeds", []),
     }
-    out.convergence = convergence([r["total_return"] for r in out.episodes])
+    out.convergence = training_verdict(out.episodes)
+    if out.convergence.get("q_runaway"):
+        log.warning("%s seed %d: %s", method, seed, out.convergence["reason"])
     out.scenario = {"name": base.name, "n_uavs": base.n_uavs, "n_bs": n_bs, "traffic": base.sim.traffic.value}
     return learner, out
 
