@@ -779,7 +779,7 @@ def evaluate_cmd(
         )
 
 
-#: What ``plot --data`` keeps of each episode row (the figure's inputs and the exploration rate).
+#: What ``plot --data`` keeps of each episode row (the figure's inputs, ε, the value scale, wall time).
 COMPACT_FIELDS = (
     "episode",
     "seed",
@@ -788,6 +788,8 @@ COMPACT_FIELDS = (
     "telecom_return",
     "handover_probability",
     "epsilon",
+    "q_mean",  # a Q-learner's value scale (its run-away shows here: training_verdict)
+    "wall_s",
 )
 
 
@@ -801,10 +803,12 @@ def read_curves(paths: list[Path]) -> list[dict]:
 
 
 def compact(curve: dict) -> dict:
-    """A run without its per-episode details beyond :data:`COMPACT_FIELDS` (rounded): what a figure needs."""
+    """A run without its per-episode details beyond :data:`COMPACT_FIELDS` (rounded; a field the run's rows lack,
+    as in a compact file written before it was kept, stays absent): what a figure needs."""
     keep = ("method", "seed", "command", "code_version", "budget", "convergence", "evaluation", "scenario")
     rows = [
-        {k: (round(r[k], 4) if isinstance(r[k], float) else r[k]) for k in COMPACT_FIELDS} for r in curve["episodes"]
+        {k: (round(r[k], 4) if isinstance(r[k], float) else r[k]) for k in COMPACT_FIELDS if k in r}
+        for r in curve["episodes"]
     ]
     return {**{k: curve.get(k) for k in keep}, "episodes": rows}
 
