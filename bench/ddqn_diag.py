@@ -1,9 +1,9 @@
 """Short diagnostic runs of the tele DDQN's training: what its Q-values and its greedy policy do per episode.
 
-    .venv/bin/python bench/ddqn_diag.py NAME EPISODES DURATION_S '{"target_update_interval": 250}' [--out DIR]
+    .venv/bin/python bench/ddqn_diag.py NAME EPISODES DURATION_S '{"value_clip": true}' [--seed S] [--out DIR]
 
 Runs ``skylane.lab.train.train('tele-ddqn', …)`` (the trainer itself: default scenario, M = 10, vectorized
-physics, training seed 0, no held-out episodes) with the given DdqnConfig overrides, and per training
+physics, training seed ``--seed`` (0), no held-out episodes) with the given DdqnConfig overrides, and per training
 episode prints one JSON line: the trainer's row (total return, handover probability, ε) plus, over that
 episode, the mean TD loss and mean Q(s, a) of all gradient steps, the largest action value seen while
 acting, the share of UAV-ticks whose *greedy* action is not 'stay' (``greedy_ho``: the policy's own handover
@@ -31,6 +31,7 @@ def main() -> None:
     ap.add_argument("episodes", type=int)
     ap.add_argument("duration_s", type=float)
     ap.add_argument("overrides", nargs="?", default="{}", help="DdqnConfig fields as JSON")
+    ap.add_argument("--seed", type=int, default=0, help="training seed (its scenario seeds and the learner's)")
     ap.add_argument("--out", type=Path, default=Path("runs/ddqn-diag"))
     args = ap.parse_args()
     acc: dict = {}
@@ -61,7 +62,7 @@ def main() -> None:
 
     D.DdqnLearner.update, D.DdqnLearner.act = traced_update, traced_act
     base = T._load_base("default", None, None)
-    learner = T.make_learner("tele-ddqn", base.channel.n_bs, 0, overrides=json.loads(args.overrides))
+    learner = T.make_learner("tele-ddqn", base.channel.n_bs, args.seed, overrides=json.loads(args.overrides))
     rows: list[dict] = []
 
     def on_episode(row: dict) -> None:
@@ -80,11 +81,11 @@ def main() -> None:
 
     t0 = time.monotonic()
     _, res = T.train(
-        "tele-ddqn", base, episodes=args.episodes, seed=0, duration_s=args.duration_s,
+        "tele-ddqn", base, episodes=args.episodes, seed=args.seed, duration_s=args.duration_s,
         runs_dir=args.out / args.name / "episodes", eval_episodes=0, on_episode=on_episode, learner=learner,
     )  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
-    summary = {"name": args.name, "overrides": json.loads(args.overrides), "config": learner.config}
+    summary = {"name": args.name, "seed": args.seed, "overrides": json.loads(args.overrides), "config": learner.config}
     summary |= {"duration_s": args.duration_s, "wall_s": time.monotonic() - t0, "episodes": rows}
     (args.out / f"{args.name}.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(json.dumps({"wall_s": summary["wall_s"], "convergence": res.convergence}))

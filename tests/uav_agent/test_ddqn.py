@@ -35,6 +35,27 @@ def test_double_target_uses_online_argmax_and_target_value():
         assert ln.td_target(r, s2, torch.tensor([1.0])).item() == pytest.approx(1.0)
 
 
+def test_value_clip_bounds_the_bootstrap_by_the_stored_rewards():
+    # Stored rewards in [−1, 3], γ = 0.5: every discounted return lies in [−2, 6]. A target network that
+    # values s' at 100 (a run-away) is clipped to 6 with value_clip, used as is without.
+    s2 = torch.tensor([[1.0, 2.0]])
+    r = torch.tensor([1.0])
+    obs = np.zeros((2, 2), np.float32)
+    for clip, want in ((True, 1.0 + 0.5 * 6.0), (False, 1.0 + 0.5 * 100.0)):
+        ln = linear_learner(True, value_clip=clip, learning_starts=10**6)
+        ln.train_mode = True
+        assert ln.value_bounds() == (-np.inf, np.inf)  # nothing stored yet: no bound
+        ln.observe(obs, np.array([0, 1]), np.array([-1.0, 3.0], np.float32), obs, np.zeros(2, np.float32))
+        assert ln.value_bounds() == (-2.0, 6.0)
+        set_linear(ln.q, [[0.0, 0.0], [0.0, 1.0]])
+        set_linear(ln.q_target, [[0.0, 0.0], [0.0, 50.0]])  # Q_target(s', a* = 1) = 100
+        assert ln.td_target(r, s2, torch.tensor([0.0])).item() == pytest.approx(want)
+    # a value inside the range is untouched: the clip changes nothing while the values are sane
+    set_linear(ln.q_target, [[0.0, 0.0], [0.0, 1.0]])  # Q_target(s', 1) = 2
+    ln.cfg.value_clip = True
+    assert ln.td_target(r, s2, torch.tensor([0.0])).item() == pytest.approx(1.0 + 0.5 * 2.0)
+
+
 def test_update_step_moves_q_toward_target_with_huber_gradient():
     ln = linear_learner(True, lr=0.1, batch_size=1, learning_starts=1, buffer_size=1, max_grad_norm=1e9)
     set_linear(ln.q, [[0.0, 0.0], [0.0, 0.0]])

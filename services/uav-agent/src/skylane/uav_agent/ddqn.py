@@ -54,6 +54,12 @@ class DdqnConfig(QLearnerConfig):
     """Huber loss δ (smooth L1 beta)."""
     double: bool = True
     """Double DQN target (online argmax, target evaluates); False = plain DQN max over the target."""
+    value_clip: bool = False
+    """Clip the bootstrapped value Q_target(s', a*) to [min(r_lo, 0), max(r_hi, 0)] / (1 − γ), r_lo / r_hi the
+    smallest / largest reward this learner has stored (since it was made or loaded): the range every
+    discounted return of such rewards lies in, so the clip never binds while the values are sane and cuts a
+    run-away's feedback through the target. Off by default (the shipped checkpoints were trained without it);
+    docs/agents.md, "The 200-episode runs", has the run-away it is meant for."""
     reward_weights: tuple[float, float, float, float] = RewardConfig.model_fields["tele_weights"].default
     """w·R scalarising [R_tran, R_tele, −C_safe, −C_HO] for this learner, stored in its checkpoint; the default
     is the scenario's ``rewards.tele_weights`` (its owner: meaning and units there)."""
@@ -86,6 +92,7 @@ class DdqnLearner(QLearner):
         self._params: list[torch.Tensor] = []
         self._np_layers: list[tuple[np.ndarray, np.ndarray]] = []
         self.reward_sum = 0.0
+        self.reward_range = (np.inf, -np.inf)  # (smallest, largest) reward stored: value_clip's bounds
         # a load with assign=True replaces the Parameter objects: list them again on the next forward
         self.q.register_load_state_dict_post_hook(self._forget_params)
 
@@ -147,7 +154,18 @@ class DdqnLearner(QLearner):
             else:
                 a_star = q_next_target.argmax(dim=1, keepdim=True)
             v_next = q_next_target.gather(1, a_star).squeeze(1)
+            if self.cfg.value_clip:
+                lo, hi = self.value_bounds()
+                v_next = v_next.clamp(lo, hi)
             return rewards + self.cfg.gamma * (1.0 - terminated) * v_next
+
+    def value_bounds(self) -> tuple[float, float]:
+        """[min(r_lo, 0), max(r_hi, 0)] / (1 − γ) over the rewards stored so far (value_clip's range)."""
+        lo, hi = self.reward_range
+        if self.cfg.gamma >= 1.0 or lo > hi:  # undiscounted, or nothing stored yet: no bound
+            return -np.inf, np.inf
+        scale = 1.0 / (1.0 - self.cfg.gamma)
+        return min(lo, 0.0) * scale, max(hi, 0.0) * scale
 
     def observe(
         self, s: np.ndarray, a: np.ndarray, r: np.ndarray, s2: np.ndarray, terminated: np.ndarray
@@ -155,6 +173,8 @@ class DdqnLearner(QLearner):
         """Store n transitions; in train mode run the gradient steps due. Returns the last update's metrics."""
         if len(a) and self.train_mode:
             self.reward_sum += float(np.sum(r))
+            lo, hi = self.reward_range
+            self.reward_range = (min(lo, float(np.min(r))), max(hi, float(np.max(r))))
         return super().observe(s, a, r, s2, terminated)
 
     def update(self) -> dict[str, float]:
