@@ -13,6 +13,7 @@ from skylane.lab.train import (
     COMPACT_FIELDS,
     METHODS,
     app,
+    compact,
     convergence,
     heldout_seed,
     method_label,
@@ -177,6 +178,9 @@ def test_a_run_whose_q_values_ran_away_is_not_converged():
     assert value_runaway([1.0] * 5) == {"q_runaway": None}
     assert value_runaway([None, *healthy])["q_runaway"] is False  # before the first gradient step: no Q yet
     assert training_verdict([{"total_return": r} for r in returns])["converged"]
+    # a curve written under the return rule alone is re-judged when compacted for a figure's data
+    old = {"method": "tele-ddqn", "seed": 2, "convergence": {"converged": True}, "episodes": rows(runaway)}
+    assert compact(old)["convergence"]["converged"] is False
 
 
 def test_training_seeds_are_never_evaluation_or_warmup_seeds():

@@ -804,13 +804,15 @@ def read_curves(paths: list[Path]) -> list[dict]:
 
 def compact(curve: dict) -> dict:
     """A run without its per-episode details beyond :data:`COMPACT_FIELDS` (rounded; a field the run's rows lack,
-    as in a compact file written before it was kept, stays absent): what a figure needs."""
-    keep = ("method", "seed", "command", "code_version", "budget", "convergence", "evaluation", "scenario")
+    as in a compact file written before it was kept, stays absent): what a figure needs. Its ``convergence`` is
+    :func:`training_verdict` over its rows, the rule of this version (the same as the curve's own unless the
+    curve was written under an older rule)."""
+    keep = ("method", "seed", "command", "code_version", "budget", "evaluation", "scenario")
     rows = [
         {k: (round(r[k], 4) if isinstance(r[k], float) else r[k]) for k in COMPACT_FIELDS if k in r}
         for r in curve["episodes"]
     ]
-    return {**{k: curve.get(k) for k in keep}, "episodes": rows}
+    return {**{k: curve.get(k) for k in keep}, "convergence": training_verdict(curve["episodes"]), "episodes": rows}
 
 
 @app.command("plot")
@@ -821,10 +823,10 @@ def plot_cmd(
     data_out: Path | None = typer.Option(None, "--data", help="Also write the runs' compact curves here (JSON)."),
 ) -> None:
     """Fig. 8 from several training runs: mean and min–max band over seeds, one line per method."""
-    data = read_curves(curves)
+    data = [compact(c) for c in read_curves(curves)]  # each run judged by this version's training_verdict
     plot_curves(data, out, smooth)
     if data_out is not None:
-        _write_json(data_out, [compact(c) for c in data], compact_form=True)
+        _write_json(data_out, data, compact_form=True)
     summary = {
         m: {
             "seeds": sorted(d["seed"] for d in data if d["method"] == m),
