@@ -46,13 +46,17 @@ def test_value_clip_bounds_the_bootstrap_by_the_stored_rewards():
         ln.train_mode = True
         assert ln.value_bounds() == (-np.inf, np.inf)  # nothing stored yet: no bound
         ln.observe(obs, np.array([0, 1]), np.array([-1.0, 3.0], np.float32), obs, np.zeros(2, np.float32))
-        assert ln.value_bounds() == (-2.0, 6.0)
+        # the range is tracked only when the clip is on (no per-tick reductions otherwise)
+        assert ln.value_bounds() == ((-2.0, 6.0) if clip else (-np.inf, np.inf))
         set_linear(ln.q, [[0.0, 0.0], [0.0, 1.0]])
         set_linear(ln.q_target, [[0.0, 0.0], [0.0, 50.0]])  # Q_target(s', a* = 1) = 100
         assert ln.td_target(r, s2, torch.tensor([0.0])).item() == pytest.approx(want)
     # a value inside the range is untouched: the clip changes nothing while the values are sane
+    ln = linear_learner(True, value_clip=True, learning_starts=10**6)
+    ln.train_mode = True
+    ln.observe(obs, np.array([0, 1]), np.array([-1.0, 3.0], np.float32), obs, np.zeros(2, np.float32))
+    set_linear(ln.q, [[0.0, 0.0], [0.0, 1.0]])
     set_linear(ln.q_target, [[0.0, 0.0], [0.0, 1.0]])  # Q_target(s', 1) = 2
-    ln.cfg.value_clip = True
     assert ln.td_target(r, s2, torch.tensor([0.0])).item() == pytest.approx(1.0 + 0.5 * 2.0)
 
 

@@ -24,7 +24,7 @@ from skylane.schemas import AnswerStyle, MemoryHit, UavObservation
 from skylane.schemas.intents import INTENTS
 from skylane.schemas.nodes import HAPS
 
-from .discretize import features_of_text
+from .discretize import UAV_FEATURE_NAMES, features_of_text
 from .policy import HapsContext, ReflectionContext, UavContext
 
 #: Marker of the memory section of prompts v1 and v2 (the e2e test looks for it); v3: MEMORY_LINE.
@@ -234,20 +234,6 @@ def uav_numbers(ctx: UavContext) -> str:
     return "; ".join(parts) + "."
 
 
-#: The UAV features of T(o) (skylane.cognition.discretize.uav_features) that :func:`uav_situation` reads.
-UAV_FEATURE_KEYS = (
-    "signal",
-    "risk",
-    "threat",
-    "traffic",
-    "progress",
-    "heading",
-    "altitude",
-    "serving",
-    "haps_directive",
-)
-
-
 def uav_situation(f: dict[str, str], o: UavObservation | None = None) -> str:
     """The compact p_dyn of prompts v3: T(o) in five groups, with the numbers that refine it when the
     observation is given, e.g. 'nb high ahead 12m n1; tgt far 890m on_track 8m/s; alt low; link fair 3.2dB
@@ -279,7 +265,7 @@ def situation_of_text(text: str) -> str:
     f = features_of_text(text)
     if not f:
         return text
-    if set(f) <= set(UAV_FEATURE_KEYS):
+    if set(f) <= set(UAV_FEATURE_NAMES):
         return uav_situation(f)
     return "; ".join(f"{k} {v}" for k, v in f.items())
 

@@ -27,7 +27,7 @@ import numpy as np
 from skylane.schemas import RewardConfig
 from skylane.schemas.agent_config import TransportProgress
 
-from .kernels.rewards import LAYOUT, progress_normalised, reward_rows, reward_rows_normalised
+from .kernels.rewards import LAYOUT, progress_normalised, reward_rows
 
 
 def transport_progress(distance_m: np.ndarray, mission_length_m: np.ndarray | None, cfg: RewardConfig) -> np.ndarray:
@@ -65,20 +65,6 @@ def uav_rewards(
     handover (M,) bool, mission_length_m (M,) (:func:`mission_lengths`; needed by the 'normalised' progress).
     """
     consts = _consts(tuple(cfg.alpha), cfg.rpm_scale, cfg.rate_scale_bps, cfg.rho_crash, cfg.beta_ho)
-    if mission_length_m is not None and cfg.transport_progress is TransportProgress.normalised:
-        out = np.empty((len(rpm), 4))  # the default: the progress factor inside the same compiled call
-        reward_rows_normalised(
-            np.asarray(distance_m, dtype=np.float64),
-            np.asarray(mission_length_m, dtype=np.float64),
-            np.ascontiguousarray(rpm, dtype=np.float64),
-            np.ascontiguousarray(euler_rad, dtype=np.float64),
-            np.asarray(weighted_rate_bps, dtype=np.float64),
-            np.asarray(collided, dtype=bool),
-            np.asarray(handover, dtype=bool),
-            consts,
-            out,
-        )
-        return out
     return reward_rows(
         transport_progress(distance_m, mission_length_m, cfg),
         np.ascontiguousarray(rpm, dtype=np.float64),

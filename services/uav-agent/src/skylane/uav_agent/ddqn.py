@@ -173,8 +173,9 @@ class DdqnLearner(QLearner):
         """Store n transitions; in train mode run the gradient steps due. Returns the last update's metrics."""
         if len(a) and self.train_mode:
             self.reward_sum += float(np.sum(r))
-            lo, hi = self.reward_range
-            self.reward_range = (min(lo, float(np.min(r))), max(hi, float(np.max(r))))
+            if self.cfg.value_clip:  # its bounds; no reductions on the training path otherwise
+                lo, hi = self.reward_range
+                self.reward_range = (min(lo, float(np.min(r))), max(hi, float(np.max(r))))
         return super().observe(s, a, r, s2, terminated)
 
     def update(self) -> dict[str, float]:

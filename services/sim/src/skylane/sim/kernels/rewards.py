@@ -32,26 +32,11 @@ def reward_rows(
     params: np.ndarray,  # LAYOUT
 ) -> np.ndarray:
     """(M, 4): [α1·P − α2·‖s·rpm‖² − α3·‖θ‖², WR / rate_scale, ρ_crash·collided, −β·handover]."""
-    out = np.empty((rpm.shape[0], 4))
-    reward_rows_into(progress, rpm, euler, wr_bps, collided, handover, params, out)
-    return out
-
-
-@njit(cache=True, fastmath=False)
-def reward_rows_into(
-    progress: np.ndarray,
-    rpm: np.ndarray,
-    euler: np.ndarray,
-    wr_bps: np.ndarray,
-    collided: np.ndarray,
-    handover: np.ndarray,
-    params: np.ndarray,
-    out: np.ndarray,  # (M, 4), written
-) -> None:
-    """:func:`reward_rows` written into ``out``."""
     a1, a2, a3, scale = params[P.alpha], params[P.alpha + 1], params[P.alpha + 2], params[P.rpm_scale]
     rate_scale, rho, neg_beta = params[P.rate_scale_bps], params[P.rho_crash], -params[P.beta_ho]
-    for i in range(rpm.shape[0]):
+    m = rpm.shape[0]
+    out = np.empty((m, 4))
+    for i in range(m):
         s0, s1, s2, s3 = rpm[i, 0] * scale, rpm[i, 1] * scale, rpm[i, 2] * scale, rpm[i, 3] * scale
         effort = s0 * s0 + s1 * s1 + s2 * s2 + s3 * s3
         e0, e1, e2 = euler[i, 0], euler[i, 1], euler[i, 2]
@@ -60,6 +45,7 @@ def reward_rows_into(
         out[i, 1] = wr_bps[i] / rate_scale
         out[i, 2] = rho if collided[i] else 0.0
         out[i, 3] = neg_beta * (1.0 if handover[i] else 0.0)
+    return out
 
 
 @njit(cache=True, fastmath=False)
@@ -70,21 +56,3 @@ def progress_normalised(distance_m: np.ndarray, mission_length_m: np.ndarray) ->
         x = 1.0 - distance_m[i] / mission_length_m[i]
         out[i] = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
     return out
-
-
-@njit(cache=True, fastmath=False)
-def reward_rows_normalised(
-    distance_m: np.ndarray,  # (M,)
-    mission_length_m: np.ndarray,  # (M,)
-    rpm: np.ndarray,
-    euler: np.ndarray,
-    wr_bps: np.ndarray,
-    collided: np.ndarray,
-    handover: np.ndarray,
-    params: np.ndarray,
-    out: np.ndarray,  # (M, 4), written
-) -> None:
-    """:func:`reward_rows` with the 'normalised' progress factor (:func:`progress_normalised`), in one call."""
-    reward_rows_into(
-        progress_normalised(distance_m, mission_length_m), rpm, euler, wr_bps, collided, handover, params, out
-    )
