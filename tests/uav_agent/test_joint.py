@@ -342,8 +342,9 @@ def test_ddqn_joint_config_is_the_one_its_shipped_checkpoint_was_trained_with():
     shipped = json.loads(DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn].with_suffix(".json").read_text())["config"]
     cfg = joint_ddqn_config(4, seed=shipped["seed"]).to_dict()
     assert {k: cfg[k] for k in shipped} == shipped
-    assert cfg.get("value_clip", False) is False  # a field added after the checkpoint: off, as it was trained
+    assert cfg["value_clip"] is False  # a field added after the checkpoint: off, as it was trained
     tele = DdqnConfig(obs_dim=tele_state_dim(4), n_actions=6)
+    assert tele.value_clip is True
     assert (tele.buffer_size, tele.target_update_interval) != (
         shipped["buffer_size"],
         shipped["target_update_interval"],

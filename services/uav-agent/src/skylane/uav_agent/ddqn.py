@@ -54,12 +54,14 @@ class DdqnConfig(QLearnerConfig):
     """Huber loss δ (smooth L1 beta)."""
     double: bool = True
     """Double DQN target (online argmax, target evaluates); False = plain DQN max over the target."""
-    value_clip: bool = False
+    value_clip: bool = True
     """Clip the bootstrapped value Q_target(s', a*) to [min(r_lo, 0), max(r_hi, 0)] / (1 − γ), r_lo / r_hi the
     smallest / largest reward this learner has stored (since it was made or loaded): the range every
     discounted return of such rewards lies in, so the clip never binds while the values are sane and cuts a
-    run-away's feedback through the target. Off by default (the shipped checkpoints were trained without it);
-    docs/agents.md, "The 200-episode runs", has the run-away it is meant for."""
+    run-away's feedback through the target. On for the tele DDQN: its shipped checkpoint's run first differs
+    with it in episode 119, after the 73 it was trained for, so the record's command still reproduces it;
+    ddqn-joint's configuration turns it off (the one its checkpoint was trained with). docs/agents.md, "A cap
+    on the bootstrapped value", has the run-away it prevents."""
     reward_weights: tuple[float, float, float, float] = RewardConfig.model_fields["tele_weights"].default
     """w·R scalarising [R_tran, R_tele, −C_safe, −C_HO] for this learner, stored in its checkpoint; the default
     is the scenario's ``rewards.tele_weights`` (its owner: meaning and units there)."""

@@ -127,7 +127,8 @@ def joint_ddqn_config(n_bs: int, seed: int = 0, **overrides) -> DdqnConfig:
     """The ddqn-joint learner's configuration: DdqnConfig's defaults except for the joint space, the reward
     weights, the decision-step discount, one gradient step per transition (decisions are 20× rarer than
     ticks) and an ε schedule over :data:`JOINT_EPS_DECAY_STEPS` decisions. Replay and target period are the
-    shared QLearnerConfig values its shipped checkpoint was trained with (50k, 250), not the tele DDQN's."""
+    shared QLearnerConfig values its shipped checkpoint was trained with (50k, 250), not the tele DDQN's, and no
+    value clip (not tried on this learner)."""
     base = {
         "buffer_size": QLearnerConfig.buffer_size,
         "target_update_interval": QLearnerConfig.target_update_interval,
@@ -137,6 +138,7 @@ def joint_ddqn_config(n_bs: int, seed: int = 0, **overrides) -> DdqnConfig:
         "gamma": JOINT_GAMMA,
         "train_frequency": 1,
         "eps_decay_steps": JOINT_EPS_DECAY_STEPS,
+        "value_clip": False,
         "seed": seed,
     }
     return DdqnConfig(**{**base, **overrides})
