@@ -54,11 +54,17 @@ bench: install-llm
 	$(PY) bench/recorder.py
 	$(PY) bench/ddqn.py
 	$(PY) bench/agent_host.py
+	$(PY) bench/tick_calls.py
 
-# The shipped learned baselines (docs/agents.md, "Training"): ~6 and ~8 min on 2 cores; outputs in runs/train/.
+# The three shipped learned policies' training runs, with their records' episode counts (the records in
+# services/uav-agent/src/skylane/uav_agent/data/*.json hold each command, budget and wall time; docs/agents.md,
+# "Training"); outputs in runs/train/<method>-seed0/. Nothing is shipped: judge a run with `skylane lab train
+# evaluate`, then `skylane lab train ship RUN_DIR`.
+TRAIN_ARGS = --seed 0 --duration-s 60 --scenario default --physics vectorized --eval-episodes 5
 train: install
-	$(VENV)/bin/skylane lab train ddqn-joint --episodes 200 --seed 0 --ship
-	$(VENV)/bin/skylane lab train envelope-morl --episodes 200 --seed 0 --ship
+	$(VENV)/bin/skylane lab train tele-ddqn --episodes 73 $(TRAIN_ARGS)
+	$(VENV)/bin/skylane lab train ddqn-joint --episodes 170 $(TRAIN_ARGS)
+	$(VENV)/bin/skylane lab train envelope-morl --episodes 136 --objectives 0,3 $(TRAIN_ARGS)
 
 step-response: install
 	$(PY) -m skylane.lab.step_response --out runs/step-response.png
