@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -271,6 +272,22 @@ def test_the_report_is_deterministic(report, tmp_path: Path) -> None:
     build_report(d, tmp_path / "again")
     for f in ("cells.csv", "table1.csv", "claims.csv", "summary.md"):
         assert (tmp_path / "again" / f).read_text() == (d / "out" / f).read_text(), f
+
+
+def test_the_report_does_not_depend_on_the_order_episodes_finished(report, tmp_path: Path) -> None:
+    """Workers finish episodes in any order, and episodes.jsonl holds them in that order: the same records in
+    another order give the same report (the bootstrap CIs resample by position, so a cell's values must come
+    in seed order, not file order)."""
+    d, _ = report
+    lines = (d / EPISODES_FILE).read_text().splitlines(keepends=True)
+    ok = [ln for ln in lines if '"status":"ok"' in ln]
+    rest = [ln for ln in lines if ln not in ok]  # the failed attempts keep their place before their retries
+    shuffled = tmp_path / "shuffled"
+    shutil.copytree(d, shuffled, ignore=shutil.ignore_patterns("out"))
+    (shuffled / EPISODES_FILE).write_text("".join(rest + ok[::-1]))
+    build_report(shuffled, tmp_path / "out")
+    for f in ("cells.csv", "table1.csv", "fig9a.csv", "fig9b.csv", "claims.csv"):
+        assert (tmp_path / "out" / f).read_text() == (d / "out" / f).read_text(), f
 
 
 def test_missing_results_file_names_it(tmp_path: Path) -> None:

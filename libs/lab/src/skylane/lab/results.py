@@ -81,7 +81,7 @@ class Cell:
 
     method: str
     n_uavs: int
-    ok: dict[int, EpisodeRecord] = field(default_factory=dict)  # seed → record
+    ok: dict[int, EpisodeRecord] = field(default_factory=dict)  # seed → record, in seed order
     failed: dict[int, EpisodeRecord] = field(default_factory=dict)  # seed → its last failed record
     retried: int = 0  # ok episodes that needed a second attempt
 
@@ -229,6 +229,8 @@ def load_results(results_dir: Path | str) -> Results:
             c.retried += int(rec.attempt > 1)
         else:
             c.failed[seed] = rec
+    for c in cells.values():  # seed order, not the order the workers finished in (a CI resamples by position)
+        c.ok, c.failed = dict(sorted(c.ok.items())), dict(sorted(c.failed.items()))
     exp, exp_source = _experiment(d)
     return Results(
         dir=d,
