@@ -8,8 +8,9 @@
 4. physics integrates one slot.
 
 Real-time mode paces the same loop on the wall clock (× speed factor). This module holds the set-up, the
-tick's bus calls, pacing and publishing; the bookkeeping between them is pure (:mod:`.tick`), and what an
-episode reports is :mod:`.reporting`'s. Every tier is reached through the bus only, whatever the deployment.
+tick's bus calls and pacing; the bookkeeping between them is pure (:mod:`.tick`), and what an episode
+reports (its status, world and network state on the bus, its outputs) is :mod:`.reporting`'s. Every tier
+is reached through the bus only, whatever the deployment.
 """
 
 from __future__ import annotations
@@ -247,11 +248,3 @@ class EpisodeRunner(rep.StatusReports):
             if slot_end and (sleep := slot_end(k) - time.monotonic()) > 0:
                 self._stop.wait(sleep)
         m.rpm_clips = int(getattr(world, "clip_count", 0))
-
-    def _publish(self, k: int, net: NetworkState) -> None:
-        if self.pub_world is None:
-            return
-        with self.metrics.timed("publish"):
-            if self.pub_world.matching:  # nobody watching (a sweep): skip building it
-                self.pub_world.put(self.world.world_state(self.ep, k))
-            self.pub_net.put(net)

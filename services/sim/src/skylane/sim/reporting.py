@@ -12,7 +12,15 @@ from pathlib import Path
 
 from skylane.bus import Bus, BusError
 from skylane.runtime.version import code_version
-from skylane.schemas import EpisodeState, EpisodeStatus, LlmExchange, Reflection, ScenarioConfig, keys
+from skylane.schemas import (
+    EpisodeState,
+    EpisodeStatus,
+    LlmExchange,
+    NetworkState,
+    Reflection,
+    ScenarioConfig,
+    keys,
+)
 
 from .degraded import degraded_reasons
 from .metrics import EpisodeMetrics
@@ -137,8 +145,8 @@ def final_summary(
 
 
 class StatusReports:
-    """The episode runner's status messages and its stop request (a base of :class:`.episode.EpisodeRunner`,
-    which sets the attributes read here)."""
+    """The episode runner's status messages, its world and network publications, and its stop request (a
+    base of :class:`.episode.EpisodeRunner`, which sets the attributes read here)."""
 
     #: time.monotonic() of the last live status (none yet: long ago)
     _status_at: float = -1e9
@@ -194,6 +202,15 @@ class StatusReports:
         self.bus.publish(keys.status(self.ep), st)
         if self.on_status:
             self.on_status(st)
+
+    def _publish(self, k: int, net: NetworkState) -> None:
+        """Tick k's world state (built only when someone subscribes: a sweep has nobody) and network state."""
+        if self.pub_world is None:
+            return
+        with self.metrics.timed("publish"):
+            if self.pub_world.matching:
+                self.pub_world.put(self.world.world_state(self.ep, k))
+            self.pub_net.put(net)
 
     def _finish(self, wall_s: float, state: EpisodeState, reason: str) -> EpisodeResult:
         """The episode's end: metrics.json and ticks.csv written (an unwritable directory fails the episode),
