@@ -28,24 +28,21 @@ import threading
 from collections import Counter
 from pathlib import Path
 
-from loop import scenario
+from loop import run_inprocess, scenario
 
-from skylane.cli.episodes import run_over_bus
-from skylane.lab.stack import InProcessStack
-from skylane.schemas import EpisodeStart
 from skylane.sim import episode as sim_episode
 
 #: Simulated seconds of the short and the long episode whose difference is counted.
 DURATIONS_S = (10.0, 30.0)
 
 
-def _where(frame, event: str, arg) -> str:
-    if event == "call":
-        code = frame.f_code
-        mod = frame.f_globals.get("__name__", "?")
-        return f"{mod}:{code.co_qualname}"
-    mod = getattr(arg, "__module__", None) or type(getattr(arg, "__self__", None)).__module__
-    return f"{mod}:{getattr(arg, '__qualname__', repr(arg))}"
+def _python_name(frame) -> str:
+    return f"{frame.f_globals.get('__name__', '?')}:{frame.f_code.co_qualname}"
+
+
+def _c_name(fn) -> str:
+    mod = getattr(fn, "__module__", None) or type(getattr(fn, "__self__", None)).__module__
+    return f"{mod}:{getattr(fn, '__qualname__', repr(fn))}"
 
 
 def counted_episode(n: int, duration_s: float, backend: str, runs: Path) -> tuple[Counter, Counter, int]:
@@ -54,23 +51,26 @@ def counted_episode(n: int, duration_s: float, backend: str, runs: Path) -> tupl
 
     def hook(frame, event, arg):
         if event == "call":
-            py[_where(frame, event, arg)] += 1
+            py[_python_name(frame)] += 1
         elif event == "c_call":
-            c[_where(frame, event, arg)] += 1
+            c[_c_name(arg)] += 1
 
     def install(frame, event, arg):  # each new thread's first profile event: keep counting on the episode's only
         sys.setprofile(hook if threading.current_thread().name.startswith("episode-worker") else None)
 
-    sc = scenario(n, duration_s, backend)
-    over = {"memory-store": {"db_path": str(runs / f"mem-{n}-{duration_s:g}.sqlite")}}
     threading.setprofile(install)  # for the threads the stack starts (the sim's episode workers among them)
     try:
-        with InProcessStack(settings_overrides=over) as stack:
-            start = EpisodeStart(episode_id=f"calls-{n}-{duration_s:g}", scenario=sc, runs_dir=str(runs))
-            st = run_over_bus(stack.bus, start, False)
+        m = run_inprocess(scenario(n, duration_s, backend), runs)
     finally:
         threading.setprofile(None)
-    return py, c, int(st.metrics.get("ticks", 0))
+    return py, c, int(m.get("ticks", 0))
+
+
+def _by_module(counts: dict[str, float]) -> Counter:
+    out: Counter = Counter()
+    for k, v in counts.items():
+        out[k.split(":")[0]] += v
+    return out
 
 
 def per_tick(short: tuple[Counter, Counter, int], long: tuple[Counter, Counter, int], top: int) -> dict:
@@ -78,12 +78,6 @@ def per_tick(short: tuple[Counter, Counter, int], long: tuple[Counter, Counter, 
     dt = max(t1 - t0, 1)
     py = {k: (p1[k] - p0.get(k, 0)) / dt for k in p1}
     cc = {k: (c1[k] - c0.get(k, 0)) / dt for k in c1}
-    by_module: Counter = Counter()
-    for k, v in py.items():
-        by_module[k.split(":")[0]] += v
-    c_by_module: Counter = Counter()
-    for k, v in cc.items():
-        c_by_module[k.split(":")[0]] += v
 
     def rounded(d, n):
         return {k: round(v, 2) for k, v in sorted(d.items(), key=lambda kv: -kv[1])[:n] if v > 0.01}
@@ -92,8 +86,8 @@ def per_tick(short: tuple[Counter, Counter, int], long: tuple[Counter, Counter, 
         "ticks": [t0, t1],
         "python_calls_per_tick": round(sum(py.values()), 1),
         "c_calls_per_tick": round(sum(cc.values()), 1),
-        "python_by_module": rounded(by_module, top),
-        "c_by_module": rounded(c_by_module, top),
+        "python_by_module": rounded(_by_module(py), top),
+        "c_by_module": rounded(_by_module(cc), top),
         "python_functions": rounded(py, top),
         "c_functions": rounded(cc, top),
     }
@@ -113,11 +107,7 @@ def profiled_loop(n: int, backend: str, runs: Path, top: int) -> dict:
 
     sim_episode.EpisodeRunner._loop = profiled
     try:
-        sc = scenario(n, 60.0, backend)
-        over = {"memory-store": {"db_path": str(runs / f"mem-prof-{n}.sqlite")}}
-        with InProcessStack(settings_overrides=over) as stack:
-            start = EpisodeStart(episode_id=f"prof-{n}", scenario=sc, runs_dir=str(runs))
-            ticks = max(int(run_over_bus(stack.bus, start, False).metrics.get("ticks", 0)), 1)
+        ticks = max(int(run_inprocess(scenario(n, 60.0, backend), runs).get("ticks", 0)), 1)
     finally:
         sim_episode.EpisodeRunner._loop = loop
     stats = pstats.Stats(prof).stats  # {(file, line, name): (cc, nc, tottime, cumtime, callers)}
@@ -146,10 +136,10 @@ def main() -> None:
     out = {"backend": args.backend, "durations_s": DURATIONS_S, "per_m": {}}
     with tempfile.TemporaryDirectory(prefix="skylane-calls-") as d:
         for n in args.n_uavs:
-            runs = [counted_episode(n, s, args.backend, Path(d)) for s in DURATIONS_S]
+            runs = [counted_episode(n, s, args.backend, Path(d) / f"calls-{n}-{s:g}") for s in DURATIONS_S]
             out["per_m"][str(n)] = per_tick(runs[0], runs[1], args.top)
             if args.cprofile:
-                out["per_m"][str(n)]["cprofile"] = profiled_loop(n, args.backend, Path(d), args.top)
+                out["per_m"][str(n)]["cprofile"] = profiled_loop(n, args.backend, Path(d) / f"prof-{n}", args.top)
             print(f"M = {n}: {out['per_m'][str(n)]['python_calls_per_tick']} Python calls a tick", file=sys.stderr)
     print(json.dumps(out, indent=1))
 

@@ -221,7 +221,8 @@ def load_results(results_dir: Path | str) -> Results:
                 continue  # an ok episode is never replaced by a later failure
         last[k] = rec
     cells: dict[tuple[str, int], Cell] = {}
-    for (method, n, seed), rec in last.items():
+    for (method, n, seed), rec in sorted(last.items()):  # a cell's episodes in seed order, whatever order the
+        # workers finished them in (a bootstrap CI resamples by position)
         c = cells.setdefault((method, n), Cell(method=method, n_uavs=n))
         versions[rec.code_version.label] += 1
         if rec.status == "ok":
@@ -229,8 +230,6 @@ def load_results(results_dir: Path | str) -> Results:
             c.retried += int(rec.attempt > 1)
         else:
             c.failed[seed] = rec
-    for c in cells.values():  # seed order, not the order the workers finished in (a CI resamples by position)
-        c.ok, c.failed = dict(sorted(c.ok.items())), dict(sorted(c.failed.items()))
     exp, exp_source = _experiment(d)
     return Results(
         dir=d,
