@@ -1,10 +1,11 @@
 """The numpy link computation and ``_finalize`` as they were before the compiled kernels (commit f925f02), and
 ``grant_by_quota`` / ``ChannelModel._apply_tele`` (with ``_admission``) as they were before theirs (commit
-aadeb8b), kept verbatim as the oracle.
+aadeb8b), and ``ChannelModel._greedy`` as it was before its kernel (commit c8207c2), kept verbatim as the
+oracle.
 
 ``tests/channel/test_kernel_equal.py`` checks the compiled formulas, ``LinkCalculator.compute``,
-``ChannelModel._finalize``, ``grant_by_quota`` and the tele step against this over random geometries and
-episodes; ``bench/channel.py --numpy`` times the links. Not used by the library.
+``ChannelModel._finalize``, ``grant_by_quota``, the tele step and the greedy step against this over random
+geometries and episodes; ``bench/channel.py --numpy`` times the links. Not used by the library.
 """
 
 from __future__ import annotations
@@ -433,3 +434,23 @@ def _numpy_admission(self, cand: np.ndarray, tgt: np.ndarray, ok: np.ndarray) ->
     ok[reject] = False
     self._haps_denied_capacity = {int(cand[j]): True for j in reject}
     return ok
+
+
+def numpy_greedy(self) -> None:
+    """``ChannelModel._greedy`` before the kernel (``self`` is the model)."""
+    c = self.config
+    srv = self.serving
+    rates = self._node_rates()
+    loads = self._loads()
+    m_idx = np.arange(self.n_uavs)
+    allowed = (loads < c.quota_per_node)[None, :] | (np.arange(self.n_bs + 1)[None, :] == srv[:, None])
+    sc = np.where(allowed, rates, -np.inf)
+    best = np.argmax(sc, axis=1)
+    best_rate = sc[m_idx, best]
+    cur_rate = np.where(srv >= 0, rates[m_idx, np.maximum(srv, 0)], 0.0)
+    switch = self.active & (best != srv) & (best_rate > cur_rate * (1.0 + c.greedy_switch_margin))
+    cand = np.flatnonzero(switch)
+    if cand.size:
+        free = np.maximum(c.quota_per_node - loads, 0)
+        ok = grant_by_quota(best[cand], best_rate[cand], free)
+        srv[cand[ok]] = best[cand[ok]]

@@ -1,4 +1,4 @@
-"""The compiled formulas, link, finalize, quota-grant and tele kernels against the numpy implementation they
+"""The compiled formulas, link, finalize, quota-grant, tele and greedy kernels against the numpy implementation they
 replaced (numpy_reference.py).
 
 Random geometries over the whole airspace — heights below, inside and above each scenario's aerial band
@@ -295,3 +295,68 @@ def test_tele_kernel_equals_numpy(cfg, m):
     if cfg.haps_admission_control and m > cfg.quota_per_node:
         want.add(DenialReason.haps_capacity)
     assert want <= reasons
+
+
+class _NumpyGreedyModel(ChannelModel):
+    """The model with the greedy step as it was before the kernel (numpy_reference.numpy_greedy)."""
+
+    def _greedy(self) -> None:
+        ref.numpy_greedy(self)
+
+
+GREEDY_CONFIGS = [
+    ChannelConfig(association_mode=AssociationMode.greedy),
+    ChannelConfig(association_mode=AssociationMode.greedy, quota_per_node=2, greedy_switch_margin=0.0),
+    ChannelConfig(association_mode=AssociationMode.greedy, haps_bandwidth_split=HapsBandwidthSplit.equal_share),
+    ChannelConfig(association_mode=AssociationMode.greedy, n_bs=2, quota_per_node=3, greedy_switch_margin=0.5),
+]
+
+
+@pytest.mark.parametrize("m", [3, 12, 30])
+@pytest.mark.parametrize("cfg", GREEDY_CONFIGS, ids=range(len(GREEDY_CONFIGS)))
+def test_greedy_kernel_equals_numpy(cfg, m):
+    """Tick by tick, the compiled greedy step moves the same UAVs to the same nodes as the numpy one: seeded
+    episodes where nodes fill (quotas of 2–3 against up to 30 UAVs), rates tie (margin 0) and UAVs drop out and
+    come back."""
+    fast, slow = ChannelModel(cfg, m, seed=m), _NumpyGreedyModel(cfg, m, seed=m)
+    rng = np.random.default_rng(m + 10 * cfg.quota_per_node)
+    pos = np.column_stack([rng.uniform(0, 1000, m), rng.uniform(0, 1000, m), rng.uniform(100, 300, m)])
+    moved = 0
+    for _ in range(150):
+        pos = np.clip(pos + rng.normal(0, 15.0, pos.shape), [0.0, 0.0, 100.0], [1000.0, 1000.0, 300.0])
+        active = rng.random(m) > 0.05
+        before = fast.serving.copy()
+        a, b = fast.step_arrays(pos, None, None, active), slow.step_arrays(pos, None, None, active)
+        np.testing.assert_array_equal(a.serving, b.serving)
+        np.testing.assert_array_equal(a.loads, b.loads)
+        moved += int(np.count_nonzero((before >= 0) & (fast.serving != before) & active))
+    assert moved > 0  # the greedy step did move UAVs
+
+
+def test_greedy_kernel_equals_numpy_on_ties_and_full_nodes():
+    """Random rate tables drawn from a few values (ties everywhere), NaN rates, loads at and over the quota, and
+    UAVs without a node."""
+    from types import SimpleNamespace
+
+    from skylane.channel import compiled as kc
+    from skylane.channel.association import node_loads
+
+    rng = np.random.default_rng(23)
+    for trial in range(2000):
+        m, b, quota = int(rng.integers(1, 12)), int(rng.integers(1, 5)), int(rng.integers(1, 4))
+        rates = rng.choice([0.0, 1.0, 2.5, 4.0], (m, b + 1)) if trial % 2 else rng.random((m, b + 1))
+        if trial % 5 == 0:
+            rates[rng.random((m, b + 1)) < 0.1] = np.nan
+        serving = rng.integers(-1, b + 1, m)
+        active = rng.random(m) > 0.2
+        margin = float(rng.choice([0.0, 0.1]))
+        cfg = SimpleNamespace(quota_per_node=quota, greedy_switch_margin=margin)
+        want = serving.copy()
+        model = SimpleNamespace(
+            config=cfg, serving=want, n_uavs=m, n_bs=b, active=active,
+            _node_rates=lambda r=rates: r, _loads=lambda s=want, n=b + 1: node_loads(s, n),
+        )  # fmt: skip
+        ref.numpy_greedy(model)
+        got = serving.copy()
+        kc.greedy_kernel(got, active, np.ascontiguousarray(rates[:, :b]), rates[:, b].copy(), quota, 1.0 + margin)
+        np.testing.assert_array_equal(got, want, err_msg=f"trial {trial}")

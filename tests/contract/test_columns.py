@@ -180,3 +180,18 @@ def test_build_is_model_construct_without_its_overhead() -> None:
     assert fast.model_dump_json() == NetworkState.model_validate(full).model_dump_json()
     part = ChannelStepRequest.build(episode_id="e", tick=1, positions_m=np.zeros((2, 3)))  # defaults filled
     assert part.schema_version == "2.0" and part.tele_kind is None and part.active is None
+
+
+def test_build_with_fields_left_out_is_model_construct() -> None:
+    """Fields left out take their defaults (a factory's a new object per message), in field order, and only the
+    given ones count as set: what model_construct gives, without falling back to it."""
+    tele = {"tele_kind": np.zeros(1, dtype=np.int8), "tele_target": np.full(1, nodes.NO_NODE)}
+    given = {"episode_id": "e", "tick": 3, "uav_ids": [0], "rpm": np.zeros((1, 4)), **tele}
+    fast, slow = ActionBatch.build(**given), ActionBatch.model_construct(**given)
+    assert fast == slow and list(fast.__dict__) == list(slow.__dict__) == list(ActionBatch.model_fields)
+    assert fast.model_fields_set == slow.model_fields_set == set(given)
+    assert fast.memory_unavailable == 0 and fast.directives == []
+    assert fast.directives is not ActionBatch.build(**given).directives
+    assert ActionBatch.model_validate(fast.model_dump()) == fast
+    with pytest.raises(AttributeError):
+        _ = ActionBatch.build(**given, not_a_field=1).not_a_field  # an unknown name: model_construct's behaviour

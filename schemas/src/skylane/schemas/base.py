@@ -63,13 +63,23 @@ class TickColumns(ColumnsEq, TickMessage):
     @classmethod
     def build(cls, **values: Any) -> Self:
         """A message from this process's own values, without validation (receivers over the wire validate):
-        the per-tick hot path. With every field given it skips what ``model_construct`` also does (defaults,
-        aliases), ~3× cheaper; otherwise it is ``model_construct``."""
+        the per-tick hot path. Fields left out take their defaults, as in ``model_construct``; it skips what
+        ``model_construct`` also does (aliases), ~3× cheaper. Values under other names than the fields': it is
+        ``model_construct``."""
         fields = cls.__pydantic_fields__  # not cls.model_fields: a deprecated class property on pydantic 2.11+
-        if values.keys() != fields.keys():
+        if values.keys() == fields.keys():
+            data = {k: values[k] for k in fields}  # field order, as validated
+        elif values.keys() <= fields.keys():
+            data = {}
+            for k, f in fields.items():
+                if k in values:
+                    data[k] = values[k]
+                elif not f.is_required():
+                    data[k] = f.get_default(call_default_factory=True, validated_data=data)
+        else:
             return cls.model_construct(**values)
         m = cls.__new__(cls)
-        object.__setattr__(m, "__dict__", {k: values[k] for k in fields})  # field order, as validated
+        object.__setattr__(m, "__dict__", data)
         object.__setattr__(m, "__pydantic_fields_set__", set(values))
         object.__setattr__(m, "__pydantic_extra__", None)
         object.__setattr__(m, "__pydantic_private__", None)

@@ -503,6 +503,53 @@ def grant_by_quota_kernel(targets, priority, free_slots):
 
 
 @njit(cache=True)
+def greedy_kernel(serving, active, rate_bs, rate_haps, quota, factor):
+    """The greedy association of one tick (the w/o-meta-controller ablation), in place on ``serving`` (M,)
+    node slots (the HAPS is B, NO_NODE none): every active UAV asks for the node with the best rate among
+    those with room (its own counts as having room), and moves if that beats its current rate by ``factor``
+    (1 + margin); the requests are granted per node by rate (:func:`grant_by_quota_kernel`), against the
+    loads before anyone moves. rate_bs (M, B) full-carrier BS rates, rate_haps (M,) each UAV's HAPS rate.
+    The best node is ``np.argmax``'s: the first of equal rates, the first NaN if any."""
+    m_n, b_n = rate_bs.shape
+    loads = np.zeros(b_n + 1, dtype=np.int64)
+    for m in range(m_n):
+        if serving[m] >= 0:
+            loads[serving[m]] += 1
+    cand = np.empty(m_n, dtype=np.int64)
+    best = np.empty(m_n, dtype=np.int64)
+    best_rate = np.empty(m_n, dtype=np.float64)
+    n_cand = 0
+    for m in range(m_n):
+        s = serving[m]
+        arg = 0
+        top = 0.0
+        for c in range(b_n + 1):
+            r = rate_bs[m, c] if c < b_n else rate_haps[m]
+            v = r if (loads[c] < quota or c == s) else -np.inf
+            if c == 0:
+                top = v
+            elif v > top:
+                top, arg = v, c
+            if v != v:  # NaN: argmax's answer, whatever follows
+                top, arg = v, c
+                break
+        if not active[m] or arg == s:
+            continue
+        cur = 0.0
+        if s >= 0:
+            cur = rate_bs[m, s] if s < b_n else rate_haps[m]
+        if top > cur * factor:
+            cand[n_cand], best[n_cand], best_rate[n_cand] = m, arg, top
+            n_cand += 1
+    if n_cand:
+        free = np.maximum(quota - loads, 0)
+        ok = grant_by_quota_kernel(best[:n_cand], best_rate[:n_cand], free)
+        for i in range(n_cand):
+            if ok[i]:
+                serving[cand[i]] = best[i]
+
+
+@njit(cache=True)
 def tele_requests_kernel(kind, target, serving, active, offloaded, haps, req):
     """Writes ``req`` (M,) int64: the node each UAV's tele action asks to move to (−1: none: Stay, inactive, or
     already there).

@@ -79,6 +79,7 @@ class ChannelModel:
         kc.tele_requests_kernel(one.astype(np.int8), one, one, yes, yes, self.haps, np.empty(1, np.int64))
         kc.tele_grant_kernel(one - 1, one.copy(), yes, np.ones(0), np.ones(1), self.haps, self._tele_par)
         grant_by_quota(one, np.ones(1), one)
+        kc.greedy_kernel(one - 1, yes, z, np.ones(1), c.quota_per_node, 1.0)
         kc.release_inactive_kernel(one.copy(), yes)
         self.reset(seed)
 
@@ -232,23 +233,13 @@ class ChannelModel:
             self._denials.extend(zip(uav.tolist(), node.tolist(), why, strict=True))
 
     def _greedy(self) -> None:
-        """Ablation: each active UAV moves to the node with the best link rate that has room (hysteresis)."""
+        """Ablation: each active UAV moves to the node with the best link rate that has room (hysteresis):
+        :func:`.compiled.greedy_kernel`."""
         c = self.config
-        srv = self.serving
-        rates = self._node_rates()
-        loads = self._loads()
-        m_idx = np.arange(self.n_uavs)
-        allowed = (loads < c.quota_per_node)[None, :] | (np.arange(self.n_bs + 1)[None, :] == srv[:, None])
-        sc = np.where(allowed, rates, -np.inf)
-        best = np.argmax(sc, axis=1)
-        best_rate = sc[m_idx, best]
-        cur_rate = np.where(srv >= 0, rates[m_idx, np.maximum(srv, 0)], 0.0)
-        switch = self.active & (best != srv) & (best_rate > cur_rate * (1.0 + c.greedy_switch_margin))
-        cand = np.flatnonzero(switch)
-        if cand.size:
-            free = np.maximum(c.quota_per_node - loads, 0)
-            ok = grant_by_quota(best[cand], best_rate[cand], free)
-            srv[cand[ok]] = best[cand[ok]]
+        kc.greedy_kernel(
+            self.serving, self.active, self.links.rate_bs_bps, self.candidate_haps_rates(), c.quota_per_node,
+            1.0 + c.greedy_switch_margin,
+        )  # fmt: skip
 
     def _attach_unserved(self, first: bool) -> None:
         """Give every active UAV without a node one: HAPS first on the first tick (if so configured), else the

@@ -113,5 +113,4 @@ def observe(state: KinematicState, config: SimConfig, rng: np.random.Generator) 
         rel,
     )
     pos, vel, euler, rates = out
-    euler[:, 2] = np.angle(np.exp(1j * euler[:, 2]))
     return Observations(pos, vel, euler, rates, rpm, offsets, ids, rel[0], rel[1])

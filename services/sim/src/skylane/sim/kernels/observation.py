@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -21,11 +23,14 @@ def noisy_readings(
     rpm_n: np.ndarray,  # (M, 4) written: noisy rpm
     rel: np.ndarray,  # (2, P, 3) written: neighbour − observer position, velocity
 ) -> None:
-    """:func:`..observation.observe`'s arithmetic in one call (yaw is wrapped by the caller), into the arrays
-    given (cheaper than arrays handed back by the kernel).
+    """:func:`..observation.observe`'s arithmetic in one call, into the arrays given (cheaper than arrays
+    handed back by the kernel).
 
     ``z`` holds the draws of the five ``rng.normal(0, std, (M, k))`` calls it replaces, in their order; each
-    reading is ``true + (0.0 + std·z)``, what ``Generator.normal`` computes. Noisy RPMs are floored at 0.
+    reading is ``true + (0.0 + std·z)``, what ``Generator.normal`` computes. The noisy yaw is wrapped into
+    (−π, π] as ``np.angle(np.exp(1j·ψ))`` computes it: exp(i·ψ) is (cos ψ, sin(0.0 + ψ)) (the complex product's
+    imaginary part is 0·0 + 1·ψ, and exp(±0) = 1 exactly), its angle atan2 of the two; the same libm calls, so
+    the same bits (``tests/sim/test_kernel.py``). Noisy RPMs are floored at 0.
     """
     m = pos.shape[0]
     o = 0
@@ -42,6 +47,10 @@ def noisy_readings(
             v = rpm[i, k] + (0.0 + s * z[o])
             o += 1
             rpm_n[i, k] = 0.0 if v < 0.0 else v  # np.maximum(v, 0): v is never −0 (noise is 0.0 + …)
+    e_n = out[2]
+    for i in range(m):
+        y = 0.0 + e_n[i, 2]
+        e_n[i, 2] = math.atan2(math.sin(y), math.cos(y))
     p_n, v_n = out[0], out[1]
     rel_p, rel_v = rel[0], rel[1]
     for i in range(m):
