@@ -154,3 +154,32 @@ def test_the_tick_messages_hand_arrays_over_by_reference_and_equal_their_validat
     for batch in (whole, obs.batch([4, 1], finals=[2])):
         again = ObservationBatch.model_validate_json(batch.model_dump_json())
         assert again == batch and again.model_dump_json() == batch.model_dump_json()
+
+
+def test_a_hosts_batch_carries_exactly_its_uavs_neighbour_rows() -> None:
+    """A batch of some UAVs (in any order, empty neighbour lists included) holds each one's neighbour rows of
+    the whole tick, in that order, with offsets that start at 0."""
+    from skylane.channel.model import ChannelModel
+    from skylane.schemas import ScenarioConfig
+    from skylane.sim.obs_messages import TickObservations
+    from skylane.sim.observation import Observations
+    from skylane.sim.world import World
+
+    rng = np.random.default_rng(4)
+    m = 7
+    sc = ScenarioConfig(n_uavs=m)
+    net = ChannelModel(sc.episode_channel(), m, 3).step(World(sc.sim, m, 3).state().positions_m).to_message("e", 0)
+    counts = np.array([2, 0, 3, 1, 0, 4, 2])
+    off = np.concatenate([[0], np.cumsum(counts)])
+    p = int(off[-1])
+    sensed = Observations(*(rng.normal(size=(m, 3)) for _ in range(4)), rng.normal(size=(m, 4)), off,
+                          rng.integers(0, m, p), rng.normal(size=(p, 3)), rng.normal(size=(p, 3)))  # fmt: skip
+    obs = TickObservations(sensed, np.zeros((m, 3)), "e", 0, net, None, None, False)
+    for rows in ([5, 1, 2], [1, 4], [6, 0, 3, 5], []):
+        b = obs.batch(rows)
+        want = [np.arange(off[i], off[i + 1]) for i in rows]
+        sel = np.concatenate(want) if want else np.zeros(0, np.int64)
+        assert b.neighbour_offsets.tolist() == [0, *np.cumsum([len(w) for w in want]).tolist()]
+        assert b.neighbour_ids.tolist() == sensed.nb_ids[sel].tolist()
+        assert np.array_equal(b.neighbour_rel_position_m, sensed.nb_rel_position_m[sel])
+        assert np.array_equal(b.neighbour_rel_velocity_mps, sensed.nb_rel_velocity_mps[sel])

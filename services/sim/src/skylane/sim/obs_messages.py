@@ -101,10 +101,12 @@ class TickObservations:
                     out[name] = [col[i] for i in rows]
                 else:
                     out[name] = col[idx]
-            counts = off[idx + 1] - off[idx]
+            start = off[idx]
+            counts = off[idx + 1] - start
             offsets = np.zeros(len(rows) + 1, dtype=_I)
             np.cumsum(counts, out=offsets[1:])
-            sel = np.concatenate([np.arange(off[i], off[i + 1]) for i in rows]) if rows else np.zeros(0, _I)
+            # the neighbour rows of each chosen UAV, in order: entry n of its run is start + n − its new offset
+            sel = np.arange(offsets[-1], dtype=_I) + np.repeat(start - offsets[:-1], counts)
             ids, rel_p, rel_v = self.nb_ids[sel], self.nb_rel_p[sel], self.nb_rel_v[sel]
         reward = c["last_reward"]
         fin = list(finals or []) if reward is not None else []
