@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import operator
 import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
@@ -359,9 +360,9 @@ class EpisodeMetrics:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "metrics.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
         with open(out_dir / "ticks.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=TICK_COLUMNS)
-            w.writeheader()
-            w.writerows(self.rows)
+            w = csv.writer(fh)
+            w.writerow(TICK_COLUMNS)
+            w.writerows(map(operator.itemgetter(*TICK_COLUMNS), self.rows))  # DictWriter's rows, ~3× cheaper
         if self.series is not None:
             self.series.write(out_dir / "uav_series.csv")
 
