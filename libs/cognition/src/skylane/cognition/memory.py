@@ -56,13 +56,19 @@ class InProcessMemory:
         self._lock = threading.Lock()
 
     def insert(self, pool: str, records: list[MemoryRecord]) -> int:
+        return self._insert(pool, records, None)
+
+    def _insert(self, pool: str, records: list[MemoryRecord], new: np.ndarray | None) -> int:
+        """Append ``records``, whose embeddings are ``new`` (len(records), d) float32 when the caller has
+        converted them already (:meth:`insert_many`; all finite), else converted and checked here."""
         if not records:
             return self.count(pool)
-        with np.errstate(over="ignore"):  # an overflow is refused just below, by name
-            new = np.asarray([r.embedding for r in records], dtype=np.float32)
-        if not np.isfinite(new).all():  # as the memory-store: what float32 cannot hold would break every query
-            j = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
-            raise ValueError(f"pool {pool!r}: record {j}'s embedding does not fit float32 (what the pool stores)")
+        if new is None:
+            with np.errstate(over="ignore"):  # an overflow is refused just below, by name
+                new = np.asarray([r.embedding for r in records], dtype=np.float32)
+            if not np.isfinite(new).all():  # as the memory-store: what float32 cannot hold would break every query
+                j = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
+                raise ValueError(f"pool {pool!r}: record {j}'s embedding does not fit float32 (what the pool stores)")
         with self._lock:
             if pool in self._vecs and self._vecs[pool].shape[1] != new.shape[1]:
                 raise ValueError(
@@ -120,8 +126,22 @@ class InProcessMemory:
         )
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
-        for pool, recs in records.items():
-            self.insert(pool, recs)
+        """``insert`` for each pool, with one float32 conversion for all of them (an LLM tick closes one epoch
+        per UAV, one record in each UAV's pool) when their embeddings have one dimension and fit float32;
+        otherwise pool by pool, which refuses what does not fit by name."""
+        items = [(pool, recs) for pool, recs in records.items() if recs]
+        mats: list[np.ndarray | None] = [None] * len(items)
+        if len(items) > 1 and len({len(recs[0].embedding) for _, recs in items}) == 1:
+            try:
+                with np.errstate(over="ignore"):
+                    flat = np.asarray([r.embedding for _, recs in items for r in recs], dtype=np.float32)
+            except ValueError:  # embeddings of several lengths within a pool: refused pool by pool
+                flat = None
+            if flat is not None and np.isfinite(flat).all():
+                ends = np.cumsum([len(recs) for _, recs in items]).tolist()
+                mats = [flat[a:b] for a, b in zip([0, *ends[:-1]], ends, strict=True)]
+        for (pool, recs), new in zip(items, mats, strict=True):
+            self._insert(pool, recs, new)
 
     def count(self, pool: str) -> int:
         with self._lock:

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from skylane.cognition.memory import InProcessMemory
 from skylane.schemas import MemoryRecord
 
@@ -35,8 +37,8 @@ class EpisodeMemory(InProcessMemory):
         super().__init__()
         self.written: dict[str, list[MemoryRecord]] = {}
 
-    def insert(self, pool: str, records: list[MemoryRecord]) -> int:
-        n = super().insert(pool, records)
+    def _insert(self, pool: str, records: list[MemoryRecord], new: np.ndarray | None) -> int:
+        n = super()._insert(pool, records, new)  # what insert and insert_many store comes through here
         if records:
             self.written.setdefault(pool, []).extend(records)
         return n
@@ -76,7 +78,7 @@ class Snapshot:
         if self._base is None:
             base = EpisodeMemory()
             for pool, recs in self.pools.items():
-                InProcessMemory.insert(base, pool, recs)  # not counted as written by the episode
+                InProcessMemory._insert(base, pool, recs, None)  # not counted as written by the episode
             self._base = base
         return EpisodeMemory.copy_of(self._base)
 
