@@ -115,15 +115,13 @@ class InProcessMemory:
         d2 = np.einsum("ij,ij->i", diff, diff)
         kk = min(k, n)
         idx = d2.argpartition(kk - 1)[:kk] if kk < n else np.arange(n)
+        sel = d2[idx]
+        root = np.sqrt(np.maximum(sel, np.float32(0.0)))  # the float32 root, as the stored distance
         # nearest first, ties by insertion order: the (distance², index) pairs sorted (float32 values exactly)
-        order = sorted(zip(d2[idx].tolist(), idx.tolist(), strict=True))
-        d2s = np.array([d for d, _ in order], dtype=np.float32)
-        dist = np.sqrt(np.maximum(d2s, np.float32(0.0))).tolist()  # the float32 root, as the stored distance
+        order = sorted(zip(sel.tolist(), idx.tolist(), root.tolist(), strict=True))
         recs = self._recs[pool]
         # One validation of the whole list: cheaper than a constructor per hit, and model_construct is slower still
-        return _HITS.validate_python(
-            [{"distance": d, "record": recs[i]} for d, (_, i) in zip(dist, order, strict=True)]
-        )
+        return _HITS.validate_python([{"distance": d, "record": recs[i]} for _, i, d in order])
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
         """``insert`` for each pool, with one float32 conversion for all of them (an LLM tick closes one epoch
