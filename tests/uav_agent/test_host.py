@@ -227,6 +227,33 @@ def test_greedy_selector_hands_over_to_a_clearly_better_bs_and_respects_offload(
     assert out.actions[1].tele.kind is TeleKind.stay
 
 
+def test_under_greedy_association_the_hosts_own_selector_is_not_asked() -> None:
+    """The w/o-meta-controller ablation: the channel associates greedily and ignores tele actions, so the
+    host sends 'stay' without asking its selector; a DDQN that learns is still asked (its transitions need
+    the actions), and the same UAVs ask for a better BS under the meta-controller's association."""
+    from skylane.schemas import ChannelConfig
+    from skylane.schemas.channel_config import AssociationMode
+
+    hints = [TeleHints(best_sinr_db_per_bs=[2.0, 9.0, 1.0, 0.0], haps_sinr_db=-5.0, node_loads=[1, 1, 0, 0, 0])] * 2
+    obs = [observation(0, 0, llm=True), observation(1, 0, llm=True)]
+    asked: list[int] = []
+    for mode, train, want_asked in ((AssociationMode.greedy, False, 0), (AssociationMode.greedy, True, 1),
+                                    (AssociationMode.controlled, False, 1)):  # fmt: skip
+        pool = DdqnPool(small_ddqn())
+        pool.set_train(train)
+        select = pool.learner(0).act
+        pool.learner(0).act = lambda s, m, _f=select: (asked.append(1), _f(s, m))[1]
+        host = make_host(ddqn=pool)
+        sc = scenario(tele_selector=TeleSelector.ddqn, ddqn_train=train)
+        sc = sc.model_copy(update={"channel": ChannelConfig(association_mode=mode)})
+        host.assign(assignment(sc))
+        asked.clear()
+        out = host.act(batch(obs, hints))
+        assert len(asked) == want_asked
+        if not want_asked:
+            assert [a.tele.kind for a in out.actions] == [TeleKind.stay, TeleKind.stay]
+
+
 def test_ddqn_train_mode_fills_replay_and_learns_from_last_reward():
     pool = DdqnPool(small_ddqn(learning_starts=8, batch_size=4))
     pool.set_train(True)

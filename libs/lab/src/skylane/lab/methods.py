@@ -153,7 +153,8 @@ CATALOGUE: dict[str, Method] = {
             kind=MethodKind.ablation,
             description="The paper's 'w/o Meta-Controller' (as scenario greedy-m10): the HAPS meta-controller is "
             "off (haps.enabled: false) and every UAV associates greedily (channel.association_mode: greedy), "
-            "with no HAPS capacity gating.",
+            "with no HAPS capacity gating. The channel ignores tele actions then, so the UAVs' tele selectors are "
+            "not asked.",
             overrides={"haps": {"enabled": False}, "channel": {"association_mode": "greedy"}},
         ),
         Method(

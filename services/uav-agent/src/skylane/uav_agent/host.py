@@ -217,18 +217,21 @@ class AgentHost:
         )
         full = rows is r.all_rows
         rpm = rpm_all if full else rpm_all[rows]
-        offloaded = r.offloaded.copy() if full else r.offloaded[rows]
-        states, mask = tele_inputs(
-            batch,
-            rpm,
-            offloaded,
-            n_bs=ep.n_bs,
-            rpm_max=ep.drone.rpm_max,
-            airspace_m=ep.sc.sim.airspace_m,
-            quota_per_node=ep.sc.channel.quota_per_node,
-            kinematics=kin,
-        )
-        actions = ep.selector.select(batch.uav_ids, states, mask, batch, offloaded)
+        if ep.tele_ignored:  # greedy association: the channel would ignore any tele action
+            actions = np.zeros(n, dtype=np.int64)  # action 0: stay
+        else:
+            offloaded = r.offloaded.copy() if full else r.offloaded[rows]
+            states, mask = tele_inputs(
+                batch,
+                rpm,
+                offloaded,
+                n_bs=ep.n_bs,
+                rpm_max=ep.drone.rpm_max,
+                airspace_m=ep.sc.sim.airspace_m,
+                quota_per_node=ep.sc.channel.quota_per_node,
+                kinematics=kin,
+            )
+            actions = ep.selector.select(batch.uav_ids, states, mask, batch, offloaded)
         if ep.ddqn is not None and ep.sc.agents.ddqn_train:
             self._learn(ep, batch, rows, j_r, rew, states, k)
             r.pend_s[rows], r.pend_a[rows], r.pend_tick[rows] = states, actions, k

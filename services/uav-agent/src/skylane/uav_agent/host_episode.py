@@ -16,6 +16,7 @@ import numpy as np
 from skylane.cognition.policy import UavPolicy
 from skylane.cognition.rule import RuleUavPolicy
 from skylane.schemas import ActionBatch, AgentAssignment, EpisodeMode
+from skylane.schemas.channel_config import AssociationMode
 from skylane.schemas.joint_config import MotionSelector
 
 from .ddqn import DdqnPool
@@ -79,6 +80,15 @@ class HostEpisode:
             self.period = self.sc.agents.joint.period_ticks or self.sc.agents.llm_period_ticks
         else:
             self.selector, self.ddqn = tele_selector(self.sc, self.n_bs, ddqn, external)
+        #: The channel associates greedily (the w/o-meta-controller ablation) and ignores every tele action, so
+        #: the host's own selector is not asked and its UAVs send 'stay'. An external selector still is (its
+        #: environment expects every tick), and so is a DDQN that learns (its transitions need the actions).
+        self.tele_ignored = (
+            self.selector is not None
+            and self.sc.channel.association_mode is AssociationMode.greedy
+            and not isinstance(self.selector, ExternalSelector)
+            and not self.sc.agents.ddqn_train
+        )
         warm_up(self.n_bs)
         self.table = action_table(self.n_bs)
         self.w = np.asarray(self.sc.rewards.weights, dtype=np.float64)  # reflection's w (w·R < ρ_thresh)
