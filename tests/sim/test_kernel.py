@@ -257,24 +257,27 @@ def test_observe_is_bit_equal_to_five_seeded_normal_draws() -> None:
 
 
 def test_the_kernels_yaw_wrap_is_numpy_angle_of_exp() -> None:
-    """The noisy yaw wrapped in the kernel equals np.angle(np.exp(1j·ψ)) bit for bit, at the ±π seam, for
-    large angles, zeros and tiny values too."""
+    """The noisy yaw wrapped in the kernel equals np.angle(np.exp(1j·ψ)) bit for bit: at the ±π seam, ±0,
+    tiny and large angles exactly (no attitude noise, so the reading is the angle itself), and over random
+    noisy readings."""
     from skylane.sim.kernels.observation import noisy_readings
 
     rng = np.random.default_rng(15)
     seam = [np.pi, -np.pi, np.nextafter(np.pi, 4), np.nextafter(-np.pi, -4), 0.0, -0.0, 1e-300, -5e-324, 3 * np.pi]
-    yaw = np.concatenate([seam, rng.uniform(-7, 7, 2000), rng.normal(0, 1e3, 2000)])
-    m = len(yaw)
-    euler = np.zeros((m, 3))
-    euler[:, 2] = yaw
-    zeros = np.zeros((m, 3))
-    out, rpm_n, rel = np.empty((4, m, 3)), np.empty((m, 4)), np.empty((2, 0, 3))
-    z = rng.standard_normal(16 * m)
-    stds = np.array([0.0, 0.0, 0.01, 0.0, 0.0])
-    noisy_readings(zeros, zeros, euler, zeros, np.zeros((m, 4)), z, stds, np.zeros(m + 1, np.int64),
-                   np.zeros(0, np.int64), out, rpm_n, rel)  # fmt: skip
-    noisy = yaw + (0.0 + 0.01 * z[6 * m : 9 * m].reshape(m, 3)[:, 2])
-    assert out[2, :, 2].tobytes() == np.angle(np.exp(1j * noisy)).tobytes()
+    spread = np.concatenate([rng.uniform(-7, 7, 2000), rng.normal(0, 1e3, 2000)])
+    for yaw, std in ((np.array(seam), 0.0), (spread, 0.01)):
+        m = len(yaw)
+        euler = np.zeros((m, 3))
+        euler[:, 2] = yaw
+        zeros = np.zeros((m, 3))
+        out, rpm_n, rel = np.empty((4, m, 3)), np.empty((m, 4)), np.empty((2, 0, 3))
+        z = rng.standard_normal(16 * m)
+        noisy_readings(zeros, zeros, euler, zeros, np.zeros((m, 4)), z, np.array([0.0, 0.0, std, 0.0, 0.0]),
+                       np.zeros(m + 1, np.int64), np.zeros(0, np.int64), out, rpm_n, rel)  # fmt: skip
+        reading = yaw + (0.0 + std * z[6 * m : 9 * m].reshape(m, 3)[:, 2])  # Generator.normal's arithmetic
+        if std == 0.0:
+            assert reading.tobytes() == (yaw + 0.0).tobytes()  # the seam values themselves (−0 reads as +0)
+        assert out[2, :, 2].tobytes() == np.angle(np.exp(1j * reading)).tobytes()
 
 
 def test_quat_to_euler_is_bit_equal_to_the_numpy_formula() -> None:

@@ -19,6 +19,13 @@ from skylane.schemas import MemoryHit, MemoryRecord
 _HITS = TypeAdapter(list[MemoryHit])
 
 
+def _embeddings(records: list[MemoryRecord]) -> np.ndarray:
+    """(n, d) float32 of the records' embeddings; what float32 cannot hold becomes ±inf (the callers refuse
+    it by name); ragged lengths raise ValueError."""
+    with np.errstate(over="ignore"):
+        return np.asarray([r.embedding for r in records], dtype=np.float32)
+
+
 class Memory(Protocol):
     def insert(self, pool: str, records: list[MemoryRecord]) -> int:
         """Append records; return the pool's size after the insert."""
@@ -64,8 +71,7 @@ class InProcessMemory:
         if not records:
             return self.count(pool)
         if new is None:
-            with np.errstate(over="ignore"):  # an overflow is refused just below, by name
-                new = np.asarray([r.embedding for r in records], dtype=np.float32)
+            new = _embeddings(records)
             if not np.isfinite(new).all():  # as the memory-store: what float32 cannot hold would break every query
                 j = int(np.flatnonzero(~np.isfinite(new).all(axis=1))[0])
                 raise ValueError(f"pool {pool!r}: record {j}'s embedding does not fit float32 (what the pool stores)")
@@ -131,8 +137,7 @@ class InProcessMemory:
         mats: list[np.ndarray | None] = [None] * len(items)
         if len(items) > 1 and len({len(recs[0].embedding) for _, recs in items}) == 1:
             try:
-                with np.errstate(over="ignore"):
-                    flat = np.asarray([r.embedding for _, recs in items for r in recs], dtype=np.float32)
+                flat = _embeddings([r for _, recs in items for r in recs])
             except ValueError:  # embeddings of several lengths within a pool: refused pool by pool
                 flat = None
             if flat is not None and np.isfinite(flat).all():

@@ -39,17 +39,12 @@ def act_joint(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray, t0: fl
     kin = batch_kinematics(batch)
     r.set_kinematics(rows, kin)
     r.note_haps_directives(batch, rows)
-    full = rows is r.all_rows
     if batch.last_reward is not None:
-        reward = np.asarray(batch.last_reward, dtype=np.float64).reshape(n, -1)[:, :4]
-        if full:  # every row, in order: in place, without the gather and scatter of rows
-            r.jp_r += reward
-            r.jp_n += 1
-        else:
-            r.jp_r[rows] += reward
-            r.jp_n[rows] += 1
-    cur = r.intent.copy() if full else r.intent[rows]
-    decide = np.arange(n) if k % ep.period == 0 else (cur < 0).nonzero()[0]
+        r.jp_r[rows] += np.asarray(batch.last_reward, dtype=np.float64).reshape(n, -1)[:, :4]
+        r.jp_n[rows] += 1
+    full = rows is r.all_rows
+    cur = r.intent[rows]
+    decide = np.arange(n) if k % ep.period == 0 else np.flatnonzero(cur < 0)
     tele = np.zeros(n, dtype=np.int64)
     directives: list[DirectiveChange] = []
     outcomes: Counter = Counter()
