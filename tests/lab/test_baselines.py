@@ -15,8 +15,8 @@ from skylane.lab.train import IN_PROCESS_MEMORY, SERVICES, run_one
 from skylane.schemas import ScenarioConfig, scenarios
 from skylane.schemas import overrides as ov
 from skylane.schemas.joint_config import JointAlgorithm
+from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
-from skylane.uav_agent.joint import DEFAULT_CHECKPOINTS
 
 BASELINES = {"ddqn-joint": JointAlgorithm.ddqn, "envelope-morl": JointAlgorithm.envelope}
 SMALL = {"n_uavs": 4, "duration_s": 3.0, "sim": {"backend": "vectorized"}}

@@ -66,3 +66,22 @@ def test_methods_command_lists_each_method_with_what_it_changes() -> None:
     heads = [ln for ln in r.output.splitlines() if ln and not ln.startswith(" ")]
     assert "Proposed (rule-based reasoner)" in heads[0]
     assert not [h for h in heads if "LLM" in h]  # the default scenario runs the rule-based reasoners
+
+
+def test_training_seed_variants_fly_the_seed_slot_of_a_learned_baseline() -> None:
+    base = scenarios.load("paper-m10")
+    v = methods.get("ddqn-joint-s2")
+    sc = v.scenario(base)
+    assert sc.agents.joint.checkpoint == "seed2" and sc.agents.joint.algorithm.value == "ddqn"
+    assert v.label.endswith("[training seed 2]") and v.kind is methods.MethodKind.baseline
+    assert v.memory is methods.get("ddqn-joint").memory
+    assert methods.training_seed_of("envelope-morl-s1") == ("envelope-morl", 1)
+    assert methods.training_seed_of("ddqn-joint") == ("ddqn-joint", 0)
+    # the learning modes of a training-seed variant
+    learn = methods.get("envelope-morl-s1-learn").scenario(base)
+    assert learn.agents.joint.checkpoint == "seed1" and learn.agents.ddqn_train is True
+    # only a method that flies a shipped joint checkpoint has training seeds; seed 0 is the plain name
+    for name in ("proposed-s1", "no-memory-s2", "ddqn-joint-s0", "ddqn-joint-s01"):
+        assert methods.training_seed_of(name) == (name, 0)
+        with pytest.raises(methods.UnknownMethod, match=r"<learned baseline>-s<S>"):
+            methods.check_name(name)

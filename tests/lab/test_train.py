@@ -25,9 +25,10 @@ from skylane.lab.train import (
     value_runaway,
 )
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
+from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS
 from skylane.uav_agent.ddqn import DdqnPool
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
-from skylane.uav_agent.joint import DEFAULT_CHECKPOINTS, DdqnJoint, EnvelopeJoint, load_joint_policy
+from skylane.uav_agent.joint import DdqnJoint, EnvelopeJoint, load_joint_policy
 
 TINY = ["--episodes", "2", "--duration-s", "2", "--eval-episodes", "1", "--n-uavs", "4"]
 

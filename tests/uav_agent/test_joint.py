@@ -337,7 +337,7 @@ def test_ddqn_joint_config_is_the_one_its_shipped_checkpoint_was_trained_with():
     import json
 
     from skylane.uav_agent.ddqn import DdqnConfig
-    from skylane.uav_agent.joint import DEFAULT_CHECKPOINTS
+    from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS
 
     shipped = json.loads(DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn].with_suffix(".json").read_text())["config"]
     cfg = joint_ddqn_config(4, seed=shipped["seed"]).to_dict()

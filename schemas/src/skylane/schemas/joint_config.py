@@ -34,7 +34,8 @@ class JointPolicyConfig(Model):
     algorithm: JointAlgorithm = Field(default=JointAlgorithm.ddqn, description="Which learned policy decides.")
     checkpoint: str | None = Field(
         default="default",
-        description="'default' = the shipped checkpoint of the algorithm (uav_agent/data); a path; None = untrained.",
+        description="'default' = the shipped checkpoint of the algorithm (uav_agent/data, training seed 0); "
+        "'seed<S>' = its shipped checkpoint of training seed S; a path; None = untrained.",
     )
     period_ticks: int | None = Field(
         default=None,

@@ -137,7 +137,7 @@ class Experiment(BaseModel):
 
     def registered_methods(self) -> list[mth.Method]:
         """The experiment's methods, each registered; a planned or unknown one is :class:`ExperimentError`."""
-        missing = [n for n in self.methods if n not in mth.CATALOGUE]
+        missing = [n for n in self.methods if mth.variant(n) is None]  # a variant is registered on first use
         if missing:
             why = mth.PLANNED.get(missing[0], "not registered")
             ready = ",".join(n for n in self.methods if n in mth.CATALOGUE)

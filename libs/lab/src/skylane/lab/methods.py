@@ -17,10 +17,14 @@ with the rule-based reasoners never reads "LLM".
 Learning while evaluated (Algorithm 2) is the field ``learning`` (:mod:`skylane.lab.learning`): ``off`` for
 every shipped method; the variants ``<method>-learn`` (within each episode, from the checkpoint) and
 ``<method>-carried`` (carried across episodes, a serial chain in seed order) are derived by name on demand.
+So is ``<method>-s<S>`` for a learned baseline: the same method from its shipped checkpoint of training seed
+S (``skylane lab train ship RUN --slot seed``), so an experiment can fly several training seeds of it and the
+report can pool them (:mod:`skylane.lab.training_seeds`).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterable
 from enum import Enum
 from typing import Any
@@ -203,15 +207,59 @@ def register(method: Method) -> Method:
     return method
 
 
+#: ``<method>-s<S>``: a learned baseline flown from its shipped checkpoint of training seed S ≥ 1.
+_TRAINING_SEED = re.compile(r"^(?P<base>[a-z0-9][a-z0-9-]*?)-s(?P<seed>[1-9][0-9]{0,2})$")
+
+
+def training_seed_of(name: str) -> tuple[str, int]:
+    """(the method a name flies, its training seed): ``ddqn-joint-s2`` → ('ddqn-joint', 2); any other name is
+    training seed 0 of itself (the shipped default checkpoint)."""
+    hit = _TRAINING_SEED.match(name)
+    if hit and _joint_checkpoint(CATALOGUE.get(hit["base"])) == "default":
+        return hit["base"], int(hit["seed"])
+    return name, 0
+
+
+def _joint_checkpoint(m: Method | None) -> str | None:
+    return ((m.overrides.get("agents") or {}).get("joint") or {}).get("checkpoint") if m is not None else None
+
+
+def _seed_variant(name: str) -> Method | None:
+    """``<method>-s<S>`` of a registered method that flies a shipped joint checkpoint ('default'): the same
+    method on its shipped checkpoint of training seed S (agents.joint.checkpoint: seed<S>)."""
+    base_name, seed = training_seed_of(name)
+    if seed == 0:
+        return None
+    base = CATALOGUE[base_name]
+    return register(
+        Method(
+            name=name,
+            label=f"{base.label} [training seed {seed}]",
+            kind=base.kind,
+            description=f"{base.description} Here from its shipped checkpoint of training seed {seed} "
+            f"(agents.joint.checkpoint: seed{seed}; the plain name flies training seed 0).",
+            overrides=ov.merge(base.overrides, {"agents": {"joint": {"checkpoint": f"seed{seed}"}}}),
+            memory=base.memory,
+            stack_settings=base.stack_settings,
+            prepare=base.prepare,
+            learning=base.learning,
+        )
+    )
+
+
 def variant(name: str) -> Method | None:
-    """The learning variant ``name`` (``<method>-learn`` / ``<method>-carried`` of a registered method that does
-    not learn itself), registered on first use; None if ``name`` is no such variant."""
+    """The variant ``name``, registered on first use: ``<method>-s<S>`` (a learned baseline from its shipped
+    checkpoint of training seed S), ``<method>-learn`` / ``<method>-carried`` (the learning modes of a method,
+    itself possibly such a training-seed variant, that does not learn itself); None if ``name`` is none."""
     if name in CATALOGUE:
         return CATALOGUE[name]
+    if (seeded := _seed_variant(name)) is not None:
+        return seeded
     split = split_name(name)
-    if split is None or split[0] not in CATALOGUE or CATALOGUE[split[0]].learning is not LearningMode.off:
+    base = variant(split[0]) if split is not None else None
+    if base is None or base.learning is not LearningMode.off:
         return None
-    base, mode = CATALOGUE[split[0]], split[1]
+    mode = split[1]
     m = Method(
         name=name,
         label=f"{base.label} [{LEARNING_LABELS[mode]}]",
@@ -233,9 +281,12 @@ def known() -> list[str]:
 
 
 def check_name(name: str) -> None:
-    """Raise :class:`UnknownMethod` unless ``name`` is registered, planned or a learning variant."""
+    """Raise :class:`UnknownMethod` unless ``name`` is registered, planned or a variant (:func:`variant`)."""
     if name not in CATALOGUE and name not in PLANNED and variant(name) is None:
-        raise UnknownMethod(f"unknown method {name!r}; known: {', '.join(known())}")
+        raise UnknownMethod(
+            f"unknown method {name!r}; known: {', '.join(known())} (and the variants <learned baseline>-s<S>, "
+            "<method>-learn, <method>-carried)"
+        )
 
 
 def get(name: str) -> Method:

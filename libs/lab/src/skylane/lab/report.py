@@ -37,7 +37,7 @@ import numpy as np
 
 from skylane.schemas.nodes import HAPS
 
-from . import capacity, cost, stats
+from . import capacity, cost, stats, training_seeds
 from . import claims as cl
 from .records import EpisodeRecord
 from .results import PROPOSED, Cell, ReportError, Results, decision_sources, load_results, metric_spec
@@ -89,6 +89,7 @@ class Report:
     skipped: dict[str, str] = field(default_factory=dict)  # figure → why it was not drawn
     claims: list[cl.ClaimResult] = field(default_factory=list)
     capacity: list[dict] = field(default_factory=list)  # capacity.cell_rows
+    training_seeds: list[str] = field(default_factory=list)  # the summary's section (training_seeds.summary_lines)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -192,8 +193,8 @@ def method_label(res: Results, method: str) -> str:
         cell = res.cell(method, n)
         for rec in cell.ok.values() if cell else ():
             sc = _scenario(res, rec)
-            if sc is not None and method in catalogue.CATALOGUE:
-                return catalogue.CATALOGUE[method].label_for(sc)
+            if sc is not None and (m := catalogue.variant(method)) is not None:
+                return m.label_for(sc)
             break
     sources = {}
     for n in res.densities:
@@ -517,6 +518,24 @@ def _table1(res: Results, out: Path, rep: Report) -> None:
     rep.written.append(figures.table(out / "table1.png", header, body, title=title + ", mean [95 % CI]"))
 
 
+def _training_seeds(res: Results, out: Path, rep: Report) -> None:
+    """The learned baselines flown from several training seeds, pooled (:mod:`.training_seeds`): only when the
+    results hold such a method."""
+    rows = training_seeds.rows(res)
+    if not rows:
+        return
+    rep.written.append(write_csv(out / "training_seeds.csv", rows, training_seeds.COLUMNS))
+    label = lambda m: method_label(res, m)  # noqa: E731
+    metric = FIG9A[0]
+    reference = estimates(res, metric, PROPOSED) if PROPOSED in res.methods else {}
+    png = training_seeds.figure(out / "training_seeds.png", res, rows, label, metric, reference)
+    if png is None:
+        rep.skipped["training_seeds"] = f"no learned baseline with several training seeds carries {metric}"
+    else:
+        rep.written.append(png)
+    rep.training_seeds = training_seeds.summary_lines(rows, label)
+
+
 # ---------------------------------------------------------------------------------------------------------
 # summary
 
@@ -603,6 +622,8 @@ def summary_md(res: Results, rep: Report) -> str:
             lines.append(f"- … {len(failed) - 20} more")
     lines += ["", *cost.summary_lines(res, lambda m: method_label(res, m))]
     lines += ["", *capacity.summary_lines(rep.capacity, lambda m: method_label(res, m))]
+    if rep.training_seeds:
+        lines += ["", *rep.training_seeds]
     lines += [
         "",
         f"Statistics: mean per cell, 95 % CI by {stats.METHOD} bootstrap over episodes ({stats.N_RESAMPLES} "
@@ -667,6 +688,7 @@ def build_report(results_dir: Path | str, out: Path | str | None = None) -> Repo
         _table1(res, out_dir, rep)
     cases = fig5(res, out_dir, rep) if "fig5" in wanted else []
     topology = fig7(res, out_dir, rep) if "fig7" in wanted else {}
+    _training_seeds(res, out_dir, rep)
     rep.claims = cl.evaluate_all(res, topology, cases)
     rep.written.append(write_csv(out_dir / "claims.csv", _claims_csv(rep.claims)))
     summary = out_dir / "summary.md"

@@ -145,3 +145,35 @@ def independent_difference(a: Sequence[float], b: Sequence[float]) -> Estimate:
         return Estimate(mean=d, lo=d, hi=d, n=n, flag="constant")
     lo, hi = _ci((x, y), _mean_difference, paired=False)
     return Estimate(mean=d, lo=min(lo, d), hi=max(hi, d), n=n)
+
+
+def crossed_mean_ci(values: np.ndarray) -> Estimate:
+    """The grand mean of ``values`` (S, n) — S training seeds of a learned policy, each evaluated on the same
+    n episodes (the same (M, seed) missions) — with a 95 % CI from a **crossed** percentile bootstrap: every
+    resample draws S training seeds and, independently, n episodes with replacement, and takes the mean of
+    that S × n sub-table. Both sources of variation (which policy training produced, which missions were
+    flown) are in the interval; with few training seeds it is wide, as it should be. ``n`` is the episodes per
+    training seed. One training seed: the episode bootstrap of :func:`mean_ci` (flag ``one training seed``).
+    Deterministic (generator seeded with ``SEED``)."""
+    x = np.asarray(values, dtype=float)
+    if x.ndim != 2 or not np.all(np.isfinite(x)):
+        raise ValueError(f"expected an (S, n) table of finite numbers, got shape {x.shape}")
+    s, n = x.shape
+    if s == 0 or n == 0:
+        return EMPTY
+    if s == 1:
+        e = mean_ci(x[0])
+        return e.model_copy(update={"flag": e.flag or "one training seed"})
+    m = float(x.mean())
+    if _constant(x.reshape(-1)):
+        return Estimate(mean=m, lo=m, hi=m, n=n, flag="constant")
+    rng = np.random.default_rng(SEED)
+    cols = rng.integers(0, n, size=(N_RESAMPLES, n))
+    rows = rng.integers(0, s, size=(N_RESAMPLES, s))
+    # (S, B): each training seed's mean over the resampled episodes, in blocks of resamples (bounded memory)
+    blocks = np.array_split(cols, -(-s * n * N_RESAMPLES // 2_000_000))
+    per_seed = np.concatenate([x[:, c].mean(axis=2) for c in blocks], axis=1)
+    stat = np.take_along_axis(per_seed.T, rows, axis=1).mean(axis=1)  # (B,)
+    alpha = (1.0 - CONFIDENCE) / 2.0
+    lo, hi = (float(v) for v in np.quantile(stat, [alpha, 1.0 - alpha]))
+    return Estimate(mean=m, lo=min(lo, m), hi=max(hi, m), n=n)

@@ -71,6 +71,7 @@ def plan(exp: xp.Experiment, results_dir: Path) -> list[EpisodeTask]:
                         results_dir=str(results_dir),
                     )
                 )
+    _check_checkpoints(tasks)
     carried = {m.name for m in exp.registered_methods() if m.learning is mth.LearningMode.carried}
     if not carried:
         return tasks
@@ -83,6 +84,25 @@ def plan(exp: xp.Experiment, results_dir: Path) -> list[EpisodeTask]:
         *sorted(chains, key=lambda c: (exp.methods.index(c.method), c.n_uavs)),
         *(t for t in tasks if t.method not in carried),
     ]
+
+
+def _check_checkpoints(tasks: list[EpisodeTask]) -> None:
+    """Every method's joint checkpoint exists before anything runs (a missing training-seed slot would fail
+    every episode of the method): an :class:`~skylane.lab.experiments.ExperimentError` naming the method."""
+    from skylane.schemas.joint_config import JointAlgorithm, MotionSelector
+    from skylane.uav_agent.checkpoints import resolve_joint_checkpoint
+
+    seen: set[str] = set()
+    for t in tasks:
+        if t.method in seen:
+            continue
+        seen.add(t.method)
+        a = t.scenarios[0].agents
+        if a.motion_selector is MotionSelector.joint and a.joint.algorithm is not JointAlgorithm.external:
+            try:
+                resolve_joint_checkpoint(a.joint)
+            except ValueError as exc:
+                raise xp.ExperimentError(f"method {t.method!r}: {exc}") from None
 
 
 def task_keys(t: EpisodeTask, code: str = "") -> list[tuple[str, int, int, str]]:

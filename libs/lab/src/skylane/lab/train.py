@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -41,11 +42,11 @@ from skylane.schemas import EpisodeStart, ScenarioConfig, scenarios
 from skylane.schemas import overrides as ov
 from skylane.schemas.intents import CATALOGUE_VERSION, INTENT_NAMES, joint_action_count
 from skylane.schemas.joint_config import JointAlgorithm
+from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS, seed_slot
 from skylane.uav_agent.ddqn import DdqnConfig, DdqnPool
 from skylane.uav_agent.envelope import REWARD_NAMES, EnvelopeLearner
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
 from skylane.uav_agent.joint import (
-    DEFAULT_CHECKPOINTS,
     DdqnJoint,
     EnvelopeJoint,
     checkpoint_meta,
@@ -66,6 +67,8 @@ SHIPPED = {
     "ddqn-joint": DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn],
     "envelope-morl": DEFAULT_CHECKPOINTS[JointAlgorithm.envelope],
 }
+#: The methods whose checkpoints have training-seed slots, and their algorithm.
+JOINT_ALGORITHMS = {"ddqn-joint": JointAlgorithm.ddqn, "envelope-morl": JointAlgorithm.envelope}
 
 #: Services an episode needs besides the runner (no memory-store: the agents keep their pools in-process).
 SERVICES = ("channel", "haps-meta", "uav-agent")
@@ -569,9 +572,22 @@ def _train_cmd(
     print(json.dumps({"checkpoint": result.checkpoint, "budget": result.budget, "convergence": result.convergence}))
 
 
-def install(method: str, checkpoint: Path, meta: dict, curve_path: Path) -> Path:
-    """Install ``checkpoint`` as ``method``'s shipped one (package data) with its record ``meta`` beside it."""
-    dest = SHIPPED[method]
+def shipped_path(method: str, training_seed: int | None = None) -> Path:
+    """Where ``method``'s shipped checkpoint lives: the default one (what its episodes load as 'default'), or
+    with ``training_seed`` the slot of that training seed (seed 0 is the default; joint methods only: their
+    episodes name the slot as ``agents.joint.checkpoint: seed<S>``, the sweep's method ``<method>-s<S>``)."""
+    if not training_seed:
+        return SHIPPED[method]
+    if method not in JOINT_ALGORITHMS:
+        slots = ", ".join(JOINT_ALGORITHMS)
+        raise ValueError(f"{method} ships one checkpoint only (training-seed slots are for {slots})")
+    return seed_slot(SHIPPED[method], training_seed)
+
+
+def install(method: str, checkpoint: Path, meta: dict, curve_path: Path, training_seed: int | None = None) -> Path:
+    """Install ``checkpoint`` as ``method``'s shipped one (package data), or in the slot of ``training_seed``
+    (:func:`shipped_path`), with its record ``meta`` beside it."""
+    dest = shipped_path(method, training_seed)
     shutil.copyfile(checkpoint, dest)
     _write_json(dest.with_suffix(".json"), {**meta, "checkpoint": dest.name, "curve": str(curve_path)})
     return dest
@@ -637,8 +653,20 @@ def envelope_cmd(
     )  # fmt: skip
 
 
+class Slot(str, Enum):
+    default = "default"  # the method's shipped checkpoint (what its episodes load as 'default')
+    seed = "seed"  # the slot of the run's training seed (seed 0: the default)
+
+
 @app.command("ship")
-def ship_cmd(run: Path = typer.Argument(..., help="Output folder of a finished 'skylane lab train' run.")) -> None:
+def ship_cmd(
+    run: Path = typer.Argument(..., help="Output folder of a finished 'skylane lab train' run."),
+    slot: Slot = typer.Option(
+        Slot.default,
+        help="default: as the method's shipped checkpoint; seed: in the slot of the run's training seed "
+        "(joint methods; flown as agents.joint.checkpoint seed<S>, the sweep's method <method>-s<S>).",
+    ),
+) -> None:
     """Install a finished run's checkpoint as its method's shipped one, with the record the run stored in it
     (what --ship does at the end of a run, for a run that was judged first)."""
     import torch
@@ -651,7 +679,11 @@ def ship_cmd(run: Path = typer.Argument(..., help="Output folder of a finished '
     meta = (blob.get("meta") or {}).get("record")
     if not meta or meta.get("method") != curve["method"]:
         raise typer.BadParameter(f"{run}/checkpoint.pt holds no training record of {curve['method']}", param_hint="RUN")
-    dest = install(curve["method"], run / "checkpoint.pt", meta, curve_path)
+    seed = int(meta["network_seed"]) if slot is Slot.seed else None
+    try:
+        dest = install(curve["method"], run / "checkpoint.pt", meta, curve_path, seed)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--slot") from None
     print(json.dumps({"shipped": str(dest), "record": str(dest.with_suffix(".json")), "method": curve["method"]}))
 
 
@@ -666,7 +698,7 @@ def evaluate_checkpoint(
     if method == "tele-ddqn":
         agents = {"motion_selector": "directive", "tele_selector": "ddqn", "ddqn_checkpoint": str(checkpoint)}
     else:
-        algorithm = {"ddqn-joint": JointAlgorithm.ddqn, "envelope-morl": JointAlgorithm.envelope}[method]
+        algorithm = JOINT_ALGORITHMS[method]
         agents = {"motion_selector": "joint", "joint": {"algorithm": algorithm.value, "checkpoint": str(checkpoint)}}
     rows = []
     with InProcessStack(services=SERVICES, settings_overrides=IN_PROCESS_MEMORY) as stack:

@@ -32,19 +32,12 @@ from skylane.schemas import ObservationBatch
 from skylane.schemas.intents import CATALOGUE_VERSION, joint_action_count
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 
+from .checkpoints import LABELS, resolve_joint_checkpoint
 from .ddqn import DdqnConfig, DdqnPool
 from .envelope import EnvelopeConfig, EnvelopeLearner, check_preference
 from .joint_state import JOINT_STATE_VERSION, joint_state_dim
 from .qlearner import QLearnerConfig
 from .tele import ExternalSelector
-
-DATA = Path(__file__).parent / "data"
-#: The shipped checkpoints behind ``agents.joint.checkpoint: default``, by algorithm; the JSON beside each
-#: (same stem) records how it was trained (the command, budget, seeds, B, action space, versions).
-DEFAULT_CHECKPOINTS: dict[JointAlgorithm, Path] = {
-    JointAlgorithm.ddqn: DATA / "ddqn_joint_default.pt",
-    JointAlgorithm.envelope: DATA / "envelope_default.pt",
-}
 
 #: w of ddqn-joint's scalar reward w·R over [R_tran, R_tele, −C_safe, −C_HO] (the paper gives α inside R_tran
 #: and η for the HAPS, no w for the 4-vector). Chosen so that the scalar ranks the UAV's job, getting to its
@@ -69,12 +62,6 @@ JOINT_EPS_DECAY_STEPS = 20_000
 #: Metres beyond target_radius_m (plus one tick of flight) within which a UAV's last observed position counts
 #: as an arrival when it stops flying (:func:`arrived_mask`): its last observation is one tick before the stop.
 ARRIVAL_TOLERANCE_M = 1.0
-
-LABELS = {
-    JointAlgorithm.ddqn: "ddqn-joint",
-    JointAlgorithm.envelope: "envelope-morl",
-    JointAlgorithm.external: "external",
-}
 
 
 class JointPolicy(Protocol):
@@ -266,19 +253,6 @@ class ExternalJoint:
 
     def finals(self, batch: ObservationBatch) -> None:
         self.selector.finals(batch)
-
-
-def resolve_joint_checkpoint(cfg: JointPolicyConfig) -> Path | None:
-    """agents.joint.checkpoint → a file: 'default' = the shipped one of the algorithm, None = untrained."""
-    if cfg.checkpoint is None:
-        return None
-    path = DEFAULT_CHECKPOINTS[cfg.algorithm] if cfg.checkpoint == "default" else Path(cfg.checkpoint)
-    if not path.is_file():
-        raise ValueError(
-            f"joint checkpoint {str(path)!r} not found (agents.joint.checkpoint={cfg.checkpoint!r}, algorithm "
-            f"{cfg.algorithm.value}); train one with 'skylane lab train {LABELS[cfg.algorithm]}' or set it to null"
-        )
-    return path
 
 
 def _check_meta(meta: dict, path: Path, n_bs: int, algorithm: JointAlgorithm) -> None:
