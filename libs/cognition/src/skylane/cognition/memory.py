@@ -104,10 +104,18 @@ class InProcessMemory:
         if inserts:
             self.insert_many(inserts)
         with self._lock:  # once for the whole batch: an LLM tick asks one query per UAV
-            return [self._query(pool, emb, k) for pool, emb, k in requests]
+            found = [self._query(pool, emb, k) for pool, emb, k in requests]
+        # One validation of every hit of the batch (cheaper than a constructor per hit, and than one
+        # validation per query; model_construct is slower still), cut back into the queries' lists.
+        hits = _HITS.validate_python([h for q in found for h in q])
+        out, a = [], 0
+        for q in found:
+            out.append(hits[a : a + len(q)])
+            a += len(q)
+        return out
 
-    def _query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[MemoryHit]:
-        """One query; the caller holds the lock."""
+    def _query(self, pool: str, embedding: list[float] | np.ndarray, k: int) -> list[dict]:
+        """One query's hits, nearest first, as the fields of MemoryHit; the caller holds the lock."""
         if k <= 0:
             raise ValueError(f"k must be ≥ 1, got {k}")
         q = np.asarray(embedding, dtype=np.float32).reshape(-1)
@@ -126,8 +134,7 @@ class InProcessMemory:
         # nearest first, ties by insertion order: the (distance², index) pairs sorted (float32 values exactly)
         order = sorted(zip(sel.tolist(), idx.tolist(), root.tolist(), strict=True))
         recs = self._recs[pool]
-        # One validation of the whole list: cheaper than a constructor per hit, and model_construct is slower still
-        return _HITS.validate_python([{"distance": d, "record": recs[i]} for _, i, d in order])
+        return [{"distance": d, "record": recs[i]} for _, i, d in order]
 
     def insert_many(self, records: dict[str, list[MemoryRecord]]) -> None:
         """``insert`` for each pool, with one float32 conversion for all of them (an LLM tick closes one epoch

@@ -42,6 +42,8 @@ def due(ep: HostEpisode, batch: ObservationBatch, rows: np.ndarray) -> list[int]
     if batch.llm_tick or batch.haps_tick:
         return list(range(batch.n))
     directive = ep.rows.directive
+    if None not in directive:  # the usual tick: every UAV of the host has its directive
+        return []
     if rows is ep.rows.all_rows:
         return [j for j, d in enumerate(directive) if d is None]
     return [j for j, i in enumerate(rows.tolist()) if directive[i] is None]
