@@ -336,8 +336,8 @@ def test_ddqn_joint_config_is_the_one_its_shipped_checkpoint_was_trained_with():
     with the configuration its shipped record states."""
     import json
 
-    from skylane.uav_agent.ddqn import DdqnConfig
     from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS
+    from skylane.uav_agent.ddqn import DdqnConfig
 
     shipped = json.loads(DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn].with_suffix(".json").read_text())["config"]
     cfg = joint_ddqn_config(4, seed=shipped["seed"]).to_dict()
