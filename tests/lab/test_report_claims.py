@@ -7,29 +7,15 @@ from pathlib import Path
 import pytest
 
 from skylane.lab import claims as cl
-from skylane.lab.records import EPISODES_FILE, EpisodeKey, EpisodeRecord
 from skylane.lab.results import load_results
-from skylane.runtime.version import CodeVersion
 
-CODE = CodeVersion(version="0.1.0", commit="c" * 40, dirty=False)
+from .hand_results import write_results
 
 
 def _results(tmp_path: Path, values: dict[tuple[str, int], list[dict]]):
     """values[(method, M)] = per-seed metrics dicts (seed = index)."""
-    lines = []
-    for (method, m), per_seed in values.items():
-        for seed, met in enumerate(per_seed):
-            rec = EpisodeRecord(
-                experiment="hand",
-                key=EpisodeKey(method=method, n_uavs=m, seed=seed, scenario_hash="0" * 16, code=CODE.label),
-                seed_index=seed,
-                code_version=CODE,
-                status="ok",
-                metrics=met,
-            )
-            lines.append(rec.model_dump_json() + "\n")
-    (tmp_path / EPISODES_FILE).write_text("".join(lines))
-    return load_results(tmp_path)
+    episodes = {(method, m, seed): met for (method, m), per in values.items() for seed, met in enumerate(per)}
+    return load_results(write_results(tmp_path, episodes))
 
 
 def _claim(**kw) -> cl.Claim:

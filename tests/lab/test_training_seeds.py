@@ -6,20 +6,20 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
 from skylane.lab import experiments as xp
 from skylane.lab import stats, sweep, training_seeds
 from skylane.lab import train as tr
-from skylane.lab.records import EPISODES_FILE, EpisodeKey, EpisodeRecord
 from skylane.lab.report import build_report
 from skylane.lab.results import load_results
-from skylane.runtime.version import CodeVersion
 from skylane.schemas.joint_config import JointAlgorithm, JointPolicyConfig
 from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS, resolve_joint_checkpoint, shipped_checkpoint
 
-CODE = CodeVersion(version="0.1.0", commit="c" * 40, dirty=False)
+from .hand_results import write_results
+
 DENSITIES = (5, 10)
 SEEDS = range(6)
 #: transport reward offset of each method (a training seed of ddqn-joint is its own draw)
@@ -31,25 +31,14 @@ def _value(method: str, m: int, seed: int) -> float:
 
 
 def _results(root: Path, methods=tuple(OFFSET), drop=()) -> Path:
-    d = root / "results"
-    d.mkdir(parents=True)
-    lines = []
-    for method in methods:
-        for m in DENSITIES:
-            for seed in SEEDS:
-                if (method, m, seed) in drop:
-                    continue
-                rec = EpisodeRecord(
-                    experiment="synthetic",
-                    key=EpisodeKey(method=method, n_uavs=m, seed=seed, scenario_hash="0" * 16, code=CODE.label),
-                    seed_index=seed,
-                    code_version=CODE,
-                    status="ok",
-                    metrics={"transport_reward": _value(method, m, seed), "mission_completion": 1.0},
-                )
-                lines.append(rec.model_dump_json() + "\n")
-    (d / EPISODES_FILE).write_text("".join(lines))
-    return d
+    episodes = {
+        (method, m, seed): {"transport_reward": _value(method, m, seed), "mission_completion": 1.0}
+        for method in methods
+        for m in DENSITIES
+        for seed in SEEDS
+        if (method, m, seed) not in drop
+    }
+    return write_results(root / "results", episodes)
 
 
 def test_crossed_bootstrap_resamples_training_seeds_and_episodes() -> None:
@@ -99,13 +88,22 @@ def test_pooled_rows_per_m_and_over_every_m(tmp_path) -> None:
 
 
 def test_the_report_pools_training_seeds_only_when_there_are_several(tmp_path) -> None:
-    rep = build_report(_results(tmp_path / "a"), tmp_path / "a" / "report")
-    names = {p.name for p in rep.written}
-    assert {"training_seeds.csv", "training_seeds.png"} <= names
-    with open(tmp_path / "a" / "report" / "training_seeds.csv") as fh:
+    out = tmp_path / "a" / "report"
+    rep = build_report(_results(tmp_path / "a"), out)
+    assert {"training_seeds.csv", "training_seeds.png"} <= {p.name for p in rep.written}
+    with open(out / "training_seeds.csv") as fh:
         assert {r["method"] for r in csv.DictReader(fh)} == {"ddqn-joint"}
-    summary = (tmp_path / "a" / "report" / "summary.md").read_text()
-    assert "## Training seeds" in summary and "[training seed" not in summary.split("## Training seeds")[1][:50]
+    img = mpimg.imread(out / "training_seeds.png")
+    assert img.shape[0] > 200 and np.ptp(img[..., :3]) > 0.5  # a drawn figure, not a blank canvas
+    # the section's pooled row: the family under the base method's name, its three seeds' means and the pool
+    section = (out / "summary.md").read_text().split("## Training seeds")[1].split("\n## ")[0]
+    row = next(line for line in section.splitlines() if "transport_reward" in line)
+    seeds = [
+        np.mean([_value(f, m, s) for m in DENSITIES for s in SEEDS])
+        for f in ("ddqn-joint", "ddqn-joint-s1", "ddqn-joint-s2")
+    ]
+    assert row.startswith("| ddqn-joint | 0,1,2 | transport_reward | 12 | ")
+    assert ", ".join(f"{v:.4g}" for v in seeds) in row and f"{np.mean(seeds):.4g} [" in row
     plain = build_report(_results(tmp_path / "b", methods=("proposed", "ddqn-joint", "no-memory")))
     assert "training_seeds.csv" not in {p.name for p in plain.written}
     assert "## Training seeds" not in (tmp_path / "b" / "results" / "report" / "summary.md").read_text()

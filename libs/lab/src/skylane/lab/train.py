@@ -42,7 +42,7 @@ from skylane.schemas import EpisodeStart, ScenarioConfig, scenarios
 from skylane.schemas import overrides as ov
 from skylane.schemas.intents import CATALOGUE_VERSION, INTENT_NAMES, joint_action_count
 from skylane.schemas.joint_config import JointAlgorithm
-from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS, seed_slot
+from skylane.uav_agent.checkpoints import DEFAULT_CHECKPOINTS, LABELS, seed_slot
 from skylane.uav_agent.ddqn import DdqnConfig, DdqnPool
 from skylane.uav_agent.envelope import REWARD_NAMES, EnvelopeLearner
 from skylane.uav_agent.host import DEFAULT_CHECKPOINT
@@ -67,8 +67,8 @@ SHIPPED = {
     "ddqn-joint": DEFAULT_CHECKPOINTS[JointAlgorithm.ddqn],
     "envelope-morl": DEFAULT_CHECKPOINTS[JointAlgorithm.envelope],
 }
-#: The methods whose checkpoints have training-seed slots, and their algorithm.
-JOINT_ALGORITHMS = {"ddqn-joint": JointAlgorithm.ddqn, "envelope-morl": JointAlgorithm.envelope}
+#: The methods whose checkpoints have training-seed slots, and their algorithm (the joint methods that ship one).
+JOINT_ALGORITHMS = {LABELS[a]: a for a in DEFAULT_CHECKPOINTS}
 
 #: Services an episode needs besides the runner (no memory-store: the agents keep their pools in-process).
 SERVICES = ("channel", "haps-meta", "uav-agent")

@@ -103,7 +103,7 @@ def family_rows(res: Results, base: str, seeds: dict[int, str], metric: str) -> 
             "seed_max": repr(float(means.max())),
             "flag": est.flag,
         }
-        ref = _values(res, PROPOSED, metric, ms) if PROPOSED not in seeds.values() else {}
+        ref = _values(res, PROPOSED, metric, ms)  # never one of the family: proposed flies no joint checkpoint
         paired = [k for k in keys if k in ref]
         if paired:
             diff = np.asarray([[v[k] - ref[k] for k in paired] for v in by_seed])
@@ -153,13 +153,14 @@ def figure(
     ``proposed``'s episode estimate; may be empty) beside them; None when no family has the metric."""
     from . import figures
 
-    lines = [(label(PROPOSED), reference, 0, "-")] if reference else []
+    pooled = []
     for k, (base, seeds) in enumerate(families(res).items(), start=1):
         est = estimates_by_m(csv_rows, base, metric)
         if est:
-            lines.append((f"{label(base)} — training seeds {', '.join(map(str, seeds))} pooled", est, k, "-"))
-    if len(lines) == bool(reference):
+            pooled.append((f"{label(base)} — training seeds {', '.join(map(str, seeds))} pooled", est, k, "-"))
+    if not pooled:
         return None
+    lines = [(label(PROPOSED), reference, 0, "-"), *pooled] if reference else pooled
     spec_label = metric.replace("_", " ")
     return figures.metric_vs_m(
         path,

@@ -5,7 +5,8 @@
 #     --alias gemma3-270m --swa-full --no-jinja --chat-template gemma --parallel 1 --threads 1
 # Point base_url and model elsewhere (--set is per scenario; edit a copy of this file) for a real model server.
 # Gemma 3 270M is a small base model: its episodes test the LLM path at scale (validity, fallbacks, cost),
-# not the paper's decision quality. On this machine one episode takes ~3 min (docs/results.md, "Pending").
+# not the paper's decision quality. On this machine an episode took 158–218 s for proposed, 31–42 s for no-memory
+# (docs/results.md, "Pending").
 name: llm-m5
 description: >-
   proposed and no-memory with both tiers on an OpenAI-compatible LLM server (default: llama-server with
